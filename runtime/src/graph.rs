@@ -1,0 +1,670 @@
+//! Graph files: the TOML description of a process graph, and its validation.
+//!
+//! Validation runs before any process starts and reports errors that name the file, the
+//! line and the field. See the README's "Graph file reference" for every key.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+
+use crate::clock::ClockMode;
+use crate::role::RoleSpec;
+use crate::topics;
+
+/// Highest tick rate accepted in realtime mode.
+pub const MAX_RATE_HZ: f64 = 10_000.0;
+/// Default realtime rate.
+pub const DEFAULT_RATE_HZ: f64 = 100.0;
+
+/// A validation error, located in the graph file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphError {
+    /// The graph file (path or `builtin:<name>`).
+    pub file: String,
+    /// 1-based line, where known.
+    pub line: Option<usize>,
+    /// 1-based column, where known.
+    pub column: Option<usize>,
+    /// The field, as a dotted path (`nodes[2].cpu`).
+    pub field: String,
+    /// What is wrong and, where possible, what is expected.
+    pub message: String,
+}
+
+impl core::fmt::Display for GraphError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{}", self.file)?;
+        match (self.line, self.column) {
+            (Some(l), Some(c)) => write!(f, ":{l}:{c}")?,
+            (Some(l), None) => write!(f, ":{l}")?,
+            _ => {}
+        }
+        write!(f, ": {}: {}", self.field, self.message)
+    }
+}
+
+impl std::error::Error for GraphError {}
+
+/// Restart behaviour of a node whose process fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartKind {
+    /// A failed node fails the graph.
+    #[default]
+    Never,
+    /// A failed node is restarted, up to `max_restarts` times, after `backoff_ms`.
+    OnFailure,
+}
+
+/// A node's restart policy (`restart = { policy = "on-failure", max_restarts = 3 }`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartPolicy {
+    /// `never` or `on-failure`.
+    #[serde(default)]
+    pub policy: RestartKind,
+    /// Restarts allowed before the graph fails.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Delay before a restart, doubled after each restart of the same node.
+    #[serde(default = "default_backoff_ms")]
+    pub backoff_ms: u64,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+fn default_backoff_ms() -> u64 {
+    200
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        Self {
+            policy: RestartKind::Never,
+            max_restarts: default_max_restarts(),
+            backoff_ms: default_backoff_ms(),
+        }
+    }
+}
+
+/// One node of a graph file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeSpec {
+    /// Unique node name; also its log and stats file name.
+    pub name: Spanned<String>,
+    /// A built-in role (see `reflex roles`). Exactly one of `role` and `exec` is set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub role: Option<Spanned<String>>,
+    /// A user executable to run instead of a built-in role.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exec: Option<Spanned<String>>,
+    /// Extra command-line arguments for the process.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub args: Vec<String>,
+    /// CPU core to pin the process to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu: Option<Spanned<usize>>,
+    /// What to do when the process fails.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Role parameters, checked by the role.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub params: Option<Spanned<toml::Table>>,
+    /// For `exec` nodes: topics the executable publishes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub publishes: Vec<Spanned<String>>,
+    /// For `exec` nodes: topics the executable subscribes to.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub subscribes: Vec<Spanned<String>>,
+}
+
+impl NodeSpec {
+    /// The node's name.
+    pub fn name(&self) -> &str {
+        self.name.get_ref()
+    }
+
+    /// The role name, if it is a built-in node.
+    pub fn role(&self) -> Option<&str> {
+        self.role.as_ref().map(|r| r.get_ref().as_str())
+    }
+
+    /// The params table (empty if none was given).
+    pub fn params(&self) -> toml::Table {
+        self.params
+            .as_ref()
+            .map(|p| p.get_ref().clone())
+            .unwrap_or_default()
+    }
+}
+
+/// A graph file as written.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphFile {
+    /// Graph name; the default domain and run-directory prefix.
+    pub name: Spanned<String>,
+    /// `lockstep` (default) or `realtime`.
+    #[serde(default)]
+    pub mode: ClockMode,
+    /// Tick rate in realtime mode, Hz.
+    #[serde(default = "default_rate")]
+    pub rate_hz: Spanned<f64>,
+    /// Seed for every random choice in the graph.
+    #[serde(default)]
+    pub seed: u64,
+    /// Stop after this many trials.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trials: Option<Spanned<u32>>,
+    /// Stop after this many seconds of wall time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<Spanned<f64>>,
+    /// The nodes, in start order (they stop in reverse order).
+    #[serde(default)]
+    pub nodes: Vec<NodeSpec>,
+}
+
+fn default_rate() -> Spanned<f64> {
+    Spanned::new(0..0, DEFAULT_RATE_HZ)
+}
+
+/// Command-line overrides applied on top of a graph file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--mode`.
+    pub mode: Option<ClockMode>,
+    /// `--rate`.
+    pub rate_hz: Option<f64>,
+    /// `--seed`.
+    pub seed: Option<u64>,
+    /// `--trials`.
+    pub trials: Option<u32>,
+    /// `--duration`.
+    pub duration_s: Option<f64>,
+}
+
+/// A parsed, validated graph, ready to launch.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    /// Where it came from (path or `builtin:<name>`).
+    pub source: String,
+    /// The file with overrides applied.
+    pub file: GraphFile,
+    /// Index of the clock node in `file.nodes`.
+    pub clock_node: usize,
+}
+
+impl Graph {
+    /// Graph name.
+    pub fn name(&self) -> &str {
+        self.file.name.get_ref()
+    }
+    /// Clock mode.
+    pub fn mode(&self) -> ClockMode {
+        self.file.mode
+    }
+    /// Realtime tick rate, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        *self.file.rate_hz.get_ref()
+    }
+    /// Seed.
+    pub fn seed(&self) -> u64 {
+        self.file.seed
+    }
+    /// Trial budget, if any.
+    pub fn trials(&self) -> Option<u32> {
+        self.file.trials.as_ref().map(|t| *t.get_ref())
+    }
+    /// Wall-time budget, if any.
+    pub fn duration_s(&self) -> Option<f64> {
+        self.file.duration_s.as_ref().map(|d| *d.get_ref())
+    }
+    /// Nodes in start order.
+    pub fn nodes(&self) -> &[NodeSpec] {
+        &self.file.nodes
+    }
+    /// The graph as TOML, overrides applied: the run directory's `graph.toml`.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(&self.file).unwrap_or_else(|e| format!("# unserializable: {e}\n"))
+    }
+}
+
+/// Where a graph argument points.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GraphSource {
+    /// A graph shipped inside the binary.
+    Builtin(&'static str, &'static str),
+    /// A file on disk.
+    File(PathBuf),
+}
+
+/// Resolves `reflex launch <arg>`: an existing path, something that looks like a path
+/// (contains `/` or ends in `.toml`), or the name of a built-in graph.
+pub fn resolve_source(
+    arg: &str,
+    builtins: &[(&'static str, &'static str)],
+) -> Result<GraphSource, String> {
+    let path = Path::new(arg);
+    if path.is_file() {
+        return Ok(GraphSource::File(path.to_path_buf()));
+    }
+    if arg.contains('/') || arg.ends_with(".toml") {
+        return Err(format!("graph file {arg} does not exist"));
+    }
+    builtins
+        .iter()
+        .find(|(name, _)| *name == arg)
+        .map(|(name, text)| GraphSource::Builtin(name, text))
+        .ok_or_else(|| {
+            let names: Vec<&str> = builtins.iter().map(|(n, _)| *n).collect();
+            format!(
+                "no built-in graph named {arg:?} and no such file; built-in graphs: {}",
+                names.join(", ")
+            )
+        })
+}
+
+/// Loads the text of a graph source; returns `(label, text)`.
+pub fn read_source(source: &GraphSource) -> Result<(String, String), String> {
+    match source {
+        GraphSource::Builtin(name, text) => Ok((format!("builtin:{name}"), text.to_string())),
+        GraphSource::File(path) => std::fs::read_to_string(path)
+            .map(|t| (path.display().to_string(), t))
+            .map_err(|e| format!("cannot read graph file {}: {e}", path.display())),
+    }
+}
+
+struct Locator<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Locator<'_> {
+    fn at(&self, span: core::ops::Range<usize>, field: impl Into<String>, message: impl Into<String>) -> GraphError {
+        let (line, column) = if span.start == 0 && span.end == 0 {
+            (None, None)
+        } else {
+            let before = &self.text[..span.start.min(self.text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+            (Some(line), Some(column))
+        };
+        GraphError {
+            file: self.file.to_string(),
+            line,
+            column,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+    fn nowhere(&self, field: impl Into<String>, message: impl Into<String>) -> GraphError {
+        self.at(0..0, field, message)
+    }
+}
+
+fn valid_identifier(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// Parses and validates a graph file. `available_cpus` bounds `cpu`; `roles` are the
+/// built-in roles the binary offers.
+pub fn parse(
+    file_label: &str,
+    text: &str,
+    overrides: &Overrides,
+    roles: &[RoleSpec],
+    available_cpus: usize,
+) -> Result<Graph, GraphError> {
+    let loc = Locator {
+        file: file_label,
+        text,
+    };
+    let mut file: GraphFile = toml::from_str(text).map_err(|e| {
+        let span = e.span().unwrap_or(0..0);
+        let message = e.message().trim().to_string();
+        loc.at(span, "toml", message)
+    })?;
+
+    if let Some(mode) = overrides.mode {
+        file.mode = mode;
+    }
+    if let Some(rate) = overrides.rate_hz {
+        file.rate_hz = Spanned::new(0..0, rate);
+    }
+    if let Some(seed) = overrides.seed {
+        file.seed = seed;
+    }
+    if let Some(trials) = overrides.trials {
+        file.trials = Some(Spanned::new(0..0, trials));
+    }
+    if let Some(d) = overrides.duration_s {
+        file.duration_s = Some(Spanned::new(0..0, d));
+    }
+
+    if !valid_identifier(file.name.get_ref()) {
+        return Err(loc.at(
+            file.name.span(),
+            "name",
+            format!(
+                "graph name {:?} must be 1-64 characters of letters, digits, '-' or '_'",
+                file.name.get_ref()
+            ),
+        ));
+    }
+    let rate = *file.rate_hz.get_ref();
+    if !(rate.is_finite() && rate > 0.0 && rate <= MAX_RATE_HZ) {
+        return Err(loc.at(
+            file.rate_hz.span(),
+            "rate_hz",
+            format!("rate {rate} Hz is out of range; expected a number in (0, {MAX_RATE_HZ}]"),
+        ));
+    }
+    if let Some(t) = &file.trials {
+        if *t.get_ref() == 0 {
+            return Err(loc.at(t.span(), "trials", "trials must be at least 1"));
+        }
+    }
+    if let Some(d) = &file.duration_s {
+        let v = *d.get_ref();
+        if !(v.is_finite() && v > 0.0) {
+            return Err(loc.at(d.span(), "duration_s", format!("duration {v} s must be a positive number")));
+        }
+    }
+    if file.nodes.is_empty() {
+        return Err(loc.nowhere("nodes", "the graph has no nodes; add at least one [[nodes]] table"));
+    }
+
+    let mut seen: HashMap<&str, usize> = HashMap::new();
+    let mut publishers: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    let mut subscriptions: Vec<(String, String, core::ops::Range<usize>, String)> = Vec::new();
+    let mut clock_nodes = Vec::new();
+    for t in topics::LAUNCHER_PUBLISHES {
+        publishers.entry(t.to_string()).or_default().push("launcher".into());
+    }
+
+    for (i, node) in file.nodes.iter().enumerate() {
+        let field = |f: &str| format!("nodes[{i}].{f}");
+        let name = node.name.get_ref().as_str();
+        if !valid_identifier(name) {
+            return Err(loc.at(
+                node.name.span(),
+                field("name"),
+                format!("node name {name:?} must be 1-64 characters of letters, digits, '-' or '_'"),
+            ));
+        }
+        if let Some(prev) = seen.insert(name, i) {
+            return Err(loc.at(
+                node.name.span(),
+                field("name"),
+                format!("duplicate node name {name:?} (first used by nodes[{prev}])"),
+            ));
+        }
+        match (&node.role, &node.exec) {
+            (Some(_), Some(e)) => {
+                return Err(loc.at(e.span(), field("exec"), "set either `role` or `exec`, not both"));
+            }
+            (None, None) => {
+                return Err(loc.at(node.name.span(), field("role"), format!("node {name:?} needs a `role` or an `exec`")));
+            }
+            (Some(role), None) => {
+                let Some(spec) = roles.iter().find(|r| r.name == role.get_ref()) else {
+                    let names: Vec<&str> = roles.iter().map(|r| r.name).collect();
+                    return Err(loc.at(
+                        role.span(),
+                        field("role"),
+                        format!("unknown role {:?}; built-in roles: {}", role.get_ref(), names.join(", ")),
+                    ));
+                };
+                if !node.publishes.is_empty() || !node.subscribes.is_empty() {
+                    return Err(loc.at(
+                        node.name.span(),
+                        field("publishes"),
+                        "`publishes`/`subscribes` are only for `exec` nodes; built-in roles declare their own topics",
+                    ));
+                }
+                let params = node.params();
+                if let Err(msg) = (spec.validate_params)(&params) {
+                    let span = node.params.as_ref().map(|p| p.span()).unwrap_or(node.name.span());
+                    return Err(loc.at(span, field("params"), msg));
+                }
+                for t in spec.publishes {
+                    publishers.entry(t.to_string()).or_default().push(name.to_string());
+                }
+                for t in spec.subscribes {
+                    subscriptions.push((name.to_string(), t.to_string(), role.span(), field("role")));
+                }
+                if spec.clock {
+                    clock_nodes.push(i);
+                }
+            }
+            (None, Some(exec)) => {
+                if exec.get_ref().trim().is_empty() {
+                    return Err(loc.at(exec.span(), field("exec"), "`exec` is empty"));
+                }
+                if node.params.is_some() {
+                    return Err(loc.at(
+                        node.name.span(),
+                        field("params"),
+                        "`params` are for built-in roles; pass `args` to an `exec` node",
+                    ));
+                }
+                for (j, t) in node.publishes.iter().enumerate() {
+                    if topics::spec(t.get_ref()).is_none() {
+                        return Err(loc.at(t.span(), format!("nodes[{i}].publishes[{j}]"), unknown_topic(t.get_ref())));
+                    }
+                    publishers.entry(t.get_ref().clone()).or_default().push(name.to_string());
+                }
+                for (j, t) in node.subscribes.iter().enumerate() {
+                    if topics::spec(t.get_ref()).is_none() {
+                        return Err(loc.at(t.span(), format!("nodes[{i}].subscribes[{j}]"), unknown_topic(t.get_ref())));
+                    }
+                    subscriptions.push((name.to_string(), t.get_ref().clone(), t.span(), format!("nodes[{i}].subscribes[{j}]")));
+                }
+            }
+        }
+        if let Some(cpu) = &node.cpu {
+            if *cpu.get_ref() >= available_cpus {
+                return Err(loc.at(
+                    cpu.span(),
+                    field("cpu"),
+                    format!(
+                        "cpu {} does not exist; this machine has cpus 0..={}",
+                        cpu.get_ref(),
+                        available_cpus.saturating_sub(1)
+                    ),
+                ));
+            }
+        }
+    }
+
+    for (node, topic, span, field) in &subscriptions {
+        if !publishers.contains_key(topic) {
+            return Err(loc.at(
+                span.clone(),
+                field.clone(),
+                format!("node {node:?} subscribes to topic {topic:?}, which no node in the graph publishes"),
+            ));
+        }
+    }
+    for (topic, pubs) in &publishers {
+        if let Some(spec) = topics::spec(topic) {
+            if pubs.len() > spec.max_publishers {
+                return Err(loc.nowhere(
+                    "nodes",
+                    format!(
+                        "topic {topic:?} admits {} publisher(s) but {} nodes publish it: {}",
+                        spec.max_publishers,
+                        pubs.len(),
+                        pubs.join(", ")
+                    ),
+                ));
+            }
+        }
+    }
+    let clock_node = match clock_nodes.as_slice() {
+        [one] => *one,
+        [] => {
+            return Err(loc.nowhere(
+                "nodes",
+                "the graph has no clock node; add a world simulation role (e.g. trailer-sim)",
+            ));
+        }
+        [first, second, ..] => {
+            return Err(loc.at(
+                file.nodes[*second].name.span(),
+                format!("nodes[{second}].role"),
+                format!("a graph has one clock node, but nodes[{first}] and nodes[{second}] both drive the clock"),
+            ));
+        }
+    };
+
+    Ok(Graph {
+        source: file_label.to_string(),
+        file,
+        clock_node,
+    })
+}
+
+fn unknown_topic(t: &str) -> String {
+    let names: Vec<&str> = topics::ALL.iter().map(|s| s.name).collect();
+    format!("unknown topic {t:?}; known topics: {}", names.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::NodeContext;
+
+    fn ok_params(_: &toml::Table) -> Result<(), String> {
+        Ok(())
+    }
+    fn no_run(_: NodeContext) -> crate::role::RoleResult {
+        Ok(())
+    }
+
+    const ROLES: &[RoleSpec] = &[
+        RoleSpec {
+            name: "sim",
+            summary: "",
+            publishes: &["trailer/state", "world/trials", "graph/status"],
+            subscribes: &["actuator/applied", "graph/control"],
+            clock: true,
+            validate_params: ok_params,
+            run: no_run,
+        },
+        RoleSpec {
+            name: "bridge",
+            summary: "",
+            publishes: &["actuator/applied"],
+            subscribes: &["actuator/command"],
+            clock: false,
+            validate_params: ok_params,
+            run: no_run,
+        },
+        RoleSpec {
+            name: "supervisor",
+            summary: "",
+            publishes: &["actuator/command"],
+            subscribes: &["trailer/state"],
+            clock: false,
+            validate_params: ok_params,
+            run: no_run,
+        },
+    ];
+
+    const GOOD: &str = r#"
+name = "t"
+[[nodes]]
+name = "sim"
+role = "sim"
+[[nodes]]
+name = "sup"
+role = "supervisor"
+[[nodes]]
+name = "bridge"
+role = "bridge"
+"#;
+
+    fn parse_str(text: &str) -> Result<Graph, GraphError> {
+        parse("g.toml", text, &Overrides::default(), ROLES, 2)
+    }
+
+    #[test]
+    fn good_graph_parses_with_defaults() {
+        let g = parse_str(GOOD).unwrap();
+        assert_eq!(g.mode(), ClockMode::Lockstep);
+        assert_eq!(g.rate_hz(), DEFAULT_RATE_HZ);
+        assert_eq!(g.clock_node, 0);
+        assert_eq!(g.nodes().len(), 3);
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let o = Overrides {
+            mode: Some(ClockMode::Realtime),
+            rate_hz: Some(1000.0),
+            seed: Some(9),
+            trials: Some(3),
+            duration_s: None,
+        };
+        let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
+        assert_eq!((g.mode(), g.rate_hz(), g.seed(), g.trials()), (ClockMode::Realtime, 1000.0, 9, Some(3)));
+        // The resolved file round-trips.
+        let again = parse("g.toml", &g.to_toml(), &Overrides::default(), ROLES, 2).unwrap();
+        assert_eq!(again.trials(), Some(3));
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_key() {
+        let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"bridge\"\ncolour = 3")).unwrap_err();
+        assert_eq!(e.line, Some(12), "{e}");
+        assert!(e.message.contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn duplicate_node_is_rejected() {
+        let e = parse_str(&GOOD.replace("name = \"bridge\"", "name = \"sup\"")).unwrap_err();
+        assert_eq!(e.field, "nodes[2].name");
+        assert_eq!(e.line, Some(10));
+        assert!(e.message.contains("duplicate"), "{e}");
+    }
+
+    #[test]
+    fn missing_publisher_is_rejected() {
+        let text = GOOD.replace("[[nodes]]\nname = \"bridge\"\nrole = \"bridge\"\n", "");
+        let e = parse_str(&text).unwrap_err();
+        assert!(e.message.contains("actuator/applied"), "{e}");
+    }
+
+    #[test]
+    fn bad_rate_and_cpu_are_rejected() {
+        let e = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrate_hz = -5.0")).unwrap_err();
+        assert_eq!(e.field, "rate_hz");
+        assert_eq!(e.line, Some(3));
+        let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\ncpu = 7")).unwrap_err();
+        assert_eq!(e.field, "nodes[0].cpu");
+        assert!(e.to_string().starts_with("g.toml:6:"), "{e}");
+    }
+
+    #[test]
+    fn unknown_role_lists_the_known_ones() {
+        let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"brige\"")).unwrap_err();
+        assert!(e.message.contains("brige") && e.message.contains("bridge"), "{e}");
+    }
+
+    #[test]
+    fn source_resolution() {
+        let builtins = [("trailer", "name = \"trailer\"")];
+        assert!(matches!(resolve_source("trailer", &builtins), Ok(GraphSource::Builtin("trailer", _))));
+        assert!(resolve_source("nope", &builtins).unwrap_err().contains("trailer"));
+        assert!(resolve_source("./missing.toml", &builtins).unwrap_err().contains("does not exist"));
+    }
+}

@@ -1,0 +1,17 @@
+//! reflex runtime core: sample types, the typed topic API over iceoryx2, graph files, clock
+//! modes, the node context and the launcher.
+//!
+//! Role crates (`sensors`, `learners`, `actuators`) depend on this crate and export
+//! [`role::RoleSpec`]s; the `reflex` binary puts them together.
+
+pub mod clock;
+pub mod graph;
+pub mod launcher;
+pub mod node;
+pub mod role;
+pub mod samples;
+pub mod summary;
+pub mod topic;
+pub mod topics;
+
+pub use iceoryx2;

@@ -1,0 +1,423 @@
+//! The node side of the runtime: what a node process gets when the launcher starts it.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use serde::{Deserialize, Serialize};
+
+use crate::clock::ClockMode;
+use crate::graph::{self, Graph, NodeSpec, Overrides};
+use crate::role::RoleSpec;
+use crate::samples::{ControlCommand, GraphControl, LifecycleState, NodeStatus, Stamped};
+use crate::topic::{Topic, TopicError, TopicPublisher, TopicSubscriber};
+use crate::topics;
+
+/// Errors while bringing a node up.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The resolved graph file could not be read or parsed.
+    #[error("graph file {path}: {reason}")]
+    Graph {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The node is not in the graph.
+    #[error("node {0:?} is not in the graph")]
+    UnknownNode(String),
+    /// The node's parameters are invalid.
+    #[error("node {node:?}: params: {reason}")]
+    Params {
+        /// Node name.
+        node: String,
+        /// Field and problem.
+        reason: String,
+    },
+    /// iceoryx2 refused to create the node.
+    #[error("cannot create iceoryx2 node {name:?}: {reason}")]
+    Ipc {
+        /// Node name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Pinning to the requested CPU failed.
+    #[error("cannot pin node {node:?} to cpu {cpu}: {reason}")]
+    Affinity {
+        /// Node name.
+        node: String,
+        /// The CPU.
+        cpu: usize,
+        /// What the kernel said.
+        reason: String,
+    },
+    /// A topic could not be opened.
+    #[error(transparent)]
+    Topic(#[from] TopicError),
+    /// The stats file could not be written.
+    #[error("cannot write {path}: {reason}")]
+    Stats {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Per-topic receive statistics in a node's stats file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReceivedStats {
+    /// Samples received.
+    pub received: u64,
+    /// Samples missing from the publishers' sequence numbers.
+    pub gaps: u64,
+}
+
+/// What a node reports about itself when it exits: `<run>/nodes/<name>.json`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeStats {
+    /// Node name.
+    pub name: String,
+    /// Role name (or `exec`).
+    pub role: String,
+    /// Process id.
+    pub pid: u32,
+    /// Ticks this node handled.
+    pub ticks_processed: u64,
+    /// First tick handled.
+    pub first_tick: Option<u64>,
+    /// Last tick handled.
+    pub last_tick: Option<u64>,
+    /// Ticks seen more than once or out of order (0 in a healthy run).
+    pub tick_gaps: u64,
+    /// Clock node only: deadline misses in realtime mode.
+    pub deadline_misses: u64,
+    /// Clock node only: ticks per second of wall time between tick 0 and the last tick.
+    pub loop_steps_per_s: f64,
+    /// Samples published, per topic.
+    pub published: BTreeMap<String, u64>,
+    /// Samples received, per topic.
+    pub received: BTreeMap<String, ReceivedStats>,
+    /// Role-specific counters, e.g. `interventions.stale_command` for the supervisor.
+    #[serde(default)]
+    pub counters: BTreeMap<String, u64>,
+}
+
+impl NodeStats {
+    /// Records that `tick` was handled, counting out-of-order ticks.
+    pub fn tick(&mut self, tick: u64) {
+        if let Some(last) = self.last_tick {
+            if tick != last + 1 {
+                self.tick_gaps += 1;
+            }
+        } else {
+            self.first_tick = Some(tick);
+        }
+        self.last_tick = Some(tick);
+        self.ticks_processed += 1;
+    }
+
+    /// Copies a publisher's counters in.
+    pub fn record_publisher<T: Stamped>(&mut self, p: &TopicPublisher<T>) {
+        self.published.insert(p.topic().to_string(), p.published());
+    }
+
+    /// Copies a subscriber's counters in.
+    pub fn record_subscriber<T: Stamped>(&mut self, s: &TopicSubscriber<T>) {
+        let c = s.counters();
+        self.received.insert(
+            s.topic().to_string(),
+            ReceivedStats {
+                received: c.received,
+                gaps: c.gaps,
+            },
+        );
+    }
+}
+
+/// The command-line interface between launcher and node process.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeArgs {
+    /// The resolved graph file in the run directory.
+    pub graph: PathBuf,
+    /// This node's name.
+    pub node: String,
+    /// The iceoryx2 domain.
+    pub domain: String,
+    /// The run directory.
+    pub run_dir: PathBuf,
+}
+
+/// Everything a node's main loop needs.
+pub struct NodeContext {
+    /// The graph (resolved: overrides applied).
+    pub graph: Graph,
+    /// This node's index in the graph file; the `source_node` of its samples.
+    pub index: u32,
+    /// This node's spec.
+    pub spec: NodeSpec,
+    /// The iceoryx2 domain (topic prefix).
+    pub domain: String,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// The iceoryx2 node.
+    pub ipc: Node<ipc::Service>,
+    /// Statistics written at exit.
+    pub stats: NodeStats,
+    status: TopicPublisher<NodeStatus>,
+    started: Instant,
+}
+
+impl core::fmt::Debug for NodeContext {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("NodeContext")
+            .field("node", &self.spec.name())
+            .field("index", &self.index)
+            .finish()
+    }
+}
+
+impl NodeContext {
+    /// Brings a node up: reads the graph, pins the CPU, creates the iceoryx2 node and the
+    /// status publisher.
+    pub fn start(args: &NodeArgs, roles: &[RoleSpec]) -> Result<Self, NodeError> {
+        let path = args.graph.display().to_string();
+        let text = std::fs::read_to_string(&args.graph).map_err(|e| NodeError::Graph {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        let cpus = online_cpus();
+        let graph = graph::parse(&path, &text, &Overrides::default(), roles, cpus).map_err(|e| {
+            NodeError::Graph {
+                path: path.clone(),
+                reason: e.to_string(),
+            }
+        })?;
+        let (index, spec) = graph
+            .nodes()
+            .iter()
+            .enumerate()
+            .find(|(_, n)| n.name() == args.node)
+            .map(|(i, n)| (i as u32, n.clone()))
+            .ok_or_else(|| NodeError::UnknownNode(args.node.clone()))?;
+        if let Some(cpu) = &spec.cpu {
+            pin_to_cpu(*cpu.get_ref()).map_err(|reason| NodeError::Affinity {
+                node: args.node.clone(),
+                cpu: *cpu.get_ref(),
+                reason,
+            })?;
+        }
+        let ipc = create_ipc_node(&format!("{}/{}", args.domain, args.node))?;
+        let status = TopicPublisher::open(&ipc, &args.domain, &topics::GRAPH_STATUS, index)?;
+        let stats = NodeStats {
+            name: args.node.clone(),
+            role: spec.role().unwrap_or("exec").to_string(),
+            pid: std::process::id(),
+            ..NodeStats::default()
+        };
+        Ok(Self {
+            graph,
+            index,
+            spec,
+            domain: args.domain.clone(),
+            run_dir: args.run_dir.clone(),
+            ipc,
+            stats,
+            status,
+            started: Instant::now(),
+        })
+    }
+
+    /// Node name.
+    pub fn name(&self) -> &str {
+        self.spec.name()
+    }
+
+    /// Clock mode of the graph.
+    pub fn mode(&self) -> ClockMode {
+        self.graph.mode()
+    }
+
+    /// The node's params, parsed into the role's config type.
+    pub fn params<T: serde::de::DeserializeOwned>(&self) -> Result<T, NodeError> {
+        crate::role::parse_params(&self.spec.params()).map_err(|reason| NodeError::Params {
+            node: self.name().to_string(),
+            reason,
+        })
+    }
+
+    /// A seed for one random stream of this node, derived from the graph seed and the node
+    /// name, so adding a node does not change the others' streams.
+    pub fn seed(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in self.name().bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        h ^ self.graph.seed().wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    }
+
+    /// Opens a publisher on `topic`.
+    pub fn publisher<T: Stamped>(&self, topic: &Topic<T>) -> Result<TopicPublisher<T>, NodeError> {
+        Ok(TopicPublisher::open(&self.ipc, &self.domain, topic, self.index)?)
+    }
+
+    /// Opens a subscriber on `topic`.
+    pub fn subscriber<T: Stamped>(&self, topic: &Topic<T>) -> Result<TopicSubscriber<T>, NodeError> {
+        Ok(TopicSubscriber::open(&self.ipc, &self.domain, topic)?)
+    }
+
+    /// Tells the launcher the node is ready for tick 0. Call it after every port is open.
+    pub fn report_ready(&mut self) -> Result<(), NodeError> {
+        self.report(LifecycleState::Ready)
+    }
+
+    /// Tells the launcher the node has finished its work.
+    pub fn report_done(&mut self) -> Result<(), NodeError> {
+        self.report(LifecycleState::Done)
+    }
+
+    fn report(&mut self, state: LifecycleState) -> Result<(), NodeError> {
+        let status = NodeStatus {
+            node_index: self.index,
+            state: state as u32,
+            ticks_processed: self.stats.ticks_processed,
+            ..NodeStatus::default()
+        };
+        let tick = self.stats.last_tick.unwrap_or(0);
+        self.status.publish(tick, status)?;
+        Ok(())
+    }
+
+    /// Blocks until the launcher publishes `Start`. Returns `false` if the node was asked to
+    /// terminate first.
+    pub fn wait_for_start(&self, control: &TopicSubscriber<GraphControl>) -> Result<bool, NodeError> {
+        let ws = waitset()?;
+        let _guard = ws.attach_notification(control.listener()).map_err(ipc_err)?;
+        loop {
+            let mut started = false;
+            control.drain(|c| started |= c.command == ControlCommand::Start as u32)?;
+            if started {
+                return Ok(true);
+            }
+            match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(false),
+                Ok(_) => {}
+                Err(e) => return Err(ipc_err(e)),
+            }
+        }
+    }
+
+    /// Blocks until the node is asked to terminate (SIGTERM/SIGINT from the launcher).
+    pub fn wait_for_termination(&self, control: &TopicSubscriber<GraphControl>) -> Result<(), NodeError> {
+        let ws = waitset()?;
+        let _guard = ws.attach_notification(control.listener()).map_err(ipc_err)?;
+        loop {
+            control.drain(|_| {})?;
+            match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(()),
+                Ok(_) => {}
+                Err(e) => return Err(ipc_err(e)),
+            }
+        }
+    }
+
+    /// Seconds since the node started.
+    pub fn uptime_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Writes the stats file (atomically: a reader never sees half a file).
+    pub fn write_stats(&mut self) -> Result<(), NodeError> {
+        let s = &self.status;
+        self.stats.record_publisher(s);
+        write_stats_file(&self.run_dir, &self.stats)
+    }
+}
+
+/// A new `WaitSet` that returns on SIGINT/SIGTERM.
+pub fn waitset() -> Result<WaitSet<ipc::Service>, NodeError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(ipc_err)
+}
+
+/// Wraps an iceoryx2 error met while waiting.
+pub fn ipc_err(e: impl core::fmt::Debug) -> NodeError {
+    NodeError::Ipc {
+        name: "waitset".into(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// Where a node's stats file lives in a run directory.
+pub fn stats_path(run_dir: &Path, node: &str) -> PathBuf {
+    run_dir.join("nodes").join(format!("{node}.json"))
+}
+
+fn write_stats_file(run_dir: &Path, stats: &NodeStats) -> Result<(), NodeError> {
+    let path = stats_path(run_dir, &stats.name);
+    let err = |e: &dyn core::fmt::Display| NodeError::Stats {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
+    }
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(stats).map_err(|e| err(&e))?;
+    std::fs::write(&tmp, text).map_err(|e| err(&e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| err(&e))
+}
+
+/// Creates an iceoryx2 node with reflex's settings. Signal handling stays on, so a
+/// `WaitSet` returns on SIGINT/SIGTERM and the node can shut down cleanly.
+pub fn create_ipc_node(name: &str) -> Result<Node<ipc::Service>, NodeError> {
+    let node_name = NodeName::new(name).map_err(|e| NodeError::Ipc {
+        name: name.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(|e| NodeError::Ipc {
+            name: name.to_string(),
+            reason: format!("{e:?}"),
+        })
+}
+
+/// CPUs this process may run on.
+pub fn online_cpus() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    use nix::sched::{CpuSet, sched_setaffinity};
+    use nix::unistd::Pid;
+    let mut set = CpuSet::new();
+    set.set(cpu).map_err(|e| e.to_string())?;
+    sched_setaffinity(Pid::from_raw(0), &set).map_err(|e| e.to_string())
+}
+
+/// Removes the iceoryx2 resources of nodes that died without cleaning up (SIGKILL, power
+/// loss). Returns how many dead nodes were cleaned.
+pub fn remove_dead_nodes() -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let iceoryx2::prelude::NodeState::<ipc::Service>::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}

@@ -1,0 +1,306 @@
+//! Sample types: one `#[repr(C)]`, fixed-size, [`ZeroCopySend`] type per stream.
+//!
+//! Every sample starts with a [`SampleHeader`]. The `type_name`s are part of the wire
+//! contract: other languages (the Python taps, `iox2`) match streams by these names and by
+//! the field layout, so renaming a type or reordering its fields is a breaking change.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Header carried by every sample of every stream.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::SampleHeader")]
+pub struct SampleHeader {
+    /// Per-publisher sequence number, starting at 0 and increasing by one per sample.
+    pub sequence: u64,
+    /// Control tick the sample belongs to.
+    pub tick: u64,
+    /// `CLOCK_MONOTONIC` time at publication, in nanoseconds (comparable across processes).
+    pub timestamp_ns: u64,
+    /// Index of the publishing node in the graph file (`u32::MAX` for the launcher).
+    pub source_node: u32,
+    /// Reserved for future use; always 0 today.
+    pub reserved: u32,
+}
+
+/// Access to the common header of a sample type.
+pub trait Stamped: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+    /// The sample's header.
+    fn header(&self) -> &SampleHeader;
+    /// The sample's header, mutable (the publisher fills it in).
+    fn header_mut(&mut self) -> &mut SampleHeader;
+}
+
+macro_rules! stamped {
+    ($($t:ty),* $(,)?) => {$(
+        impl Stamped for $t {
+            fn header(&self) -> &SampleHeader { &self.header }
+            fn header_mut(&mut self) -> &mut SampleHeader { &mut self.header }
+        }
+    )*};
+}
+
+/// A planar pose: position in metres, heading in radians (counter-clockwise from +x).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::Pose2")]
+pub struct Pose2 {
+    /// x position, m.
+    pub x: f64,
+    /// y position, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub heading: f64,
+}
+
+/// How a trial stands, as carried in [`TrailerState::outcome`] and [`TrialResult::outcome`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum TrialOutcome {
+    /// The trial is still going.
+    Running = 0,
+    /// The goal was reached.
+    Success = 1,
+    /// A failure condition was hit (for the trailer: an angle passed its limit).
+    Failure = 2,
+    /// The trial ran out of ticks.
+    Timeout = 3,
+}
+
+impl TrialOutcome {
+    /// Decodes the wire value; unknown values read as `None`.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Running),
+            1 => Some(Self::Success),
+            2 => Some(Self::Failure),
+            3 => Some(Self::Timeout),
+            _ => None,
+        }
+    }
+
+    /// The wire value.
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// Whether the trial has ended.
+    pub fn is_terminal(self) -> bool {
+        self != Self::Running
+    }
+
+    /// The name used in `summary.json`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Running => "running",
+            Self::Success => "success",
+            Self::Failure => "failure",
+            Self::Timeout => "timeout",
+        }
+    }
+}
+
+/// The trailer simulation's state at one tick (stream `trailer/state`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::TrailerState")]
+pub struct TrailerState {
+    /// Common header.
+    pub header: SampleHeader,
+    /// Trial number, starting at 1.
+    pub trial: u32,
+    /// Tick within the trial, starting at 0.
+    pub trial_tick: u32,
+    /// A [`TrialOutcome`] code; non-zero on the last tick of a trial.
+    pub outcome: u32,
+    /// Number of trailers (1, or 2 for the two-trailer case).
+    pub trailer_count: u32,
+    /// Angle from the (last) trailer's spine to the goal, rad, positive to the left.
+    pub goal_angle: f64,
+    /// Hitch angles, rad: `[cab–trailer 1, trailer 1–trailer 2]`; unused entries are 0.
+    pub hitch_angles: [f64; 2],
+    /// Cab pose: rear-axle midpoint (where the hitch sits) and heading.
+    pub cab: Pose2,
+    /// Trailer poses (rear bumper midpoint and heading); unused entries are zeroed.
+    pub trailers: [Pose2; 2],
+    /// Goal position, m.
+    pub goal: [f64; 2],
+}
+
+/// The learner's proposed command for one tick (stream `learner/command`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::SteeringCommand")]
+pub struct SteeringCommand {
+    /// Common header; `tick` is the state tick this command answers.
+    pub header: SampleHeader,
+    /// Front-wheel steering angle, rad, positive to the left.
+    pub steering: f64,
+    /// Normalized drive, -1 (full reverse) to +1 (full forward).
+    pub throttle: f64,
+}
+
+/// The command approved by the safety supervisor (stream `actuator/command`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::ActuatorCommand")]
+pub struct ActuatorCommand {
+    /// Common header; `tick` is the state tick this command answers.
+    pub header: SampleHeader,
+    /// Approved steering angle, rad.
+    pub steering: f64,
+    /// Approved normalized drive, -1 to +1.
+    pub throttle: f64,
+    /// Bit set of the supervisor rules that changed this command (see `actuators`).
+    pub interventions: u32,
+    /// Reserved; always 0.
+    pub reserved: u32,
+}
+
+/// What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::AppliedActuation")]
+pub struct AppliedActuation {
+    /// Common header; `tick` is the state tick this actuation answers.
+    pub header: SampleHeader,
+    /// Steering angle at the wheels, rad.
+    pub steering: f64,
+    /// Signed longitudinal speed, m/s (negative is reverse).
+    pub speed: f64,
+}
+
+/// One finished trial (stream `world/trials`), published by the world simulation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::TrialResult")]
+pub struct TrialResult {
+    /// Common header; `tick` is the trial's last tick.
+    pub header: SampleHeader,
+    /// Trial number, starting at 1.
+    pub trial: u32,
+    /// A terminal [`TrialOutcome`] code.
+    pub outcome: u32,
+    /// Ticks the trial lasted.
+    pub ticks: u32,
+    /// Successes so far, this trial included.
+    pub successes: u32,
+}
+
+/// Lifecycle states a node reports in [`NodeStatus::state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum LifecycleState {
+    /// Ports are open; the node can take tick 0.
+    Ready = 1,
+    /// The node finished its work (the clock node: the trial or tick budget is spent).
+    Done = 2,
+}
+
+/// A node's lifecycle report to the launcher (stream `graph/status`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::NodeStatus")]
+pub struct NodeStatus {
+    /// Common header.
+    pub header: SampleHeader,
+    /// Index of the node in the graph file.
+    pub node_index: u32,
+    /// A [`LifecycleState`] code.
+    pub state: u32,
+    /// Ticks the node has processed so far.
+    pub ticks_processed: u64,
+}
+
+/// Commands the launcher sends in [`GraphControl::command`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ControlCommand {
+    /// Every node is ready: the clock node may publish tick 0.
+    Start = 1,
+}
+
+/// The launcher's commands to the graph (stream `graph/control`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::GraphControl")]
+pub struct GraphControl {
+    /// Common header.
+    pub header: SampleHeader,
+    /// A [`ControlCommand`] code.
+    pub command: u32,
+    /// Reserved; always 0.
+    pub reserved: u32,
+}
+
+stamped!(
+    TrailerState,
+    SteeringCommand,
+    ActuatorCommand,
+    AppliedActuation,
+    TrialResult,
+    NodeStatus,
+    GraphControl
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, size_of};
+
+    #[test]
+    fn layouts_are_fixed_and_padding_free() {
+        // These sizes are part of the cross-language contract; a change here is breaking.
+        assert_eq!(size_of::<SampleHeader>(), 32);
+        assert_eq!(size_of::<TrailerState>(), 32 + 16 + 8 + 16 + 24 + 48 + 16);
+        assert_eq!(size_of::<SteeringCommand>(), 48);
+        assert_eq!(size_of::<ActuatorCommand>(), 56);
+        assert_eq!(size_of::<AppliedActuation>(), 48);
+        assert_eq!(size_of::<TrialResult>(), 48);
+        assert_eq!(size_of::<NodeStatus>(), 48);
+        assert_eq!(size_of::<GraphControl>(), 40);
+        assert_eq!(align_of::<TrailerState>(), 8);
+    }
+
+    #[test]
+    fn type_names_are_stable() {
+        // SAFETY: `type_name` is only marked unsafe because a wrong name breaks cross-process
+        // type checks; reading it is harmless.
+        let names = unsafe {
+            [
+                <TrailerState as ZeroCopySend>::type_name(),
+                <SteeringCommand as ZeroCopySend>::type_name(),
+                <ActuatorCommand as ZeroCopySend>::type_name(),
+                <AppliedActuation as ZeroCopySend>::type_name(),
+                <TrialResult as ZeroCopySend>::type_name(),
+                <NodeStatus as ZeroCopySend>::type_name(),
+                <GraphControl as ZeroCopySend>::type_name(),
+            ]
+        };
+        assert_eq!(
+            names,
+            [
+                "reflex::TrailerState",
+                "reflex::SteeringCommand",
+                "reflex::ActuatorCommand",
+                "reflex::AppliedActuation",
+                "reflex::TrialResult",
+                "reflex::NodeStatus",
+                "reflex::GraphControl"
+            ]
+        );
+    }
+
+    #[test]
+    fn outcome_codes_round_trip() {
+        for o in [
+            TrialOutcome::Running,
+            TrialOutcome::Success,
+            TrialOutcome::Failure,
+            TrialOutcome::Timeout,
+        ] {
+            assert_eq!(TrialOutcome::from_code(o.code()), Some(o));
+        }
+        assert_eq!(TrialOutcome::from_code(99), None);
+    }
+}

@@ -1,0 +1,381 @@
+//! A small typed topic API over iceoryx2 publish-subscribe.
+//!
+//! Every topic is an iceoryx2 publish-subscribe service paired with an event service of the
+//! same name. A publisher notifies after each sample, so subscribers block in a `WaitSet` on
+//! the listener instead of polling. Service limits are set explicitly for every topic
+//! (see [`TopicSpec`]) and never left at iceoryx2's defaults, so two processes that open the
+//! same topic always agree on its shape.
+
+use core::marker::PhantomData;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::clock::monotonic_ns;
+use crate::samples::{SampleHeader, Stamped};
+
+/// Errors of the topic layer. They name the topic and say what iceoryx2 refused.
+#[derive(Debug, thiserror::Error)]
+pub enum TopicError {
+    /// The service name built from the domain and topic is not a valid iceoryx2 name.
+    #[error("invalid service name {name:?}: {reason}")]
+    InvalidName {
+        /// The offending name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Opening or creating the service, or one of its ports, failed.
+    #[error("topic {topic:?}: cannot open {what}: {reason}")]
+    Open {
+        /// Full service name.
+        topic: String,
+        /// Which part (service, publisher, subscriber, notifier, listener).
+        what: &'static str,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// Sending, receiving or notifying failed at run time.
+    #[error("topic {topic:?}: {what} failed: {reason}")]
+    Io {
+        /// Full service name.
+        topic: String,
+        /// Which operation.
+        what: &'static str,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+}
+
+/// Shape and limits of one topic. Both ends must use the same spec.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicSpec {
+    /// Topic name relative to the graph's domain, e.g. `trailer/state`.
+    pub name: &'static str,
+    /// Most publishers that may exist at once.
+    pub max_publishers: usize,
+    /// Most subscribers that may exist at once.
+    pub max_subscribers: usize,
+    /// Samples a subscriber can hold before it must read.
+    pub subscriber_buffer: usize,
+    /// Samples a late subscriber receives on connect.
+    pub history: usize,
+    /// Lossless topics never drop a sample: a full subscriber buffer makes the publisher
+    /// wait. Lossy topics overwrite the oldest sample, the right choice for a control stream
+    /// where only the newest value matters.
+    pub lossless: bool,
+    /// Most iceoryx2 nodes (processes) that may open the topic.
+    pub max_nodes: usize,
+}
+
+/// A topic whose samples are of type `T`.
+#[derive(Debug, Clone, Copy)]
+pub struct Topic<T> {
+    /// The topic's shape and limits.
+    pub spec: TopicSpec,
+    _sample: PhantomData<fn() -> T>,
+}
+
+impl<T> Topic<T> {
+    /// A topic with the given spec.
+    pub const fn new(spec: TopicSpec) -> Self {
+        Self {
+            spec,
+            _sample: PhantomData,
+        }
+    }
+
+    /// The topic name relative to the domain.
+    pub const fn name(&self) -> &'static str {
+        self.spec.name
+    }
+}
+
+/// The iceoryx2 service name of a topic in a domain: `reflex/<domain>/<topic>`.
+pub fn service_name(domain: &str, topic: &str) -> String {
+    format!("reflex/{domain}/{topic}")
+}
+
+fn make_service_name(full: &str) -> Result<ServiceName, TopicError> {
+    ServiceName::new(full).map_err(|e| TopicError::InvalidName {
+        name: full.to_string(),
+        reason: format!("{e:?}"),
+    })
+}
+
+fn open_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
+    TopicError::Open {
+        topic: topic.to_string(),
+        what,
+        reason: format!("{e:?}"),
+    }
+}
+
+fn io_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
+    TopicError::Io {
+        topic: topic.to_string(),
+        what,
+        reason: format!("{e:?}"),
+    }
+}
+
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    T,
+    (),
+>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+fn open_services<T: Stamped>(
+    node: &Node<ipc::Service>,
+    full: &str,
+    spec: &TopicSpec,
+) -> Result<(PubSubFactory<T>, EventFactory), TopicError> {
+    let name = make_service_name(full)?;
+    let pubsub = node
+        .service_builder(&name)
+        .publish_subscribe::<T>()
+        .max_publishers(spec.max_publishers)
+        .max_subscribers(spec.max_subscribers)
+        .subscriber_max_buffer_size(spec.subscriber_buffer)
+        .subscriber_max_borrowed_samples(2)
+        .history_size(spec.history)
+        .enable_safe_overflow(!spec.lossless)
+        .max_nodes(spec.max_nodes)
+        .open_or_create()
+        .map_err(|e| open_err(full, "publish-subscribe service", e))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .max_notifiers(spec.max_publishers)
+        .max_listeners(spec.max_subscribers)
+        .max_nodes(spec.max_nodes)
+        .event_id_max_value(1)
+        .disable_deadline()
+        .disable_notifier_created_event()
+        .disable_notifier_dropped_event()
+        .disable_notifier_dead_event()
+        .open_or_create()
+        .map_err(|e| open_err(full, "event service", e))?;
+    Ok((pubsub, event))
+}
+
+/// Counters a publisher keeps for the node's statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PublisherCounters {
+    /// Samples published.
+    pub published: u64,
+}
+
+/// The sending end of a topic.
+pub struct TopicPublisher<T: Stamped> {
+    topic: String,
+    relative: &'static str,
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    source_node: u32,
+    next_sequence: u64,
+}
+
+impl<T: Stamped> core::fmt::Debug for TopicPublisher<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("TopicPublisher")
+            .field("topic", &self.topic)
+            .field("next_sequence", &self.next_sequence)
+            .finish()
+    }
+}
+
+impl<T: Stamped> TopicPublisher<T> {
+    /// Opens (or creates) the topic in `domain` and a publisher on it.
+    pub fn open(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        topic: &Topic<T>,
+        source_node: u32,
+    ) -> Result<Self, TopicError> {
+        let full = service_name(domain, topic.spec.name);
+        let (pubsub, event) = open_services::<T>(node, &full, &topic.spec)?;
+        let strategy = if topic.spec.lossless {
+            BackpressureStrategy::RetryUntilDelivered
+        } else {
+            BackpressureStrategy::DiscardData
+        };
+        let publisher = pubsub
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .backpressure_strategy(strategy)
+            .create()
+            .map_err(|e| open_err(&full, "publisher", e))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| open_err(&full, "notifier", e))?;
+        Ok(Self {
+            topic: full,
+            relative: topic.spec.name,
+            publisher,
+            notifier,
+            source_node,
+            next_sequence: 0,
+        })
+    }
+
+    /// Publishes `value` for `tick`, filling in its header, and wakes the subscribers.
+    /// Returns the header that was sent.
+    pub fn publish(&mut self, tick: u64, mut value: T) -> Result<SampleHeader, TopicError> {
+        let header = SampleHeader {
+            sequence: self.next_sequence,
+            tick,
+            timestamp_ns: monotonic_ns(),
+            source_node: self.source_node,
+            reserved: 0,
+        };
+        *value.header_mut() = header;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| io_err(&self.topic, "loan", e))?;
+        let sample = sample.write_payload(value);
+        sample
+            .send()
+            .map_err(|e| io_err(&self.topic, "send", e))?;
+        self.next_sequence += 1;
+        self.notifier
+            .notify()
+            .map_err(|e| io_err(&self.topic, "notify", e))?;
+        Ok(header)
+    }
+
+    /// Samples published so far.
+    pub fn published(&self) -> u64 {
+        self.next_sequence
+    }
+
+    /// The topic name relative to the domain.
+    pub fn topic(&self) -> &'static str {
+        self.relative
+    }
+}
+
+/// Counters a subscriber keeps for the node's statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SubscriberCounters {
+    /// Samples received.
+    pub received: u64,
+    /// Samples that never arrived, judged from gaps in the publishers' sequence numbers.
+    pub gaps: u64,
+}
+
+/// The receiving end of a topic. Attach [`TopicSubscriber::listener`] to a `WaitSet` and
+/// call [`TopicSubscriber::drain`] when it fires.
+pub struct TopicSubscriber<T: Stamped> {
+    topic: String,
+    relative: &'static str,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    // Next expected sequence per source node; sources are graph indices, so a small vector.
+    // Interior mutability lets `drain` take `&self` while a WaitSet guard borrows the
+    // listener.
+    expected: core::cell::RefCell<Vec<Option<u64>>>,
+    counters: core::cell::Cell<SubscriberCounters>,
+}
+
+impl<T: Stamped> core::fmt::Debug for TopicSubscriber<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("TopicSubscriber")
+            .field("topic", &self.topic)
+            .field("counters", &self.counters.get())
+            .finish()
+    }
+}
+
+impl<T: Stamped> TopicSubscriber<T> {
+    /// Opens (or creates) the topic in `domain` and a subscriber on it.
+    pub fn open(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        topic: &Topic<T>,
+    ) -> Result<Self, TopicError> {
+        let full = service_name(domain, topic.spec.name);
+        let (pubsub, event) = open_services::<T>(node, &full, &topic.spec)?;
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(topic.spec.subscriber_buffer)
+            .create()
+            .map_err(|e| open_err(&full, "subscriber", e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| open_err(&full, "listener", e))?;
+        Ok(Self {
+            topic: full,
+            relative: topic.spec.name,
+            subscriber,
+            listener,
+            expected: core::cell::RefCell::new(Vec::new()),
+            counters: core::cell::Cell::new(SubscriberCounters::default()),
+        })
+    }
+
+    /// The event listener to attach to a `WaitSet`.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups, then hands every available sample to `on_sample`, oldest
+    /// first. Wake-ups are consumed before reading so that a sample published meanwhile
+    /// leaves its wake-up pending for the next wait.
+    pub fn drain(&self, mut on_sample: impl FnMut(&T)) -> Result<usize, TopicError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| io_err(&self.topic, "listener wait", e))?;
+        let mut n = 0;
+        loop {
+            let sample = self
+                .subscriber
+                .receive()
+                .map_err(|e| io_err(&self.topic, "receive", e))?;
+            let Some(sample) = sample else { break };
+            let value: &T = sample.payload();
+            self.account(value.header());
+            on_sample(value);
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn account(&self, header: &SampleHeader) {
+        let mut c = self.counters.get();
+        c.received += 1;
+        let src = header.source_node as usize;
+        // Launcher and tool publishers (index >= 1024) are not sequence-tracked.
+        if src < 1024 {
+            let mut expected = self.expected.borrow_mut();
+            if expected.len() <= src {
+                expected.resize(src + 1, None);
+            }
+            if let Some(next) = expected[src] {
+                // A smaller sequence means the publisher restarted; counting starts afresh.
+                if header.sequence > next {
+                    c.gaps += header.sequence - next;
+                }
+            }
+            expected[src] = Some(header.sequence + 1);
+        }
+        self.counters.set(c);
+    }
+
+    /// Received and lost counts so far.
+    pub fn counters(&self) -> SubscriberCounters {
+        self.counters.get()
+    }
+
+    /// The topic name relative to the domain.
+    pub fn topic(&self) -> &'static str {
+        self.relative
+    }
+}

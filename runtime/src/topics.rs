@@ -1,0 +1,129 @@
+//! The catalog of every topic reflex defines: name, sample type, publisher and limits.
+//!
+//! | topic | type | publisher | subscribers | rate |
+//! |---|---|---|---|---|
+//! | `graph/control` | [`GraphControl`] | launcher | every node | once per run |
+//! | `graph/status` | [`NodeStatus`] | every node | launcher | on lifecycle changes |
+//! | `world/trials` | [`TrialResult`] | world simulation | launcher | once per trial |
+//! | `trailer/state` | [`TrailerState`] | trailer simulation | learner, supervisor | every tick |
+//! | `learner/command` | [`SteeringCommand`] | learner | supervisor | every tick |
+//! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
+//! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
+//!
+//! The iceoryx2 service name is `reflex/<domain>/<topic>`; the domain defaults to the graph
+//! name.
+
+use crate::samples::{
+    ActuatorCommand, AppliedActuation, GraphControl, NodeStatus, SteeringCommand, TrailerState,
+    TrialResult,
+};
+use crate::topic::{Topic, TopicSpec};
+
+/// Processes that may open one topic: the four nodes, the launcher, a recorder and tools.
+const MAX_NODES: usize = 16;
+
+/// Launcher → nodes: start and other graph-wide commands. One publisher, so a second
+/// launcher in the same domain is refused. History 1 lets a restarted node see `Start`.
+pub const GRAPH_CONTROL: Topic<GraphControl> = Topic::new(TopicSpec {
+    name: "graph/control",
+    max_publishers: 1,
+    max_subscribers: 16,
+    subscriber_buffer: 4,
+    history: 1,
+    lossless: true,
+    max_nodes: MAX_NODES,
+});
+
+/// Nodes → launcher: ready / done reports. Lossless: a lost `Ready` would stall start-up.
+pub const GRAPH_STATUS: Topic<NodeStatus> = Topic::new(TopicSpec {
+    name: "graph/status",
+    max_publishers: 16,
+    max_subscribers: 4,
+    subscriber_buffer: 64,
+    history: 0,
+    lossless: true,
+    max_nodes: MAX_NODES,
+});
+
+/// World simulation → launcher: one result per finished trial. Lossless, since the run's
+/// per-trial outcomes are built from it.
+pub const WORLD_TRIALS: Topic<TrialResult> = Topic::new(TopicSpec {
+    name: "world/trials",
+    max_publishers: 1,
+    max_subscribers: 8,
+    subscriber_buffer: 1024,
+    history: 0,
+    lossless: true,
+    max_nodes: MAX_NODES,
+});
+
+/// Per-tick control streams share these limits: one tick in flight in lockstep, a few in
+/// realtime; lossy, because a control loop wants the newest sample, not a queue.
+const CONTROL_BUFFER: usize = 16;
+
+/// Trailer simulation → learner, supervisor: the rig's state every tick.
+pub const TRAILER_STATE: Topic<TrailerState> = Topic::new(TopicSpec {
+    name: "trailer/state",
+    max_publishers: 1,
+    max_subscribers: 8,
+    subscriber_buffer: CONTROL_BUFFER,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// Learner → supervisor: the proposed command. Two publishers, so a replacement learner can
+/// run beside the old one during a hot-swap.
+pub const LEARNER_COMMAND: Topic<SteeringCommand> = Topic::new(TopicSpec {
+    name: "learner/command",
+    max_publishers: 2,
+    max_subscribers: 8,
+    subscriber_buffer: CONTROL_BUFFER,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// Supervisor → bridge: the approved command. Exactly one publisher: only the safety
+/// supervisor can command the actuators.
+pub const ACTUATOR_COMMAND: Topic<ActuatorCommand> = Topic::new(TopicSpec {
+    name: "actuator/command",
+    max_publishers: 1,
+    max_subscribers: 8,
+    subscriber_buffer: CONTROL_BUFFER,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// Bridge → simulation: what was applied at the wheels.
+pub const ACTUATOR_APPLIED: Topic<AppliedActuation> = Topic::new(TopicSpec {
+    name: "actuator/applied",
+    max_publishers: 1,
+    max_subscribers: 8,
+    subscriber_buffer: CONTROL_BUFFER,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// Every topic's spec, for validation and tools.
+pub const ALL: &[TopicSpec] = &[
+    GRAPH_CONTROL.spec,
+    GRAPH_STATUS.spec,
+    WORLD_TRIALS.spec,
+    TRAILER_STATE.spec,
+    LEARNER_COMMAND.spec,
+    ACTUATOR_COMMAND.spec,
+    ACTUATOR_APPLIED.spec,
+];
+
+/// Looks a topic up by its relative name.
+pub fn spec(name: &str) -> Option<&'static TopicSpec> {
+    ALL.iter().find(|s| s.name == name)
+}
+
+/// Topics the launcher itself publishes.
+pub const LAUNCHER_PUBLISHES: &[&str] = &["graph/control"];
+/// Topics the launcher itself subscribes to.
+pub const LAUNCHER_SUBSCRIBES: &[&str] = &["graph/status", "world/trials"];
