@@ -1,1 +1,190 @@
-fn main() {}
+//! `reflex`: launch, supervise and inspect process graphs. The same executable is every
+//! node process: the launcher re-executes it as `reflex node ...` once per node.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+
+use reflex_runtime::clock::ClockMode;
+use reflex_runtime::graph::{self, Overrides};
+use reflex_runtime::launcher::{self, LaunchOptions};
+use reflex_runtime::node::{NodeArgs, NodeContext, online_cpus};
+use reflex_runtime::role::RoleSpec;
+
+/// Built-in graphs, addressable by name from any directory.
+const BUILTIN_GRAPHS: &[(&str, &str)] = &[("trailer", include_str!("../graphs/trailer.toml"))];
+
+/// Every built-in role.
+const ROLES: &[RoleSpec] = &[
+    reflex_sensors::TRAILER_SIM_ROLE,
+    reflex_learners::HOUGEN_LEARNER_ROLE,
+    reflex_actuators::SAFETY_SUPERVISOR_ROLE,
+    reflex_actuators::ACTUATOR_BRIDGE_ROLE,
+];
+
+#[derive(Parser)]
+#[command(name = "reflex", version, about = "Zero-copy shared-memory robotics runtime. With no command, runs the built-in `trailer` graph.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(clap::Args, Clone)]
+struct LaunchArgs {
+    /// A built-in graph name (see `reflex graphs`) or a path to a graph file.
+    #[arg(default_value = "trailer")]
+    graph: String,
+    /// Clock mode, overriding the graph file.
+    #[arg(long)]
+    mode: Option<ClockMode>,
+    /// Realtime tick rate in Hz, overriding the graph file.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Stop after this many trials.
+    #[arg(long)]
+    trials: Option<u32>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Seed for every random choice.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory (default: runs/<graph>-<timestamp>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// iceoryx2 domain, the topic prefix (default: the graph name). Two graphs can run side
+    /// by side in different domains.
+    #[arg(long)]
+    domain: Option<String>,
+    /// Print nothing but errors and the final line.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Launch a graph and run it to the end.
+    Launch(LaunchArgs),
+    /// Validate a graph file without starting anything.
+    Check {
+        /// A built-in graph name or a path.
+        graph: String,
+    },
+    /// List the built-in graphs.
+    Graphs,
+    /// List the built-in node roles.
+    Roles,
+    /// Run one node (started by the launcher, not by hand).
+    #[command(hide = true)]
+    Node {
+        #[arg(long)]
+        graph: PathBuf,
+        #[arg(long)]
+        node: String,
+        #[arg(long)]
+        domain: String,
+        #[arg(long)]
+        run_dir: PathBuf,
+    },
+}
+
+fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
+    let source = graph::resolve_source(arg, BUILTIN_GRAPHS).map_err(anyhow::Error::msg)?;
+    let (label, text) = graph::read_source(&source).map_err(anyhow::Error::msg)?;
+    Ok(graph::parse(&label, &text, overrides, ROLES, online_cpus())?)
+}
+
+fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
+    let overrides = Overrides {
+        mode: args.mode,
+        rate_hz: args.rate,
+        seed: args.seed,
+        trials: args.trials,
+        duration_s: args.duration,
+    };
+    let mut graph = load(&args.graph, &overrides)?;
+    if args.duration.is_some() && args.trials.is_none() {
+        // --duration alone replaces the file's trial budget.
+        graph.file.trials = None;
+    }
+    let opts = LaunchOptions {
+        graph,
+        domain: args.domain,
+        out_dir: args.out,
+        node_exe: std::env::current_exe().context("cannot find the reflex executable to start nodes")?,
+        startup_timeout: Duration::from_secs(20),
+        stop_timeout: Duration::from_secs(5),
+        quiet: args.quiet,
+    };
+    let summary = launcher::launch(&opts)?;
+    println!(
+        "reflex: {} {}: {} trials, {} successes ({:.1}%), {} ticks, {:.0} loop steps/s, {} deadline misses; summary in {}/summary.json",
+        summary.graph,
+        summary.end_reason,
+        summary.trials,
+        summary.successes,
+        100.0 * summary.success_rate,
+        summary.ticks,
+        summary.loop_steps_per_s,
+        summary.deadline_misses,
+        summary.run_dir
+    );
+    Ok(if summary.end_reason == "node-failed" { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
+    let ctx = NodeContext::start(&args, ROLES).with_context(|| format!("node {:?}", args.node))?;
+    let Some(role) = ctx.spec.role().and_then(|r| ROLES.iter().find(|s| s.name == r)) else {
+        bail!("node {:?} has no built-in role", args.node);
+    };
+    (role.run)(ctx).map_err(|e| anyhow::anyhow!("node {:?} ({}): {e}", args.node, role.name))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    // iceoryx2 warns on every start that no config file exists; its defaults are what we
+    // want, so only errors are worth a line in a node's log.
+    reflex_runtime::iceoryx2::prelude::set_log_level(reflex_runtime::iceoryx2::prelude::LogLevel::Error);
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => launch(LaunchArgs {
+            graph: "trailer".into(),
+            mode: None,
+            rate: None,
+            trials: None,
+            duration: None,
+            seed: None,
+            out: None,
+            domain: None,
+            quiet: false,
+        }),
+        Some(Cmd::Launch(args)) => launch(args),
+        Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
+            println!("{}: ok ({} nodes, {} mode)", g.source, g.nodes().len(), g.mode().as_str());
+            ExitCode::SUCCESS
+        }),
+        Some(Cmd::Graphs) => {
+            for (name, _) in BUILTIN_GRAPHS {
+                println!("{name}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Roles) => {
+            for r in ROLES {
+                println!("{:<20} {}", r.name, r.summary);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Node { graph, node, domain, run_dir }) => run_node(NodeArgs { graph, node, domain, run_dir }),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("reflex: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

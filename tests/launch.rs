@@ -1,0 +1,361 @@
+//! End-to-end tests: real `reflex` processes exchanging real samples over iceoryx2.
+//! Every test uses its own iceoryx2 domain, so tests run in parallel without interfering.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn reflex() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_reflex"))
+}
+
+fn domain(test: &str) -> String {
+    format!("test-{test}-{}", std::process::id())
+}
+
+fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json exists");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+fn launch(args: &[&str], dom: &str, out: &Path) -> Output {
+    reflex()
+        .arg("launch")
+        .args(args)
+        .args(["--domain", dom, "--out"])
+        .arg(out)
+        .output()
+        .expect("reflex runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn default_graph_every_node_processes_every_tick_without_gaps() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = launch(&["trailer", "--trials", "5"], &domain("default"), &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["graph"], "trailer");
+    assert_eq!(s["mode"], "lockstep");
+    assert_eq!(s["end_reason"], "completed");
+    assert_eq!(s["trials"], 5);
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 5 * 20, "ticks {ticks}");
+    assert!(s["loop_steps_per_s"].as_f64().unwrap() > 0.0);
+
+    let nodes = s["nodes"].as_array().unwrap();
+    let names: Vec<&str> = nodes.iter().map(|n| n["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["sim", "learner", "supervisor", "bridge"]);
+    let mut pids = std::collections::HashSet::new();
+    for n in nodes {
+        assert_eq!(n["ticks_processed"].as_u64(), Some(ticks), "{n}");
+        assert_eq!(n["tick_gaps"], 0, "{n}");
+        assert_eq!(n["sequence_gaps"], 0, "{n}");
+        assert_eq!(n["exit_status"], "exit 0", "{n}");
+        assert_eq!(n["restarts"], 0, "{n}");
+        pids.insert(n["pid"].as_u64().unwrap());
+    }
+    assert_eq!(pids.len(), 4, "four separate processes");
+
+    for t in s["topics"].as_array().unwrap() {
+        assert_eq!(t["lost"], 0, "{t}");
+    }
+    let topic = |name: &str| s["topics"].as_array().unwrap().iter().find(|t| t["name"] == name).cloned().unwrap();
+    for name in ["trailer/state", "learner/command", "actuator/command", "actuator/applied"] {
+        assert_eq!(topic(name)["published"].as_u64(), Some(ticks), "{name}");
+    }
+    // State goes to the learner and the supervisor.
+    assert_eq!(topic("trailer/state")["received"].as_u64(), Some(2 * ticks));
+    assert_eq!(topic("actuator/command")["publishers"], serde_json::json!(["supervisor"]));
+
+    // Trials partition the ticks: each trial's ticks include its terminal tick.
+    let outcomes = s["trial_outcomes"].as_array().unwrap();
+    assert_eq!(outcomes.len(), 5);
+    let sum: u64 = outcomes.iter().map(|t| t["ticks"].as_u64().unwrap()).sum();
+    assert_eq!(sum, ticks);
+    for (i, t) in outcomes.iter().enumerate() {
+        assert_eq!(t["trial"].as_u64(), Some(i as u64 + 1));
+        assert!(["success", "failure", "timeout"].contains(&t["outcome"].as_str().unwrap()));
+    }
+
+    // The run directory holds the resolved graph and per-node logs.
+    let resolved = std::fs::read_to_string(out.join("graph.toml")).unwrap();
+    assert!(resolved.contains("trials = 5"), "{resolved}");
+    for n in names {
+        assert!(out.join("logs").join(format!("{n}.log")).is_file());
+    }
+}
+
+fn outcomes(s: &Value) -> Vec<(String, u64)> {
+    s["trial_outcomes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| (t["outcome"].as_str().unwrap().to_string(), t["ticks"].as_u64().unwrap()))
+        .collect()
+}
+
+#[test]
+fn lockstep_runs_with_the_same_seed_are_identical() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("determinism");
+    let mut runs = vec![];
+    for (i, seed) in ["42", "42", "43"].iter().enumerate() {
+        let out = tmp.path().join(format!("run{i}"));
+        let o = launch(&["trailer", "--trials", "30", "--seed", seed], &dom, &out);
+        assert!(o.status.success(), "{}", stderr(&o));
+        runs.push(outcomes(&summary(&out)));
+    }
+    assert_eq!(runs[0].len(), 30);
+    assert_eq!(runs[0], runs[1], "same seed, same per-trial outcomes");
+    assert_ne!(runs[0], runs[2], "another seed gives other trials");
+}
+
+/// A launched graph with its stderr lines arriving on a channel.
+struct Running {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Running {
+    fn start(args: &[&str], dom: &str, out: &Path) -> Self {
+        let mut child = reflex()
+            .arg("launch")
+            .args(args)
+            .args(["--domain", dom, "--out"])
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self { child, lines, seen: vec![] }
+    }
+
+    /// Waits, up to `limit`, for a stderr line containing `needle`.
+    fn wait_for(&mut self, needle: &str, limit: Duration) -> String {
+        let deadline = Instant::now() + limit;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!("no line with {needle:?} within {limit:?}; saw:\n{}", self.seen.join("\n")),
+            }
+        }
+    }
+
+    /// The node processes: children of the launcher, by node name.
+    fn node_pid(&self, node: &str) -> i32 {
+        let pid = self.child.id();
+        let children = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap();
+        for c in children.split_whitespace() {
+            let cmdline = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
+            let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+            if args.windows(2).any(|w| w[0] == b"--node" && w[1] == node.as_bytes()) {
+                return c.parse().unwrap();
+            }
+        }
+        panic!("no node {node:?} among the launcher's children {children:?}");
+    }
+
+    fn wait(mut self, limit: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return st;
+            }
+            // Drain stderr meanwhile so the launcher never blocks on a full pipe.
+            match self.lines.recv_timeout(Duration::from_millis(100)) {
+                Ok(line) => self.seen.push(line),
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return self.child.wait().unwrap();
+                }
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("launcher still running after {limit:?}; saw:\n{}", self.seen.join("\n"));
+            }
+        }
+    }
+}
+
+fn kill(pid: i32, sig: nix::sys::signal::Signal) {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig).unwrap();
+}
+
+#[test]
+fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
+    use nix::sys::signal::Signal;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("kill");
+
+    // 1. The learner restarts on failure (the default graph's policy); the run completes.
+    let out1 = tmp.path().join("restart");
+    let mut run = Running::start(&["trailer", "--trials", "100000", "--duration", "8"], &dom, &out1);
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(run.node_pid("learner"), Signal::SIGKILL);
+    run.wait_for("restarting", Duration::from_secs(10));
+    let st = run.wait(Duration::from_secs(60));
+    assert!(st.success(), "{st:?}");
+    let s = summary(&out1);
+    assert_eq!(s["end_reason"], "completed");
+    let learner = &s["nodes"][1];
+    assert_eq!(learner["name"], "learner");
+    assert_eq!(learner["restarts"], 1, "{learner}");
+    // The loop kept running through the swap: the supervisor filled the gap.
+    let sup = &s["nodes"][2];
+    assert_eq!(sup["ticks_processed"], s["ticks"], "{sup}");
+
+    // 2. The bridge has no restart policy: killing it fails the graph, non-zero exit.
+    let out2 = tmp.path().join("fail");
+    let mut run = Running::start(&["trailer", "--trials", "100000"], &dom, &out2);
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(run.node_pid("bridge"), Signal::SIGKILL);
+    let st = run.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(1), "a failed node fails the launch");
+    let s = summary(&out2);
+    assert_eq!(s["end_reason"], "node-failed");
+    assert_eq!(s["nodes"][3]["exit_status"], "signal 9 (SIGKILL)");
+    // The others were stopped cleanly, in reverse order.
+    for i in 0..3 {
+        assert_eq!(s["nodes"][i]["exit_status"], "exit 0", "{}", s["nodes"][i]);
+    }
+
+    // 3. SIGTERM to the launcher stops the graph cleanly.
+    let out3 = tmp.path().join("term");
+    let mut run = Running::start(&["trailer", "--trials", "100000"], &dom, &out3);
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(run.child.id() as i32, Signal::SIGTERM);
+    let st = run.wait(Duration::from_secs(30));
+    assert!(st.success(), "{st:?}");
+    let s = summary(&out3);
+    assert_eq!(s["end_reason"], "interrupted");
+    for n in s["nodes"].as_array().unwrap() {
+        assert_eq!(n["exit_status"], "exit 0", "{n}");
+    }
+
+    // 4. After all that, the same domain launches cleanly.
+    let out4 = tmp.path().join("again");
+    let o = launch(&["trailer", "--trials", "3"], &dom, &out4);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&out4)["trials"], 3);
+}
+
+const GOOD: &str = r#"name = "mine"
+mode = "lockstep"
+
+[[nodes]]
+name = "sim"
+role = "trailer-sim"
+
+[[nodes]]
+name = "learner"
+role = "hougen-learner"
+
+[[nodes]]
+name = "supervisor"
+role = "safety-supervisor"
+
+[[nodes]]
+name = "bridge"
+role = "actuator-bridge"
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn a_user_graph_file_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = write(tmp.path(), "mine.toml", GOOD);
+    let out = tmp.path().join("run");
+    let o = launch(&[g.to_str().unwrap(), "--trials", "2"], &domain("userfile"), &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&out)["graph"], "mine");
+}
+
+#[test]
+fn bad_graph_files_are_rejected_before_anything_starts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cases: &[(&str, String, &[&str])] = &[
+        ("unknown-key.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"lockstep\"\ncolour = \"red\""), &[":3:", "colour"]),
+        ("duplicate.toml", GOOD.replace("name = \"bridge\"", "name = \"learner\""), &[":17:", "nodes[3].name", "duplicate node name \"learner\""]),
+        ("no-publisher.toml", GOOD.replace("[[nodes]]\nname = \"bridge\"\nrole = \"actuator-bridge\"\n", ""), &["actuator/applied", "no node in the graph publishes"]),
+        ("bad-rate.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"realtime\"\nrate_hz = 0.0"), &[":3:", "rate_hz", "out of range"]),
+        ("unknown-role.toml", GOOD.replace("role = \"hougen-learner\"", "role = \"hogen-learner\""), &[":10:", "unknown role \"hogen-learner\"", "hougen-learner"]),
+        ("bad-param.toml", GOOD.replace("role = \"hougen-learner\"", "role = \"hougen-learner\"\nparams = { eligibility_decay = 2.0 }"), &["nodes[1].params", "eligibility_decay"]),
+        ("unknown-param.toml", GOOD.replace("role = \"trailer-sim\"", "role = \"trailer-sim\"\nparams = { wheelbase = 2.0 }"), &["nodes[0].params", "wheelbase"]),
+        ("bad-cpu.toml", GOOD.replace("role = \"actuator-bridge\"", "role = \"actuator-bridge\"\ncpu = 4096"), &["nodes[3].cpu", "4096"]),
+        ("syntax.toml", GOOD.replace("name = \"sim\"", "name = \"sim"), &[":5:"]),
+        ("bad-mode.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"fast\""), &[":2:", "fast"]),
+    ];
+    for (file, text, needles) in cases {
+        let path = write(tmp.path(), file, text);
+        for cmd in ["check", "launch"] {
+            let out = tmp.path().join(format!("out-{file}"));
+            let mut c = reflex();
+            c.arg(cmd).arg(&path);
+            if cmd == "launch" {
+                c.args(["--domain", &domain("bad"), "--out"]).arg(&out);
+            }
+            let o = c.output().unwrap();
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{cmd} {file}: {err}");
+            assert!(err.contains(file), "{cmd} {file}: error names the file: {err}");
+            for n in *needles {
+                assert!(err.contains(n), "{cmd} {file}: expected {n:?} in: {err}");
+            }
+            assert!(!out.exists(), "{cmd} {file}: nothing started");
+        }
+    }
+    // A missing file and an unknown built-in name.
+    let o = reflex().args(["check", "nope/missing.toml"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("does not exist"));
+    let o = reflex().args(["check", "trailr"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("trailer"), "suggests the built-in graphs");
+}
+
+#[test]
+fn realtime_mode_paces_ticks_and_counts_deadline_misses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let o = launch(&["trailer", "--mode", "realtime", "--rate", "200", "--duration", "1.5"], &domain("realtime"), &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["mode"], "realtime");
+    assert_eq!(s["rate_hz"], 200.0);
+    let ticks = s["ticks"].as_u64().unwrap();
+    // About 1.5 s at 200 Hz; generous bounds for a loaded CI machine.
+    assert!((150..=330).contains(&ticks), "ticks {ticks}");
+    assert!(s["deadline_misses"].as_u64().is_some());
+    let rate = s["loop_steps_per_s"].as_f64().unwrap();
+    assert!((120.0..=260.0).contains(&rate), "rate {rate}");
+}
