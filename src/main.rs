@@ -26,7 +26,11 @@ const ROLES: &[RoleSpec] = &[
 ];
 
 #[derive(Parser)]
-#[command(name = "reflex", version, about = "Zero-copy shared-memory robotics runtime. With no command, runs the built-in `trailer` graph.")]
+#[command(
+    name = "reflex",
+    version,
+    about = "Zero-copy shared-memory robotics runtime. With no command, runs the built-in `trailer` graph."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Cmd>,
@@ -94,7 +98,13 @@ enum Cmd {
 fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
     let source = graph::resolve_source(arg, BUILTIN_GRAPHS).map_err(anyhow::Error::msg)?;
     let (label, text) = graph::read_source(&source).map_err(anyhow::Error::msg)?;
-    Ok(graph::parse(&label, &text, overrides, ROLES, online_cpus())?)
+    Ok(graph::parse(
+        &label,
+        &text,
+        overrides,
+        ROLES,
+        online_cpus(),
+    )?)
 }
 
 fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
@@ -114,7 +124,8 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         graph,
         domain: args.domain,
         out_dir: args.out,
-        node_exe: std::env::current_exe().context("cannot find the reflex executable to start nodes")?,
+        node_exe: std::env::current_exe()
+            .context("cannot find the reflex executable to start nodes")?,
         startup_timeout: Duration::from_secs(20),
         stop_timeout: Duration::from_secs(5),
         quiet: args.quiet,
@@ -132,12 +143,20 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         summary.deadline_misses,
         summary.run_dir
     );
-    Ok(if summary.end_reason == "node-failed" { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if summary.end_reason == "node-failed" {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
     let ctx = NodeContext::start(&args, ROLES).with_context(|| format!("node {:?}", args.node))?;
-    let Some(role) = ctx.spec.role().and_then(|r| ROLES.iter().find(|s| s.name == r)) else {
+    let Some(role) = ctx
+        .spec
+        .role()
+        .and_then(|r| ROLES.iter().find(|s| s.name == r))
+    else {
         bail!("node {:?} has no built-in role", args.node);
     };
     (role.run)(ctx).map_err(|e| anyhow::anyhow!("node {:?} ({}): {e}", args.node, role.name))?;
@@ -147,7 +166,9 @@ fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
 fn main() -> ExitCode {
     // iceoryx2 warns on every start that no config file exists; its defaults are what we
     // want, so only errors are worth a line in a node's log.
-    reflex_runtime::iceoryx2::prelude::set_log_level(reflex_runtime::iceoryx2::prelude::LogLevel::Error);
+    reflex_runtime::iceoryx2::prelude::set_log_level(
+        reflex_runtime::iceoryx2::prelude::LogLevel::Error,
+    );
     let cli = Cli::parse();
     let result = match cli.command {
         None => launch(LaunchArgs {
@@ -163,7 +184,12 @@ fn main() -> ExitCode {
         }),
         Some(Cmd::Launch(args)) => launch(args),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
-            println!("{}: ok ({} nodes, {} mode)", g.source, g.nodes().len(), g.mode().as_str());
+            println!(
+                "{}: ok ({} nodes, {} mode)",
+                g.source,
+                g.nodes().len(),
+                g.mode().as_str()
+            );
             ExitCode::SUCCESS
         }),
         Some(Cmd::Graphs) => {
@@ -178,7 +204,17 @@ fn main() -> ExitCode {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Some(Cmd::Node { graph, node, domain, run_dir }) => run_node(NodeArgs { graph, node, domain, run_dir }),
+        Some(Cmd::Node {
+            graph,
+            node,
+            domain,
+            run_dir,
+        }) => run_node(NodeArgs {
+            graph,
+            node,
+            domain,
+            run_dir,
+        }),
     };
     match result {
         Ok(code) => code,

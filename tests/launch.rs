@@ -68,13 +68,29 @@ fn default_graph_every_node_processes_every_tick_without_gaps() {
     for t in s["topics"].as_array().unwrap() {
         assert_eq!(t["lost"], 0, "{t}");
     }
-    let topic = |name: &str| s["topics"].as_array().unwrap().iter().find(|t| t["name"] == name).cloned().unwrap();
-    for name in ["trailer/state", "learner/command", "actuator/command", "actuator/applied"] {
+    let topic = |name: &str| {
+        s["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == name)
+            .cloned()
+            .unwrap()
+    };
+    for name in [
+        "trailer/state",
+        "learner/command",
+        "actuator/command",
+        "actuator/applied",
+    ] {
         assert_eq!(topic(name)["published"].as_u64(), Some(ticks), "{name}");
     }
     // State goes to the learner and the supervisor.
     assert_eq!(topic("trailer/state")["received"].as_u64(), Some(2 * ticks));
-    assert_eq!(topic("actuator/command")["publishers"], serde_json::json!(["supervisor"]));
+    assert_eq!(
+        topic("actuator/command")["publishers"],
+        serde_json::json!(["supervisor"])
+    );
 
     // Trials partition the ticks: each trial's ticks include its terminal tick.
     let outcomes = s["trial_outcomes"].as_array().unwrap();
@@ -99,7 +115,12 @@ fn outcomes(s: &Value) -> Vec<(String, u64)> {
         .as_array()
         .unwrap()
         .iter()
-        .map(|t| (t["outcome"].as_str().unwrap().to_string(), t["ticks"].as_u64().unwrap()))
+        .map(|t| {
+            (
+                t["outcome"].as_str().unwrap().to_string(),
+                t["ticks"].as_u64().unwrap(),
+            )
+        })
         .collect()
 }
 
@@ -146,7 +167,11 @@ impl Running {
                 }
             }
         });
-        Self { child, lines, seen: vec![] }
+        Self {
+            child,
+            lines,
+            seen: vec![],
+        }
     }
 
     /// Waits, up to `limit`, for a stderr line containing `needle`.
@@ -161,7 +186,10 @@ impl Running {
                         return line;
                     }
                 }
-                Err(_) => panic!("no line with {needle:?} within {limit:?}; saw:\n{}", self.seen.join("\n")),
+                Err(_) => panic!(
+                    "no line with {needle:?} within {limit:?}; saw:\n{}",
+                    self.seen.join("\n")
+                ),
             }
         }
     }
@@ -173,7 +201,10 @@ impl Running {
         for c in children.split_whitespace() {
             let cmdline = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
             let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-            if args.windows(2).any(|w| w[0] == b"--node" && w[1] == node.as_bytes()) {
+            if args
+                .windows(2)
+                .any(|w| w[0] == b"--node" && w[1] == node.as_bytes())
+            {
                 return c.parse().unwrap();
             }
         }
@@ -196,7 +227,10 @@ impl Running {
             }
             if Instant::now() > deadline {
                 let _ = self.child.kill();
-                panic!("launcher still running after {limit:?}; saw:\n{}", self.seen.join("\n"));
+                panic!(
+                    "launcher still running after {limit:?}; saw:\n{}",
+                    self.seen.join("\n")
+                );
             }
         }
     }
@@ -214,7 +248,11 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
 
     // 1. The learner restarts on failure (the default graph's policy); the run completes.
     let out1 = tmp.path().join("restart");
-    let mut run = Running::start(&["trailer", "--trials", "100000", "--duration", "8"], &dom, &out1);
+    let mut run = Running::start(
+        &["trailer", "--trials", "100000", "--duration", "8"],
+        &dom,
+        &out1,
+    );
     run.wait_for("reflex: trials", Duration::from_secs(30));
     kill(run.node_pid("learner"), Signal::SIGKILL);
     run.wait_for("restarting", Duration::from_secs(10));
@@ -295,7 +333,11 @@ fn a_user_graph_file_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let g = write(tmp.path(), "mine.toml", GOOD);
     let out = tmp.path().join("run");
-    let o = launch(&[g.to_str().unwrap(), "--trials", "2"], &domain("userfile"), &out);
+    let o = launch(
+        &[g.to_str().unwrap(), "--trials", "2"],
+        &domain("userfile"),
+        &out,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(summary(&out)["graph"], "mine");
 }
@@ -304,16 +346,71 @@ fn a_user_graph_file_runs() {
 fn bad_graph_files_are_rejected_before_anything_starts() {
     let tmp = tempfile::tempdir().unwrap();
     let cases: &[(&str, String, &[&str])] = &[
-        ("unknown-key.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"lockstep\"\ncolour = \"red\""), &[":3:", "colour"]),
-        ("duplicate.toml", GOOD.replace("name = \"bridge\"", "name = \"learner\""), &[":17:", "nodes[3].name", "duplicate node name \"learner\""]),
-        ("no-publisher.toml", GOOD.replace("[[nodes]]\nname = \"bridge\"\nrole = \"actuator-bridge\"\n", ""), &["actuator/applied", "no node in the graph publishes"]),
-        ("bad-rate.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"realtime\"\nrate_hz = 0.0"), &[":3:", "rate_hz", "out of range"]),
-        ("unknown-role.toml", GOOD.replace("role = \"hougen-learner\"", "role = \"hogen-learner\""), &[":10:", "unknown role \"hogen-learner\"", "hougen-learner"]),
-        ("bad-param.toml", GOOD.replace("role = \"hougen-learner\"", "role = \"hougen-learner\"\nparams = { eligibility_decay = 2.0 }"), &["nodes[1].params", "eligibility_decay"]),
-        ("unknown-param.toml", GOOD.replace("role = \"trailer-sim\"", "role = \"trailer-sim\"\nparams = { wheelbase = 2.0 }"), &["nodes[0].params", "wheelbase"]),
-        ("bad-cpu.toml", GOOD.replace("role = \"actuator-bridge\"", "role = \"actuator-bridge\"\ncpu = 4096"), &["nodes[3].cpu", "4096"]),
-        ("syntax.toml", GOOD.replace("name = \"sim\"", "name = \"sim"), &[":5:"]),
-        ("bad-mode.toml", GOOD.replace("mode = \"lockstep\"", "mode = \"fast\""), &[":2:", "fast"]),
+        (
+            "unknown-key.toml",
+            GOOD.replace(
+                "mode = \"lockstep\"",
+                "mode = \"lockstep\"\ncolour = \"red\"",
+            ),
+            &[":3:", "colour"],
+        ),
+        (
+            "duplicate.toml",
+            GOOD.replace("name = \"bridge\"", "name = \"learner\""),
+            &[":17:", "nodes[3].name", "duplicate node name \"learner\""],
+        ),
+        (
+            "no-publisher.toml",
+            GOOD.replace(
+                "[[nodes]]\nname = \"bridge\"\nrole = \"actuator-bridge\"\n",
+                "",
+            ),
+            &["actuator/applied", "no node in the graph publishes"],
+        ),
+        (
+            "bad-rate.toml",
+            GOOD.replace("mode = \"lockstep\"", "mode = \"realtime\"\nrate_hz = 0.0"),
+            &[":3:", "rate_hz", "out of range"],
+        ),
+        (
+            "unknown-role.toml",
+            GOOD.replace("role = \"hougen-learner\"", "role = \"hogen-learner\""),
+            &[":10:", "unknown role \"hogen-learner\"", "hougen-learner"],
+        ),
+        (
+            "bad-param.toml",
+            GOOD.replace(
+                "role = \"hougen-learner\"",
+                "role = \"hougen-learner\"\nparams = { eligibility_decay = 2.0 }",
+            ),
+            &["nodes[1].params", "eligibility_decay"],
+        ),
+        (
+            "unknown-param.toml",
+            GOOD.replace(
+                "role = \"trailer-sim\"",
+                "role = \"trailer-sim\"\nparams = { wheelbase = 2.0 }",
+            ),
+            &["nodes[0].params", "wheelbase"],
+        ),
+        (
+            "bad-cpu.toml",
+            GOOD.replace(
+                "role = \"actuator-bridge\"",
+                "role = \"actuator-bridge\"\ncpu = 4096",
+            ),
+            &["nodes[3].cpu", "4096"],
+        ),
+        (
+            "syntax.toml",
+            GOOD.replace("name = \"sim\"", "name = \"sim"),
+            &[":5:"],
+        ),
+        (
+            "bad-mode.toml",
+            GOOD.replace("mode = \"lockstep\"", "mode = \"fast\""),
+            &[":2:", "fast"],
+        ),
     ];
     for (file, text, needles) in cases {
         let path = write(tmp.path(), file, text);
@@ -327,7 +424,10 @@ fn bad_graph_files_are_rejected_before_anything_starts() {
             let o = c.output().unwrap();
             let err = stderr(&o);
             assert_eq!(o.status.code(), Some(2), "{cmd} {file}: {err}");
-            assert!(err.contains(file), "{cmd} {file}: error names the file: {err}");
+            assert!(
+                err.contains(file),
+                "{cmd} {file}: error names the file: {err}"
+            );
             for n in *needles {
                 assert!(err.contains(n), "{cmd} {file}: expected {n:?} in: {err}");
             }
@@ -335,19 +435,37 @@ fn bad_graph_files_are_rejected_before_anything_starts() {
         }
     }
     // A missing file and an unknown built-in name.
-    let o = reflex().args(["check", "nope/missing.toml"]).output().unwrap();
+    let o = reflex()
+        .args(["check", "nope/missing.toml"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("does not exist"));
     let o = reflex().args(["check", "trailr"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("trailer"), "suggests the built-in graphs");
+    assert!(
+        stderr(&o).contains("trailer"),
+        "suggests the built-in graphs"
+    );
 }
 
 #[test]
 fn realtime_mode_paces_ticks_and_counts_deadline_misses() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rt");
-    let o = launch(&["trailer", "--mode", "realtime", "--rate", "200", "--duration", "1.5"], &domain("realtime"), &out);
+    let o = launch(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "200",
+            "--duration",
+            "1.5",
+        ],
+        &domain("realtime"),
+        &out,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
     assert_eq!(s["mode"], "realtime");

@@ -22,7 +22,10 @@ impl BridgeConfig {
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.max_speed_mps.is_finite() && self.max_speed_mps > 0.0) {
-            return Err(format!("max_speed_mps = {}: must be a positive number", self.max_speed_mps));
+            return Err(format!(
+                "max_speed_mps = {}: must be a positive number",
+                self.max_speed_mps
+            ));
         }
         Ok(())
     }
@@ -37,7 +40,9 @@ pub struct ActuatorBridge {
 impl ActuatorBridge {
     /// A bridge for a vehicle with the given limits.
     pub fn new(config: &BridgeConfig) -> Self {
-        Self { max_speed: config.max_speed_mps }
+        Self {
+            max_speed: config.max_speed_mps,
+        }
     }
 
     /// The actuation for an approved command. Defensive: a non-finite value (which the
@@ -61,9 +66,17 @@ mod tests {
     #[test]
     fn throttle_scales_to_speed() {
         let b = ActuatorBridge::new(&BridgeConfig::default());
-        let a = b.apply(&ActuatorCommand { steering: 0.1, throttle: -1.0, ..ActuatorCommand::default() });
+        let a = b.apply(&ActuatorCommand {
+            steering: 0.1,
+            throttle: -1.0,
+            ..ActuatorCommand::default()
+        });
         assert_eq!((a.steering, a.speed), (0.1, -0.2));
-        let a = b.apply(&ActuatorCommand { steering: f64::INFINITY, throttle: -1.0, ..ActuatorCommand::default() });
+        let a = b.apply(&ActuatorCommand {
+            steering: f64::INFINITY,
+            throttle: -1.0,
+            ..ActuatorCommand::default()
+        });
         assert_eq!((a.steering, a.speed), (0.0, 0.0));
     }
 }

@@ -36,7 +36,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     ctx.report_ready()?;
 
     let ws = waitset()?;
-    let _guard = ws.attach_notification(commands.listener()).map_err(ipc_err)?;
+    let _guard = ws
+        .attach_notification(commands.listener())
+        .map_err(ipc_err)?;
     let mut result: RoleResult = Ok(());
     'run: loop {
         let mut pending: Vec<ActuatorCommand> = Vec::new();

@@ -12,7 +12,11 @@ pub const STALE_COMMAND: u32 = 1 << 1;
 pub const NON_FINITE: u32 = 1 << 2;
 
 /// Rule names, by bit, as they appear in stats and summaries.
-pub const RULES: &[(u32, &str)] = &[(CLAMPED, "clamp"), (STALE_COMMAND, "stale_command"), (NON_FINITE, "non_finite")];
+pub const RULES: &[(u32, &str)] = &[
+    (CLAMPED, "clamp"),
+    (STALE_COMMAND, "stale_command"),
+    (NON_FINITE, "non_finite"),
+];
 
 /// Supervisor parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,12 +42,20 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.max_steering_deg.is_finite() && self.max_steering_deg > 0.0 && self.max_steering_deg <= 90.0) {
-            return Err(format!("max_steering_deg = {}: must be in (0, 90]", self.max_steering_deg));
+        if !(self.max_steering_deg.is_finite()
+            && self.max_steering_deg > 0.0
+            && self.max_steering_deg <= 90.0)
+        {
+            return Err(format!(
+                "max_steering_deg = {}: must be in (0, 90]",
+                self.max_steering_deg
+            ));
         }
         if let Some(t) = self.command_timeout_ms {
             if !(t.is_finite() && t > 0.0) {
-                return Err(format!("command_timeout_ms = {t}: must be a positive number"));
+                return Err(format!(
+                    "command_timeout_ms = {t}: must be a positive number"
+                ));
             }
         }
         Ok(())
@@ -77,9 +89,15 @@ impl SafetySupervisor {
         if !(proposal.steering.is_finite() && proposal.throttle.is_finite()) {
             return self.intervene(Self::neutral(), NON_FINITE);
         }
-        let steering = proposal.steering.clamp(-self.max_steering, self.max_steering);
+        let steering = proposal
+            .steering
+            .clamp(-self.max_steering, self.max_steering);
         let throttle = proposal.throttle.clamp(-1.0, 1.0);
-        let cmd = ActuatorCommand { steering, throttle, ..ActuatorCommand::default() };
+        let cmd = ActuatorCommand {
+            steering,
+            throttle,
+            ..ActuatorCommand::default()
+        };
         if steering != proposal.steering || throttle != proposal.throttle {
             self.intervene(cmd, CLAMPED)
         } else {
@@ -102,7 +120,10 @@ impl SafetySupervisor {
 
     /// Interventions so far, by rule name.
     pub fn interventions(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
-        RULES.iter().zip(self.counts).map(|((_, name), n)| (*name, n))
+        RULES
+            .iter()
+            .zip(self.counts)
+            .map(|((_, name), n)| (*name, n))
     }
 }
 
@@ -111,7 +132,11 @@ mod tests {
     use super::*;
 
     fn cmd(steering: f64, throttle: f64) -> SteeringCommand {
-        SteeringCommand { steering, throttle, ..SteeringCommand::default() }
+        SteeringCommand {
+            steering,
+            throttle,
+            ..SteeringCommand::default()
+        }
     }
 
     #[test]
@@ -129,10 +154,19 @@ mod tests {
     fn non_finite_and_missing_give_neutral() {
         let mut s = SafetySupervisor::new(&SupervisorConfig::default());
         let c = s.approve(&cmd(f64::NAN, -1.0));
-        assert_eq!((c.steering, c.throttle, c.interventions), (0.0, 0.0, NON_FINITE));
+        assert_eq!(
+            (c.steering, c.throttle, c.interventions),
+            (0.0, 0.0, NON_FINITE)
+        );
         let c = s.missing();
-        assert_eq!((c.steering, c.throttle, c.interventions), (0.0, 0.0, STALE_COMMAND));
+        assert_eq!(
+            (c.steering, c.throttle, c.interventions),
+            (0.0, 0.0, STALE_COMMAND)
+        );
         let counts: Vec<_> = s.interventions().collect();
-        assert_eq!(counts, vec![("clamp", 0), ("stale_command", 1), ("non_finite", 1)]);
+        assert_eq!(
+            counts,
+            vec![("clamp", 0), ("stale_command", 1), ("non_finite", 1)]
+        );
     }
 }

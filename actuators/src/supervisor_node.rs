@@ -49,7 +49,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
 
     let ws = waitset()?;
     let _g1 = ws.attach_notification(states.listener()).map_err(ipc_err)?;
-    let _g2 = ws.attach_notification(proposals.listener()).map_err(ipc_err)?;
+    let _g2 = ws
+        .attach_notification(proposals.listener())
+        .map_err(ipc_err)?;
     // The tick waiting for a learner command, and when we give up on it.
     let mut pending: Option<(u64, Instant)> = None;
     let mut latest: Option<SteeringCommand> = None;
@@ -109,12 +111,13 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             }
         }
     }
-    drop(send);
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_subscriber(&proposals);
     ctx.stats.record_publisher(&commands);
     for (rule, n) in supervisor.interventions() {
-        ctx.stats.counters.insert(format!("interventions.{rule}"), n);
+        ctx.stats
+            .counters
+            .insert(format!("interventions.{rule}"), n);
     }
     ctx.write_stats()?;
     result

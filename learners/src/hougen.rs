@@ -66,7 +66,10 @@ impl Default for HougenConfig {
 impl HougenConfig {
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        for (field, units) in [("goal_units", self.goal_units), ("hitch_units", self.hitch_units)] {
+        for (field, units) in [
+            ("goal_units", self.goal_units),
+            ("hitch_units", self.hitch_units),
+        ] {
             if !(1..=64).contains(&units) {
                 return Err(format!("{field} = {units}: must be in 1..=64"));
             }
@@ -84,7 +87,10 @@ impl HougenConfig {
             }
         }
         if !(0.0..=1.0).contains(&self.eligibility_decay) {
-            return Err(format!("eligibility_decay = {}: must be in [0, 1]", self.eligibility_decay));
+            return Err(format!(
+                "eligibility_decay = {}: must be in [0, 1]",
+                self.eligibility_decay
+            ));
         }
         if !(-1.0..=1.0).contains(&self.throttle) {
             return Err(format!("throttle = {}: must be in [-1, 1]", self.throttle));
@@ -150,12 +156,20 @@ impl TrailerLearner for HougenLearner {
         self.trace.fire(cell);
         let magnitude = self.config.steering_deg.to_radians();
         // Positive weight: steer right (clockwise, negative angle), as in the papers.
-        if self.output.weight(cell) > 0.0 { -magnitude } else { magnitude }
+        if self.output.weight(cell) > 0.0 {
+            -magnitude
+        } else {
+            magnitude
+        }
     }
 
     fn end_trial(&mut self, outcome: TrialOutcome) {
         // Timeouts are punished like failures: the rig did not get there.
-        let f = if outcome == TrialOutcome::Success { 1.0 } else { -1.0 };
+        let f = if outcome == TrialOutcome::Success {
+            1.0
+        } else {
+            -1.0
+        };
         self.output.reinforce(&self.trace, sigma(self.trial), f);
         self.trace.reset();
         self.trial += 1;
@@ -182,7 +196,12 @@ mod tests {
     #[test]
     fn config_validation_names_the_field() {
         HougenConfig::default().validate().unwrap();
-        let e = HougenConfig { eligibility_decay: 1.5, ..HougenConfig::default() }.validate().unwrap_err();
+        let e = HougenConfig {
+            eligibility_decay: 1.5,
+            ..HougenConfig::default()
+        }
+        .validate()
+        .unwrap_err();
         assert!(e.starts_with("eligibility_decay"), "{e}");
     }
 

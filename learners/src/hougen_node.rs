@@ -53,7 +53,11 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 SteeringCommand::default()
             } else {
                 let steering = learner.act(&[s.goal_angle, s.hitch_angles[0]]);
-                SteeringCommand { steering, throttle, ..SteeringCommand::default() }
+                SteeringCommand {
+                    steering,
+                    throttle,
+                    ..SteeringCommand::default()
+                }
             };
             if let Err(e) = commands.publish(s.header.tick, command) {
                 error = Some(e.into());
@@ -74,7 +78,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     }
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_publisher(&commands);
-    ctx.stats.counters.insert("trials_learned".into(), (learner.trial() - 1) as u64);
+    ctx.stats
+        .counters
+        .insert("trials_learned".into(), (learner.trial() - 1) as u64);
     ctx.write_stats()?;
     error.map_or(Ok(()), Err)
 }

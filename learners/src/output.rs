@@ -51,7 +51,9 @@ mod tests {
 
     #[test]
     fn failure_flips_a_strongly_eligible_weight_and_success_grows_it() {
-        let mut net = OutputNetwork { weights: vec![0.5, -0.5, 0.2] };
+        let mut net = OutputNetwork {
+            weights: vec![0.5, -0.5, 0.2],
+        };
         let mut trace = EligibilityTrace::new(3, 1.0, 1.0);
         trace.fire(0);
         net.reinforce(&trace, 1.0, -1.0);

@@ -95,8 +95,16 @@ mod tests {
 
     fn grid() -> FixedPartition {
         FixedPartition::uniform(&[
-            Axis { min: -90.0, max: 90.0, units: 6 },
-            Axis { min: -90.0, max: 90.0, units: 6 },
+            Axis {
+                min: -90.0,
+                max: 90.0,
+                units: 6,
+            },
+            Axis {
+                min: -90.0,
+                max: 90.0,
+                units: 6,
+            },
         ])
     }
 

@@ -88,8 +88,7 @@ impl TickTimer {
         )?;
         let raw = timer.as_fd().as_raw_fd();
         // Non-owning: `timer` owns and closes the descriptor.
-        let fd = FileDescriptor::non_owning_new(raw)
-            .ok_or(ClockError::Timer(nix::Error::EBADF))?;
+        let fd = FileDescriptor::non_owning_new(raw).ok_or(ClockError::Timer(nix::Error::EBADF))?;
         Ok(Self { timer, fd, period })
     }
 
@@ -134,7 +133,10 @@ mod tests {
     #[test]
     fn timer_rejects_bad_rates() {
         assert!(matches!(TickTimer::new(0.0), Err(ClockError::BadRate(_))));
-        assert!(matches!(TickTimer::new(f64::NAN), Err(ClockError::BadRate(_))));
+        assert!(matches!(
+            TickTimer::new(f64::NAN),
+            Err(ClockError::BadRate(_))
+        ));
     }
 
     #[test]

@@ -284,7 +284,12 @@ struct Locator<'a> {
 }
 
 impl Locator<'_> {
-    fn at(&self, span: core::ops::Range<usize>, field: impl Into<String>, message: impl Into<String>) -> GraphError {
+    fn at(
+        &self,
+        span: core::ops::Range<usize>,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> GraphError {
         let (line, column) = if span.start == 0 && span.end == 0 {
             (None, None)
         } else {
@@ -309,8 +314,7 @@ impl Locator<'_> {
 fn valid_identifier(s: &str) -> bool {
     !s.is_empty()
         && s.len() <= 64
-        && s
-            .chars()
+        && s.chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
@@ -375,11 +379,18 @@ pub fn parse(
     if let Some(d) = &file.duration_s {
         let v = *d.get_ref();
         if !(v.is_finite() && v > 0.0) {
-            return Err(loc.at(d.span(), "duration_s", format!("duration {v} s must be a positive number")));
+            return Err(loc.at(
+                d.span(),
+                "duration_s",
+                format!("duration {v} s must be a positive number"),
+            ));
         }
     }
     if file.nodes.is_empty() {
-        return Err(loc.nowhere("nodes", "the graph has no nodes; add at least one [[nodes]] table"));
+        return Err(loc.nowhere(
+            "nodes",
+            "the graph has no nodes; add at least one [[nodes]] table",
+        ));
     }
 
     let mut seen: HashMap<&str, usize> = HashMap::new();
@@ -387,7 +398,10 @@ pub fn parse(
     let mut subscriptions: Vec<(String, String, core::ops::Range<usize>, String)> = Vec::new();
     let mut clock_nodes = Vec::new();
     for t in topics::LAUNCHER_PUBLISHES {
-        publishers.entry(t.to_string()).or_default().push("launcher".into());
+        publishers
+            .entry(t.to_string())
+            .or_default()
+            .push("launcher".into());
     }
 
     for (i, node) in file.nodes.iter().enumerate() {
@@ -397,7 +411,9 @@ pub fn parse(
             return Err(loc.at(
                 node.name.span(),
                 field("name"),
-                format!("node name {name:?} must be 1-64 characters of letters, digits, '-' or '_'"),
+                format!(
+                    "node name {name:?} must be 1-64 characters of letters, digits, '-' or '_'"
+                ),
             ));
         }
         if let Some(prev) = seen.insert(name, i) {
@@ -409,10 +425,18 @@ pub fn parse(
         }
         match (&node.role, &node.exec) {
             (Some(_), Some(e)) => {
-                return Err(loc.at(e.span(), field("exec"), "set either `role` or `exec`, not both"));
+                return Err(loc.at(
+                    e.span(),
+                    field("exec"),
+                    "set either `role` or `exec`, not both",
+                ));
             }
             (None, None) => {
-                return Err(loc.at(node.name.span(), field("role"), format!("node {name:?} needs a `role` or an `exec`")));
+                return Err(loc.at(
+                    node.name.span(),
+                    field("role"),
+                    format!("node {name:?} needs a `role` or an `exec`"),
+                ));
             }
             (Some(role), None) => {
                 let Some(spec) = roles.iter().find(|r| r.name == role.get_ref()) else {
@@ -420,7 +444,11 @@ pub fn parse(
                     return Err(loc.at(
                         role.span(),
                         field("role"),
-                        format!("unknown role {:?}; built-in roles: {}", role.get_ref(), names.join(", ")),
+                        format!(
+                            "unknown role {:?}; built-in roles: {}",
+                            role.get_ref(),
+                            names.join(", ")
+                        ),
                     ));
                 };
                 if !node.publishes.is_empty() || !node.subscribes.is_empty() {
@@ -432,14 +460,26 @@ pub fn parse(
                 }
                 let params = node.params();
                 if let Err(msg) = (spec.validate_params)(&params) {
-                    let span = node.params.as_ref().map(|p| p.span()).unwrap_or(node.name.span());
+                    let span = node
+                        .params
+                        .as_ref()
+                        .map(|p| p.span())
+                        .unwrap_or(node.name.span());
                     return Err(loc.at(span, field("params"), msg));
                 }
                 for t in spec.publishes {
-                    publishers.entry(t.to_string()).or_default().push(name.to_string());
+                    publishers
+                        .entry(t.to_string())
+                        .or_default()
+                        .push(name.to_string());
                 }
                 for t in spec.subscribes {
-                    subscriptions.push((name.to_string(), t.to_string(), role.span(), field("role")));
+                    subscriptions.push((
+                        name.to_string(),
+                        t.to_string(),
+                        role.span(),
+                        field("role"),
+                    ));
                 }
                 if spec.clock {
                     clock_nodes.push(i);
@@ -458,15 +498,31 @@ pub fn parse(
                 }
                 for (j, t) in node.publishes.iter().enumerate() {
                     if topics::spec(t.get_ref()).is_none() {
-                        return Err(loc.at(t.span(), format!("nodes[{i}].publishes[{j}]"), unknown_topic(t.get_ref())));
+                        return Err(loc.at(
+                            t.span(),
+                            format!("nodes[{i}].publishes[{j}]"),
+                            unknown_topic(t.get_ref()),
+                        ));
                     }
-                    publishers.entry(t.get_ref().clone()).or_default().push(name.to_string());
+                    publishers
+                        .entry(t.get_ref().clone())
+                        .or_default()
+                        .push(name.to_string());
                 }
                 for (j, t) in node.subscribes.iter().enumerate() {
                     if topics::spec(t.get_ref()).is_none() {
-                        return Err(loc.at(t.span(), format!("nodes[{i}].subscribes[{j}]"), unknown_topic(t.get_ref())));
+                        return Err(loc.at(
+                            t.span(),
+                            format!("nodes[{i}].subscribes[{j}]"),
+                            unknown_topic(t.get_ref()),
+                        ));
                     }
-                    subscriptions.push((name.to_string(), t.get_ref().clone(), t.span(), format!("nodes[{i}].subscribes[{j}]")));
+                    subscriptions.push((
+                        name.to_string(),
+                        t.get_ref().clone(),
+                        t.span(),
+                        format!("nodes[{i}].subscribes[{j}]"),
+                    ));
                 }
             }
         }
@@ -616,7 +672,10 @@ role = "bridge"
             duration_s: None,
         };
         let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
-        assert_eq!((g.mode(), g.rate_hz(), g.seed(), g.trials()), (ClockMode::Realtime, 1000.0, 9, Some(3)));
+        assert_eq!(
+            (g.mode(), g.rate_hz(), g.seed(), g.trials()),
+            (ClockMode::Realtime, 1000.0, 9, Some(3))
+        );
         // The resolved file round-trips.
         let again = parse("g.toml", &g.to_toml(), &Overrides::default(), ROLES, 2).unwrap();
         assert_eq!(again.trials(), Some(3));
@@ -624,7 +683,8 @@ role = "bridge"
 
     #[test]
     fn unknown_key_names_line_and_key() {
-        let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"bridge\"\ncolour = 3")).unwrap_err();
+        let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"bridge\"\ncolour = 3"))
+            .unwrap_err();
         assert_eq!(e.line, Some(12), "{e}");
         assert!(e.message.contains("colour"), "{e}");
     }
@@ -646,7 +706,8 @@ role = "bridge"
 
     #[test]
     fn bad_rate_and_cpu_are_rejected() {
-        let e = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrate_hz = -5.0")).unwrap_err();
+        let e =
+            parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrate_hz = -5.0")).unwrap_err();
         assert_eq!(e.field, "rate_hz");
         assert_eq!(e.line, Some(3));
         let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\ncpu = 7")).unwrap_err();
@@ -657,14 +718,28 @@ role = "bridge"
     #[test]
     fn unknown_role_lists_the_known_ones() {
         let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"brige\"")).unwrap_err();
-        assert!(e.message.contains("brige") && e.message.contains("bridge"), "{e}");
+        assert!(
+            e.message.contains("brige") && e.message.contains("bridge"),
+            "{e}"
+        );
     }
 
     #[test]
     fn source_resolution() {
         let builtins = [("trailer", "name = \"trailer\"")];
-        assert!(matches!(resolve_source("trailer", &builtins), Ok(GraphSource::Builtin("trailer", _))));
-        assert!(resolve_source("nope", &builtins).unwrap_err().contains("trailer"));
-        assert!(resolve_source("./missing.toml", &builtins).unwrap_err().contains("does not exist"));
+        assert!(matches!(
+            resolve_source("trailer", &builtins),
+            Ok(GraphSource::Builtin("trailer", _))
+        ));
+        assert!(
+            resolve_source("nope", &builtins)
+                .unwrap_err()
+                .contains("trailer")
+        );
+        assert!(
+            resolve_source("./missing.toml", &builtins)
+                .unwrap_err()
+                .contains("does not exist")
+        );
     }
 }

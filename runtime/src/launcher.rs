@@ -15,7 +15,9 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::graph::{Graph, RestartKind};
 use crate::node::{self, NodeStats, stats_path};
-use crate::samples::{ControlCommand, GraphControl, LifecycleState, NodeStatus, TrialOutcome, TrialResult};
+use crate::samples::{
+    ControlCommand, GraphControl, LifecycleState, NodeStatus, TrialOutcome, TrialResult,
+};
 use crate::summary::{NodeRecord, RunSummary, TopicRecord, TrialRecord};
 use crate::topic::{TopicPublisher, TopicSubscriber};
 use crate::topics;
@@ -35,7 +37,9 @@ pub enum LaunchError {
         reason: String,
     },
     /// A graph is already running in this domain.
-    #[error("a graph is already running in domain {domain:?} (its launcher owns {topic}); stop it or pass --domain")]
+    #[error(
+        "a graph is already running in domain {domain:?} (its launcher owns {topic}); stop it or pass --domain"
+    )]
     DomainBusy {
         /// The domain.
         domain: String,
@@ -249,7 +253,11 @@ impl Progress {
             self.last_tick = tick;
             self.last_tick_at = now;
         }
-        let rate = if trials > 0 { 100.0 * successes as f64 / trials as f64 } else { 0.0 };
+        let rate = if trials > 0 {
+            100.0 * successes as f64 / trials as f64
+        } else {
+            0.0
+        };
         let msg = format!("success {rate:5.1}%  {:>8.0} ticks/s", self.ticks_per_s);
         if let Some(bar) = &self.bar {
             bar.set_position(trials as u64);
@@ -289,7 +297,10 @@ enum RunEnd {
 /// so that the run directory is always complete.
 pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let graph = &opts.graph;
-    let domain = opts.domain.clone().unwrap_or_else(|| graph.name().to_string());
+    let domain = opts
+        .domain
+        .clone()
+        .unwrap_or_else(|| graph.name().to_string());
     let cleaned = node::remove_dead_nodes();
     let run_dir = make_run_dir(opts)?;
     let say = |line: String| {
@@ -298,23 +309,29 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
         }
     };
     if cleaned > 0 {
-        say(format!("reflex: removed stale iceoryx2 resources of {cleaned} dead node(s)"));
+        say(format!(
+            "reflex: removed stale iceoryx2 resources of {cleaned} dead node(s)"
+        ));
     }
 
-    let ipc = node::create_ipc_node(&format!("{domain}/launcher")).map_err(|e| LaunchError::Ipc(e.to_string()))?;
-    let mut control = TopicPublisher::open(&ipc, &domain, &topics::GRAPH_CONTROL, LAUNCHER_SOURCE).map_err(|e| {
-        let text = e.to_string();
-        if text.contains("ExceedsMaxSupportedPublishers") {
-            LaunchError::DomainBusy {
-                domain: domain.clone(),
-                topic: crate::topic::service_name(&domain, topics::GRAPH_CONTROL.name()),
+    let ipc = node::create_ipc_node(&format!("{domain}/launcher"))
+        .map_err(|e| LaunchError::Ipc(e.to_string()))?;
+    let mut control = TopicPublisher::open(&ipc, &domain, &topics::GRAPH_CONTROL, LAUNCHER_SOURCE)
+        .map_err(|e| {
+            let text = e.to_string();
+            if text.contains("ExceedsMaxSupportedPublishers") {
+                LaunchError::DomainBusy {
+                    domain: domain.clone(),
+                    topic: crate::topic::service_name(&domain, topics::GRAPH_CONTROL.name()),
+                }
+            } else {
+                LaunchError::Ipc(text)
             }
-        } else {
-            LaunchError::Ipc(text)
-        }
-    })?;
-    let status = TopicSubscriber::open(&ipc, &domain, &topics::GRAPH_STATUS).map_err(|e| LaunchError::Ipc(e.to_string()))?;
-    let trials_sub = TopicSubscriber::open(&ipc, &domain, &topics::WORLD_TRIALS).map_err(|e| LaunchError::Ipc(e.to_string()))?;
+        })?;
+    let status = TopicSubscriber::open(&ipc, &domain, &topics::GRAPH_STATUS)
+        .map_err(|e| LaunchError::Ipc(e.to_string()))?;
+    let trials_sub = TopicSubscriber::open(&ipc, &domain, &topics::WORLD_TRIALS)
+        .map_err(|e| LaunchError::Ipc(e.to_string()))?;
 
     say(format!(
         "reflex: launching graph {:?} ({}, {} nodes, seed {}) in domain {domain:?}; run directory {}",
@@ -448,8 +465,15 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     while procs.iter().any(|p| !p.ready) {
         let now = Instant::now();
         if now >= startup_deadline {
-            let missing: Vec<String> = procs.iter().filter(|p| !p.ready).map(|p| p.name.clone()).collect();
-            startup_error = Some(LaunchError::StartupTimeout(opts.startup_timeout, missing.join(", ")));
+            let missing: Vec<String> = procs
+                .iter()
+                .filter(|p| !p.ready)
+                .map(|p| p.name.clone())
+                .collect();
+            startup_error = Some(LaunchError::StartupTimeout(
+                opts.startup_timeout,
+                missing.join(", "),
+            ));
             break;
         }
         let ws = match WaitSetBuilder::new().create::<ipc::Service>() {
@@ -460,11 +484,21 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             }
         };
         let _g1 = ws.attach_notification(status.listener());
-        let guards: Vec<_> = procs.iter().filter_map(|p| p.pidfd.as_ref()).map(|fd| ws.attach_notification(fd)).collect();
-        let res = ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, startup_deadline - now);
+        let guards: Vec<_> = procs
+            .iter()
+            .filter_map(|p| p.pidfd.as_ref())
+            .map(|fd| ws.attach_notification(fd))
+            .collect();
+        let res = ws.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            startup_deadline - now,
+        );
         drop(guards);
         drop(_g1);
-        if matches!(res, Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)) {
+        if matches!(
+            res,
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
+        ) {
             interrupted = true;
             break;
         }
@@ -497,10 +531,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let mut trial_records: Vec<TrialRecord> = Vec::new();
     let mut successes = 0u32;
     let mut last_tick = 0u64;
-    let end: RunEnd;
-
-    if interrupted {
-        end = RunEnd::Interrupted;
+    let end = if interrupted {
+        RunEnd::Interrupted
     } else {
         if let Err(e) = control.publish(
             0,
@@ -512,9 +544,11 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             shutdown_all(&mut procs);
             return Err(LaunchError::Ipc(e.to_string()));
         }
-        let deadline = graph.duration_s().map(|d| started + Duration::from_secs_f64(d));
+        let deadline = graph
+            .duration_s()
+            .map(|d| started + Duration::from_secs_f64(d));
         let clock_index = graph.clock_node;
-        end = loop {
+        loop {
             let now = Instant::now();
             if let Some(d) = deadline {
                 if now >= d {
@@ -537,11 +571,19 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             };
             let g1 = ws.attach_notification(status.listener());
             let g2 = ws.attach_notification(trials_sub.listener());
-            let guards: Vec<_> = procs.iter().filter_map(|p| p.pidfd.as_ref()).map(|fd| ws.attach_notification(fd)).collect();
-            let res = ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
+            let guards: Vec<_> = procs
+                .iter()
+                .filter_map(|p| p.pidfd.as_ref())
+                .map(|fd| ws.attach_notification(fd))
+                .collect();
+            let res =
+                ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
             drop(guards);
             drop((g1, g2));
-            if matches!(res, Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)) {
+            if matches!(
+                res,
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
+            ) {
                 break RunEnd::Interrupted;
             }
             let _ = trials_sub.drain(|t: &TrialResult| {
@@ -567,7 +609,12 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                     }
                 }
             });
-            progress.update(trial_records.len() as u32, graph.trials(), successes, last_tick);
+            progress.update(
+                trial_records.len() as u32,
+                graph.trials(),
+                successes,
+                last_tick,
+            );
             if clock_done {
                 break RunEnd::Completed;
             }
@@ -577,8 +624,13 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                 if let Some(st) = reap(p) {
                     let policy = graph.nodes()[i].restart;
                     let failed = !st.success();
-                    if failed && policy.policy == RestartKind::OnFailure && p.restarts < policy.max_restarts {
-                        let backoff = Duration::from_millis(policy.backoff_ms.saturating_mul(1 << p.restarts.min(16)));
+                    if failed
+                        && policy.policy == RestartKind::OnFailure
+                        && p.restarts < policy.max_restarts
+                    {
+                        let backoff = Duration::from_millis(
+                            policy.backoff_ms.saturating_mul(1 << p.restarts.min(16)),
+                        );
                         progress.println(&format!(
                             "reflex: node {:?} ended with {}; restarting in {:?} (restart {} of {})",
                             p.name,
@@ -593,7 +645,11 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                             "node {:?} ended with {}{}; last lines of {}:\n{}",
                             p.name,
                             describe(&st),
-                            if failed && policy.policy == RestartKind::OnFailure { " and has no restarts left" } else { "" },
+                            if failed && policy.policy == RestartKind::OnFailure {
+                                " and has no restarts left"
+                            } else {
+                                ""
+                            },
                             p.log.display(),
                             log_tail(&p.log, 8)
                         ));
@@ -604,13 +660,13 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                 break RunEnd::NodeFailed(f);
             }
             let now = Instant::now();
-            for i in 0..procs.len() {
-                if procs[i].respawn_at.is_some_and(|at| at <= now) {
+            for (i, p) in procs.iter_mut().enumerate() {
+                if p.respawn_at.is_some_and(|at| at <= now) {
                     // Stale resources of the dead incarnation would block its single-publisher
                     // topics; clean them before the new one opens its ports.
                     node::remove_dead_nodes();
-                    procs[i].restarts += 1;
-                    if let Err(e) = spawn(i, &mut procs[i]) {
+                    p.restarts += 1;
+                    if let Err(e) = spawn(i, p) {
                         failure = Some(e.to_string());
                         break;
                     }
@@ -619,8 +675,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             if let Some(f) = failure {
                 break RunEnd::NodeFailed(f);
             }
-        };
-    }
+        }
+    };
     let wall = started.elapsed().as_secs_f64();
     progress.finish();
     match &end {
@@ -676,7 +732,9 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
 /// SIGTERM, wait up to `timeout` on the pidfd, then SIGKILL.
 fn stop_process(p: &mut NodeProcess, timeout: Duration) {
     p.respawn_at = None;
-    let Some(child) = p.child.as_mut() else { return };
+    let Some(child) = p.child.as_mut() else {
+        return;
+    };
     if let Ok(Some(st)) = child.try_wait() {
         p.last_exit = Some(st);
         p.child = None;
@@ -697,12 +755,18 @@ fn stop_process(p: &mut NodeProcess, timeout: Duration) {
             p.last_exit = child.wait().ok();
             break;
         }
-        match (p.pidfd.as_ref(), WaitSetBuilder::new().create::<ipc::Service>()) {
+        match (
+            p.pidfd.as_ref(),
+            WaitSetBuilder::new().create::<ipc::Service>(),
+        ) {
             (Some(fd), Ok(ws)) => {
                 if let Ok(_g) = ws.attach_notification(fd) {
                     // A second Ctrl-C while stopping ends the wait early; the loop then kills.
                     if let Ok(WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest) =
-                        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, deadline - now)
+                        ws.wait_and_process_once_with_timeout(
+                            |_| CallbackProgression::Stop,
+                            deadline - now,
+                        )
                     {
                         let _ = child.kill();
                     }
@@ -751,7 +815,10 @@ fn build_summary(
                 name: p.name.clone(),
                 role: p.role.clone(),
                 pid: p.pid,
-                exit_status: p.last_exit.map(|e| describe(&e)).unwrap_or_else(|| "running".into()),
+                exit_status: p
+                    .last_exit
+                    .map(|e| describe(&e))
+                    .unwrap_or_else(|| "running".into()),
                 exit_code: p.last_exit.and_then(|e| e.code()),
                 restarts: p.restarts,
                 ticks_processed: s.ticks_processed,
@@ -789,7 +856,11 @@ fn build_summary(
         ticks: clock.ticks_processed,
         trials,
         successes,
-        success_rate: if trials > 0 { successes as f64 / trials as f64 } else { 0.0 },
+        success_rate: if trials > 0 {
+            successes as f64 / trials as f64
+        } else {
+            0.0
+        },
         deadline_misses: clock.deadline_misses,
         loop_steps_per_s: clock.loop_steps_per_s,
         end_reason: match end {

@@ -191,12 +191,13 @@ impl NodeContext {
             reason: e.to_string(),
         })?;
         let cpus = online_cpus();
-        let graph = graph::parse(&path, &text, &Overrides::default(), roles, cpus).map_err(|e| {
-            NodeError::Graph {
-                path: path.clone(),
-                reason: e.to_string(),
-            }
-        })?;
+        let graph =
+            graph::parse(&path, &text, &Overrides::default(), roles, cpus).map_err(|e| {
+                NodeError::Graph {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                }
+            })?;
         let (index, spec) = graph
             .nodes()
             .iter()
@@ -263,11 +264,19 @@ impl NodeContext {
 
     /// Opens a publisher on `topic`.
     pub fn publisher<T: Stamped>(&self, topic: &Topic<T>) -> Result<TopicPublisher<T>, NodeError> {
-        Ok(TopicPublisher::open(&self.ipc, &self.domain, topic, self.index)?)
+        Ok(TopicPublisher::open(
+            &self.ipc,
+            &self.domain,
+            topic,
+            self.index,
+        )?)
     }
 
     /// Opens a subscriber on `topic`.
-    pub fn subscriber<T: Stamped>(&self, topic: &Topic<T>) -> Result<TopicSubscriber<T>, NodeError> {
+    pub fn subscriber<T: Stamped>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<TopicSubscriber<T>, NodeError> {
         Ok(TopicSubscriber::open(&self.ipc, &self.domain, topic)?)
     }
 
@@ -295,9 +304,14 @@ impl NodeContext {
 
     /// Blocks until the launcher publishes `Start`. Returns `false` if the node was asked to
     /// terminate first.
-    pub fn wait_for_start(&self, control: &TopicSubscriber<GraphControl>) -> Result<bool, NodeError> {
+    pub fn wait_for_start(
+        &self,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> Result<bool, NodeError> {
         let ws = waitset()?;
-        let _guard = ws.attach_notification(control.listener()).map_err(ipc_err)?;
+        let _guard = ws
+            .attach_notification(control.listener())
+            .map_err(ipc_err)?;
         loop {
             let mut started = false;
             control.drain(|c| started |= c.command == ControlCommand::Start as u32)?;
@@ -305,7 +319,9 @@ impl NodeContext {
                 return Ok(true);
             }
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(false),
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                    return Ok(false);
+                }
                 Ok(_) => {}
                 Err(e) => return Err(ipc_err(e)),
             }
@@ -313,13 +329,20 @@ impl NodeContext {
     }
 
     /// Blocks until the node is asked to terminate (SIGTERM/SIGINT from the launcher).
-    pub fn wait_for_termination(&self, control: &TopicSubscriber<GraphControl>) -> Result<(), NodeError> {
+    pub fn wait_for_termination(
+        &self,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> Result<(), NodeError> {
         let ws = waitset()?;
-        let _guard = ws.attach_notification(control.listener()).map_err(ipc_err)?;
+        let _guard = ws
+            .attach_notification(control.listener())
+            .map_err(ipc_err)?;
         loop {
             control.drain(|_| {})?;
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(()),
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                    return Ok(());
+                }
                 Ok(_) => {}
                 Err(e) => return Err(ipc_err(e)),
             }

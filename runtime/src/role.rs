@@ -31,7 +31,9 @@ pub struct RoleSpec {
 
 impl core::fmt::Debug for RoleSpec {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("RoleSpec").field("name", &self.name).finish()
+        f.debug_struct("RoleSpec")
+            .field("name", &self.name)
+            .finish()
     }
 }
 

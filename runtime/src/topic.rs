@@ -122,11 +122,8 @@ fn io_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicErr
     }
 }
 
-type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-    ipc::Service,
-    T,
-    (),
->;
+type PubSubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
 fn open_services<T: Stamped>(
@@ -240,9 +237,7 @@ impl<T: Stamped> TopicPublisher<T> {
             .loan_uninit()
             .map_err(|e| io_err(&self.topic, "loan", e))?;
         let sample = sample.write_payload(value);
-        sample
-            .send()
-            .map_err(|e| io_err(&self.topic, "send", e))?;
+        sample.send().map_err(|e| io_err(&self.topic, "send", e))?;
         self.next_sequence += 1;
         self.notifier
             .notify()

@@ -99,7 +99,11 @@ impl TrailerConfig {
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
-                return Err(ConfigError { field, value, reason: "must be a positive number" });
+                return Err(ConfigError {
+                    field,
+                    value,
+                    reason: "must be a positive number",
+                });
             }
         }
         for (field, value) in [
@@ -107,7 +111,11 @@ impl TrailerConfig {
             ("trailer_rear_overhang_m", self.trailer_rear_overhang_m),
         ] {
             if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError { field, value, reason: "must be zero or positive" });
+                return Err(ConfigError {
+                    field,
+                    value,
+                    reason: "must be zero or positive",
+                });
             }
         }
         for (field, value) in [
@@ -115,19 +123,38 @@ impl TrailerConfig {
             ("hitch_angle_range_deg", self.hitch_angle_range_deg),
         ] {
             if !(value.is_finite() && (0.0..self.failure_angle_deg).contains(&value)) {
-                return Err(ConfigError { field, value, reason: "must be in [0, failure_angle_deg)" });
+                return Err(ConfigError {
+                    field,
+                    value,
+                    reason: "must be in [0, failure_angle_deg)",
+                });
             }
         }
         if !(self.failure_angle_deg > 0.0 && self.failure_angle_deg <= 180.0) {
-            return Err(ConfigError { field: "failure_angle_deg", value: self.failure_angle_deg, reason: "must be in (0, 180]" });
+            return Err(ConfigError {
+                field: "failure_angle_deg",
+                value: self.failure_angle_deg,
+                reason: "must be in (0, 180]",
+            });
         }
         if self.substeps == 0 {
-            return Err(ConfigError { field: "substeps", value: 0.0, reason: "must be at least 1" });
+            return Err(ConfigError {
+                field: "substeps",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
         }
         if self.max_trial_ticks == 0 {
-            return Err(ConfigError { field: "max_trial_ticks", value: 0.0, reason: "must be at least 1" });
+            return Err(ConfigError {
+                field: "max_trial_ticks",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
         }
-        let reach = self.cab_wheelbase_m + self.cab_front_overhang_m + self.trailer_length_m + self.trailer_rear_overhang_m;
+        let reach = self.cab_wheelbase_m
+            + self.cab_front_overhang_m
+            + self.trailer_length_m
+            + self.trailer_rear_overhang_m;
         if self.start_distance_m <= reach + self.goal_radius_m {
             return Err(ConfigError {
                 field: "start_distance_m",
@@ -195,8 +222,16 @@ impl TrailerWorld {
     pub fn start_trial(&mut self, rng: &mut impl Rng) {
         let g = self.config.goal_angle_range_deg.to_radians();
         let h = self.config.hitch_angle_range_deg.to_radians();
-        let goal_angle = if g > 0.0 { rng.random_range(-g..=g) } else { 0.0 };
-        let hitch_angle = if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
+        let goal_angle = if g > 0.0 {
+            rng.random_range(-g..=g)
+        } else {
+            0.0
+        };
+        let hitch_angle = if h > 0.0 {
+            rng.random_range(-h..=h)
+        } else {
+            0.0
+        };
         self.start_trial_at(goal_angle, hitch_angle);
     }
 
@@ -240,7 +275,8 @@ impl TrailerWorld {
     /// The trailer's rear bumper midpoint.
     pub fn trailer_rear(&self) -> DVec2 {
         let c = &self.config;
-        self.hitch - (c.trailer_length_m + c.trailer_rear_overhang_m) * heading(self.trailer_heading)
+        self.hitch
+            - (c.trailer_length_m + c.trailer_rear_overhang_m) * heading(self.trailer_heading)
     }
 
     /// The cab's front bumper midpoint.
@@ -305,7 +341,8 @@ impl TrailerWorld {
         let tan_delta = steering.tan();
         for _ in 0..c.substeps {
             let dcab = speed / c.cab_wheelbase_m * tan_delta;
-            let dtrailer = speed / c.trailer_length_m * (self.cab_heading - self.trailer_heading).sin();
+            let dtrailer =
+                speed / c.trailer_length_m * (self.cab_heading - self.trailer_heading).sin();
             self.hitch += h * speed * heading(self.cab_heading);
             self.cab_heading += h * dcab;
             self.trailer_heading += h * dtrailer;
@@ -327,8 +364,19 @@ impl TrailerWorld {
             trailer_count: 1,
             goal_angle: self.goal_angle(),
             hitch_angles: [self.hitch_angle(), 0.0],
-            cab: Pose2 { x: self.hitch.x, y: self.hitch.y, heading: self.cab_heading },
-            trailers: [Pose2 { x: rear.x, y: rear.y, heading: self.trailer_heading }, Pose2::default()],
+            cab: Pose2 {
+                x: self.hitch.x,
+                y: self.hitch.y,
+                heading: self.cab_heading,
+            },
+            trailers: [
+                Pose2 {
+                    x: rear.x,
+                    y: rear.y,
+                    heading: self.trailer_heading,
+                },
+                Pose2::default(),
+            ],
             goal: [self.goal.x, self.goal.y],
             ..TrailerState::default()
         }
@@ -347,9 +395,15 @@ mod tests {
     #[test]
     fn default_config_is_valid_and_bad_values_are_named() {
         TrailerConfig::default().validate().unwrap();
-        let bad = TrailerConfig { dt_s: -1.0, ..TrailerConfig::default() };
+        let bad = TrailerConfig {
+            dt_s: -1.0,
+            ..TrailerConfig::default()
+        };
         assert_eq!(bad.validate().unwrap_err().field, "dt_s");
-        let bad = TrailerConfig { goal_angle_range_deg: 95.0, ..TrailerConfig::default() };
+        let bad = TrailerConfig {
+            goal_angle_range_deg: 95.0,
+            ..TrailerConfig::default()
+        };
         assert_eq!(bad.validate().unwrap_err().field, "goal_angle_range_deg");
     }
 
@@ -359,7 +413,11 @@ mod tests {
         for (g, h) in [(0.0, 0.0), (1.0, 0.2), (-1.0, -0.25), (0.5, -0.1)] {
             w.start_trial_at(g, h);
             assert!((w.cab_front().length() - SIX_FEET_M).abs() < 1e-9);
-            assert!((w.goal_angle() - g).abs() < 1e-9, "goal angle {} vs {g}", w.goal_angle());
+            assert!(
+                (w.goal_angle() - g).abs() < 1e-9,
+                "goal angle {} vs {g}",
+                w.goal_angle()
+            );
             assert!((w.hitch_angle() - h).abs() < 1e-9);
             assert_eq!(w.outcome(), TrialOutcome::Running);
         }
@@ -385,7 +443,9 @@ mod tests {
         w.start_trial_at(0.0, 0.0);
         while w.step(30f64.to_radians(), -0.2) == TrialOutcome::Running {}
         assert_eq!(w.outcome(), TrialOutcome::Failure);
-        assert!(w.hitch_angle().abs() > 89f64.to_radians() || w.goal_angle().abs() > 89f64.to_radians());
+        assert!(
+            w.hitch_angle().abs() > 89f64.to_radians() || w.goal_angle().abs() > 89f64.to_radians()
+        );
     }
 
     #[test]
@@ -402,7 +462,10 @@ mod tests {
 
     #[test]
     fn timeout_when_standing_still() {
-        let cfg = TrailerConfig { max_trial_ticks: 5, ..TrailerConfig::default() };
+        let cfg = TrailerConfig {
+            max_trial_ticks: 5,
+            ..TrailerConfig::default()
+        };
         let mut w = TrailerWorld::new(cfg);
         w.start_trial_at(0.0, 0.0);
         for _ in 0..5 {

@@ -124,9 +124,15 @@ fn run(mut ctx: NodeContext) -> RoleResult {
 }
 
 /// Returns `true` when the trial budget was spent, `false` on a termination request.
-fn run_lockstep(ctx: &mut NodeContext, sim: &mut Sim, applied: &TopicSubscriber<AppliedActuation>) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
+fn run_lockstep(
+    ctx: &mut NodeContext,
+    sim: &mut Sim,
+    applied: &TopicSubscriber<AppliedActuation>,
+) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let ws = waitset()?;
-    let _guard = ws.attach_notification(applied.listener()).map_err(ipc_err)?;
+    let _guard = ws
+        .attach_notification(applied.listener())
+        .map_err(ipc_err)?;
     let mut tick = 0u64;
     loop {
         sim.publish(ctx, tick)?;
@@ -141,7 +147,9 @@ fn run_lockstep(ctx: &mut NodeContext, sim: &mut Sim, applied: &TopicSubscriber<
                 break;
             }
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(false),
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                    return Ok(false);
+                }
                 Ok(_) => {}
                 Err(e) => return Err(ipc_err(e).into()),
             }
@@ -154,11 +162,17 @@ fn run_lockstep(ctx: &mut NodeContext, sim: &mut Sim, applied: &TopicSubscriber<
     }
 }
 
-fn run_realtime(ctx: &mut NodeContext, sim: &mut Sim, applied: &TopicSubscriber<AppliedActuation>) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
+fn run_realtime(
+    ctx: &mut NodeContext,
+    sim: &mut Sim,
+    applied: &TopicSubscriber<AppliedActuation>,
+) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let timer = TickTimer::new(ctx.graph.rate_hz())?;
     let ws = waitset()?;
     let timer_guard = ws.attach_notification(&timer).map_err(ipc_err)?;
-    let _applied_guard = ws.attach_notification(applied.listener()).map_err(ipc_err)?;
+    let _applied_guard = ws
+        .attach_notification(applied.listener())
+        .map_err(ipc_err)?;
     let mut tick = 0u64;
     let mut answer: Option<AppliedActuation> = None;
     let mut last: Option<AppliedActuation> = None;
@@ -172,7 +186,9 @@ fn run_realtime(ctx: &mut NodeContext, sim: &mut Sim, applied: &TopicSubscriber<
             CallbackProgression::Continue
         });
         match result {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(false),
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                return Ok(false);
+            }
             Ok(_) => {}
             Err(e) => return Err(ipc_err(e).into()),
         }
