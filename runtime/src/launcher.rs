@@ -677,6 +677,12 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             }
         }
     };
+    if matches!(end, RunEnd::Interrupted) {
+        // A signal that woke the WaitSet with EINTR is still pending in iceoryx2's signal
+        // flag; consume it here, or the first wait in `stop_process` would read it as a
+        // second Ctrl-C and SIGKILL the first node instead of stopping it cleanly.
+        let _ = ipc.wait(Duration::ZERO);
+    }
     let wall = started.elapsed().as_secs_f64();
     progress.finish();
     match &end {
