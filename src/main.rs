@@ -68,6 +68,33 @@ struct LaunchArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args, Clone)]
+struct ExperimentArgs {
+    /// learning-curve, start-distributions, table1, cases, partitions, or all.
+    name: String,
+    /// Independent runs per curve (and trained copies for table1).
+    #[arg(long, default_value_t = 100)]
+    runs: usize,
+    /// Trials per run.
+    #[arg(long, default_value_t = 500)]
+    trials: usize,
+    /// Frozen test episodes per copy and distribution (table1).
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Worker threads (default: every CPU).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output directory (default: runs/experiment-<name>-<timestamp>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Launch a graph and run it to the end.
@@ -81,6 +108,9 @@ enum Cmd {
     Graphs,
     /// List the built-in node roles.
     Roles,
+    /// Run one of the trailer papers' experiments in-process (or `all`), writing CSV, PNG
+    /// and report.md into a run directory.
+    Experiment(ExperimentArgs),
     /// Run one node (started by the launcher, not by hand).
     #[command(hide = true)]
     Node {
@@ -150,6 +180,70 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
+    use reflex_experiments::{ExperimentOptions, paper, report};
+    let opts = ExperimentOptions {
+        runs: args.runs,
+        trials: args.trials,
+        episodes: args.episodes,
+        seed: args.seed,
+        threads: args
+            .threads
+            .unwrap_or_else(reflex_experiments::parallel::default_threads),
+        quiet: args.quiet,
+    };
+    opts.validate()?;
+    let names: Vec<&str> = if args.name == "all" {
+        paper::EXPERIMENTS.to_vec()
+    } else if paper::EXPERIMENTS.contains(&args.name.as_str()) {
+        vec![args.name.as_str()]
+    } else {
+        bail!(
+            "unknown experiment {:?}; expected one of {:?} or \"all\"",
+            args.name,
+            paper::EXPERIMENTS
+        );
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "experiment-{}-{}",
+            args.name,
+            reflex_runtime::launcher::timestamp()
+        ))
+    });
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create output directory {}", out.display()))?;
+    let started = std::time::Instant::now();
+    let mut sections = Vec::new();
+    for name in names {
+        if !args.quiet {
+            eprintln!("reflex: experiment {name} ...");
+        }
+        let t = std::time::Instant::now();
+        sections.push(paper::run(name, &opts, &out)?);
+        if !args.quiet {
+            eprintln!(
+                "reflex: experiment {name} done in {:.1} s",
+                t.elapsed().as_secs_f64()
+            );
+        }
+    }
+    let command: Vec<String> = std::env::args().collect();
+    let path = report::write_report(
+        &out,
+        &command.join(" "),
+        &opts,
+        &sections,
+        started.elapsed().as_secs_f64(),
+    )?;
+    println!(
+        "reflex: experiment {}: report in {}",
+        args.name,
+        path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
     let ctx = NodeContext::start(&args, ROLES).with_context(|| format!("node {:?}", args.node))?;
     let Some(role) = ctx
@@ -183,6 +277,7 @@ fn main() -> ExitCode {
             quiet: false,
         }),
         Some(Cmd::Launch(args)) => launch(args),
+        Some(Cmd::Experiment(args)) => experiment(args),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(
                 "{}: ok ({} nodes, {} mode)",

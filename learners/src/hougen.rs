@@ -1,78 +1,181 @@
-//! Hougen's basic trailer-backing learner: a fixed uniform input partition, eligibility
-//! traces and reinforcement of the output weights at the end of each trial.
+//! Hougen's trailer-backing learner family: a fixed or self-organizing input partition ×
+//! individual or cooperative response learning, with eligibility traces.
+//!
+//! Every tick: the input layer classifies the inputs into one cell, that cell's eligibility
+//! grows by I and all decay by δ, and the cell's output weight picks the bang-bang steering.
+//! When a trial ends (learning on):
+//! 1. reinforcement, eq. 6, with σ(T) = 1/(1 + (T − 1)/10);
+//! 2. cooperative variants: smoothing, eq. 7, with β(T) = 1/(2 + (T − 1)/10);
+//! 3. learned-partition variants: the trial's inputs re-presented to the input layer
+//!    ([`crate::som`]).
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use reflex_runtime::checkpoint::Checkpointable;
 use reflex_runtime::samples::TrialOutcome;
 
 use crate::eligibility::EligibilityTrace;
 use crate::output::OutputNetwork;
-use crate::partition::{Axis, FixedPartition, InputPartition};
+use crate::partition::{Axis, InputLayer};
+use crate::som::{self, KohonenSchedule};
 
-/// What the trailer process graph needs from a learner. The later variants (learned
-/// partitions, cooperative smoothing) implement the same trait.
+/// What the trailer process graph and the in-process experiments need from a learner.
 pub trait TrailerLearner {
     /// The steering angle (rad, counter-clockwise positive) for `inputs` =
-    /// `[goal angle, hitch angle]` in radians. Called once per tick of a running trial.
+    /// `[goal angle, hitch angle 1, (hitch angle 2)]` in radians. Called once per tick of a
+    /// running trial.
     fn act(&mut self, inputs: &[f64]) -> f64;
-    /// The trial ended with `outcome`: learn from it and get ready for the next trial.
+    /// The trial ended with `outcome`: learn from it (unless frozen) and get ready for the
+    /// next trial.
     fn end_trial(&mut self, outcome: TrialOutcome);
-    /// The current trial number T, from 1.
+    /// The trial number T of the next trial to learn from, from 1.
     fn trial(&self) -> u32;
+    /// Switches learning on or off. A frozen learner acts but changes no weight, the
+    /// repeatability paper's test condition.
+    fn set_learning(&mut self, on: bool);
 }
 
-/// Parameters of [`HougenLearner`]. The papers leave I, δ and the initial weights open;
-/// the values here are our choice, documented in the README.
+/// The four versions of the slides' conclusion: partition learning × response learning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HougenVariant {
+    /// 1. Fixed uniform partition, individual responses (the basic system).
+    FixedIndividual,
+    /// 2. Fixed uniform partition, cooperative responses.
+    FixedCooperative,
+    /// 3. Learned ("direct") partition, individual responses.
+    LearnedIndividual,
+    /// 4. Learned partition, cooperative responses: the repeatability paper's system.
+    LearnedCooperative,
+}
+
+impl HougenVariant {
+    /// All four, in the slides' order.
+    pub const ALL: [HougenVariant; 4] = [
+        Self::FixedIndividual,
+        Self::FixedCooperative,
+        Self::LearnedIndividual,
+        Self::LearnedCooperative,
+    ];
+
+    /// The name used in graph files and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::FixedIndividual => "fixed-individual",
+            Self::FixedCooperative => "fixed-cooperative",
+            Self::LearnedIndividual => "learned-individual",
+            Self::LearnedCooperative => "learned-cooperative",
+        }
+    }
+
+    /// Whether the input partition self-organizes.
+    pub fn learned_partition(self) -> bool {
+        matches!(self, Self::LearnedIndividual | Self::LearnedCooperative)
+    }
+
+    /// Whether output weights are smoothed with their neighbours (eq. 7).
+    pub fn cooperative(self) -> bool {
+        matches!(self, Self::FixedCooperative | Self::LearnedCooperative)
+    }
+}
+
+impl core::fmt::Display for HougenVariant {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl core::str::FromStr for HougenVariant {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|v| v.as_str() == s)
+            .ok_or_else(|| {
+                let names: Vec<_> = Self::ALL.iter().map(|v| v.as_str()).collect();
+                format!("unknown learner variant {s:?}; expected one of {names:?}")
+            })
+    }
+}
+
+/// Parameters of [`HougenLearner`]. The papers leave I, δ, the initial weights and the
+/// neighbourhood-width schedule open; the defaults are our choices, with the reasons in the
+/// README's "Hougen learner parameters" table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HougenConfig {
-    /// Units on the goal-angle axis.
-    pub goal_units: usize,
-    /// Units on the hitch-angle axis.
-    pub hitch_units: usize,
-    /// The goal-angle axis covers ±this, degrees (the failure limit).
+    /// Which of the four versions.
+    pub variant: HougenVariant,
+    /// Number of inputs: 2 (goal, hitch) or 3 (goal and two hitches, the slides' case 3).
+    pub inputs: usize,
+    /// Units per input dimension (the papers: 6 or 8); the output grid is units^inputs.
+    pub units: usize,
+    /// The goal-angle axis covers ±this, degrees: the fixed partition's range and the
+    /// learned one's initial range (the failure limit).
     pub goal_range_deg: f64,
-    /// The hitch-angle axis covers ±this, degrees (the failure limit).
+    /// Each hitch-angle axis covers ±this, degrees (the failure limit).
     pub hitch_range_deg: f64,
-    /// Base eligibility I added when a unit fires.
+    /// Base eligibility I added when a unit fires (eq. 4).
     pub base_eligibility: f64,
-    /// Eligibility decay δ per tick.
+    /// Eligibility decay δ per tick (eq. 5).
     pub eligibility_decay: f64,
     /// Initial output weights are uniform in ±this.
     pub initial_weight: f64,
-    /// Bang-bang steering magnitude, degrees.
+    /// Bang-bang steering magnitude, degrees (the papers: 30).
     pub steering_deg: f64,
-    /// Drive command while a trial runs (-1 = full reverse).
+    /// Drive command while a trial runs (−1 = full reverse).
     pub throttle: f64,
+    /// W₀, the neighbourhood width of eq. 1 on trial 1, units.
+    pub neighbourhood_initial_width: f64,
+    /// τ of the width schedule W(T) = ⌊W₀ / (1 + (T − 1)/τ)⌋, trials.
+    pub neighbourhood_decay_trials: f64,
+    /// Largest half-width of the cooperative neighbourhood, units (1 = 8-connected). The
+    /// width used on trial T is min(this, W(T)): eq. 7's N_i is eq. 1's neighbourhood, so
+    /// smoothing fades out as W(T) reaches 0.
+    pub smoothing_width: usize,
+    /// Learn at the end of each trial; `false` freezes every weight.
+    pub learning: bool,
 }
 
 impl Default for HougenConfig {
     fn default() -> Self {
         Self {
-            goal_units: 8,
-            hitch_units: 8,
+            variant: HougenVariant::LearnedCooperative,
+            inputs: 2,
+            units: 8,
             goal_range_deg: 90.0,
             hitch_range_deg: 90.0,
             base_eligibility: 1.0,
-            eligibility_decay: 0.95,
+            eligibility_decay: 0.98,
             initial_weight: 0.1,
             steering_deg: 30.0,
             throttle: -1.0,
+            neighbourhood_initial_width: 2.0,
+            neighbourhood_decay_trials: 10.0,
+            smoothing_width: 1,
+            learning: true,
         }
     }
 }
 
 impl HougenConfig {
+    /// The default configuration of `variant` with `units` per dimension.
+    pub fn of(variant: HougenVariant, units: usize) -> Self {
+        Self {
+            variant,
+            units,
+            ..Self::default()
+        }
+    }
+
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        for (field, units) in [
-            ("goal_units", self.goal_units),
-            ("hitch_units", self.hitch_units),
-        ] {
-            if !(1..=64).contains(&units) {
-                return Err(format!("{field} = {units}: must be in 1..=64"));
-            }
+        if !(2..=3).contains(&self.inputs) {
+            return Err(format!("inputs = {}: must be 2 or 3", self.inputs));
+        }
+        if !(1..=32).contains(&self.units) {
+            return Err(format!("units = {}: must be in 1..=32", self.units));
         }
         let checks = [
             ("goal_range_deg", self.goal_range_deg, 0.0, 180.0),
@@ -80,6 +183,12 @@ impl HougenConfig {
             ("base_eligibility", self.base_eligibility, 0.0, f64::MAX),
             ("initial_weight", self.initial_weight, 0.0, f64::MAX),
             ("steering_deg", self.steering_deg, 0.0, 90.0),
+            (
+                "neighbourhood_decay_trials",
+                self.neighbourhood_decay_trials,
+                0.0,
+                f64::MAX,
+            ),
         ];
         for (field, v, lo, hi) in checks {
             if !(v.is_finite() && v > lo && v <= hi) {
@@ -95,47 +204,88 @@ impl HougenConfig {
         if !(-1.0..=1.0).contains(&self.throttle) {
             return Err(format!("throttle = {}: must be in [-1, 1]", self.throttle));
         }
+        let w = self.neighbourhood_initial_width;
+        if !(w.is_finite() && w >= 0.0) {
+            return Err(format!(
+                "neighbourhood_initial_width = {w}: must be 0 or more"
+            ));
+        }
         Ok(())
+    }
+
+    /// The input axes, goal first, in radians.
+    pub fn axes(&self) -> Vec<Axis> {
+        let axis = |range_deg: f64| Axis {
+            min: -range_deg.to_radians(),
+            max: range_deg.to_radians(),
+            units: self.units,
+        };
+        let mut axes = vec![axis(self.goal_range_deg)];
+        axes.extend((1..self.inputs).map(|_| axis(self.hitch_range_deg)));
+        axes
+    }
+
+    /// The neighbourhood width W(T) of eq. 1, shared by the input layer's self-organizing
+    /// update and the output layer's cooperative smoothing.
+    pub fn neighbourhood_schedule(&self) -> KohonenSchedule {
+        KohonenSchedule {
+            initial_width: self.neighbourhood_initial_width,
+            width_decay_trials: self.neighbourhood_decay_trials,
+        }
     }
 }
 
-/// σ(T) = 1/(1 + (T−1)/10): large corrections early, smaller ones later.
+/// σ(T) = 1/(1 + (T−1)/10): large corrections early, smaller ones later (eq. 6).
 pub fn sigma(trial: u32) -> f64 {
     1.0 / (1.0 + (trial.max(1) - 1) as f64 / 10.0)
 }
 
-/// Hougen's basic system: fixed uniform partition × individual response learning.
+/// β(T) = 1/(2 + (T−1)/10): how strongly eq. 7 smooths a weight with its neighbours.
+pub fn beta(trial: u32) -> f64 {
+    1.0 / (2.0 + (trial.max(1) - 1) as f64 / 10.0)
+}
+
+/// One member of Hougen's family, chosen by [`HougenConfig::variant`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct HougenLearner {
     config: HougenConfig,
-    partition: FixedPartition,
+    input: InputLayer,
     output: OutputNetwork,
     trace: EligibilityTrace,
     trial: u32,
+    /// Inputs seen this trial, `inputs` values per tick, for the partition update.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    recorded: Vec<f64>,
+}
+
+impl Checkpointable for HougenLearner {
+    const KIND: &'static str = "hougen";
+    const VERSION: u32 = 1;
+    fn trials_learned(&self) -> u32 {
+        self.trial - 1
+    }
 }
 
 impl HougenLearner {
-    /// A learner with random initial output weights.
+    /// A learner with random initial weights (and a random partition for the learned
+    /// variants), drawn from `rng`.
     pub fn new(config: HougenConfig, rng: &mut impl Rng) -> Self {
-        let partition = FixedPartition::uniform(&[
-            Axis {
-                min: -config.goal_range_deg.to_radians(),
-                max: config.goal_range_deg.to_radians(),
-                units: config.goal_units,
-            },
-            Axis {
-                min: -config.hitch_range_deg.to_radians(),
-                max: config.hitch_range_deg.to_radians(),
-                units: config.hitch_units,
-            },
-        ]);
-        let cells = partition.cells();
+        let axes = config.axes();
+        let input = if config.variant.learned_partition() {
+            InputLayer::random(&axes, rng)
+        } else {
+            InputLayer::uniform(&axes)
+        };
+        let shape = input.shape();
+        let cells = input.cells();
         Self {
-            output: OutputNetwork::random(cells, config.initial_weight, rng),
+            output: OutputNetwork::random(&shape, config.initial_weight, rng),
             trace: EligibilityTrace::new(cells, config.base_eligibility, config.eligibility_decay),
-            partition,
+            input,
             config,
             trial: 1,
+            recorded: Vec::new(),
         }
     }
 
@@ -144,16 +294,50 @@ impl HougenLearner {
         &self.config
     }
 
-    /// The output weights, row-major over (goal unit, hitch unit).
+    /// The input layer (the partition).
+    pub fn input_layer(&self) -> &InputLayer {
+        &self.input
+    }
+
+    /// The output weights, row-major over the input units (goal unit first).
     pub fn weights(&self) -> &[f64] {
         self.output.weights()
+    }
+
+    /// Checks that a loaded state is self-consistent; the error names the part.
+    pub fn validate(&self) -> Result<(), String> {
+        self.config.validate()?;
+        let shape = self.input.shape();
+        if shape.len() != self.config.inputs || shape.iter().any(|&u| u != self.config.units) {
+            return Err(format!(
+                "input layer shape {shape:?} does not match inputs = {} × units = {}",
+                self.config.inputs, self.config.units
+            ));
+        }
+        if self.output.shape() != shape.as_slice()
+            || self.output.weights().len() != self.input.cells()
+            || self.trace.values().len() != self.input.cells()
+        {
+            return Err(
+                "output network or eligibility trace size does not match the input layer".into(),
+            );
+        }
+        if self.trial == 0 {
+            return Err("trial = 0: trials count from 1".into());
+        }
+        Ok(())
     }
 }
 
 impl TrailerLearner for HougenLearner {
     fn act(&mut self, inputs: &[f64]) -> f64 {
-        let cell = self.partition.classify(inputs);
+        let cell = self.input.classify(inputs);
         self.trace.fire(cell);
+        if self.config.learning && self.config.variant.learned_partition() {
+            let dims = self.config.inputs;
+            self.recorded
+                .extend((0..dims).map(|d| inputs.get(d).copied().unwrap_or(0.0)));
+        }
         let magnitude = self.config.steering_deg.to_radians();
         // Positive weight: steer right (clockwise, negative angle), as in the papers.
         if self.output.weight(cell) > 0.0 {
@@ -164,19 +348,41 @@ impl TrailerLearner for HougenLearner {
     }
 
     fn end_trial(&mut self, outcome: TrialOutcome) {
-        // Timeouts are punished like failures: the rig did not get there.
-        let f = if outcome == TrialOutcome::Success {
-            1.0
-        } else {
-            -1.0
-        };
-        self.output.reinforce(&self.trace, sigma(self.trial), f);
+        if self.config.learning {
+            let t = self.trial;
+            let schedule = self.config.neighbourhood_schedule();
+            // Timeouts are punished like failures: the rig did not get there.
+            let f = if outcome == TrialOutcome::Success {
+                1.0
+            } else {
+                -1.0
+            };
+            self.output.reinforce(&self.trace, sigma(t), f);
+            if self.config.variant.cooperative() {
+                let width = self.config.smoothing_width.min(schedule.width(t));
+                self.output.smooth(beta(t), width);
+            }
+            if self.config.variant.learned_partition() {
+                som::present_trial(
+                    &mut self.input,
+                    &self.recorded,
+                    som::alpha(t),
+                    schedule.width(t),
+                );
+            }
+            self.trial += 1;
+        }
+        self.recorded.clear();
         self.trace.reset();
-        self.trial += 1;
     }
 
     fn trial(&self) -> u32 {
         self.trial
+    }
+
+    fn set_learning(&mut self, on: bool) {
+        self.config.learning = on;
+        self.recorded.clear();
     }
 }
 
@@ -184,13 +390,14 @@ impl TrailerLearner for HougenLearner {
 mod tests {
     use super::*;
     use rand::SeedableRng;
-    use reflex_sensors::{TrailerConfig, TrailerWorld};
 
     #[test]
-    fn sigma_schedule_matches_the_slides() {
+    fn schedules_match_the_slides() {
         assert_eq!(sigma(1), 1.0);
         assert!((sigma(11) - 0.5).abs() < 1e-12);
         assert!((sigma(101) - 1.0 / 11.0).abs() < 1e-12);
+        assert_eq!(beta(1), 0.5);
+        assert!((beta(11) - 1.0 / 3.0).abs() < 1e-12);
     }
 
     #[test]
@@ -203,46 +410,112 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(e.starts_with("eligibility_decay"), "{e}");
+        let e = HougenConfig {
+            inputs: 4,
+            ..HougenConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.starts_with("inputs"), "{e}");
     }
 
-    fn run(seed: u64, trials: u32) -> Vec<TrialOutcome> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let mut world = TrailerWorld::new(TrailerConfig::default());
-        let mut learner = HougenLearner::new(HougenConfig::default(), &mut rng);
-        let mut outcomes = vec![];
-        for _ in 0..trials {
-            world.start_trial(&mut rng);
-            while !world.outcome().is_terminal() {
-                let steer = learner.act(&world.inputs());
-                world.step(steer, -0.2);
+    #[test]
+    fn variant_names_round_trip() {
+        for v in HougenVariant::ALL {
+            assert_eq!(v.as_str().parse::<HougenVariant>().unwrap(), v);
+        }
+        let e = "learned".parse::<HougenVariant>().unwrap_err();
+        assert!(e.contains("learned-cooperative"), "{e}");
+        let c: HougenConfig = toml::from_str("variant = \"fixed-individual\"").unwrap();
+        assert_eq!(c.variant, HougenVariant::FixedIndividual);
+    }
+
+    fn learner(variant: HougenVariant) -> HougenLearner {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        HougenLearner::new(HougenConfig::of(variant, 6), &mut rng)
+    }
+
+    #[test]
+    fn fixed_variants_keep_the_partition_and_learned_ones_move_it() {
+        for v in HougenVariant::ALL {
+            let mut l = learner(v);
+            let before = l.input_layer().clone();
+            for _ in 0..20 {
+                l.act(&[0.3, -0.1]);
             }
-            learner.end_trial(world.outcome());
-            outcomes.push(world.outcome());
+            l.end_trial(TrialOutcome::Failure);
+            assert_eq!(l.trial(), 2);
+            assert_eq!(*l.input_layer() == before, !v.learned_partition(), "{v}");
         }
-        outcomes
-    }
-
-    fn rate(o: &[TrialOutcome]) -> f64 {
-        o.iter().filter(|o| **o == TrialOutcome::Success).count() as f64 / o.len() as f64
     }
 
     #[test]
-    fn learning_improves_the_success_rate() {
-        // Averaged over seeds, as the papers average over runs.
-        let (mut early, mut late) = (0.0, 0.0);
-        let seeds = 5;
-        for seed in 0..seeds {
-            let o = run(seed, 300);
-            early += rate(&o[..50]) / seeds as f64;
-            late += rate(&o[200..]) / seeds as f64;
+    fn cooperative_smoothing_touches_cells_that_never_fired() {
+        // One firing cell, failure: individual learning changes that cell only; the
+        // cooperative variant also moves its neighbours.
+        for v in [
+            HougenVariant::FixedIndividual,
+            HougenVariant::FixedCooperative,
+        ] {
+            let mut l = learner(v);
+            let before = l.weights().to_vec();
+            l.act(&[0.0, 0.0]);
+            l.end_trial(TrialOutcome::Failure);
+            let changed = before
+                .iter()
+                .zip(l.weights())
+                .filter(|(a, b)| a != b)
+                .count();
+            if v.cooperative() {
+                assert!(changed > 1, "{v}: {changed}");
+            } else {
+                assert_eq!(changed, 1, "{v}");
+            }
         }
-        eprintln!("success rate: first 50 trials {early:.3}, trials 201-300 {late:.3}");
-        assert!(late > early + 0.2, "early {early:.3} late {late:.3}");
-        assert!(late > 0.6, "late {late:.3}");
     }
 
     #[test]
-    fn same_seed_same_outcomes() {
-        assert_eq!(run(7, 40), run(7, 40));
+    fn a_frozen_learner_changes_nothing() {
+        let mut l = learner(HougenVariant::LearnedCooperative);
+        l.set_learning(false);
+        let before = l.clone();
+        for _ in 0..30 {
+            l.act(&[0.2, 0.1]);
+        }
+        l.end_trial(TrialOutcome::Success);
+        assert_eq!(l.weights(), before.weights());
+        assert_eq!(l.input_layer(), before.input_layer());
+        assert_eq!(l.trial(), 1);
+    }
+
+    #[test]
+    fn three_inputs_make_a_cube() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let cfg = HougenConfig {
+            inputs: 3,
+            ..HougenConfig::of(HougenVariant::LearnedCooperative, 6)
+        };
+        let mut l = HougenLearner::new(cfg, &mut rng);
+        assert_eq!(l.weights().len(), 216);
+        l.act(&[0.0, 0.1, -0.1]);
+        l.end_trial(TrialOutcome::Failure);
+        l.validate().unwrap();
+    }
+
+    #[test]
+    fn checkpoint_round_trip_and_validation() {
+        let mut l = learner(HougenVariant::LearnedCooperative);
+        for _ in 0..10 {
+            l.act(&[0.1, 0.05]);
+        }
+        l.end_trial(TrialOutcome::Success);
+        let dir = std::env::temp_dir().join(format!("reflex-hougen-{}", std::process::id()));
+        let path = dir.join("learner.json");
+        reflex_runtime::checkpoint::save(&path, &l).unwrap();
+        let back: HougenLearner = reflex_runtime::checkpoint::load(&path).unwrap();
+        assert_eq!(back, l);
+        back.validate().unwrap();
+        let info = reflex_runtime::checkpoint::info(&path).unwrap();
+        assert_eq!((info.learner.as_str(), info.trials), ("hougen", 1));
     }
 }

@@ -52,7 +52,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 learner.end_trial(outcome);
                 SteeringCommand::default()
             } else {
-                let steering = learner.act(&[s.goal_angle, s.hitch_angles[0]]);
+                let steering = learner.act(&[s.goal_angle, s.hitch_angles[0], s.hitch_angles[1]]);
                 SteeringCommand {
                     steering,
                     throttle,

@@ -1,16 +1,18 @@
 //! Learners. Each is a plain library type that runs in-process; [`hougen_node`] adapts the
-//! trailer learner to a process-graph node.
+//! trailer learners to a process-graph node.
 //!
-//! Hougen's trailer-backing system (see `../shared/papers/`) is built from three parts, each
-//! its own module so the later variants slot in: an input partition that maps the inputs to
-//! one cell ([`partition`]), per-cell eligibility traces ([`eligibility`]) and the output
-//! network that learns each cell's response ([`output`]). [`hougen`] puts them together.
+//! Hougen's trailer-backing family (see `../shared/papers/`) is built from parts, each its
+//! own module: the input layer that maps the inputs to one cell ([`partition`]) and its
+//! self-organizing update ([`som`]), per-cell eligibility traces ([`eligibility`]), and the
+//! output network that learns each cell's response, individually or cooperatively
+//! ([`output`]). [`hougen`] puts them together in four variants.
 
 pub mod eligibility;
 pub mod hougen;
 pub mod hougen_node;
 pub mod output;
 pub mod partition;
+pub mod som;
 
-pub use hougen::{HougenConfig, HougenLearner, TrailerLearner};
+pub use hougen::{HougenConfig, HougenLearner, HougenVariant, TrailerLearner};
 pub use hougen_node::ROLE as HOUGEN_LEARNER_ROLE;

@@ -155,7 +155,7 @@ fn log_tail(path: &Path, lines: usize) -> String {
 }
 
 /// `YYYYmmdd-HHMMSS` in UTC.
-fn timestamp() -> String {
+pub fn timestamp() -> String {
     let secs = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_secs())

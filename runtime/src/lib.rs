@@ -4,6 +4,7 @@
 //! Role crates (`sensors`, `learners`, `actuators`) depend on this crate and export
 //! [`role::RoleSpec`]s; the `reflex` binary puts them together.
 
+pub mod checkpoint;
 pub mod clock;
 pub mod graph;
 pub mod launcher;

@@ -254,12 +254,7 @@ impl NodeContext {
     /// A seed for one random stream of this node, derived from the graph seed and the node
     /// name, so adding a node does not change the others' streams.
     pub fn seed(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in self.name().bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        h ^ self.graph.seed().wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        node_seed(self.graph.seed(), self.name())
     }
 
     /// Opens a publisher on `topic`.
@@ -360,6 +355,18 @@ impl NodeContext {
         self.stats.record_publisher(s);
         write_stats_file(&self.run_dir, &self.stats)
     }
+}
+
+/// The seed of node `node`'s random stream in a graph seeded with `graph_seed`: FNV-1a of
+/// the name mixed with the graph seed. In-process experiments use it to reproduce a
+/// graph's random streams exactly.
+pub fn node_seed(graph_seed: u64, node: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in node.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h ^ graph_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 /// A new `WaitSet` that returns on SIGINT/SIGTERM.

@@ -54,7 +54,8 @@ pub struct Pose2 {
 }
 
 /// How a trial stands, as carried in [`TrailerState::outcome`] and [`TrialResult::outcome`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 #[repr(u32)]
 pub enum TrialOutcome {
     /// The trial is still going.

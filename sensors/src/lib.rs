@@ -5,5 +5,5 @@
 pub mod trailer;
 pub mod trailer_node;
 
-pub use trailer::{TrailerConfig, TrailerWorld};
+pub use trailer::{StartDistribution, TrailerConfig, TrailerWorld};
 pub use trailer_node::ROLE as TRAILER_SIM_ROLE;

@@ -1,20 +1,25 @@
 //! The cab-and-trailer backing world of Hougen's trailer-backing learner.
 //!
-//! Kinematics are the standard single-trailer model with the hitch on the cab's rear axle
-//! (e.g. Nguyen & Widrow's truck backer-upper, without the lengths of a semi):
+//! Kinematics are the standard on-axle n-trailer model (one or two trailers), with the
+//! first hitch on the cab's rear axle and the second on the first trailer's axle:
 //!
 //! ```text
-//! hitch'   = v (cos θc, sin θc)
-//! θc'      = v / Lc · tan δ
-//! θt'      = v / Lt · sin(θc − θt)
+//! hitch' = v (cos θc, sin θc)        θc' = v / Lc · tan δ
+//! θ1'    = v  / L1 · sin(θc − θ1)    v1  = v · cos(θc − θ1)
+//! θ2'    = v1 / L2 · sin(θ1 − θ2)
 //! ```
 //!
-//! with `v < 0` when backing, `δ` the front-wheel angle, `θc`/`θt` cab and trailer headings,
-//! `Lc` the cab wheelbase and `Lt` the hitch-to-trailer-axle length. The goal angle is the
-//! angle from the trailer's spine (pointing backwards, hitch → rear) to the line from the
-//! trailer's rear to the goal; the hitch angle is `θc − θt`. Both are wrapped to (−π, π].
+//! with `v < 0` when backing, `δ` the front-wheel angle, `θc`/`θi` cab and trailer headings,
+//! `Lc` the cab wheelbase and `Li` a hitch-to-axle length. The goal angle is the angle from
+//! the last trailer's spine (pointing backwards) to the line from its rear bumper to the
+//! goal; hitch angle i is the heading difference across hitch i. All are wrapped to (−π, π].
 //!
 //! Geometry (a mini-robot in the papers' 6-foot arena): see [`TrailerConfig`] defaults.
+//!
+//! Trials start from one of two [`StartDistribution`]s: uniform angles (the papers'
+//! simulation) or the repeatability paper's pull-forward mechanism, in which the rig drives
+//! forward with random steering from where the last trial ended until its front bumper
+//! meets the arena's ring.
 
 use glam::DVec2;
 use rand::Rng;
@@ -22,55 +27,129 @@ use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{Pose2, TrailerState, TrialOutcome};
 
-/// Six feet, the papers' start distance (cab front to goal), in metres.
+/// Six feet, the papers' start distance (cab front to goal) and arena radius, in metres.
 pub const SIX_FEET_M: f64 = 6.0 * 0.3048;
+
+/// Most trailers the world simulates (the slides' case 3 has two).
+pub const MAX_TRAILERS: usize = 2;
+
+/// How a trial's initial goal and hitch angles are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartDistribution {
+    /// Every angle uniform over its configured range, the cab's front bumper at the start
+    /// distance (the papers' simulation).
+    #[default]
+    Uniform,
+    /// The repeatability paper's TBMin procedure: after a trial the rig pulls forward with
+    /// random steering until its front bumper meets the arena ring; the next trial starts
+    /// there. The first trial of a run starts uniformly.
+    PullForward,
+}
+
+impl StartDistribution {
+    /// The name used in configs and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Uniform => "uniform",
+            Self::PullForward => "pull-forward",
+        }
+    }
+}
+
+impl core::str::FromStr for StartDistribution {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "uniform" => Ok(Self::Uniform),
+            "pull-forward" => Ok(Self::PullForward),
+            other => Err(format!(
+                "unknown start distribution {other:?}; expected \"uniform\" or \"pull-forward\""
+            )),
+        }
+    }
+}
 
 /// World parameters. Every field has a default; graph files override them in the
 /// trailer-sim node's `[params]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrailerConfig {
-    /// Cab wheelbase, front axle to rear axle (the hitch), m.
+    /// Number of trailers, 1 or 2 (2 is the slides' three-input case 3).
+    pub trailers: u32,
+    /// Cab wheelbase, front axle to rear axle (the first hitch), m.
     pub cab_wheelbase_m: f64,
     /// Front bumper ahead of the front axle, m.
     pub cab_front_overhang_m: f64,
-    /// Hitch to trailer axle, m.
+    /// First hitch to the first trailer's axle, m.
     pub trailer_length_m: f64,
-    /// Trailer axle to rear bumper, m.
+    /// Second hitch (on the first trailer's axle) to the second trailer's axle, m.
+    pub second_trailer_length_m: f64,
+    /// Last trailer's axle to its rear bumper, m.
     pub trailer_rear_overhang_m: f64,
     /// Start distance from the cab's front bumper to the goal, m (six feet).
     pub start_distance_m: f64,
     /// Initial goal angle is uniform in ±this, degrees (the repeatability paper: 60).
     pub goal_angle_range_deg: f64,
-    /// Initial hitch angle is uniform in ±this, degrees (the papers: 15).
+    /// Initial (first) hitch angle is uniform in ±this, degrees (the papers: 15).
     pub hitch_angle_range_deg: f64,
-    /// Success when the trailer's rear bumper is within this distance of the goal, m.
+    /// Initial second hitch angle is uniform in ±this, degrees (two trailers only).
+    pub second_hitch_angle_range_deg: f64,
+    /// Success when the last trailer's rear bumper is within this distance of the goal, m.
     pub goal_radius_m: f64,
-    /// Failure when the goal angle or the hitch angle passes ±this, degrees (the papers: 90).
-    pub failure_angle_deg: f64,
+    /// Failure when a hitch angle passes ±this, degrees: the rig jackknifes (the papers: 90).
+    pub hitch_failure_angle_deg: f64,
+    /// Failure when the goal angle passes ±this, degrees: the trailer's light tracker loses
+    /// the goal (the papers: 90). 180 switches the goal-angle failure off (the slides'
+    /// case 2, where the arena wall takes over).
+    pub goal_failure_angle_deg: f64,
     /// Simulated time per tick, s.
     pub dt_s: f64,
     /// Integration sub-steps per tick (explicit Euler).
     pub substeps: u32,
     /// A trial that has not ended after this many ticks is a timeout.
     pub max_trial_ticks: u32,
+    /// How trials start.
+    pub start_distribution: StartDistribution,
+    /// Radius of the arena ring around the goal, m (the paper: 6 ft). With pull-forward
+    /// starts the ring is a wall: a trailer that backs into it fails the trial.
+    pub arena_radius_m: f64,
+    /// Pull-forward driving speed, m/s.
+    pub pull_forward_speed_mps: f64,
+    /// Pull-forward steering is drawn uniformly from ±this, degrees.
+    pub pull_forward_steering_deg: f64,
+    /// Pull-forward holds each random steering angle for this many ticks.
+    pub pull_forward_hold_ticks: u32,
+    /// A pull-forward that meets the ring outside the start ranges is retried from the same
+    /// end pose this many times; after that the trial starts uniformly (and is counted).
+    pub pull_forward_attempts: u32,
 }
 
 impl Default for TrailerConfig {
     fn default() -> Self {
         Self {
+            trailers: 1,
             cab_wheelbase_m: 0.20,
             cab_front_overhang_m: 0.05,
             trailer_length_m: 0.30,
+            second_trailer_length_m: 0.30,
             trailer_rear_overhang_m: 0.05,
             start_distance_m: SIX_FEET_M,
             goal_angle_range_deg: 60.0,
             hitch_angle_range_deg: 15.0,
+            second_hitch_angle_range_deg: 6.0,
             goal_radius_m: 0.10,
-            failure_angle_deg: 90.0,
+            hitch_failure_angle_deg: 90.0,
+            goal_failure_angle_deg: 90.0,
             dt_s: 0.05,
             substeps: 4,
             max_trial_ticks: 1000,
+            start_distribution: StartDistribution::Uniform,
+            arena_radius_m: SIX_FEET_M,
+            pull_forward_speed_mps: 0.2,
+            pull_forward_steering_deg: 30.0,
+            pull_forward_hold_ticks: 10,
+            pull_forward_attempts: 100,
         }
     }
 }
@@ -87,23 +166,86 @@ pub struct ConfigError {
     pub reason: &'static str,
 }
 
+fn config_error(field: &'static str, value: f64, reason: &'static str) -> ConfigError {
+    ConfigError {
+        field,
+        value,
+        reason,
+    }
+}
+
 impl TrailerConfig {
+    /// The slides' simulation case 1: goal angle ±45°, hitch ±15°.
+    pub fn slides_case_1() -> Self {
+        Self {
+            goal_angle_range_deg: 45.0,
+            hitch_angle_range_deg: 15.0,
+            ..Self::default()
+        }
+    }
+
+    /// The slides' simulation case 2: goal angle ±180°, hitch ±65°. A goal angle past 90°
+    /// starts the rig with its trailer pointing away from the goal, so the goal-angle
+    /// failure is switched off and the slides' "additional failure condition" (the rig
+    /// backing into the arena wall) takes over: see [`TrailerConfig::arena_walls`].
+    pub fn slides_case_2() -> Self {
+        Self {
+            goal_angle_range_deg: 180.0,
+            hitch_angle_range_deg: 65.0,
+            goal_failure_angle_deg: 180.0,
+            // A rig facing away from the goal starts with its rear a rig-length beyond
+            // six feet; the wall sits at twice that distance.
+            arena_radius_m: 2.0 * SIX_FEET_M,
+            ..Self::default()
+        }
+    }
+
+    /// The slides' simulation case 3: two trailers, goal and both hitch angles ±6°.
+    pub fn slides_case_3() -> Self {
+        Self {
+            trailers: 2,
+            goal_angle_range_deg: 6.0,
+            hitch_angle_range_deg: 6.0,
+            second_hitch_angle_range_deg: 6.0,
+            ..Self::default()
+        }
+    }
+
+    /// Whether the arena ring is a wall that ends a trial as a failure: with pull-forward
+    /// starts (the real arena), and whenever the failure angle is opened past 90°, where
+    /// nothing else stops a rig that backs away from the goal.
+    pub fn arena_walls(&self) -> bool {
+        self.start_distribution == StartDistribution::PullForward
+            || self.goal_failure_angle_deg > 90.0
+    }
+
+    /// Number of learner inputs: the goal angle plus one hitch angle per trailer.
+    pub fn input_count(&self) -> usize {
+        1 + self.trailers as usize
+    }
+
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(1..=MAX_TRAILERS as u32).contains(&self.trailers) {
+            return Err(config_error(
+                "trailers",
+                self.trailers as f64,
+                "must be 1 or 2",
+            ));
+        }
         let positive = [
             ("cab_wheelbase_m", self.cab_wheelbase_m),
             ("trailer_length_m", self.trailer_length_m),
+            ("second_trailer_length_m", self.second_trailer_length_m),
             ("start_distance_m", self.start_distance_m),
             ("goal_radius_m", self.goal_radius_m),
             ("dt_s", self.dt_s),
+            ("arena_radius_m", self.arena_radius_m),
+            ("pull_forward_speed_mps", self.pull_forward_speed_mps),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
-                return Err(ConfigError {
-                    field,
-                    value,
-                    reason: "must be a positive number",
-                });
+                return Err(config_error(field, value, "must be a positive number"));
             }
         }
         for (field, value) in [
@@ -111,56 +253,82 @@ impl TrailerConfig {
             ("trailer_rear_overhang_m", self.trailer_rear_overhang_m),
         ] {
             if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError {
-                    field,
-                    value,
-                    reason: "must be zero or positive",
-                });
+                return Err(config_error(field, value, "must be zero or positive"));
             }
         }
         for (field, value) in [
-            ("goal_angle_range_deg", self.goal_angle_range_deg),
-            ("hitch_angle_range_deg", self.hitch_angle_range_deg),
+            ("hitch_failure_angle_deg", self.hitch_failure_angle_deg),
+            ("goal_failure_angle_deg", self.goal_failure_angle_deg),
         ] {
-            if !(value.is_finite() && (0.0..self.failure_angle_deg).contains(&value)) {
-                return Err(ConfigError {
-                    field,
-                    value,
-                    reason: "must be in [0, failure_angle_deg)",
-                });
+            if !(value > 0.0 && value <= 180.0) {
+                return Err(config_error(field, value, "must be in (0, 180]"));
             }
         }
-        if !(self.failure_angle_deg > 0.0 && self.failure_angle_deg <= 180.0) {
-            return Err(ConfigError {
-                field: "failure_angle_deg",
-                value: self.failure_angle_deg,
-                reason: "must be in (0, 180]",
-            });
+        for (field, value, limit) in [
+            (
+                "goal_angle_range_deg",
+                self.goal_angle_range_deg,
+                self.goal_failure_angle_deg,
+            ),
+            (
+                "hitch_angle_range_deg",
+                self.hitch_angle_range_deg,
+                self.hitch_failure_angle_deg,
+            ),
+            (
+                "second_hitch_angle_range_deg",
+                self.second_hitch_angle_range_deg,
+                self.hitch_failure_angle_deg,
+            ),
+        ] {
+            // A start must not have failed already; 180 means "no limit", so ±180 is fine.
+            let ok = value.is_finite() && value >= 0.0 && (value < limit || limit >= 180.0);
+            if !ok || value > 180.0 {
+                return Err(config_error(
+                    field,
+                    value,
+                    "must be in [0, its failure angle)",
+                ));
+            }
         }
-        if self.substeps == 0 {
-            return Err(ConfigError {
-                field: "substeps",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
+        if !(self.pull_forward_steering_deg.is_finite()
+            && (0.0..90.0).contains(&self.pull_forward_steering_deg))
+        {
+            return Err(config_error(
+                "pull_forward_steering_deg",
+                self.pull_forward_steering_deg,
+                "must be in [0, 90)",
+            ));
         }
-        if self.max_trial_ticks == 0 {
-            return Err(ConfigError {
-                field: "max_trial_ticks",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
+        for (field, value) in [
+            ("substeps", self.substeps),
+            ("max_trial_ticks", self.max_trial_ticks),
+            ("pull_forward_hold_ticks", self.pull_forward_hold_ticks),
+        ] {
+            if value == 0 {
+                return Err(config_error(field, 0.0, "must be at least 1"));
+            }
         }
-        let reach = self.cab_wheelbase_m
+        let mut reach = self.cab_wheelbase_m
             + self.cab_front_overhang_m
             + self.trailer_length_m
             + self.trailer_rear_overhang_m;
+        if self.trailers == 2 {
+            reach += self.second_trailer_length_m;
+        }
         if self.start_distance_m <= reach + self.goal_radius_m {
-            return Err(ConfigError {
-                field: "start_distance_m",
-                value: self.start_distance_m,
-                reason: "must exceed the rig's length plus the goal radius",
-            });
+            return Err(config_error(
+                "start_distance_m",
+                self.start_distance_m,
+                "must exceed the rig's length plus the goal radius",
+            ));
+        }
+        if self.arena_walls() && self.arena_radius_m < self.start_distance_m {
+            return Err(config_error(
+                "arena_radius_m",
+                self.arena_radius_m,
+                "must be at least start_distance_m when the ring is a wall",
+            ));
         }
         Ok(())
     }
@@ -181,18 +349,37 @@ fn heading(a: f64) -> DVec2 {
     DVec2::new(a.cos(), a.sin())
 }
 
+/// Where the current trial's start came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartSource {
+    /// Drawn uniformly (or placed by [`TrailerWorld::start_trial_at`]).
+    Uniform,
+    /// Reached by pulling forward to the ring.
+    PullForward,
+    /// Pull-forward never met the ring inside the start ranges; drawn uniformly instead.
+    PullForwardFallback,
+}
+
+/// The rig's configuration: cab rear axle position and every heading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pose {
+    /// First hitch point = cab rear-axle midpoint.
+    hitch: DVec2,
+    cab_heading: f64,
+    trailer_headings: [f64; MAX_TRAILERS],
+}
+
 /// The rig and the goal. Plain data plus stepping; no I/O.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrailerWorld {
     config: TrailerConfig,
-    /// Hitch point = cab rear-axle midpoint.
-    hitch: DVec2,
-    cab_heading: f64,
-    trailer_heading: f64,
+    pose: Pose,
     goal: DVec2,
     trial: u32,
     trial_tick: u32,
     outcome: TrialOutcome,
+    start_source: StartSource,
+    pull_forward_fallbacks: u32,
 }
 
 impl TrailerWorld {
@@ -201,15 +388,19 @@ impl TrailerWorld {
     pub fn new(config: TrailerConfig) -> Self {
         let mut w = Self {
             config,
-            hitch: DVec2::ZERO,
-            cab_heading: 0.0,
-            trailer_heading: 0.0,
+            pose: Pose {
+                hitch: DVec2::ZERO,
+                cab_heading: 0.0,
+                trailer_headings: [0.0; MAX_TRAILERS],
+            },
             goal: DVec2::ZERO,
             trial: 0,
             trial_tick: 0,
             outcome: TrialOutcome::Running,
+            start_source: StartSource::Uniform,
+            pull_forward_fallbacks: 0,
         };
-        w.place(0.0, 0.0);
+        w.place(0.0, &[0.0; MAX_TRAILERS]);
         w
     }
 
@@ -218,88 +409,219 @@ impl TrailerWorld {
         &self.config
     }
 
-    /// Starts the next trial from a uniformly drawn goal angle and hitch angle.
-    pub fn start_trial(&mut self, rng: &mut impl Rng) {
-        let g = self.config.goal_angle_range_deg.to_radians();
-        let h = self.config.hitch_angle_range_deg.to_radians();
-        let goal_angle = if g > 0.0 {
-            rng.random_range(-g..=g)
-        } else {
-            0.0
-        };
-        let hitch_angle = if h > 0.0 {
-            rng.random_range(-h..=h)
-        } else {
-            0.0
-        };
-        self.start_trial_at(goal_angle, hitch_angle);
+    fn trailers(&self) -> usize {
+        self.config.trailers as usize
     }
 
-    /// Starts the next trial from the given angles (radians).
+    /// Starts the next trial from the configured [`StartDistribution`].
+    pub fn start_trial(&mut self, rng: &mut impl Rng) {
+        match self.config.start_distribution {
+            StartDistribution::PullForward if self.trial > 0 => {
+                if self.pull_forward(rng) {
+                    self.begin(StartSource::PullForward);
+                } else {
+                    self.pull_forward_fallbacks += 1;
+                    self.start_uniform(rng);
+                    self.start_source = StartSource::PullForwardFallback;
+                }
+            }
+            _ => self.start_uniform(rng),
+        }
+    }
+
+    fn start_uniform(&mut self, rng: &mut impl Rng) {
+        let draw = |rng: &mut dyn rand::RngCore, range_deg: f64| {
+            let r = range_deg.to_radians();
+            if r > 0.0 {
+                rng.random_range(-r..=r)
+            } else {
+                0.0
+            }
+        };
+        let goal_angle = draw(rng, self.config.goal_angle_range_deg);
+        let mut hitches = [0.0; MAX_TRAILERS];
+        hitches[0] = draw(rng, self.config.hitch_angle_range_deg);
+        if self.trailers() > 1 {
+            hitches[1] = draw(rng, self.config.second_hitch_angle_range_deg);
+        }
+        self.start_trial_with(goal_angle, &hitches);
+    }
+
+    /// Starts the next trial from the given goal and (first) hitch angle, radians; any
+    /// second hitch is straight.
     pub fn start_trial_at(&mut self, goal_angle: f64, hitch_angle: f64) {
-        self.place(goal_angle, hitch_angle);
+        self.start_trial_with(goal_angle, &[hitch_angle, 0.0]);
+    }
+
+    /// Starts the next trial from the given goal angle and hitch angles, radians.
+    pub fn start_trial_with(&mut self, goal_angle: f64, hitch_angles: &[f64; MAX_TRAILERS]) {
+        self.place(goal_angle, hitch_angles);
+        self.begin(StartSource::Uniform);
+    }
+
+    fn begin(&mut self, source: StartSource) {
         self.trial += 1;
         self.trial_tick = 0;
+        self.start_source = source;
         self.outcome = self.judge();
+    }
+
+    /// Where the current trial's start came from.
+    pub fn start_source(&self) -> StartSource {
+        self.start_source
+    }
+
+    /// Pull-forward starts that fell back to a uniform draw so far.
+    pub fn pull_forward_fallbacks(&self) -> u32 {
+        self.pull_forward_fallbacks
+    }
+
+    /// Drives forward with random steering from the current pose until the cab's front
+    /// bumper meets the arena ring. Returns whether the rig got there with angles inside the
+    /// start ranges (retrying from the same end pose up to the configured attempts); on
+    /// success the rig is left there.
+    fn pull_forward(&mut self, rng: &mut impl Rng) -> bool {
+        let c = &self.config;
+        let end_pose = self.pose;
+        let steer_limit = c.pull_forward_steering_deg.to_radians();
+        let speed = c.pull_forward_speed_mps;
+        let hold = c.pull_forward_hold_ticks;
+        let radius = c.arena_radius_m;
+        // Far more than a drive across the arena needs; a rig circling inside gives up.
+        let max_ticks = (4.0 * radius / (speed * c.dt_s)).ceil() as u32;
+        for _ in 0..c.pull_forward_attempts.max(1) {
+            self.pose = end_pose;
+            let mut steering = 0.0;
+            let mut reached = false;
+            for tick in 0..max_ticks {
+                if tick % hold == 0 {
+                    steering = if steer_limit > 0.0 {
+                        rng.random_range(-steer_limit..=steer_limit)
+                    } else {
+                        0.0
+                    };
+                }
+                self.integrate(steering, speed);
+                if self.cab_front().distance(self.goal) >= radius {
+                    reached = true;
+                    break;
+                }
+            }
+            if reached && self.in_start_ranges() {
+                return true;
+            }
+        }
+        self.pose = end_pose;
+        false
+    }
+
+    fn in_start_ranges(&self) -> bool {
+        let c = &self.config;
+        let within = |a: f64, range_deg: f64| a.abs() <= range_deg.to_radians();
+        within(self.goal_angle(), c.goal_angle_range_deg)
+            && within(self.hitch_angle(0), c.hitch_angle_range_deg)
+            && (self.trailers() < 2 || within(self.hitch_angle(1), c.second_hitch_angle_range_deg))
     }
 
     /// Places the rig east of the goal with the given angles and the cab's front bumper at
     /// the start distance. The distance is found by bisection on the trailer's range; it is
     /// monotonic in it for every angle the config allows.
-    fn place(&mut self, goal_angle: f64, hitch_angle: f64) {
-        let c = &self.config;
-        let trailer_heading = -goal_angle;
-        let cab_heading = trailer_heading + hitch_angle;
-        let to_hitch = c.trailer_length_m + c.trailer_rear_overhang_m;
-        let to_front = c.cab_wheelbase_m + c.cab_front_overhang_m;
-        let front = |r: f64| {
-            let rear = DVec2::new(r, 0.0);
-            let hitch = rear + to_hitch * heading(trailer_heading);
-            (hitch, hitch + to_front * heading(cab_heading))
+    fn place(&mut self, goal_angle: f64, hitch_angles: &[f64; MAX_TRAILERS]) {
+        let n = self.trailers();
+        let mut headings = [0.0; MAX_TRAILERS];
+        headings[n - 1] = -goal_angle;
+        for i in (0..n - 1).rev() {
+            headings[i] = headings[i + 1] + hitch_angles[i + 1];
+        }
+        let cab_heading = headings[0] + hitch_angles[0];
+        let target = self.config.start_distance_m;
+        let pose_at = |r: f64, world: &Self| {
+            let c = &world.config;
+            let mut p = DVec2::new(r, 0.0) + c.trailer_rear_overhang_m * heading(headings[n - 1]);
+            for i in (0..n).rev() {
+                p += world.trailer_length(i) * heading(headings[i]);
+            }
+            Pose {
+                hitch: p,
+                cab_heading,
+                trailer_headings: headings,
+            }
         };
-        let (mut lo, mut hi) = (0.0, c.start_distance_m);
+        let (mut lo, mut hi) = (0.0, target);
         for _ in 0..60 {
             let mid = 0.5 * (lo + hi);
-            if front(mid).1.length() < c.start_distance_m {
+            self.pose = pose_at(mid, self);
+            if self.cab_front().length() < target {
                 lo = mid;
             } else {
                 hi = mid;
             }
         }
-        self.hitch = front(0.5 * (lo + hi)).0;
-        self.cab_heading = cab_heading;
-        self.trailer_heading = trailer_heading;
+        self.pose = pose_at(0.5 * (lo + hi), self);
         self.goal = DVec2::ZERO;
     }
 
-    /// The trailer's rear bumper midpoint.
+    fn trailer_length(&self, i: usize) -> f64 {
+        if i == 0 {
+            self.config.trailer_length_m
+        } else {
+            self.config.second_trailer_length_m
+        }
+    }
+
+    /// Axle midpoint of trailer `i` (from 0, nearest the cab).
+    fn axle(&self, i: usize) -> DVec2 {
+        let mut p = self.pose.hitch;
+        for j in 0..=i {
+            p -= self.trailer_length(j) * heading(self.pose.trailer_headings[j]);
+        }
+        p
+    }
+
+    /// The last trailer's rear bumper midpoint.
     pub fn trailer_rear(&self) -> DVec2 {
-        let c = &self.config;
-        self.hitch
-            - (c.trailer_length_m + c.trailer_rear_overhang_m) * heading(self.trailer_heading)
+        let last = self.trailers() - 1;
+        self.axle(last)
+            - self.config.trailer_rear_overhang_m * heading(self.pose.trailer_headings[last])
     }
 
     /// The cab's front bumper midpoint.
     pub fn cab_front(&self) -> DVec2 {
         let c = &self.config;
-        self.hitch + (c.cab_wheelbase_m + c.cab_front_overhang_m) * heading(self.cab_heading)
+        self.pose.hitch
+            + (c.cab_wheelbase_m + c.cab_front_overhang_m) * heading(self.pose.cab_heading)
     }
 
-    /// Angle from the trailer's backward spine to the goal, rad, counter-clockwise positive.
+    /// Angle from the last trailer's backward spine to the goal, rad, counter-clockwise
+    /// positive.
     pub fn goal_angle(&self) -> f64 {
         let to_goal = self.goal - self.trailer_rear();
-        let backward = self.trailer_heading + core::f64::consts::PI;
+        let backward = self.pose.trailer_headings[self.trailers() - 1] + core::f64::consts::PI;
         wrap_angle(to_goal.y.atan2(to_goal.x) - backward)
     }
 
-    /// Cab heading minus trailer heading, rad.
-    pub fn hitch_angle(&self) -> f64 {
-        wrap_angle(self.cab_heading - self.trailer_heading)
+    /// Heading difference across hitch `i` (0: cab − first trailer), rad; 0 for a hitch the
+    /// rig does not have.
+    pub fn hitch_angle(&self, i: usize) -> f64 {
+        let p = &self.pose;
+        match i {
+            0 => wrap_angle(p.cab_heading - p.trailer_headings[0]),
+            i if i < self.trailers() => {
+                wrap_angle(p.trailer_headings[i - 1] - p.trailer_headings[i])
+            }
+            _ => 0.0,
+        }
     }
 
-    /// The learner's inputs: `[goal angle, hitch angle]`, rad.
-    pub fn inputs(&self) -> [f64; 2] {
-        [self.goal_angle(), self.hitch_angle()]
+    /// The learner's inputs: `[goal angle, hitch angle 1, hitch angle 2]`, rad; only the
+    /// first [`TrailerConfig::input_count`] are meaningful (the rest are 0).
+    pub fn inputs(&self) -> [f64; 1 + MAX_TRAILERS] {
+        [self.goal_angle(), self.hitch_angle(0), self.hitch_angle(1)]
+    }
+
+    /// The meaningful inputs, [`TrailerConfig::input_count`] long.
+    pub fn input_slice(&self) -> Vec<f64> {
+        self.inputs()[..self.config.input_count()].to_vec()
     }
 
     /// Current trial number (from 1 once a trial has started).
@@ -318,15 +640,55 @@ impl TrailerWorld {
     }
 
     fn judge(&self) -> TrialOutcome {
-        let limit = self.config.failure_angle_deg.to_radians();
-        if self.trailer_rear().distance(self.goal) <= self.config.goal_radius_m {
+        let c = &self.config;
+        let hitch_limit = c.hitch_failure_angle_deg.to_radians();
+        let hitch_failed = (0..self.trailers()).any(|i| self.hitch_angle(i).abs() > hitch_limit);
+        let goal_failed = c.goal_failure_angle_deg < 180.0
+            && self.goal_angle().abs() > c.goal_failure_angle_deg.to_radians();
+        if self.trailer_rear().distance(self.goal) <= c.goal_radius_m {
             TrialOutcome::Success
-        } else if self.goal_angle().abs() > limit || self.hitch_angle().abs() > limit {
+        } else if goal_failed || hitch_failed {
             TrialOutcome::Failure
-        } else if self.trial_tick >= self.config.max_trial_ticks {
+        } else if c.arena_walls() && self.trailer_rear().distance(self.goal) > c.arena_radius_m {
+            TrialOutcome::Failure
+        } else if self.trial_tick >= c.max_trial_ticks {
             TrialOutcome::Timeout
         } else {
             TrialOutcome::Running
+        }
+    }
+
+    fn integrate(&mut self, steering: f64, speed: f64) {
+        let c = &self.config;
+        let n = self.config.trailers as usize;
+        let h = c.dt_s / c.substeps as f64;
+        let tan_delta = steering.tan();
+        let p = &mut self.pose;
+        for _ in 0..c.substeps {
+            let dcab = speed / c.cab_wheelbase_m * tan_delta;
+            let mut front_heading = p.cab_heading;
+            let mut v = speed;
+            let mut d = [0.0; MAX_TRAILERS];
+            for (i, di) in d.iter_mut().enumerate().take(n) {
+                let length = if i == 0 {
+                    c.trailer_length_m
+                } else {
+                    c.second_trailer_length_m
+                };
+                let diff = front_heading - p.trailer_headings[i];
+                *di = v / length * diff.sin();
+                v *= diff.cos();
+                front_heading = p.trailer_headings[i];
+            }
+            p.hitch += h * speed * heading(p.cab_heading);
+            p.cab_heading += h * dcab;
+            for i in 0..n {
+                p.trailer_headings[i] += h * d[i];
+            }
+        }
+        p.cab_heading = wrap_angle(p.cab_heading);
+        for t in &mut p.trailer_headings[..n] {
+            *t = wrap_angle(*t);
         }
     }
 
@@ -336,19 +698,7 @@ impl TrailerWorld {
         if self.outcome.is_terminal() {
             return self.outcome;
         }
-        let c = &self.config;
-        let h = c.dt_s / c.substeps as f64;
-        let tan_delta = steering.tan();
-        for _ in 0..c.substeps {
-            let dcab = speed / c.cab_wheelbase_m * tan_delta;
-            let dtrailer =
-                speed / c.trailer_length_m * (self.cab_heading - self.trailer_heading).sin();
-            self.hitch += h * speed * heading(self.cab_heading);
-            self.cab_heading += h * dcab;
-            self.trailer_heading += h * dtrailer;
-        }
-        self.cab_heading = wrap_angle(self.cab_heading);
-        self.trailer_heading = wrap_angle(self.trailer_heading);
+        self.integrate(steering, speed);
         self.trial_tick += 1;
         self.outcome = self.judge();
         self.outcome
@@ -356,27 +706,34 @@ impl TrailerWorld {
 
     /// The world as a `trailer/state` sample (header left for the publisher).
     pub fn to_sample(&self) -> TrailerState {
-        let rear = self.trailer_rear();
+        let n = self.trailers();
+        let mut trailers = [Pose2::default(); MAX_TRAILERS];
+        for (i, t) in trailers.iter_mut().enumerate().take(n) {
+            let heading_i = self.pose.trailer_headings[i];
+            let at = if i == n - 1 {
+                self.trailer_rear()
+            } else {
+                self.axle(i)
+            };
+            *t = Pose2 {
+                x: at.x,
+                y: at.y,
+                heading: heading_i,
+            };
+        }
         TrailerState {
             trial: self.trial,
             trial_tick: self.trial_tick,
             outcome: self.outcome.code(),
-            trailer_count: 1,
+            trailer_count: n as u32,
             goal_angle: self.goal_angle(),
-            hitch_angles: [self.hitch_angle(), 0.0],
+            hitch_angles: [self.hitch_angle(0), self.hitch_angle(1)],
             cab: Pose2 {
-                x: self.hitch.x,
-                y: self.hitch.y,
-                heading: self.cab_heading,
+                x: self.pose.hitch.x,
+                y: self.pose.hitch.y,
+                heading: self.pose.cab_heading,
             },
-            trailers: [
-                Pose2 {
-                    x: rear.x,
-                    y: rear.y,
-                    heading: self.trailer_heading,
-                },
-                Pose2::default(),
-            ],
+            trailers,
             goal: [self.goal.x, self.goal.y],
             ..TrailerState::default()
         }
@@ -418,7 +775,7 @@ mod tests {
                 "goal angle {} vs {g}",
                 w.goal_angle()
             );
-            assert!((w.hitch_angle() - h).abs() < 1e-9);
+            assert!((w.hitch_angle(0) - h).abs() < 1e-9);
             assert_eq!(w.outcome(), TrialOutcome::Running);
         }
     }
@@ -444,7 +801,8 @@ mod tests {
         while w.step(30f64.to_radians(), -0.2) == TrialOutcome::Running {}
         assert_eq!(w.outcome(), TrialOutcome::Failure);
         assert!(
-            w.hitch_angle().abs() > 89f64.to_radians() || w.goal_angle().abs() > 89f64.to_radians()
+            w.hitch_angle(0).abs() > 89f64.to_radians()
+                || w.goal_angle().abs() > 89f64.to_radians()
         );
     }
 
@@ -453,11 +811,11 @@ mod tests {
         let mut w = world();
         w.start_trial_at(0.0, 0.1);
         w.step(0.0, -0.2);
-        assert!(w.hitch_angle() > 0.1, "backing amplifies the hitch angle");
+        assert!(w.hitch_angle(0) > 0.1, "backing amplifies the hitch angle");
         let mut w = world();
         w.start_trial_at(0.0, 0.1);
         w.step(0.0, 0.2);
-        assert!(w.hitch_angle() < 0.1, "pulling straightens the rig");
+        assert!(w.hitch_angle(0) < 0.1, "pulling straightens the rig");
     }
 
     #[test]
@@ -481,7 +839,7 @@ mod tests {
         for _ in 0..200 {
             w.start_trial(&mut rng);
             assert!(w.goal_angle().abs() <= 60f64.to_radians() + 1e-9);
-            assert!(w.hitch_angle().abs() <= 15f64.to_radians() + 1e-9);
+            assert!(w.hitch_angle(0).abs() <= 15f64.to_radians() + 1e-9);
         }
         assert_eq!(w.trial(), 200);
     }

@@ -1,0 +1,195 @@
+//! PNG figures: learning curves, start scatters and input partitions (plotters, with an
+//! embedded DejaVu font so nothing depends on the machine's fonts).
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+
+/// A figure could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("plot {path}: {reason}")]
+pub struct PlotError {
+    /// The PNG being written.
+    pub path: String,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// One line of a line chart.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+}
+
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn ensure_font() {
+    static FONT: Once = Once::new();
+    FONT.call_once(|| {
+        // The bytes are a valid TTF shipped by the `dejavu` crate; a failure here would be
+        // a build problem, and text drawing then reports it as a plot error.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
+fn err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
+    move |e| PlotError {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+/// A line chart of success rate (%) against trial number.
+pub fn line_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x_max: f64,
+    series: &[Series],
+) -> Result<(), PlotError> {
+    ensure_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0f64..x_max, 0f64..100f64)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|x| e(&x))?;
+    for (i, s) in series.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                colour.stroke_width(2),
+            ))
+            .map_err(|x| e(&x))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))
+}
+
+/// A scatter plot of (x, y) points in degrees.
+pub fn scatter(
+    path: &Path,
+    title: &str,
+    (x_label, x_range): (&str, f64),
+    (y_label, y_range): (&str, f64),
+    points: &[(f64, f64)],
+) -> Result<(), PlotError> {
+    ensure_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-x_range..x_range, -y_range..y_range)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(
+            points
+                .iter()
+                .map(|&p| Circle::new(p, 2, COLOURS[0].mix(0.5).filled())),
+        )
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))
+}
+
+/// The component-wise input partition as the slides draw it: one dot per unit at
+/// (goal weight, hitch weight), lines joining topological neighbours, in degrees.
+pub fn partition(
+    path: &Path,
+    title: &str,
+    goal_weights: &[f64],
+    hitch_weights: &[f64],
+    range_deg: (f64, f64),
+) -> Result<(), PlotError> {
+    ensure_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, (720, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-range_deg.0..range_deg.0, -range_deg.1..range_deg.1)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("goal angle (deg)")
+        .y_desc("hitch angle (deg)")
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|x| e(&x))?;
+    let line = COLOURS[0].stroke_width(1);
+    for &h in hitch_weights {
+        let row: Vec<(f64, f64)> = goal_weights.iter().map(|&g| (g, h)).collect();
+        chart
+            .draw_series(LineSeries::new(row, line))
+            .map_err(|x| e(&x))?;
+    }
+    for &g in goal_weights {
+        let col: Vec<(f64, f64)> = hitch_weights.iter().map(|&h| (g, h)).collect();
+        chart
+            .draw_series(LineSeries::new(col, line))
+            .map_err(|x| e(&x))?;
+    }
+    chart
+        .draw_series(
+            goal_weights
+                .iter()
+                .flat_map(|&g| hitch_weights.iter().map(move |&h| (g, h)))
+                .map(|p| Circle::new(p, 4, COLOURS[1].filled())),
+        )
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))
+}

@@ -1,0 +1,164 @@
+//! Experiment options, output files and the Markdown report.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::parallel::default_threads;
+use crate::plot::PlotError;
+
+/// Knobs every experiment shares. The defaults are the papers' sizes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExperimentOptions {
+    /// Independent runs per curve (the papers: 100), and trained copies for Table 1.
+    pub runs: usize,
+    /// Trials per run (the papers: 500).
+    pub trials: usize,
+    /// Test episodes per frozen copy and distribution (Table 1).
+    pub episodes: usize,
+    /// Base seed; every run derives its own streams from it.
+    pub seed: u64,
+    /// Worker threads.
+    pub threads: usize,
+    /// No progress bars.
+    pub quiet: bool,
+}
+
+impl Default for ExperimentOptions {
+    fn default() -> Self {
+        Self {
+            runs: 100,
+            trials: 500,
+            episodes: 1000,
+            seed: 1,
+            threads: default_threads(),
+            quiet: false,
+        }
+    }
+}
+
+impl ExperimentOptions {
+    /// Checks the sizes; the error names the option.
+    pub fn validate(&self) -> Result<(), ExperimentError> {
+        for (name, v) in [
+            ("runs", self.runs),
+            ("trials", self.trials),
+            ("episodes", self.episodes),
+            ("threads", self.threads),
+        ] {
+            if v == 0 {
+                return Err(ExperimentError::Option(format!(
+                    "--{name} must be at least 1"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// A progress bar over `len` jobs (hidden when quiet; indicatif draws nothing when
+    /// stderr is not a terminal).
+    pub fn progress(&self, len: usize, message: &str) -> ProgressBar {
+        if self.quiet {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(len as u64);
+        if let Ok(style) = ProgressStyle::with_template(
+            "{msg:>28} [{bar:32}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_message(message.to_string());
+        bar
+    }
+}
+
+/// Why an experiment could not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// An output file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    /// A bad option.
+    #[error("{0}")]
+    Option(String),
+}
+
+/// One experiment's part of `report.md`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Section {
+    /// Heading.
+    pub title: String,
+    /// Markdown body.
+    pub body: String,
+}
+
+/// Writes `text` to `dir/name`.
+pub fn write_file(dir: &Path, name: &str, text: &str) -> Result<PathBuf, ExperimentError> {
+    let path = dir.join(name);
+    std::fs::write(&path, text).map_err(|source| ExperimentError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// A CSV file from a header and rows.
+pub fn csv(header: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let mut s = header.join(",");
+    s.push('\n');
+    for row in rows {
+        s.push_str(&row.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// A Markdown table.
+pub fn markdown_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "| {} |", header.join(" | "));
+    let _ = writeln!(
+        s,
+        "|{}|",
+        header.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+    );
+    for row in rows {
+        let _ = writeln!(s, "| {} |", row.join(" | "));
+    }
+    s
+}
+
+/// `0.9365` → `"93.7%"`.
+pub fn pct(rate: f64) -> String {
+    format!("{:.1}%", 100.0 * rate)
+}
+
+/// Puts the sections together into `report.md`, with how they were made.
+pub fn write_report(
+    dir: &Path,
+    command: &str,
+    opts: &ExperimentOptions,
+    sections: &[Section],
+    elapsed_s: f64,
+) -> Result<PathBuf, ExperimentError> {
+    let mut s = String::new();
+    let _ = writeln!(s, "# reflex: Hougen trailer-backing experiments\n");
+    let _ = writeln!(
+        s,
+        "Command: `{command}`  \nRuns: {}, trials per run: {}, test episodes: {}, seed: {}, threads: {}, wall time: {:.1} s\n",
+        opts.runs, opts.trials, opts.episodes, opts.seed, opts.threads, elapsed_s
+    );
+    for sec in sections {
+        let _ = writeln!(s, "## {}\n\n{}", sec.title, sec.body);
+    }
+    write_file(dir, "report.md", &s)
+}

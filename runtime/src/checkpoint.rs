@@ -1,0 +1,290 @@
+//! Versioned learner checkpoints: a learner's whole state in one JSON file.
+//!
+//! A checkpoint is an envelope around the learner's serde state:
+//!
+//! ```json
+//! { "format": "reflex-checkpoint", "learner": "hougen", "version": 1,
+//!   "written_by": "reflex 0.1.0", "trials": 500, "state": { ... } }
+//! ```
+//!
+//! `learner` names the state's type and `version` its layout. A build reads the versions it
+//! knows and rejects the rest with a message that says which version the file has and which
+//! this build reads, instead of guessing at a layout it does not understand.
+
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// The `format` field of every checkpoint.
+pub const CHECKPOINT_FORMAT: &str = "reflex-checkpoint";
+
+/// A learner state that can be checkpointed.
+pub trait Checkpointable: Serialize + DeserializeOwned {
+    /// The `learner` field: which state type this is.
+    const KIND: &'static str;
+    /// The state layout's version; bump it when the serialized layout changes.
+    const VERSION: u32;
+    /// Trials learned so far, recorded in the envelope for people and tools.
+    fn trials_learned(&self) -> u32;
+}
+
+/// Why a checkpoint could not be written or read. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// The file could not be read or written.
+    #[error("checkpoint {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a reflex checkpoint.
+    #[error("{path} is not a reflex checkpoint: {reason}")]
+    NotACheckpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The checkpoint holds another learner's state.
+    #[error("checkpoint {path} holds a {found:?} learner, not {expected:?}")]
+    WrongLearner {
+        /// The file.
+        path: PathBuf,
+        /// Its `learner` field.
+        found: String,
+        /// What the caller wanted.
+        expected: &'static str,
+    },
+    /// The checkpoint's layout version is not the one this build reads.
+    #[error(
+        "checkpoint {path} has {learner:?} state version {found} (written by {written_by}); this build reads version {supported}{hint}"
+    )]
+    UnsupportedVersion {
+        /// The file.
+        path: PathBuf,
+        /// Its `learner` field.
+        learner: String,
+        /// Its `version` field.
+        found: u32,
+        /// The version this build reads.
+        supported: u32,
+        /// Its `written_by` field.
+        written_by: String,
+        /// Advice.
+        hint: &'static str,
+    },
+    /// The state does not match the layout its version promises.
+    #[error("checkpoint {path}: state does not match {learner:?} version {version}: {reason}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Its `learner` field.
+        learner: String,
+        /// Its `version` field.
+        version: u32,
+        /// The deserializer's message, naming the field.
+        reason: String,
+    },
+}
+
+#[derive(Serialize, Deserialize)]
+struct Envelope<S> {
+    format: String,
+    learner: String,
+    version: u32,
+    written_by: String,
+    trials: u32,
+    state: S,
+}
+
+/// What a checkpoint file says about itself, without decoding the state.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CheckpointInfo {
+    /// The `learner` field.
+    pub learner: String,
+    /// The `version` field.
+    pub version: u32,
+    /// The `written_by` field.
+    pub written_by: String,
+    /// Trials learned when it was written.
+    pub trials: u32,
+}
+
+/// Writes `state` to `path` atomically (a temporary file renamed over the target), so a
+/// reader never sees half a checkpoint.
+pub fn save<T: Checkpointable>(path: &Path, state: &T) -> Result<(), CheckpointError> {
+    let io = |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let envelope = Envelope {
+        format: CHECKPOINT_FORMAT.into(),
+        learner: T::KIND.into(),
+        version: T::VERSION,
+        written_by: concat!("reflex ", env!("CARGO_PKG_VERSION")).into(),
+        trials: state.trials_learned(),
+        state,
+    };
+    let text = serde_json::to_string_pretty(&envelope)
+        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+fn read_envelope(path: &Path) -> Result<Envelope<serde_json::Value>, CheckpointError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| CheckpointError::NotACheckpoint {
+            path: path.to_path_buf(),
+            reason: format!("not JSON ({e})"),
+        })?;
+    if value.get("format").and_then(|f| f.as_str()) != Some(CHECKPOINT_FORMAT) {
+        return Err(CheckpointError::NotACheckpoint {
+            path: path.to_path_buf(),
+            reason: format!("no \"format\": \"{CHECKPOINT_FORMAT}\" field"),
+        });
+    }
+    serde_json::from_value(value).map_err(|e| CheckpointError::NotACheckpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// Reads a checkpoint's envelope.
+pub fn info(path: &Path) -> Result<CheckpointInfo, CheckpointError> {
+    let e = read_envelope(path)?;
+    Ok(CheckpointInfo {
+        learner: e.learner,
+        version: e.version,
+        written_by: e.written_by,
+        trials: e.trials,
+    })
+}
+
+/// Reads a `T` checkpoint, rejecting other learners and other layout versions by name.
+pub fn load<T: Checkpointable>(path: &Path) -> Result<T, CheckpointError> {
+    let e = read_envelope(path)?;
+    if e.learner != T::KIND {
+        return Err(CheckpointError::WrongLearner {
+            path: path.to_path_buf(),
+            found: e.learner,
+            expected: T::KIND,
+        });
+    }
+    if e.version != T::VERSION {
+        return Err(CheckpointError::UnsupportedVersion {
+            path: path.to_path_buf(),
+            learner: e.learner,
+            found: e.version,
+            supported: T::VERSION,
+            written_by: e.written_by,
+            hint: if e.version > T::VERSION {
+                "; it was written by a newer reflex: upgrade to read it"
+            } else {
+                "; retrain, or read it with the reflex that wrote it"
+            },
+        });
+    }
+    serde_json::from_value(e.state).map_err(|err| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        learner: T::KIND.into(),
+        version: e.version,
+        reason: err.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Toy {
+        weights: Vec<f64>,
+        trial: u32,
+    }
+
+    impl Checkpointable for Toy {
+        const KIND: &'static str = "toy";
+        const VERSION: u32 = 2;
+        fn trials_learned(&self) -> u32 {
+            self.trial
+        }
+    }
+
+    fn dir() -> PathBuf {
+        let d = std::env::temp_dir().join(format!("reflex-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn round_trip_and_envelope() {
+        let path = dir().join("round.json");
+        let toy = Toy {
+            weights: vec![0.25, -1.5],
+            trial: 7,
+        };
+        save(&path, &toy).unwrap();
+        assert_eq!(load::<Toy>(&path).unwrap(), toy);
+        let i = info(&path).unwrap();
+        assert_eq!((i.learner.as_str(), i.version, i.trials), ("toy", 2, 7));
+        assert!(i.written_by.starts_with("reflex "));
+    }
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        let path = dir().join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn rejections_name_the_file_and_the_problem() {
+        let p = write("notjson.json", "weights = 3");
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(e.contains("notjson.json") && e.contains("not JSON"), "{e}");
+
+        let p = write("other.json", r#"{"hello": 1}"#);
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(e.contains("not a reflex checkpoint"), "{e}");
+
+        let env = |learner: &str, version: u32, state: &str| {
+            format!(
+                r#"{{"format":"reflex-checkpoint","learner":"{learner}","version":{version},"written_by":"reflex 9.0.0","trials":3,"state":{state}}}"#
+            )
+        };
+        let p = write("wrong.json", &env("dqn", 2, "{}"));
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(e.contains("\"dqn\" learner, not \"toy\""), "{e}");
+
+        let p = write("newer.json", &env("toy", 3, "{}"));
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("version 3") && e.contains("reads version 2") && e.contains("newer"),
+            "{e}"
+        );
+
+        let p = write("older.json", &env("toy", 1, "{}"));
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(e.contains("version 1") && e.contains("retrain"), "{e}");
+
+        let p = write("corrupt.json", &env("toy", 2, r#"{"weights":[1.0]}"#));
+        let e = load::<Toy>(&p).unwrap_err().to_string();
+        assert!(e.contains("corrupt.json") && e.contains("trial"), "{e}");
+
+        let e = load::<Toy>(&dir().join("missing.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.json"), "{e}");
+    }
+}
