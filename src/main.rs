@@ -9,10 +9,12 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 
 use reflex_runtime::clock::ClockMode;
-use reflex_runtime::graph::{self, Overrides};
+use reflex_runtime::graph::{self, Overrides, ParamOverride, ParamTarget};
 use reflex_runtime::launcher::{self, LaunchOptions};
 use reflex_runtime::node::{NodeArgs, NodeContext, online_cpus};
 use reflex_runtime::role::RoleSpec;
+
+mod eval;
 
 /// Built-in graphs, addressable by name from any directory.
 const BUILTIN_GRAPHS: &[(&str, &str)] = &[("trailer", include_str!("../graphs/trailer.toml"))];
@@ -63,6 +65,43 @@ struct LaunchArgs {
     /// by side in different domains.
     #[arg(long)]
     domain: Option<String>,
+    /// Learner variant for every Hougen learner node: fixed-individual, fixed-cooperative,
+    /// learned-individual or learned-cooperative (the default graph's).
+    #[arg(long)]
+    learner: Option<String>,
+    /// Set a node parameter, `node.key=value` (repeatable), e.g. `--set learner.units=6`.
+    #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+    set: Vec<String>,
+    /// Print nothing but errors and the final line.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(clap::Args, Clone)]
+struct EvalArgs {
+    /// A run directory (uses its graph.toml and checkpoints/) or a checkpoint file.
+    target: PathBuf,
+    /// Test episodes (trials).
+    #[arg(long, default_value_t = 1000)]
+    episodes: u32,
+    /// Seed for the test starts (default: the training graph's seed + 1, so the test
+    /// starts are not the training starts).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Start distribution of the test episodes: uniform or pull-forward (default: the
+    /// graph's).
+    #[arg(long)]
+    start_distribution: Option<String>,
+    /// Set a node parameter, `node.key=value` (repeatable).
+    #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+    set: Vec<String>,
+    /// Run directory of the evaluation (default: <run-dir>/eval-<timestamp>, or
+    /// runs/eval-<timestamp> for a checkpoint file).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// iceoryx2 domain (default: the graph name).
+    #[arg(long)]
+    domain: Option<String>,
     /// Print nothing but errors and the final line.
     #[arg(long, short)]
     quiet: bool,
@@ -108,6 +147,9 @@ enum Cmd {
     Graphs,
     /// List the built-in node roles.
     Roles,
+    /// Test a trained learner with learning switched off: runs the graph again from a run
+    /// directory or checkpoint and writes eval.json.
+    Eval(EvalArgs),
     /// Run one of the trailer papers' experiments in-process (or `all`), writing CSV, PNG
     /// and report.md into a run directory.
     Experiment(ExperimentArgs),
@@ -137,13 +179,38 @@ fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
     )?)
 }
 
+/// Roles that hold a learner: `--learner` targets them and `reflex eval` freezes them.
+const LEARNER_ROLES: &[&str] = &[reflex_learners::HOUGEN_LEARNER_ROLE.name];
+
+fn param_overrides(set: &[String]) -> anyhow::Result<Vec<ParamOverride>> {
+    set.iter()
+        .map(|s| ParamOverride::parse_assignment(s).map_err(anyhow::Error::msg))
+        .collect()
+}
+
 fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
+    let mut params = Vec::new();
+    if let Some(variant) = &args.learner {
+        variant
+            .parse::<reflex_learners::HougenVariant>()
+            .map_err(|e| anyhow::anyhow!("--learner: {e}"))?;
+        for role in LEARNER_ROLES {
+            params.push(ParamOverride {
+                target: ParamTarget::Role(role.to_string()),
+                key: "variant".into(),
+                value: toml::Value::String(variant.clone()),
+                origin: format!("--learner {variant}"),
+            });
+        }
+    }
+    params.extend(param_overrides(&args.set)?);
     let overrides = Overrides {
         mode: args.mode,
         rate_hz: args.rate,
         seed: args.seed,
         trials: args.trials,
         duration_s: args.duration,
+        params,
     };
     let mut graph = load(&args.graph, &overrides)?;
     if args.duration.is_some() && args.trials.is_none() {
@@ -274,10 +341,13 @@ fn main() -> ExitCode {
             seed: None,
             out: None,
             domain: None,
+            learner: None,
+            set: Vec::new(),
             quiet: false,
         }),
         Some(Cmd::Launch(args)) => launch(args),
         Some(Cmd::Experiment(args)) => experiment(args),
+        Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(
                 "{}: ok ({} nodes, {} mode)",

@@ -1,12 +1,20 @@
-//! The `hougen-learner` role: [`HougenLearner`] as a graph node. On every `trailer/state` it
-//! answers with a `learner/command` for the same tick; on a trial's last tick it learns
-//! from the outcome and answers with a neutral command.
+//! The `hougen-learner` role: a [`HougenLearner`] as a graph node. On every `trailer/state`
+//! it answers with a `learner/command` for the same tick; on a trial's last tick it learns
+//! from the outcome and answers with a neutral command. When it stops it writes its
+//! checkpoint to `<run dir>/checkpoints/<node>.json`.
+//!
+//! Params are either a fresh [`HougenConfig`] (every field optional), or
+//! `checkpoint = "path"` to start from a saved learner, optionally with `learning = false`
+//! to freeze it (what `reflex eval` does).
+
+use std::path::{Path, PathBuf};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use reflex_runtime::checkpoint;
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{SteeringCommand, TrailerState, TrialOutcome};
@@ -17,7 +25,7 @@ use crate::hougen::{HougenConfig, HougenLearner, TrailerLearner};
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
     name: "hougen-learner",
-    summary: "Hougen's trailer-backing learner (fixed partition, eligibility traces)",
+    summary: "Hougen's trailer-backing learners (fixed/learned partition, individual/cooperative)",
     publishes: &["learner/command", "graph/status"],
     subscribes: &["trailer/state"],
     clock: false,
@@ -25,17 +33,86 @@ pub const ROLE: RoleSpec = RoleSpec {
     run,
 };
 
+/// Where a learner node's checkpoint goes in a run directory.
+pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
+    run_dir.join("checkpoints").join(format!("{node}.json"))
+}
+
+/// Where the node's learner comes from.
+#[derive(Debug, Clone, PartialEq)]
+enum LearnerSource {
+    Fresh(HougenConfig),
+    Checkpoint {
+        path: PathBuf,
+        learning: Option<bool>,
+    },
+}
+
+fn learner_source(params: &toml::Table) -> Result<LearnerSource, String> {
+    let mut params = params.clone();
+    match params.remove("checkpoint") {
+        None => {
+            let cfg: HougenConfig = parse_params(&params)?;
+            cfg.validate()?;
+            Ok(LearnerSource::Fresh(cfg))
+        }
+        Some(toml::Value::String(path)) => {
+            let learning = match params.remove("learning") {
+                None => None,
+                Some(toml::Value::Boolean(b)) => Some(b),
+                Some(v) => return Err(format!("learning = {v}: must be true or false")),
+            };
+            if let Some(key) = params.keys().next() {
+                return Err(format!(
+                    "{key}: cannot be combined with `checkpoint`; the checkpoint holds the learner's configuration (only `learning` may be set)"
+                ));
+            }
+            Ok(LearnerSource::Checkpoint {
+                path: PathBuf::from(path),
+                learning,
+            })
+        }
+        Some(v) => Err(format!("checkpoint = {v}: must be a path string")),
+    }
+}
+
+fn load_checkpoint(path: &Path) -> Result<HougenLearner, String> {
+    let learner: HougenLearner = checkpoint::load(path).map_err(|e| e.to_string())?;
+    learner
+        .validate()
+        .map_err(|e| format!("checkpoint {}: {e}", path.display()))?;
+    Ok(learner)
+}
+
 fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let cfg: HougenConfig = parse_params(params)?;
-    cfg.validate()
+    // A checkpoint is read here too, so a bad file stops the launch before any process
+    // starts.
+    if let LearnerSource::Checkpoint { path, .. } = learner_source(params)? {
+        load_checkpoint(&path)?;
+    }
+    Ok(())
+}
+
+fn build_learner(ctx: &NodeContext) -> Result<HougenLearner, String> {
+    match learner_source(&ctx.spec.params())? {
+        LearnerSource::Fresh(config) => {
+            let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed());
+            Ok(HougenLearner::new(config, &mut rng))
+        }
+        LearnerSource::Checkpoint { path, learning } => {
+            let mut learner = load_checkpoint(&path)?;
+            if let Some(on) = learning {
+                learner.set_learning(on);
+            }
+            Ok(learner)
+        }
+    }
 }
 
 fn run(mut ctx: NodeContext) -> RoleResult {
-    let config: HougenConfig = ctx.params()?;
-    config.validate()?;
-    let throttle = config.throttle;
-    let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed());
-    let mut learner = HougenLearner::new(config, &mut rng);
+    let mut learner = build_learner(&ctx).map_err(|e| format!("params: {e}"))?;
+    let throttle = learner.config().throttle;
+    let inputs = learner.config().inputs;
     let states = ctx.subscriber(&topics::TRAILER_STATE)?;
     let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
     ctx.report_ready()?;
@@ -43,18 +120,33 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let ws = waitset()?;
     let _guard = ws.attach_notification(states.listener()).map_err(ipc_err)?;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
+    let mut checked_inputs = false;
     loop {
         let mut pending: Vec<TrailerState> = Vec::new();
         states.drain(|s| pending.push(*s))?;
         for s in pending {
+            if !checked_inputs {
+                let world_inputs = 1 + s.trailer_count as usize;
+                if world_inputs != inputs {
+                    error = Some(
+                        format!(
+                            "the world has {} trailer(s), so {world_inputs} inputs, but the learner takes {inputs}; set the learner's params.inputs = {world_inputs}",
+                            s.trailer_count
+                        )
+                        .into(),
+                    );
+                    break;
+                }
+                checked_inputs = true;
+            }
             let outcome = TrialOutcome::from_code(s.outcome).unwrap_or(TrialOutcome::Failure);
             let command = if outcome.is_terminal() {
                 learner.end_trial(outcome);
                 SteeringCommand::default()
             } else {
-                let steering = learner.act(&[s.goal_angle, s.hitch_angles[0], s.hitch_angles[1]]);
+                let x = [s.goal_angle, s.hitch_angles[0], s.hitch_angles[1]];
                 SteeringCommand {
-                    steering,
+                    steering: learner.act(&x[..inputs]),
                     throttle,
                     ..SteeringCommand::default()
                 }
@@ -76,11 +168,49 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             }
         }
     }
+    // The learner is written even after an error: the trials it did learn are kept.
+    let saved = checkpoint::save(&checkpoint_path(&ctx.run_dir, ctx.name()), &learner);
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_publisher(&commands);
     ctx.stats
         .counters
         .insert("trials_learned".into(), (learner.trial() - 1) as u64);
     ctx.write_stats()?;
-    error.map_or(Ok(()), Err)
+    if let Some(e) = error {
+        return Err(e);
+    }
+    saved?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(text: &str) -> toml::Table {
+        toml::from_str(text).unwrap()
+    }
+
+    #[test]
+    fn params_are_a_config_or_a_checkpoint() {
+        assert!(matches!(
+            learner_source(&table("variant = \"fixed-individual\"\nunits = 6")).unwrap(),
+            LearnerSource::Fresh(c) if c.units == 6
+        ));
+        assert_eq!(
+            learner_source(&table("checkpoint = \"a.json\"\nlearning = false")).unwrap(),
+            LearnerSource::Checkpoint {
+                path: "a.json".into(),
+                learning: Some(false)
+            }
+        );
+        let e = learner_source(&table("checkpoint = \"a.json\"\nunits = 6")).unwrap_err();
+        assert!(e.starts_with("units: cannot be combined"), "{e}");
+        let e = learner_source(&table("checkpoint = 3")).unwrap_err();
+        assert!(e.contains("path string"), "{e}");
+        let e = learner_source(&table("units = 99")).unwrap_err();
+        assert!(e.starts_with("units = 99"), "{e}");
+        let e = validate_params(&table("checkpoint = \"/nonexistent/learner.json\"")).unwrap_err();
+        assert!(e.contains("/nonexistent/learner.json"), "{e}");
+    }
 }

@@ -185,6 +185,55 @@ pub struct Overrides {
     pub trials: Option<u32>,
     /// `--duration`.
     pub duration_s: Option<f64>,
+    /// `--set node.key=value` and friends, applied in order before the nodes are checked.
+    pub params: Vec<ParamOverride>,
+}
+
+/// Which nodes a [`ParamOverride`] applies to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParamTarget {
+    /// The node with this name.
+    Node(String),
+    /// Every node with this role.
+    Role(String),
+}
+
+/// One parameter set from the command line: `target`'s `params.key = value`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamOverride {
+    /// The nodes it applies to.
+    pub target: ParamTarget,
+    /// The params key.
+    pub key: String,
+    /// The new value.
+    pub value: toml::Value,
+    /// Where it came from, for error messages (e.g. `--set learner.units=6`).
+    pub origin: String,
+}
+
+impl ParamOverride {
+    /// Parses `node.key=value`. The value is read as a TOML value (`6`, `true`, `"text"`,
+    /// `[1, 2]`); anything that is not valid TOML is taken as a string, so
+    /// `--set sim.start_distribution=pull-forward` works unquoted.
+    pub fn parse_assignment(text: &str) -> Result<Self, String> {
+        let bad = || format!("--set {text:?}: expected node.key=value");
+        let (lhs, value) = text.split_once('=').ok_or_else(bad)?;
+        let (node, key) = lhs.trim().split_once('.').ok_or_else(bad)?;
+        if node.is_empty() || key.is_empty() {
+            return Err(bad());
+        }
+        let value = value.trim();
+        let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        Ok(Self {
+            target: ParamTarget::Node(node.to_string()),
+            key: key.to_string(),
+            value: parsed,
+            origin: format!("--set {text}"),
+        })
+    }
 }
 
 /// A parsed, validated graph, ready to launch.
@@ -351,6 +400,39 @@ pub fn parse(
     }
     if let Some(d) = overrides.duration_s {
         file.duration_s = Some(Spanned::new(0..0, d));
+    }
+
+    for o in &overrides.params {
+        let mut hit = false;
+        for node in &mut file.nodes {
+            let matches = match &o.target {
+                ParamTarget::Node(name) => node.name() == name,
+                ParamTarget::Role(role) => node.role() == Some(role.as_str()),
+            };
+            if !matches {
+                continue;
+            }
+            hit = true;
+            let span = node.params.as_ref().map_or(0..0, |p| p.span());
+            let mut table = node.params();
+            table.insert(o.key.clone(), o.value.clone());
+            node.params = Some(Spanned::new(span, table));
+        }
+        if !hit {
+            let (what, name) = match &o.target {
+                ParamTarget::Node(n) => ("node named", n),
+                ParamTarget::Role(r) => ("node with role", r),
+            };
+            let names: Vec<&str> = file.nodes.iter().map(|n| n.name()).collect();
+            return Err(loc.nowhere(
+                "params",
+                format!(
+                    "{}: the graph has no {what} {name:?} (nodes: {})",
+                    o.origin,
+                    names.join(", ")
+                ),
+            ));
+        }
     }
 
     if !valid_identifier(file.name.get_ref()) {
@@ -663,6 +745,44 @@ role = "bridge"
     }
 
     #[test]
+    fn param_overrides_by_node_and_role() {
+        let set = ParamOverride::parse_assignment("sim.units=6").unwrap();
+        assert_eq!(set.value, toml::Value::Integer(6));
+        let word = ParamOverride::parse_assignment("sim.start = pull-forward").unwrap();
+        assert_eq!(word.key, "start");
+        assert_eq!(word.value, toml::Value::String("pull-forward".into()));
+        let by_role = ParamOverride {
+            target: ParamTarget::Role("bridge".into()),
+            key: "max_speed_mps".into(),
+            value: toml::Value::Float(0.5),
+            origin: "--test".into(),
+        };
+        let o = Overrides {
+            params: vec![set, by_role],
+            ..Overrides::default()
+        };
+        let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
+        assert_eq!(g.nodes()[0].params()["units"].as_integer(), Some(6));
+        assert_eq!(g.nodes()[2].params()["max_speed_mps"].as_float(), Some(0.5));
+        // The run directory's graph.toml carries them.
+        assert!(g.to_toml().contains("units = 6"));
+
+        for bad in ["sim", "sim=3", ".x=1", "sim.=1"] {
+            let e = ParamOverride::parse_assignment(bad).unwrap_err();
+            assert!(e.contains("node.key=value"), "{e}");
+        }
+        let o = Overrides {
+            params: vec![ParamOverride::parse_assignment("nobody.x=1").unwrap()],
+            ..Overrides::default()
+        };
+        let e = parse("g.toml", GOOD, &o, ROLES, 2).unwrap_err().to_string();
+        assert!(
+            e.contains("--set nobody.x=1") && e.contains("sim, sup, bridge"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn overrides_apply() {
         let o = Overrides {
             mode: Some(ClockMode::Realtime),
@@ -670,6 +790,7 @@ role = "bridge"
             seed: Some(9),
             trials: Some(3),
             duration_s: None,
+            params: vec![],
         };
         let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
         assert_eq!(

@@ -845,6 +845,102 @@ mod tests {
     }
 
     #[test]
+    fn slides_cases_are_valid_configs() {
+        for c in [
+            TrailerConfig::slides_case_1(),
+            TrailerConfig::slides_case_2(),
+            TrailerConfig::slides_case_3(),
+        ] {
+            c.validate().unwrap();
+        }
+        assert_eq!(TrailerConfig::slides_case_3().input_count(), 3);
+        assert!(TrailerConfig::slides_case_2().arena_walls());
+        let bad = TrailerConfig {
+            trailers: 3,
+            ..TrailerConfig::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "trailers");
+    }
+
+    #[test]
+    fn two_trailers_place_and_back_straight() {
+        let mut w = TrailerWorld::new(TrailerConfig::slides_case_3());
+        w.start_trial_with(0.05, &[0.02, -0.03]);
+        assert!((w.cab_front().length() - SIX_FEET_M).abs() < 1e-9);
+        assert!((w.goal_angle() - 0.05).abs() < 1e-9);
+        assert!((w.hitch_angle(0) - 0.02).abs() < 1e-9);
+        assert!((w.hitch_angle(1) + 0.03).abs() < 1e-9);
+        let s = w.to_sample();
+        assert_eq!(s.trailer_count, 2);
+        assert!((s.hitch_angles[1] + 0.03).abs() < 1e-9);
+        // Straight rig, straight wheels: reaches the goal.
+        w.start_trial_with(0.0, &[0.0, 0.0]);
+        while w.step(0.0, -0.2) == TrialOutcome::Running {}
+        assert_eq!(w.outcome(), TrialOutcome::Success);
+    }
+
+    #[test]
+    fn two_trailers_amplify_a_second_hitch_error_when_backing() {
+        let mut w = TrailerWorld::new(TrailerConfig::slides_case_3());
+        w.start_trial_with(0.0, &[0.0, 0.05]);
+        for _ in 0..20 {
+            w.step(0.0, -0.2);
+        }
+        assert!(w.hitch_angle(1).abs() > 0.05, "{}", w.hitch_angle(1));
+        // Pulling forward straightens both hitches.
+        let mut w = TrailerWorld::new(TrailerConfig::slides_case_3());
+        w.start_trial_with(0.0, &[0.05, 0.05]);
+        for _ in 0..20 {
+            w.step(0.0, 0.2);
+        }
+        assert!(w.hitch_angle(0).abs() < 0.05 && w.hitch_angle(1).abs() < 0.05);
+    }
+
+    #[test]
+    fn pull_forward_starts_at_the_ring_inside_the_ranges() {
+        let cfg = TrailerConfig {
+            start_distribution: StartDistribution::PullForward,
+            ..TrailerConfig::default()
+        };
+        let mut w = TrailerWorld::new(cfg.clone());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut sum_goal, mut n) = (0.0, 0);
+        for i in 0..300 {
+            w.start_trial(&mut rng);
+            if i == 0 {
+                assert_eq!(w.start_source(), StartSource::Uniform);
+            }
+            if w.start_source() == StartSource::PullForward {
+                assert!(w.cab_front().length() >= cfg.arena_radius_m - 1e-9);
+                assert!(w.cab_front().length() < cfg.arena_radius_m + 0.02);
+                assert!(w.goal_angle().abs() <= 60f64.to_radians());
+                assert!(w.hitch_angle(0).abs() <= 15f64.to_radians());
+                sum_goal += w.goal_angle().abs().to_degrees();
+                n += 1;
+            }
+            assert_eq!(w.outcome(), TrialOutcome::Running);
+            // Back up with a fixed lock: the trial ends somewhere, often off to one side.
+            let steer = if i % 2 == 0 { 0.3 } else { -0.1 };
+            while w.step(steer, -0.2) == TrialOutcome::Running {}
+        }
+        assert!(n > 250, "{n} pull-forward starts");
+        // Not a uniform draw: these failing trials end off to one side and the rig drives
+        // away from there. (The bias toward the origin that learning runs show comes from
+        // trials that end at the goal; the start-distributions experiment measures it.)
+        assert!(sum_goal / (n as f64) > 1.0);
+    }
+
+    #[test]
+    fn start_distribution_names() {
+        for d in [StartDistribution::Uniform, StartDistribution::PullForward] {
+            assert_eq!(d.as_str().parse::<StartDistribution>().unwrap(), d);
+        }
+        assert!("gaussian".parse::<StartDistribution>().is_err());
+        let c: TrailerConfig = toml::from_str("start_distribution = \"pull-forward\"").unwrap();
+        assert_eq!(c.start_distribution, StartDistribution::PullForward);
+    }
+
+    #[test]
     fn wrap_angle_range() {
         assert!((wrap_angle(3.0 * core::f64::consts::PI) - core::f64::consts::PI).abs() < 1e-12);
         assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
