@@ -129,6 +129,14 @@ struct ExperimentArgs {
     /// Output directory (default: runs/experiment-<name>-<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Set a learner parameter for every experiment, `key=value` (repeatable), e.g.
+    /// `--learner-param eligibility_decay=0.95`.
+    #[arg(long = "learner-param", value_name = "KEY=VALUE")]
+    learner_params: Vec<String>,
+    /// Set a world parameter for every experiment, `key=value` (repeatable), e.g.
+    /// `--world-param goal_radius_m=0.05`.
+    #[arg(long = "world-param", value_name = "KEY=VALUE")]
+    world_params: Vec<String>,
     /// No progress bars.
     #[arg(long, short)]
     quiet: bool,
@@ -247,6 +255,17 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// `key=value` flags as a params table (values read as `--set` reads them).
+fn param_table(flag: &str, items: &[String]) -> anyhow::Result<toml::Table> {
+    let mut table = toml::Table::new();
+    for item in items {
+        let o = ParamOverride::parse_assignment(&format!("x.{item}"))
+            .map_err(|_| anyhow::anyhow!("{flag} {item:?}: expected key=value"))?;
+        table.insert(o.key, o.value);
+    }
+    Ok(table)
+}
+
 fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     use reflex_experiments::{ExperimentOptions, paper, report};
     let opts = ExperimentOptions {
@@ -258,6 +277,8 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
             .threads
             .unwrap_or_else(reflex_experiments::parallel::default_threads),
         quiet: args.quiet,
+        learner_params: param_table("--learner-param", &args.learner_params)?,
+        world_params: param_table("--world-param", &args.world_params)?,
     };
     opts.validate()?;
     let names: Vec<&str> = if args.name == "all" {

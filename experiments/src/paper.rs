@@ -29,14 +29,15 @@ pub const EXPERIMENTS: &[&str] = &[
 
 /// The repeatability paper's setup: learned 8×8 partition, cooperative response, goal
 /// angle ±60°, hitch ±15°, with the given start distribution.
-pub fn paper_spec(start: StartDistribution, trials: usize) -> TrainingSpec {
+/// `--learner-param`/`--world-param` overrides from `opts` apply underneath.
+pub fn paper_spec(opts: &ExperimentOptions, start: StartDistribution) -> TrainingSpec {
     TrainingSpec {
         world: TrailerConfig {
             start_distribution: start,
-            ..TrailerConfig::default()
+            ..opts.world(TrailerConfig::default())
         },
-        learner: HougenConfig::default(),
-        trials,
+        learner: opts.learner(HougenConfig::default()),
+        trials: opts.trials,
     }
 }
 
@@ -57,8 +58,8 @@ fn curve(
 /// Fig. 3 and Fig. 6: average success per trial over `runs` runs, uniform and pull-forward
 /// starts; plus the untrained-network and random-control baselines.
 pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
-    let uniform_spec = paper_spec(StartDistribution::Uniform, opts.trials);
-    let pull_spec = paper_spec(StartDistribution::PullForward, opts.trials);
+    let uniform_spec = paper_spec(opts, StartDistribution::Uniform);
+    let pull_spec = paper_spec(opts, StartDistribution::PullForward);
     let (uniform, _) = curve(opts, &uniform_spec, "uniform starts");
     let (pull, pull_runs) = curve(opts, &pull_spec, "pull-forward starts");
     let fallbacks: u32 = pull_runs.iter().map(|r| r.pull_forward_fallbacks).sum();
@@ -215,7 +216,7 @@ pub fn start_distributions(
         (StartDistribution::Uniform, "uniform", "Fig. 2"),
         (StartDistribution::PullForward, "pull_forward", "Fig. 5"),
     ] {
-        let spec = paper_spec(start, opts.trials);
+        let spec = paper_spec(opts, start);
         let bar = opts.progress(runs_needed, &format!("{} starts", start.as_str()));
         let runs = run_jobs(runs_needed, opts.threads, &bar, |r| {
             train(&spec, opts.seed, r as u64, &[])
@@ -300,7 +301,7 @@ pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     // rates[train][test] = per-copy success rates.
     let mut rates = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
     for (i, train_dist) in dists.into_iter().enumerate() {
-        let spec = paper_spec(train_dist, opts.trials);
+        let spec = paper_spec(opts, train_dist);
         let bar = opts.progress(
             opts.runs,
             &format!("train {}, test both", train_dist.as_str()),
@@ -310,7 +311,7 @@ pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             dists.map(|test_dist| {
                 let world = TrailerConfig {
                     start_distribution: test_dist,
-                    ..TrailerConfig::default()
+                    ..spec.world.clone()
                 };
                 let seed = derive_seed(opts.seed, r as u64, test_dist.as_str());
                 evaluate(&run.learner, &world, opts.episodes, seed).success_rate
@@ -421,15 +422,22 @@ pub fn slides_cases() -> [SlidesCase; 3] {
 
 /// The learner for a case: the variant's defaults with the case's input count, and the
 /// goal axis opened to ±180° where the goal angle can start behind the rig.
-pub fn case_learner(case: &SlidesCase, variant: HougenVariant, units: usize) -> HougenConfig {
+pub fn case_learner(
+    opts: &ExperimentOptions,
+    case: &SlidesCase,
+    variant: HougenVariant,
+    units: usize,
+) -> HougenConfig {
     HougenConfig {
+        variant,
+        units,
         inputs: case.world.input_count(),
         goal_range_deg: if case.world.goal_failure_angle_deg > 90.0 {
             180.0
         } else {
             90.0
         },
-        ..HougenConfig::of(variant, units)
+        ..opts.learner(HougenConfig::default())
     }
 }
 
@@ -449,8 +457,8 @@ pub fn cases(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experiment
             let mut row = vec![variant.as_str().to_string()];
             for units in [6, 8] {
                 let spec = TrainingSpec {
-                    world: case.world.clone(),
-                    learner: case_learner(&case, variant, units),
+                    world: opts.world(case.world.clone()),
+                    learner: case_learner(opts, &case, variant, units),
                     trials: opts.trials,
                 };
                 let label = format!("case {} {} {units}", case.number, variant.as_str());
@@ -524,8 +532,12 @@ pub fn partitions(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
     let marks = [0, 50, opts.trials];
     for units in [6, 8] {
         let spec = TrainingSpec {
-            learner: HougenConfig::of(HougenVariant::LearnedCooperative, units),
-            ..paper_spec(StartDistribution::Uniform, opts.trials)
+            learner: HougenConfig {
+                variant: HougenVariant::LearnedCooperative,
+                units,
+                ..opts.learner(HougenConfig::default())
+            },
+            ..paper_spec(opts, StartDistribution::Uniform)
         };
         let run = train(&spec, opts.seed, 0, &marks);
         for (t, layer) in &run.snapshots {

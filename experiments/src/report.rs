@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
+use reflex_learners::HougenConfig;
+use reflex_sensors::TrailerConfig;
+
 use crate::parallel::default_threads;
 use crate::plot::PlotError;
 
@@ -23,6 +26,25 @@ pub struct ExperimentOptions {
     pub threads: usize,
     /// No progress bars.
     pub quiet: bool,
+    /// Learner parameters set on top of every experiment's base learner config
+    /// (`--learner-param key=value`); the experiment's own variant and size still win.
+    pub learner_params: toml::Table,
+    /// World parameters set on top of every experiment's base world
+    /// (`--world-param key=value`); the experiment's start distribution still wins.
+    pub world_params: toml::Table,
+}
+
+/// `base` with `overrides` merged in, through serde so unknown keys and bad types are
+/// named.
+fn merged<T: serde::Serialize + serde::de::DeserializeOwned>(
+    base: &T,
+    overrides: &toml::Table,
+) -> Result<T, String> {
+    let mut table = toml::Table::try_from(base).map_err(|e| e.to_string())?;
+    for (k, v) in overrides {
+        table.insert(k.clone(), v.clone());
+    }
+    reflex_runtime::role::parse_params(&table)
 }
 
 impl Default for ExperimentOptions {
@@ -34,6 +56,8 @@ impl Default for ExperimentOptions {
             seed: 1,
             threads: default_threads(),
             quiet: false,
+            learner_params: toml::Table::new(),
+            world_params: toml::Table::new(),
         }
     }
 }
@@ -53,7 +77,30 @@ impl ExperimentOptions {
                 )));
             }
         }
+        let learner = merged(&HougenConfig::default(), &self.learner_params)
+            .and_then(|c| c.validate().map(|_| c))
+            .map_err(|e| ExperimentError::Option(format!("--learner-param: {e}")))?;
+        let world = merged(&TrailerConfig::default(), &self.world_params)
+            .and_then(|c| c.validate().map_err(|e| e.to_string()).map(|_| c))
+            .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))?;
+        if world.input_count() != learner.inputs {
+            return Err(ExperimentError::Option(format!(
+                "--world-param trailers = {} needs --learner-param inputs = {}",
+                world.trailers,
+                world.input_count()
+            )));
+        }
         Ok(())
+    }
+
+    /// `base` with the `--learner-param` overrides (checked by [`Self::validate`]).
+    pub fn learner(&self, base: HougenConfig) -> HougenConfig {
+        merged(&base, &self.learner_params).unwrap_or(base)
+    }
+
+    /// `base` with the `--world-param` overrides (checked by [`Self::validate`]).
+    pub fn world(&self, base: TrailerConfig) -> TrailerConfig {
+        merged(&base, &self.world_params).unwrap_or(base)
     }
 
     /// A progress bar over `len` jobs (hidden when quiet; indicatif draws nothing when
@@ -154,8 +201,15 @@ pub fn write_report(
     let _ = writeln!(s, "# reflex: Hougen trailer-backing experiments\n");
     let _ = writeln!(
         s,
-        "Command: `{command}`  \nRuns: {}, trials per run: {}, test episodes: {}, seed: {}, threads: {}, wall time: {:.1} s\n",
-        opts.runs, opts.trials, opts.episodes, opts.seed, opts.threads, elapsed_s
+        "Command: `{command}`  \nRuns: {}, trials per run: {}, test episodes: {}, seed: {}, threads: {}, wall time: {:.1} s  \nLearner defaults: `{}`  \nWorld defaults: `{}`\n",
+        opts.runs,
+        opts.trials,
+        opts.episodes,
+        opts.seed,
+        opts.threads,
+        elapsed_s,
+        serde_json::to_string(&opts.learner(HougenConfig::default())).unwrap_or_default(),
+        serde_json::to_string(&opts.world(TrailerConfig::default())).unwrap_or_default(),
     );
     for sec in sections {
         let _ = writeln!(s, "## {}\n\n{}", sec.title, sec.body);

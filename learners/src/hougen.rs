@@ -134,6 +134,12 @@ pub struct HougenConfig {
     /// width used on trial T is min(this, W(T)): eq. 7's N_i is eq. 1's neighbourhood, so
     /// smoothing fades out as W(T) reaches 0.
     pub smoothing_width: usize,
+    /// Learned partitions: sort each dimension's random initial weights so the units'
+    /// index order starts out matching input space (see [`InputLayer::random`]).
+    pub sorted_initial_weights: bool,
+    /// Cooperative variants: shrink the smoothing neighbourhood with W(T) (eq. 7 uses
+    /// eq. 1's neighbourhood); `false` keeps it at `smoothing_width` for every trial.
+    pub smoothing_follows_schedule: bool,
     /// Learn at the end of each trial; `false` freezes every weight.
     pub learning: bool,
 }
@@ -151,9 +157,11 @@ impl Default for HougenConfig {
             initial_weight: 0.1,
             steering_deg: 30.0,
             throttle: -1.0,
-            neighbourhood_initial_width: 2.0,
-            neighbourhood_decay_trials: 10.0,
+            neighbourhood_initial_width: 3.0,
+            neighbourhood_decay_trials: 20.0,
             smoothing_width: 1,
+            sorted_initial_weights: true,
+            smoothing_follows_schedule: true,
             learning: true,
         }
     }
@@ -273,7 +281,7 @@ impl HougenLearner {
     pub fn new(config: HougenConfig, rng: &mut impl Rng) -> Self {
         let axes = config.axes();
         let input = if config.variant.learned_partition() {
-            InputLayer::random(&axes, rng)
+            InputLayer::random(&axes, config.sorted_initial_weights, rng)
         } else {
             InputLayer::uniform(&axes)
         };
@@ -359,7 +367,11 @@ impl TrailerLearner for HougenLearner {
             };
             self.output.reinforce(&self.trace, sigma(t), f);
             if self.config.variant.cooperative() {
-                let width = self.config.smoothing_width.min(schedule.width(t));
+                let width = if self.config.smoothing_follows_schedule {
+                    self.config.smoothing_width.min(schedule.width(t))
+                } else {
+                    self.config.smoothing_width
+                };
                 self.output.smooth(beta(t), width);
             }
             if self.config.variant.learned_partition() {

@@ -41,8 +41,9 @@ impl InputLayer {
     }
 
     /// The learned layer's start: weights uniformly random within each axis' range
-    /// (the repeatability paper, section 2.2), in ascending order per dimension.
-    pub fn random(axes: &[Axis], rng: &mut impl Rng) -> Self {
+    /// (the repeatability paper, section 2.2), in ascending order per dimension when
+    /// `sorted`.
+    pub fn random(axes: &[Axis], sorted: bool, rng: &mut impl Rng) -> Self {
         let weights = axes
             .iter()
             .map(|a| {
@@ -52,8 +53,10 @@ impl InputLayer {
                 // Sorted, so the units' index order (the network's linear topology) starts
                 // out matching their order in input space. Unsorted draws rarely untangle
                 // under α(T) = 1/T within 500 trials, and cooperative smoothing between index
-                // neighbours then mixes unrelated regions (README: measured 87% vs 92%).
-                w.sort_by(f64::total_cmp);
+                // neighbours then mixes unrelated regions (README, "Choices": 87% vs 92%).
+                if sorted {
+                    w.sort_by(f64::total_cmp);
+                }
                 w
             })
             .collect();
@@ -156,7 +159,7 @@ mod tests {
     #[test]
     fn random_weights_stay_in_range() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let p = InputLayer::random(&axes(8), &mut rng);
+        let p = InputLayer::random(&axes(8), true, &mut rng);
         for d in 0..2 {
             assert_eq!(p.weights(d).len(), 8);
             assert!(p.weights(d).iter().all(|w| (-90.0..=90.0).contains(w)));

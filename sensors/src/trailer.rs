@@ -647,15 +647,19 @@ impl TrailerWorld {
             && self.goal_angle().abs() > c.goal_failure_angle_deg.to_radians();
         if self.trailer_rear().distance(self.goal) <= c.goal_radius_m {
             TrialOutcome::Success
-        } else if goal_failed || hitch_failed {
-            TrialOutcome::Failure
-        } else if c.arena_walls() && self.trailer_rear().distance(self.goal) > c.arena_radius_m {
+        } else if goal_failed || hitch_failed || self.hit_the_wall() {
             TrialOutcome::Failure
         } else if self.trial_tick >= c.max_trial_ticks {
             TrialOutcome::Timeout
         } else {
             TrialOutcome::Running
         }
+    }
+
+    /// Whether the last trailer has backed into the arena wall (when the ring is a wall).
+    fn hit_the_wall(&self) -> bool {
+        self.config.arena_walls()
+            && self.trailer_rear().distance(self.goal) > self.config.arena_radius_m
     }
 
     fn integrate(&mut self, steering: f64, speed: f64) {
@@ -682,8 +686,8 @@ impl TrailerWorld {
             }
             p.hitch += h * speed * heading(p.cab_heading);
             p.cab_heading += h * dcab;
-            for i in 0..n {
-                p.trailer_headings[i] += h * d[i];
+            for (t, di) in p.trailer_headings.iter_mut().zip(d).take(n) {
+                *t += h * di;
             }
         }
         p.cab_heading = wrap_angle(p.cab_heading);
