@@ -266,6 +266,22 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
     // The loop kept running through the swap: the supervisor filled the gap.
     let sup = &s["nodes"][2];
     assert_eq!(sup["ticks_processed"], s["ticks"], "{sup}");
+    // The new learner resumed from the periodic checkpoint: at most the trials since the
+    // last one (25), the one in flight and any that timed out during the restart were lost.
+    let log = std::fs::read_to_string(out1.join("logs/learner.log")).unwrap();
+    assert!(log.contains("restart 1: resuming from"), "{log}");
+    let ck: Value = serde_json::from_str(
+        &std::fs::read_to_string(out1.join("checkpoints/learner.json")).unwrap(),
+    )
+    .unwrap();
+    let (learned, trials) = (
+        ck["trials"].as_u64().unwrap(),
+        s["trials"].as_u64().unwrap(),
+    );
+    assert!(
+        learned <= trials && learned + 35 >= trials,
+        "learned {learned} of {trials}"
+    );
 
     // 2. The bridge has no restart policy: killing it fails the graph, non-zero exit.
     let out2 = tmp.path().join("fail");

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
 use reflex_learners::TrailerLearner;
 use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
-use reflex_sensors::trailer::{StartSource, TrailerConfig, TrailerWorld};
+use reflex_sensors::trailer::{TrailerConfig, TrailerWorld};
 
 /// One finished trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -112,10 +112,5 @@ impl TrailerLoop {
     /// Pull-forward starts that fell back to a uniform draw so far.
     pub fn pull_forward_fallbacks(&self) -> u32 {
         self.world.pull_forward_fallbacks()
-    }
-
-    /// Where the current trial's start came from.
-    pub fn start_source(&self) -> StartSource {
-        self.world.start_source()
     }
 }

@@ -29,15 +29,51 @@ pub const EXPERIMENTS: &[&str] = &[
 
 /// The repeatability paper's setup: learned 8×8 partition, cooperative response, goal
 /// angle ±60°, hitch ±15°, with the given start distribution.
-/// `--learner-param`/`--world-param` overrides from `opts` apply underneath.
-pub fn paper_spec(opts: &ExperimentOptions, start: StartDistribution) -> TrainingSpec {
-    TrainingSpec {
-        world: TrailerConfig {
-            start_distribution: start,
-            ..opts.world(TrailerConfig::default())
-        },
-        learner: opts.learner(HougenConfig::default()),
+/// `--learner-param`/`--world-param` overrides from `opts` apply underneath; the result
+/// is checked as a graph's params would be.
+pub fn paper_spec(
+    opts: &ExperimentOptions,
+    start: StartDistribution,
+) -> Result<TrainingSpec, ExperimentError> {
+    let world = TrailerConfig {
+        start_distribution: start,
+        ..opts.world(TrailerConfig::default())?
+    };
+    let learner = opts.learner(HougenConfig::default())?;
+    checked(TrainingSpec {
+        world,
+        learner,
         trials: opts.trials,
+    })
+}
+
+/// `spec` if its world and learner can run together; otherwise an error naming the
+/// parameter.
+fn checked(spec: TrainingSpec) -> Result<TrainingSpec, ExperimentError> {
+    spec.world
+        .validate()
+        .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))?;
+    spec.learner
+        .validate()
+        .map_err(|e| ExperimentError::Option(format!("--learner-param: {e}")))?;
+    if spec.world.input_count() != spec.learner.inputs {
+        return Err(ExperimentError::Option(format!(
+            "a world with {} trailer(s) gives {} inputs but the learner takes inputs = {}",
+            spec.world.trailers,
+            spec.world.input_count(),
+            spec.learner.inputs
+        )));
+    }
+    Ok(spec)
+}
+
+/// "learned-cooperative 8×8", for labels.
+fn describe(learner: &HougenConfig) -> String {
+    let u = learner.units;
+    if learner.inputs == 3 {
+        format!("{} {u}×{u}×{u}", learner.variant)
+    } else {
+        format!("{} {u}×{u}", learner.variant)
     }
 }
 
@@ -58,8 +94,8 @@ fn curve(
 /// Fig. 3 and Fig. 6: average success per trial over `runs` runs, uniform and pull-forward
 /// starts; plus the untrained-network and random-control baselines.
 pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
-    let uniform_spec = paper_spec(opts, StartDistribution::Uniform);
-    let pull_spec = paper_spec(opts, StartDistribution::PullForward);
+    let uniform_spec = paper_spec(opts, StartDistribution::Uniform)?;
+    let pull_spec = paper_spec(opts, StartDistribution::PullForward)?;
     let (uniform, _) = curve(opts, &uniform_spec, "uniform starts");
     let (pull, pull_runs) = curve(opts, &pull_spec, "pull-forward starts");
     let fallbacks: u32 = pull_runs.iter().map(|r| r.pull_forward_fallbacks).sum();
@@ -79,7 +115,11 @@ pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, E
             world_seed,
         );
         let mut random = RandomSteering::new(derive_seed(opts.seed, r as u64, "coin"), 30.0);
-        let mut lp = TrailerLoop::new(uniform_spec.world.clone(), world_seed, -1.0);
+        let mut lp = TrailerLoop::new(
+            uniform_spec.world.clone(),
+            world_seed,
+            uniform_spec.learner.throttle,
+        );
         let coin = (0..baseline_episodes)
             .filter(|_| lp.run_trial(&mut random).success())
             .count();
@@ -107,7 +147,8 @@ pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, E
     plot::line_chart(
         &out.join("learning_curve.png"),
         &format!(
-            "Learned 8x8 partition, cooperative response: mean of {} runs",
+            "{}: mean of {} runs",
+            describe(&uniform_spec.learner),
             opts.runs
         ),
         "trial",
@@ -180,11 +221,14 @@ pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, E
         ],
     ];
     let body = format!(
-        "{} runs × {} trials, learned 8×8 partition with cooperative response, goal ±60°, hitch ±15°. \
+        "{} runs × {} trials, {}, goal ±{}°, hitch ±{}°. \
          \"Around trial T\" is the mean over trials T−10..T+10 of the per-trial average over runs. \
          Files: `learning_curve.csv`, `learning_curve.png`.\n\n{}\nPull-forward starts that fell back to a uniform draw: {} of {}.\n",
         opts.runs,
         opts.trials,
+        describe(&uniform_spec.learner),
+        uniform_spec.world.goal_angle_range_deg,
+        uniform_spec.world.hitch_angle_range_deg,
         markdown_table(
             &[
                 "measure",
@@ -216,7 +260,7 @@ pub fn start_distributions(
         (StartDistribution::Uniform, "uniform", "Fig. 2"),
         (StartDistribution::PullForward, "pull_forward", "Fig. 5"),
     ] {
-        let spec = paper_spec(opts, start);
+        let spec = paper_spec(opts, start)?;
         let bar = opts.progress(runs_needed, &format!("{} starts", start.as_str()));
         let runs = run_jobs(runs_needed, opts.threads, &bar, |r| {
             train(&spec, opts.seed, r as u64, &[])
@@ -301,7 +345,7 @@ pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     // rates[train][test] = per-copy success rates.
     let mut rates = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
     for (i, train_dist) in dists.into_iter().enumerate() {
-        let spec = paper_spec(opts, train_dist);
+        let spec = paper_spec(opts, train_dist)?;
         let bar = opts.progress(
             opts.runs,
             &format!("train {}, test both", train_dist.as_str()),
@@ -424,21 +468,21 @@ pub fn slides_cases() -> [SlidesCase; 3] {
 /// goal axis opened to ±180° where the goal angle can start behind the rig.
 pub fn case_learner(
     opts: &ExperimentOptions,
-    case: &SlidesCase,
+    world: &TrailerConfig,
     variant: HougenVariant,
     units: usize,
-) -> HougenConfig {
-    HougenConfig {
+) -> Result<HougenConfig, ExperimentError> {
+    Ok(HougenConfig {
         variant,
         units,
-        inputs: case.world.input_count(),
-        goal_range_deg: if case.world.goal_failure_angle_deg > 90.0 {
+        inputs: world.input_count(),
+        goal_range_deg: if world.goal_failure_angle_deg > 90.0 {
             180.0
         } else {
             90.0
         },
-        ..opts.learner(HougenConfig::default())
-    }
+        ..opts.learner(HougenConfig::default())?
+    })
 }
 
 /// The slides' cases 1–3 × the four versions × 6 and 8 units per dimension: learning curves
@@ -456,11 +500,12 @@ pub fn cases(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experiment
         for variant in HougenVariant::ALL {
             let mut row = vec![variant.as_str().to_string()];
             for units in [6, 8] {
-                let spec = TrainingSpec {
-                    world: opts.world(case.world.clone()),
-                    learner: case_learner(opts, &case, variant, units),
+                let world = opts.world(case.world.clone())?;
+                let spec = checked(TrainingSpec {
+                    learner: case_learner(opts, &world, variant, units)?,
+                    world,
                     trials: opts.trials,
-                };
+                })?;
                 let label = format!("case {} {} {units}", case.number, variant.as_str());
                 let (c, _) = curve(opts, &spec, &label);
                 row.push(format!(
@@ -531,14 +576,15 @@ pub fn partitions(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
     let mut csv_rows = Vec::new();
     let marks = [0, 50, opts.trials];
     for units in [6, 8] {
-        let spec = TrainingSpec {
+        let base = paper_spec(opts, StartDistribution::Uniform)?;
+        let spec = checked(TrainingSpec {
             learner: HougenConfig {
                 variant: HougenVariant::LearnedCooperative,
                 units,
-                ..opts.learner(HougenConfig::default())
+                ..base.learner.clone()
             },
-            ..paper_spec(opts, StartDistribution::Uniform)
-        };
+            ..base
+        })?;
         let run = train(&spec, opts.seed, 0, &marks);
         for (t, layer) in &run.snapshots {
             let goal: Vec<f64> = layer.weights(0).iter().map(|w| w.to_degrees()).collect();

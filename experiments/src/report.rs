@@ -27,10 +27,12 @@ pub struct ExperimentOptions {
     /// No progress bars.
     pub quiet: bool,
     /// Learner parameters set on top of every experiment's base learner config
-    /// (`--learner-param key=value`); the experiment's own variant and size still win.
+    /// (`--learner-param key=value`). Experiments that compare variants or sizes (cases,
+    /// partitions) and the inputs a world needs still set those themselves.
     pub learner_params: toml::Table,
     /// World parameters set on top of every experiment's base world
-    /// (`--world-param key=value`); the experiment's start distribution still wins.
+    /// (`--world-param key=value`); the start distribution an experiment compares still
+    /// wins.
     pub world_params: toml::Table,
 }
 
@@ -93,14 +95,16 @@ impl ExperimentOptions {
         Ok(())
     }
 
-    /// `base` with the `--learner-param` overrides (checked by [`Self::validate`]).
-    pub fn learner(&self, base: HougenConfig) -> HougenConfig {
-        merged(&base, &self.learner_params).unwrap_or(base)
+    /// `base` with the `--learner-param` overrides.
+    pub fn learner(&self, base: HougenConfig) -> Result<HougenConfig, ExperimentError> {
+        merged(&base, &self.learner_params)
+            .map_err(|e| ExperimentError::Option(format!("--learner-param: {e}")))
     }
 
-    /// `base` with the `--world-param` overrides (checked by [`Self::validate`]).
-    pub fn world(&self, base: TrailerConfig) -> TrailerConfig {
-        merged(&base, &self.world_params).unwrap_or(base)
+    /// `base` with the `--world-param` overrides.
+    pub fn world(&self, base: TrailerConfig) -> Result<TrailerConfig, ExperimentError> {
+        merged(&base, &self.world_params)
+            .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))
     }
 
     /// A progress bar over `len` jobs (hidden when quiet; indicatif draws nothing when
@@ -208,8 +212,8 @@ pub fn write_report(
         opts.seed,
         opts.threads,
         elapsed_s,
-        serde_json::to_string(&opts.learner(HougenConfig::default())).unwrap_or_default(),
-        serde_json::to_string(&opts.world(TrailerConfig::default())).unwrap_or_default(),
+        serde_json::to_string(&opts.learner(HougenConfig::default())?).unwrap_or_default(),
+        serde_json::to_string(&opts.world(TrailerConfig::default())?).unwrap_or_default(),
     );
     for sec in sections {
         let _ = writeln!(s, "## {}\n\n{}", sec.title, sec.body);

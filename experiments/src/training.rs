@@ -85,7 +85,7 @@ pub fn evaluate(
     world_seed: u64,
 ) -> Evaluation {
     let mut frozen = learner.frozen_copy();
-    let mut lp = TrailerLoop::new(world.clone(), world_seed, -1.0);
+    let mut lp = TrailerLoop::new(world.clone(), world_seed, learner.throttle());
     let successes = (0..episodes)
         .filter(|_| lp.run_trial(frozen.as_mut()).success())
         .count();
@@ -100,6 +100,8 @@ pub fn evaluate(
 pub trait FrozenCopy {
     /// A copy with learning switched off.
     fn frozen_copy(&self) -> Box<dyn TrailerLearner>;
+    /// The drive command the learner trained with.
+    fn throttle(&self) -> f64;
 }
 
 impl FrozenCopy for HougenLearner {
@@ -107,6 +109,9 @@ impl FrozenCopy for HougenLearner {
         let mut copy = self.clone();
         copy.set_learning(false);
         Box::new(copy)
+    }
+    fn throttle(&self) -> f64 {
+        self.config().throttle
     }
 }
 
@@ -266,13 +271,19 @@ mod tests {
         assert_eq!(a.records, b.records);
         assert_eq!(a.snapshots.len(), 2);
         assert_ne!(a.snapshots[0].1, a.snapshots[1].1, "the partition learned");
-        let before = a.learner.clone();
         let e1 = evaluate(&a.learner, &spec.world, 20, 9);
         let e2 = evaluate(&a.learner, &spec.world, 20, 9);
         assert_eq!(
             e1.successes, e2.successes,
             "a frozen learner is deterministic"
         );
-        assert_eq!(a.learner, before);
+        // The copy evaluate runs does not learn: its trial counter stays put.
+        let mut copy = a.learner.frozen_copy();
+        let mut lp = TrailerLoop::new(spec.world.clone(), 9, -1.0);
+        for _ in 0..5 {
+            lp.run_trial(copy.as_mut());
+        }
+        assert_eq!(copy.trial(), a.learner.trial());
+        assert_eq!(a.learner.trial(), 31);
     }
 }

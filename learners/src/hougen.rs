@@ -101,7 +101,7 @@ impl core::str::FromStr for HougenVariant {
 
 /// Parameters of [`HougenLearner`]. The papers leave I, δ, the initial weights and the
 /// neighbourhood-width schedule open; the defaults are our choices, with the reasons in the
-/// README's "Hougen learner parameters" table.
+/// README's "Choices the papers leave open" table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HougenConfig {
@@ -188,14 +188,14 @@ impl HougenConfig {
         let checks = [
             ("goal_range_deg", self.goal_range_deg, 0.0, 180.0),
             ("hitch_range_deg", self.hitch_range_deg, 0.0, 180.0),
-            ("base_eligibility", self.base_eligibility, 0.0, f64::MAX),
-            ("initial_weight", self.initial_weight, 0.0, f64::MAX),
+            ("base_eligibility", self.base_eligibility, 0.0, 1e6),
+            ("initial_weight", self.initial_weight, 0.0, 1e6),
             ("steering_deg", self.steering_deg, 0.0, 90.0),
             (
                 "neighbourhood_decay_trials",
                 self.neighbourhood_decay_trials,
                 0.0,
-                f64::MAX,
+                1e9,
             ),
         ];
         for (field, v, lo, hi) in checks {
@@ -213,9 +213,15 @@ impl HougenConfig {
             return Err(format!("throttle = {}: must be in [-1, 1]", self.throttle));
         }
         let w = self.neighbourhood_initial_width;
-        if !(w.is_finite() && w >= 0.0) {
+        if !(w.is_finite() && (0.0..=64.0).contains(&w)) {
             return Err(format!(
-                "neighbourhood_initial_width = {w}: must be 0 or more"
+                "neighbourhood_initial_width = {w}: must be in [0, 64] units"
+            ));
+        }
+        if self.smoothing_width > 32 {
+            return Err(format!(
+                "smoothing_width = {}: must be in 0..=32 units",
+                self.smoothing_width
             ));
         }
         Ok(())
@@ -314,7 +320,7 @@ impl HougenLearner {
 
     /// Checks that a loaded state is self-consistent; the error names the part.
     pub fn validate(&self) -> Result<(), String> {
-        self.config.validate()?;
+        self.config.validate().map_err(|e| format!("config: {e}"))?;
         let shape = self.input.shape();
         if shape.len() != self.config.inputs || shape.iter().any(|&u| u != self.config.units) {
             return Err(format!(
@@ -324,16 +330,42 @@ impl HougenLearner {
         }
         if self.output.shape() != shape.as_slice()
             || self.output.weights().len() != self.input.cells()
-            || self.trace.values().len() != self.input.cells()
         {
-            return Err(
-                "output network or eligibility trace size does not match the input layer".into(),
-            );
+            return Err(format!(
+                "output network has shape {:?} and {} weights; the input layer needs {shape:?} and {}",
+                self.output.shape(),
+                self.output.weights().len(),
+                self.input.cells()
+            ));
         }
-        if self.trial == 0 {
-            return Err("trial = 0: trials count from 1".into());
+        if let Some(i) = self.output.weights().iter().position(|v| !v.is_finite()) {
+            return Err(format!("output weight {i} is {}", self.output.weights()[i]));
+        }
+        for d in 0..self.input.dims() {
+            if let Some(u) = self.input.weights(d).iter().position(|w| !w.is_finite()) {
+                return Err(format!("input layer dimension {d} unit {u} is not finite"));
+            }
+        }
+        if self.trial == 0 || self.trial == u32::MAX {
+            return Err(format!(
+                "trial = {}: must be in 1..{}",
+                self.trial,
+                u32::MAX
+            ));
         }
         Ok(())
+    }
+
+    /// Readies a restored learner for a new trial: the eligibility trace is rebuilt from
+    /// the configuration (empty) and any half-recorded trial is dropped, so a checkpoint
+    /// written mid-trial does not credit that trial's firings to the next one.
+    pub fn start_fresh_trial(&mut self) {
+        self.trace = EligibilityTrace::new(
+            self.input.cells(),
+            self.config.base_eligibility,
+            self.config.eligibility_decay,
+        );
+        self.recorded.clear();
     }
 }
 
@@ -382,7 +414,7 @@ impl TrailerLearner for HougenLearner {
                     schedule.width(t),
                 );
             }
-            self.trial += 1;
+            self.trial = self.trial.saturating_add(1);
         }
         self.recorded.clear();
         self.trace.reset();
@@ -512,6 +544,75 @@ mod tests {
         l.act(&[0.0, 0.1, -0.1]);
         l.end_trial(TrialOutcome::Failure);
         l.validate().unwrap();
+    }
+
+    #[test]
+    fn validation_rejects_inconsistent_states() {
+        let good = learner(HougenVariant::LearnedCooperative);
+        good.validate().unwrap();
+        let mut bad = good.clone();
+        bad.trial = 0;
+        assert!(bad.validate().unwrap_err().starts_with("trial = 0"));
+        let mut bad = good.clone();
+        bad.output = OutputNetwork::from_weights(&[5, 5], vec![0.1; 25]);
+        let e = bad.validate().unwrap_err();
+        assert!(e.contains("[5, 5]") && e.contains("[6, 6]"), "{e}");
+        let mut bad = good.clone();
+        bad.output = OutputNetwork::from_weights(&[6, 6], vec![f64::NAN; 36]);
+        assert!(bad.validate().unwrap_err().contains("output weight 0"));
+        let mut bad = good.clone();
+        bad.config.units = 8;
+        assert!(bad.validate().unwrap_err().contains("input layer shape"));
+        let mut bad = good.clone();
+        bad.config.eligibility_decay = 5.0;
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .starts_with("config: eligibility_decay")
+        );
+    }
+
+    #[test]
+    fn a_restored_learner_starts_with_an_empty_trace() {
+        let mut l = learner(HougenVariant::LearnedCooperative);
+        for _ in 0..5 {
+            l.act(&[0.2, 0.0]);
+        }
+        // Saved mid-trial: firings and recorded inputs are pending.
+        let mut restored = l.clone();
+        restored.start_fresh_trial();
+        assert!(restored.trace.values().iter().all(|e| *e == 0.0));
+        assert!(restored.recorded.is_empty());
+        assert_eq!(restored.weights(), l.weights());
+    }
+
+    #[test]
+    fn extreme_widths_are_rejected_not_overflowed() {
+        for (cfg, field) in [
+            (
+                HougenConfig {
+                    neighbourhood_initial_width: 1e30,
+                    ..HougenConfig::default()
+                },
+                "neighbourhood_initial_width",
+            ),
+            (
+                HougenConfig {
+                    initial_weight: 1e308,
+                    ..HougenConfig::default()
+                },
+                "initial_weight",
+            ),
+            (
+                HougenConfig {
+                    smoothing_width: usize::MAX,
+                    ..HougenConfig::default()
+                },
+                "smoothing_width",
+            ),
+        ] {
+            assert!(cfg.validate().unwrap_err().starts_with(field), "{field}");
+        }
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! The `hougen-learner` role: a [`HougenLearner`] as a graph node. On every `trailer/state`
 //! it answers with a `learner/command` for the same tick; on a trial's last tick it learns
 //! from the outcome and answers with a neutral command. When it stops it writes its
-//! checkpoint to `<run dir>/checkpoints/<node>.json`.
+//! checkpoint to `<run dir>/checkpoints/<node>.json`, and every
+//! [`CHECKPOINT_EVERY_TRIALS`] trials on the way, so a restarted learner (after a crash)
+//! resumes from what it had learned instead of starting over.
 //!
 //! Params are either a fresh [`HougenConfig`] (every field optional), or
 //! `checkpoint = "path"` to start from a saved learner, optionally with `learning = false`
@@ -32,6 +34,9 @@ pub const ROLE: RoleSpec = RoleSpec {
     validate_params,
     run,
 };
+
+/// Trials between the checkpoints a running learner writes.
+pub const CHECKPOINT_EVERY_TRIALS: u32 = 25;
 
 /// Where a learner node's checkpoint goes in a run directory.
 pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
@@ -77,10 +82,11 @@ fn learner_source(params: &toml::Table) -> Result<LearnerSource, String> {
 }
 
 fn load_checkpoint(path: &Path) -> Result<HougenLearner, String> {
-    let learner: HougenLearner = checkpoint::load(path).map_err(|e| e.to_string())?;
+    let mut learner: HougenLearner = checkpoint::load(path).map_err(|e| e.to_string())?;
     learner
         .validate()
         .map_err(|e| format!("checkpoint {}: {e}", path.display()))?;
+    learner.start_fresh_trial();
     Ok(learner)
 }
 
@@ -96,6 +102,19 @@ fn validate_params(params: &toml::Table) -> Result<(), String> {
 fn build_learner(ctx: &NodeContext) -> Result<HougenLearner, String> {
     match learner_source(&ctx.spec.params())? {
         LearnerSource::Fresh(config) => {
+            let own = checkpoint_path(&ctx.run_dir, ctx.name());
+            if ctx.incarnation > 0 && own.is_file() {
+                // A restart: carry on from the last checkpoint of this run.
+                let learner = load_checkpoint(&own)?;
+                eprintln!(
+                    "{}: restart {}: resuming from {} at trial {}",
+                    ctx.name(),
+                    ctx.incarnation,
+                    own.display(),
+                    learner.trial()
+                );
+                return Ok(learner);
+            }
             let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed());
             Ok(HougenLearner::new(config, &mut rng))
         }
@@ -121,6 +140,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let _guard = ws.attach_notification(states.listener()).map_err(ipc_err)?;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     let mut checked_inputs = false;
+    let own_checkpoint = checkpoint_path(&ctx.run_dir, ctx.name());
     loop {
         let mut pending: Vec<TrailerState> = Vec::new();
         states.drain(|s| pending.push(*s))?;
@@ -139,9 +159,28 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 }
                 checked_inputs = true;
             }
-            let outcome = TrialOutcome::from_code(s.outcome).unwrap_or(TrialOutcome::Failure);
+            let Some(outcome) = TrialOutcome::from_code(s.outcome) else {
+                error = Some(
+                    format!(
+                        "trailer/state tick {} has unknown outcome code {}; not learning from it",
+                        s.header.tick, s.outcome
+                    )
+                    .into(),
+                );
+                break;
+            };
             let command = if outcome.is_terminal() {
                 learner.end_trial(outcome);
+                let learned = learner.trial() - 1;
+                if learner.config().learning
+                    && learned > 0
+                    && learned % CHECKPOINT_EVERY_TRIALS == 0
+                {
+                    if let Err(e) = checkpoint::save(&own_checkpoint, &learner) {
+                        error = Some(e.into());
+                        break;
+                    }
+                }
                 SteeringCommand::default()
             } else {
                 let x = [s.goal_angle, s.hitch_angles[0], s.hitch_angles[1]];
@@ -169,7 +208,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
     }
     // The learner is written even after an error: the trials it did learn are kept.
-    let saved = checkpoint::save(&checkpoint_path(&ctx.run_dir, ctx.name()), &learner);
+    let saved = checkpoint::save(&own_checkpoint, &learner);
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_publisher(&commands);
     ctx.stats

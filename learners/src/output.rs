@@ -106,7 +106,7 @@ fn neighbourhood_sum(
     let dims = shape.len();
     let lo: Vec<usize> = (0..dims).map(|d| centre[d].saturating_sub(width)).collect();
     let hi: Vec<usize> = (0..dims)
-        .map(|d| (centre[d] + width).min(shape[d] - 1))
+        .map(|d| centre[d].saturating_add(width).min(shape[d] - 1))
         .collect();
     let mut at = lo.clone();
     let (mut sum, mut m) = (0.0, 0);
@@ -146,7 +146,7 @@ mod tests {
     }
 
     #[test]
-    fn failure_with_small_eligibility_only_shrinks_the_weight() {
+    fn failure_shrinks_a_weight_by_its_eligibility_and_flips_it_past_zero() {
         let mut net = OutputNetwork::from_weights(&[2], vec![-0.8, 0.3]);
         let mut trace = EligibilityTrace::new(2, 1.0, 0.5);
         trace.fire(0); // e = [1, 0]

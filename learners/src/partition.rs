@@ -53,7 +53,8 @@ impl InputLayer {
                 // Sorted, so the units' index order (the network's linear topology) starts
                 // out matching their order in input space. Unsorted draws rarely untangle
                 // under α(T) = 1/T within 500 trials, and cooperative smoothing between index
-                // neighbours then mixes unrelated regions (README, "Choices": 87% vs 92%).
+                // neighbours then mixes unrelated regions (README, "Choices the papers leave
+                // open": 81.6% against 94.0% over the last 50 trials).
                 if sorted {
                     w.sort_by(f64::total_cmp);
                 }

@@ -64,7 +64,7 @@ pub fn kohonen_step(layer: &mut InputLayer, d: usize, x: f64, gain: f64, width: 
     let s = layer.winner(d, x);
     let w = layer.weights_mut(d);
     let lo = s.saturating_sub(width);
-    let hi = (s + width).min(w.len() - 1);
+    let hi = s.saturating_add(width).min(w.len() - 1);
     for wu in &mut w[lo..=hi] {
         *wu += gain * (x - *wu);
     }
@@ -80,7 +80,7 @@ mod tests {
         // x = 18: winner is unit 2 (|20 − 18| = 2); width 1 covers units 1..=3.
         kohonen_step(&mut layer, 0, 18.0, 0.5, 1);
         assert_eq!(layer.weights(0), &[0.0, 14.0, 19.0, 24.0, 40.0]);
-        // Width 0: the winner alone. x = 41 → unit 4 moves a quarter of the way.
+        // Width 0: the winner alone. x = 44 → unit 4 moves a quarter of the way.
         kohonen_step(&mut layer, 0, 44.0, 0.25, 0);
         assert_eq!(layer.weights(0), &[0.0, 14.0, 19.0, 24.0, 41.0]);
         // At the border the neighbourhood is cut, not wrapped.

@@ -402,6 +402,8 @@ pub fn parse(
         file.duration_s = Some(Spanned::new(0..0, d));
     }
 
+    // Which command-line settings touched each node, to name them in param errors.
+    let mut set_by: HashMap<String, Vec<String>> = HashMap::new();
     for o in &overrides.params {
         let mut hit = false;
         for node in &mut file.nodes {
@@ -413,6 +415,10 @@ pub fn parse(
                 continue;
             }
             hit = true;
+            set_by
+                .entry(node.name().to_string())
+                .or_default()
+                .push(o.origin.clone());
             let span = node.params.as_ref().map_or(0..0, |p| p.span());
             let mut table = node.params();
             table.insert(o.key.clone(), o.value.clone());
@@ -541,7 +547,10 @@ pub fn parse(
                     ));
                 }
                 let params = node.params();
-                if let Err(msg) = (spec.validate_params)(&params) {
+                if let Err(mut msg) = (spec.validate_params)(&params) {
+                    if let Some(origins) = set_by.get(name) {
+                        msg = format!("{msg} (params set by {})", origins.join(", "));
+                    }
                     let span = node
                         .params
                         .as_ref()

@@ -404,6 +404,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             .env("REFLEX_NODE_INDEX", i.to_string())
             .env("REFLEX_DOMAIN", &domain)
             .env("REFLEX_RUN_DIR", &run_dir)
+            .env("REFLEX_INCARNATION", p.restarts.to_string())
             .stdin(Stdio::null())
             .stdout(log)
             .stderr(log2)

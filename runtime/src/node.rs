@@ -168,6 +168,9 @@ pub struct NodeContext {
     pub ipc: Node<ipc::Service>,
     /// Statistics written at exit.
     pub stats: NodeStats,
+    /// 0 for the node's first process in this run, n after its n-th restart (from the
+    /// launcher's `REFLEX_INCARNATION`).
+    pub incarnation: u32,
     status: TopicPublisher<NodeStatus>,
     started: Instant,
 }
@@ -228,6 +231,10 @@ impl NodeContext {
             run_dir: args.run_dir.clone(),
             ipc,
             stats,
+            incarnation: std::env::var("REFLEX_INCARNATION")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0),
             status,
             started: Instant::now(),
         })

@@ -43,5 +43,45 @@ pub fn parse_params<T: serde::de::DeserializeOwned>(params: &toml::Table) -> Res
     // Round-trip through TOML text so that serde's `deny_unknown_fields` and type errors
     // report the key by name.
     let text = toml::to_string(params).map_err(|e| e.to_string())?;
-    toml::from_str::<T>(&text).map_err(|e| e.message().trim().to_string())
+    toml::from_str::<T>(&text).map_err(|e| {
+        let message = e.message().trim().to_string();
+        // Type errors point at the value; name its key, which the message leaves out.
+        let key = e.span().and_then(|span| {
+            let line_start = text[..span.start.min(text.len())]
+                .rfind('\n')
+                .map_or(0, |i| i + 1);
+            let line = text[line_start..].lines().next()?;
+            let (key, _) = line.split_once('=')?;
+            Some(key.trim().trim_matches('"').to_string())
+        });
+        match key {
+            Some(key) if !key.is_empty() && !message.contains(&format!("`{key}`")) => {
+                format!("{key}: {message}")
+            }
+            _ => message,
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Cfg {
+        units: usize,
+        decay: f64,
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let t: toml::Table = toml::from_str("units = \"six\"\ndecay = 0.5").unwrap();
+        let e = parse_params::<Cfg>(&t).unwrap_err();
+        assert!(e.starts_with("units: "), "{e}");
+        let t: toml::Table = toml::from_str("units = 6\ndecay = 0.5\nextra = 1").unwrap();
+        let e = parse_params::<Cfg>(&t).unwrap_err();
+        assert!(e.contains("extra"), "{e}");
+    }
 }

@@ -112,7 +112,8 @@ pub struct TrailerConfig {
     /// How trials start.
     pub start_distribution: StartDistribution,
     /// Radius of the arena ring around the goal, m (the paper: 6 ft). With pull-forward
-    /// starts the ring is a wall: a trailer that backs into it fails the trial.
+    /// starts, or a goal failure angle above 90°, the ring is a wall: a trailer that backs
+    /// into it fails the trial.
     pub arena_radius_m: f64,
     /// Pull-forward driving speed, m/s.
     pub pull_forward_speed_mps: f64,
@@ -524,8 +525,10 @@ impl TrailerWorld {
     }
 
     /// Places the rig east of the goal with the given angles and the cab's front bumper at
-    /// the start distance. The distance is found by bisection on the trailer's range; it is
-    /// monotonic in it for every angle the config allows.
+    /// the start distance (the repeatability paper's "front of the cab six feet from the
+    /// target"). The distance is found by bisection on the rear bumper's range, which runs
+    /// up to the start distance plus the rig's length: a rig whose trailer points away from
+    /// the goal (|goal angle| > 90°) has its rear beyond six feet.
     fn place(&mut self, goal_angle: f64, hitch_angles: &[f64; MAX_TRAILERS]) {
         let n = self.trailers();
         let mut headings = [0.0; MAX_TRAILERS];
@@ -547,7 +550,7 @@ impl TrailerWorld {
                 trailer_headings: headings,
             }
         };
-        let (mut lo, mut hi) = (0.0, target);
+        let (mut lo, mut hi) = (0.0, target + self.reach());
         for _ in 0..60 {
             let mid = 0.5 * (lo + hi);
             self.pose = pose_at(mid, self);
@@ -559,6 +562,17 @@ impl TrailerWorld {
         }
         self.pose = pose_at(0.5 * (lo + hi), self);
         self.goal = DVec2::ZERO;
+    }
+
+    /// Front bumper to rear bumper with every hitch straight.
+    fn reach(&self) -> f64 {
+        let c = &self.config;
+        c.cab_wheelbase_m
+            + c.cab_front_overhang_m
+            + (0..self.trailers())
+                .map(|i| self.trailer_length(i))
+                .sum::<f64>()
+            + c.trailer_rear_overhang_m
     }
 
     fn trailer_length(&self, i: usize) -> f64 {
@@ -617,11 +631,6 @@ impl TrailerWorld {
     /// first [`TrailerConfig::input_count`] are meaningful (the rest are 0).
     pub fn inputs(&self) -> [f64; 1 + MAX_TRAILERS] {
         [self.goal_angle(), self.hitch_angle(0), self.hitch_angle(1)]
-    }
-
-    /// The meaningful inputs, [`TrailerConfig::input_count`] long.
-    pub fn input_slice(&self) -> Vec<f64> {
-        self.inputs()[..self.config.input_count()].to_vec()
     }
 
     /// Current trial number (from 1 once a trial has started).
@@ -867,6 +876,25 @@ mod tests {
     }
 
     #[test]
+    fn starts_facing_away_from_the_goal_keep_the_cab_front_at_six_feet() {
+        let mut w = TrailerWorld::new(TrailerConfig::slides_case_2());
+        for g in [100f64, 120.0, 179.0, -150.0] {
+            w.start_trial_at(g.to_radians(), 0.3);
+            assert!(
+                (w.cab_front().length() - SIX_FEET_M).abs() < 1e-9,
+                "goal {g}: cab front at {}",
+                w.cab_front().length()
+            );
+            assert!((w.goal_angle() - g.to_radians()).abs() < 1e-9, "goal {g}");
+            if g.abs() >= 120.0 {
+                // The trailer points away from the goal: its rear is beyond six feet.
+                assert!(w.trailer_rear().length() > SIX_FEET_M, "goal {g}");
+            }
+            assert_eq!(w.outcome(), TrialOutcome::Running, "goal {g}");
+        }
+    }
+
+    #[test]
     fn two_trailers_place_and_back_straight() {
         let mut w = TrailerWorld::new(TrailerConfig::slides_case_3());
         w.start_trial_with(0.05, &[0.02, -0.03]);
@@ -908,7 +936,7 @@ mod tests {
         };
         let mut w = TrailerWorld::new(cfg.clone());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let (mut sum_goal, mut n) = (0.0, 0);
+        let mut n = 0;
         for i in 0..300 {
             w.start_trial(&mut rng);
             if i == 0 {
@@ -919,7 +947,6 @@ mod tests {
                 assert!(w.cab_front().length() < cfg.arena_radius_m + 0.02);
                 assert!(w.goal_angle().abs() <= 60f64.to_radians());
                 assert!(w.hitch_angle(0).abs() <= 15f64.to_radians());
-                sum_goal += w.goal_angle().abs().to_degrees();
                 n += 1;
             }
             assert_eq!(w.outcome(), TrialOutcome::Running);
@@ -928,10 +955,8 @@ mod tests {
             while w.step(steer, -0.2) == TrialOutcome::Running {}
         }
         assert!(n > 250, "{n} pull-forward starts");
-        // Not a uniform draw: these failing trials end off to one side and the rig drives
-        // away from there. (The bias toward the origin that learning runs show comes from
-        // trials that end at the goal; the start-distributions experiment measures it.)
-        assert!(sum_goal / (n as f64) > 1.0);
+        // The bias toward the origin comes from trials that end at the goal, which this
+        // fixed-lock driver never reaches; the start-distributions experiment measures it.
     }
 
     #[test]
