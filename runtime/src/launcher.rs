@@ -691,6 +691,9 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
         RunEnd::NodeFailed(msg) => eprintln!("reflex: {msg}"),
         RunEnd::Completed => {}
     }
+    // The clock stops first, so no tick runs past the end of the run (a `--duration` run
+    // would otherwise keep ticking while the others stop); then the rest in reverse order.
+    stop_process(&mut procs[graph.clock_node], opts.stop_timeout);
     shutdown_all(&mut procs);
     // Trial results published just before the stop are still queued.
     let _ = trials_sub.drain(|t: &TrialResult| {
