@@ -6,14 +6,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
 
 use reflex_runtime::checkpoint;
 use reflex_runtime::graph::{self, GraphFile, Overrides, ParamOverride, ParamTarget};
-use reflex_runtime::launcher::{self, LaunchOptions};
+use reflex_runtime::launcher;
 use reflex_runtime::node::online_cpus;
 use reflex_runtime::role::RoleSpec;
 use reflex_runtime::summary::TrialRecord;
@@ -223,17 +222,7 @@ pub fn run(
         .unwrap_or("uniform")
         .to_string();
     let out = args.out.clone().unwrap_or(target.default_out.clone());
-    let opts = LaunchOptions {
-        graph,
-        domain: args.domain.clone(),
-        out_dir: Some(out.clone()),
-        node_exe: std::env::current_exe()
-            .context("cannot find the reflex executable to start nodes")?,
-        startup_timeout: Duration::from_secs(20),
-        stop_timeout: Duration::from_secs(5),
-        quiet: args.quiet,
-    };
-    let summary = launcher::launch(&opts)?;
+    let summary = crate::run_graph(graph, args.domain.clone(), Some(out), args.quiet)?;
     let report = EvalReport {
         checkpoints: checkpoints
             .iter()

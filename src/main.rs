@@ -196,6 +196,27 @@ fn param_overrides(set: &[String]) -> anyhow::Result<Vec<ParamOverride>> {
         .collect()
 }
 
+/// Launches `graph` with this executable as every node's binary and the standard
+/// start-up and stop timeouts.
+fn run_graph(
+    graph: graph::Graph,
+    domain: Option<String>,
+    out_dir: Option<PathBuf>,
+    quiet: bool,
+) -> anyhow::Result<reflex_runtime::summary::RunSummary> {
+    let opts = LaunchOptions {
+        graph,
+        domain,
+        out_dir,
+        node_exe: std::env::current_exe()
+            .context("cannot find the reflex executable to start nodes")?,
+        startup_timeout: Duration::from_secs(20),
+        stop_timeout: Duration::from_secs(5),
+        quiet,
+    };
+    Ok(launcher::launch(&opts)?)
+}
+
 fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
     let mut params = Vec::new();
     if let Some(variant) = &args.learner {
@@ -225,17 +246,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         // --duration alone replaces the file's trial budget.
         graph.file.trials = None;
     }
-    let opts = LaunchOptions {
-        graph,
-        domain: args.domain,
-        out_dir: args.out,
-        node_exe: std::env::current_exe()
-            .context("cannot find the reflex executable to start nodes")?,
-        startup_timeout: Duration::from_secs(20),
-        stop_timeout: Duration::from_secs(5),
-        quiet: args.quiet,
-    };
-    let summary = launcher::launch(&opts)?;
+    let summary = run_graph(graph, args.domain, args.out, args.quiet)?;
     println!(
         "reflex: {} {}: {} trials, {} successes ({:.1}%), {} ticks, {:.0} loop steps/s, {} deadline misses; summary in {}/summary.json",
         summary.graph,

@@ -53,6 +53,18 @@ fn assert_png(path: &Path) {
     );
 }
 
+/// Runs `reflex experiment <args> -q --out <out>` and checks it succeeded.
+fn experiment(args: &[&str], out: &Path) {
+    let o = reflex()
+        .arg("experiment")
+        .args(args)
+        .args(["-q", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
 fn success_rate(outcomes: &[Value]) -> f64 {
     outcomes
         .iter()
@@ -65,21 +77,7 @@ fn success_rate(outcomes: &[Value]) -> f64 {
 fn a_short_learning_curve_shows_learning_far_above_the_untrained_rate() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("exp");
-    let o = reflex()
-        .args([
-            "experiment",
-            "learning-curve",
-            "--runs",
-            "12",
-            "--trials",
-            "200",
-            "-q",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    experiment(&["learning-curve", "--runs", "12", "--trials", "200"], &out);
     let rows = csv_rows(&out.join("learning_curve.csv"));
     assert_eq!(rows.len(), 200);
     let mean = |col: usize, from: usize, to: usize| {
@@ -104,9 +102,8 @@ fn a_short_learning_curve_shows_learning_far_above_the_untrained_rate() {
 fn table1_uniform_training_generalizes_better_than_pull_forward_training() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("t1");
-    let o = reflex()
-        .args([
-            "experiment",
+    experiment(
+        &[
             "table1",
             "--runs",
             "12",
@@ -114,13 +111,9 @@ fn table1_uniform_training_generalizes_better_than_pull_forward_training() {
             "400",
             "--episodes",
             "300",
-            "-q",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+        ],
+        &out,
+    );
     let rows = csv_rows(&out.join("table1.csv"));
     let rate = |train: &str, test: &str| {
         rows.iter()
@@ -146,12 +139,7 @@ fn start_distributions_and_partitions_write_their_figures() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("sd");
     for name in ["start-distributions", "partitions"] {
-        let o = reflex()
-            .args(["experiment", name, "--trials", "500", "-q", "--out"])
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        experiment(&[name, "--trials", "500"], &out);
     }
     let mean_abs_goal = |file: &str| {
         let rows = csv_rows(&out.join(file));

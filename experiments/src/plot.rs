@@ -4,6 +4,8 @@
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 /// A figure could not be drawn or written.
@@ -56,6 +58,38 @@ fn err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
     }
 }
 
+/// The chart type every figure draws on: f64 × f64 axes on a PNG.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A white figure with a title and labelled axes over `x` × `y`.
+fn axes<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    path: &Path,
+    title: &str,
+    (x_label, x): (&str, std::ops::Range<f64>),
+    (y_label, y): (&str, std::ops::Range<f64>),
+) -> Result<Chart<'a, 'b>, PlotError> {
+    ensure_font();
+    let e = err(path);
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(x, y)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|x| e(&x))?;
+    Ok(chart)
+}
+
 /// A line chart of success rate (%) against trial number.
 pub fn line_chart(
     path: &Path,
@@ -65,24 +99,15 @@ pub fn line_chart(
     x_max: f64,
     series: &[Series],
 ) -> Result<(), PlotError> {
-    ensure_font();
     let e = err(path);
     let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(56)
-        .build_cartesian_2d(0f64..x_max, 0f64..100f64)
-        .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style(("sans-serif", 15))
-        .draw()
-        .map_err(|x| e(&x))?;
+    let mut chart = axes(
+        &root,
+        path,
+        title,
+        (x_label, 0f64..x_max),
+        (y_label, 0f64..100f64),
+    )?;
     for (i, s) in series.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
         chart
@@ -115,24 +140,15 @@ pub fn scatter(
     (y_label, y_range): (&str, f64),
     points: &[(f64, f64)],
 ) -> Result<(), PlotError> {
-    ensure_font();
     let e = err(path);
     let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(56)
-        .build_cartesian_2d(-x_range..x_range, -y_range..y_range)
-        .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style(("sans-serif", 15))
-        .draw()
-        .map_err(|x| e(&x))?;
+    let mut chart = axes(
+        &root,
+        path,
+        title,
+        (x_label, -x_range..x_range),
+        (y_label, -y_range..y_range),
+    )?;
     chart
         .draw_series(
             points
@@ -152,24 +168,15 @@ pub fn partition(
     hitch_weights: &[f64],
     range_deg: (f64, f64),
 ) -> Result<(), PlotError> {
-    ensure_font();
     let e = err(path);
     let root = BitMapBackend::new(path, (720, 640)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(56)
-        .build_cartesian_2d(-range_deg.0..range_deg.0, -range_deg.1..range_deg.1)
-        .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc("goal angle (deg)")
-        .y_desc("hitch angle (deg)")
-        .label_style(("sans-serif", 15))
-        .draw()
-        .map_err(|x| e(&x))?;
+    let mut chart = axes(
+        &root,
+        path,
+        title,
+        ("goal angle (deg)", -range_deg.0..range_deg.0),
+        ("hitch angle (deg)", -range_deg.1..range_deg.1),
+    )?;
     let line = COLOURS[0].stroke_width(1);
     for &h in hitch_weights {
         let row: Vec<(f64, f64)> = goal_weights.iter().map(|&g| (g, h)).collect();
