@@ -25,7 +25,16 @@ const ROLES: &[RoleSpec] = &[
     reflex_learners::HOUGEN_LEARNER_ROLE,
     reflex_actuators::SAFETY_SUPERVISOR_ROLE,
     reflex_actuators::ACTUATOR_BRIDGE_ROLE,
+    reflex_recordings::RECORDER_ROLE,
 ];
+
+/// The node the launcher adds to every graph unless `--no-record`.
+fn recorder_node() -> (String, String) {
+    (
+        "recorder".into(),
+        reflex_recordings::RECORDER_ROLE.name.into(),
+    )
+}
 
 #[derive(Parser)]
 #[command(
@@ -72,6 +81,9 @@ struct LaunchArgs {
     /// Set a node parameter, `node.key=value` (repeatable), e.g. `--set learner.units=6`.
     #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
     set: Vec<String>,
+    /// Do not add the recorder node (no recording.mcap in the run directory).
+    #[arg(long)]
+    no_record: bool,
     /// Print nothing but errors and the final line.
     #[arg(long, short)]
     quiet: bool,
@@ -240,6 +252,11 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         trials: args.trials,
         duration_s: args.duration,
         params,
+        prepend_nodes: if args.no_record {
+            Vec::new()
+        } else {
+            vec![recorder_node()]
+        },
     };
     let mut graph = load(&args.graph, &overrides)?;
     if args.duration.is_some() && args.trials.is_none() {
@@ -375,6 +392,7 @@ fn main() -> ExitCode {
             domain: None,
             learner: None,
             set: Vec::new(),
+            no_record: false,
             quiet: false,
         }),
         Some(Cmd::Launch(args)) => launch(args),

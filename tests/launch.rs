@@ -32,6 +32,16 @@ fn launch(args: &[&str], dom: &str, out: &Path) -> Output {
         .expect("reflex runs")
 }
 
+/// A node's record in `summary.json`, by name.
+fn node<'a>(s: &'a Value, name: &str) -> &'a Value {
+    s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == name)
+        .unwrap_or_else(|| panic!("no node {name:?} in {s}"))
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -53,9 +63,15 @@ fn default_graph_every_node_processes_every_tick_without_gaps() {
 
     let nodes = s["nodes"].as_array().unwrap();
     let names: Vec<&str> = nodes.iter().map(|n| n["name"].as_str().unwrap()).collect();
-    assert_eq!(names, ["sim", "learner", "supervisor", "bridge"]);
+    // The launcher adds the recorder at the front: started first, stopped last.
+    assert_eq!(
+        names,
+        ["recorder", "sim", "learner", "supervisor", "bridge"]
+    );
     let mut pids = std::collections::HashSet::new();
-    for n in nodes {
+    pids.insert(nodes[0]["pid"].as_u64().unwrap());
+    assert_eq!(nodes[0]["exit_status"], "exit 0");
+    for n in &nodes[1..] {
         assert_eq!(n["ticks_processed"].as_u64(), Some(ticks), "{n}");
         assert_eq!(n["tick_gaps"], 0, "{n}");
         assert_eq!(n["sequence_gaps"], 0, "{n}");
@@ -63,7 +79,7 @@ fn default_graph_every_node_processes_every_tick_without_gaps() {
         assert_eq!(n["restarts"], 0, "{n}");
         pids.insert(n["pid"].as_u64().unwrap());
     }
-    assert_eq!(pids.len(), 4, "four separate processes");
+    assert_eq!(pids.len(), 5, "five separate processes");
 
     for t in s["topics"].as_array().unwrap() {
         assert_eq!(t["lost"], 0, "{t}");
@@ -85,8 +101,8 @@ fn default_graph_every_node_processes_every_tick_without_gaps() {
     ] {
         assert_eq!(topic(name)["published"].as_u64(), Some(ticks), "{name}");
     }
-    // State goes to the learner and the supervisor.
-    assert_eq!(topic("trailer/state")["received"].as_u64(), Some(2 * ticks));
+    // State goes to the learner, the supervisor and the recorder.
+    assert_eq!(topic("trailer/state")["received"].as_u64(), Some(3 * ticks));
     assert_eq!(
         topic("actuator/command")["publishers"],
         serde_json::json!(["supervisor"])
@@ -260,11 +276,11 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
     assert!(st.success(), "{st:?}");
     let s = summary(&out1);
     assert_eq!(s["end_reason"], "completed");
-    let learner = &s["nodes"][1];
+    let learner = node(&s, "learner");
     assert_eq!(learner["name"], "learner");
     assert_eq!(learner["restarts"], 1, "{learner}");
     // The loop kept running through the swap: the supervisor filled the gap.
-    let sup = &s["nodes"][2];
+    let sup = node(&s, "supervisor");
     assert_eq!(sup["ticks_processed"], s["ticks"], "{sup}");
     // The new learner resumed from the periodic checkpoint: at most the trials since the
     // last one (25), the one in flight and any that timed out during the restart were lost.
@@ -292,10 +308,10 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
     assert_eq!(st.code(), Some(1), "a failed node fails the launch");
     let s = summary(&out2);
     assert_eq!(s["end_reason"], "node-failed");
-    assert_eq!(s["nodes"][3]["exit_status"], "signal 9 (SIGKILL)");
-    // The others were stopped cleanly, in reverse order.
-    for i in 0..3 {
-        assert_eq!(s["nodes"][i]["exit_status"], "exit 0", "{}", s["nodes"][i]);
+    assert_eq!(node(&s, "bridge")["exit_status"], "signal 9 (SIGKILL)");
+    // The others were stopped cleanly.
+    for name in ["recorder", "sim", "learner", "supervisor"] {
+        assert_eq!(node(&s, name)["exit_status"], "exit 0", "{name}");
     }
 
     // 3. SIGTERM to the launcher stops the graph cleanly.

@@ -1,5 +1,11 @@
-//! Recordings of a run's streams (MCAP and Rerun `.rrd`).
+//! Recordings of a run's streams.
 //!
-//! Nothing lives here yet: the recorder node arrives with the recordings issue. The crate
-//! exists now so that the workspace layout is the design card's and so that the Rerun SDK,
-//! when it comes, is confined to this one crate.
+//! The [`recorder_node`] subscribes to every topic and writes `recording.mcap`
+//! ([`mcap_file`]): `ros2msg` schemas and CDR messages ([`ros`]) that Foxglove, Rerun's
+//! MCAP importer and ROS 2 tools decode.
+
+pub mod mcap_file;
+pub mod recorder_node;
+pub mod ros;
+
+pub use recorder_node::ROLE as RECORDER_ROLE;

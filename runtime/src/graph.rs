@@ -187,6 +187,9 @@ pub struct Overrides {
     pub duration_s: Option<f64>,
     /// `--set node.key=value` and friends, applied in order before the nodes are checked.
     pub params: Vec<ParamOverride>,
+    /// Built-in nodes `(name, role)` the launcher adds at the front of the graph (started
+    /// first, stopped last), e.g. the recorder. A node already present by name is kept.
+    pub prepend_nodes: Vec<(String, String)>,
 }
 
 /// Which nodes a [`ParamOverride`] applies to.
@@ -673,6 +676,30 @@ pub fn parse(
         }
     };
 
+    // Added after validation, so errors keep the user's own node indices. These nodes
+    // take no params and only publish graph/status, which admits every node.
+    let mut clock_node = clock_node;
+    for (name, role) in overrides.prepend_nodes.iter().rev() {
+        if file.nodes.iter().any(|n| n.name() == name) {
+            continue;
+        }
+        file.nodes.insert(
+            0,
+            NodeSpec {
+                name: Spanned::new(0..0, name.clone()),
+                role: Some(Spanned::new(0..0, role.clone())),
+                exec: None,
+                args: Vec::new(),
+                cpu: None,
+                restart: RestartPolicy::default(),
+                params: None,
+                publishes: Vec::new(),
+                subscribes: Vec::new(),
+            },
+        );
+        clock_node += 1;
+    }
+
     Ok(Graph {
         source: file_label.to_string(),
         file,
@@ -800,6 +827,7 @@ role = "bridge"
             trials: Some(3),
             duration_s: None,
             params: vec![],
+            prepend_nodes: vec![],
         };
         let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
         assert_eq!(

@@ -59,7 +59,7 @@ pub struct TopicSpec {
     pub max_publishers: usize,
     /// Most subscribers that may exist at once.
     pub max_subscribers: usize,
-    /// Samples a subscriber can hold before it must read.
+    /// Samples a control-loop subscriber holds before it must read.
     pub subscriber_buffer: usize,
     /// Samples a late subscriber receives on connect.
     pub history: usize,
@@ -70,6 +70,11 @@ pub struct TopicSpec {
     /// Most iceoryx2 nodes (processes) that may open the topic.
     pub max_nodes: usize,
 }
+
+/// Samples the recorder's subscriber holds on every topic: deep enough to ride out a
+/// disk stall of a few tens of milliseconds at 20 k samples/s, so that a lossy control
+/// stream drops nothing on its way to the recording while the loop never waits for it.
+pub const RECORDER_BUFFER: usize = 1024;
 
 /// A topic whose samples are of type `T`.
 #[derive(Debug, Clone, Copy)]
@@ -137,7 +142,7 @@ fn open_services<T: Stamped>(
         .publish_subscribe::<T>()
         .max_publishers(spec.max_publishers)
         .max_subscribers(spec.max_subscribers)
-        .subscriber_max_buffer_size(spec.subscriber_buffer)
+        .subscriber_max_buffer_size(spec.subscriber_buffer.max(RECORDER_BUFFER))
         .subscriber_max_borrowed_samples(2)
         .history_size(spec.history)
         .enable_safe_overflow(!spec.lossless)
@@ -289,17 +294,29 @@ impl<T: Stamped> core::fmt::Debug for TopicSubscriber<T> {
 }
 
 impl<T: Stamped> TopicSubscriber<T> {
-    /// Opens (or creates) the topic in `domain` and a subscriber on it.
+    /// Opens (or creates) the topic in `domain` and a subscriber on it with the topic's
+    /// control-loop buffer.
     pub fn open(
         node: &Node<ipc::Service>,
         domain: &str,
         topic: &Topic<T>,
     ) -> Result<Self, TopicError> {
+        Self::open_with_buffer(node, domain, topic, topic.spec.subscriber_buffer)
+    }
+
+    /// Like [`TopicSubscriber::open`] with a buffer of `buffer` samples, at most
+    /// [`RECORDER_BUFFER`] (the recorder's).
+    pub fn open_with_buffer(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        topic: &Topic<T>,
+        buffer: usize,
+    ) -> Result<Self, TopicError> {
         let full = service_name(domain, topic.spec.name);
         let (pubsub, event) = open_services::<T>(node, &full, &topic.spec)?;
         let subscriber = pubsub
             .subscriber_builder()
-            .buffer_size(topic.spec.subscriber_buffer)
+            .buffer_size(buffer.clamp(1, topic.spec.subscriber_buffer.max(RECORDER_BUFFER)))
             .create()
             .map_err(|e| open_err(&full, "subscriber", e))?;
         let listener = event

@@ -1,0 +1,225 @@
+//! The `recorder` role: subscribes to every topic and writes `recording.mcap` into the
+//! run directory.
+//!
+//! Two threads keep the control loop from ever waiting on the disk: the node's main thread
+//! only drains the iceoryx2 subscribers (with [`RECORDER_BUFFER`]-deep queues) and encodes
+//! each sample to CDR; a writer thread, fed through an unbounded crossbeam channel, owns
+//! the file. A slow disk grows the channel, not the loop's latency.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use serde::Deserialize;
+
+use reflex_runtime::node::{NodeContext, NodeStats, ipc_err, waitset};
+use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
+use reflex_runtime::topic::{RECORDER_BUFFER, Topic, TopicSubscriber};
+use reflex_runtime::topics;
+
+use crate::mcap_file::{McapError, McapRecording};
+use crate::ros::RosMessage;
+
+/// The role as graph files name it.
+pub const ROLE: RoleSpec = RoleSpec {
+    name: "recorder",
+    summary: "records every topic to recording.mcap in the run directory",
+    publishes: &["graph/status"],
+    // It opens every topic itself; none is required to have a publisher.
+    subscribes: &[],
+    clock: false,
+    validate_params,
+    run,
+};
+
+/// The file name of the MCAP recording in a run directory.
+pub const MCAP_FILE: &str = "recording.mcap";
+
+/// Recorder parameters.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {}
+
+fn validate_params(params: &toml::Table) -> Result<(), String> {
+    parse_params::<RecorderConfig>(params).map(|_| ())
+}
+
+/// One encoded message on its way to the writer thread.
+struct Encoded {
+    channel: u16,
+    sequence: u64,
+    log_time: u64,
+    cdr: Vec<u8>,
+}
+
+/// A subscribed topic of any sample type.
+trait RecordedTopic {
+    fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service>;
+    /// Drains pending samples into `out`; returns how many.
+    fn drain(
+        &self,
+        out: &crossbeam_channel::Sender<Encoded>,
+    ) -> Result<usize, Box<dyn std::error::Error + Send + Sync>>;
+    fn record_stats(&self, stats: &mut NodeStats);
+}
+
+struct Recorded<T: RosMessage> {
+    subscriber: TopicSubscriber<T>,
+    channel: u16,
+}
+
+impl<T: RosMessage> RecordedTopic for Recorded<T> {
+    fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service> {
+        self.subscriber.listener()
+    }
+
+    fn drain(
+        &self,
+        out: &crossbeam_channel::Sender<Encoded>,
+    ) -> Result<usize, Box<dyn std::error::Error + Send + Sync>> {
+        let mut failure = None;
+        let n = self.subscriber.drain(|s| {
+            let h = s.header();
+            match s.to_cdr() {
+                Ok(cdr) => {
+                    // The writer only goes away on error; that error is reported there.
+                    let _ = out.send(Encoded {
+                        channel: self.channel,
+                        sequence: h.sequence,
+                        log_time: h.timestamp_ns,
+                        cdr,
+                    });
+                }
+                Err(e) => failure = Some(e),
+            }
+        })?;
+        match failure {
+            Some(e) => Err(e.into()),
+            None => Ok(n),
+        }
+    }
+
+    fn record_stats(&self, stats: &mut NodeStats) {
+        stats.record_subscriber(&self.subscriber);
+    }
+}
+
+fn subscribe<T: RosMessage>(
+    ctx: &NodeContext,
+    mcap: &mut McapRecording,
+    topic: &Topic<T>,
+) -> Result<Box<dyn RecordedTopic>, Box<dyn std::error::Error + Send + Sync>> {
+    let subscriber =
+        TopicSubscriber::open_with_buffer(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
+    let channel = mcap.add_topic(
+        &format!("/{}", topic.spec.name),
+        T::SCHEMA_NAME,
+        T::DEFINITION,
+    )?;
+    Ok(Box::new(Recorded {
+        subscriber,
+        channel,
+    }))
+}
+
+/// The code revision the recording was made with (from the build).
+const GIT_REVISION: &str = match option_env!("REFLEX_GIT_REVISION") {
+    Some(r) => r,
+    None => "unknown",
+};
+
+fn run(mut ctx: NodeContext) -> RoleResult {
+    let _config: RecorderConfig = ctx.params()?;
+    let path: PathBuf = ctx.run_dir.join(MCAP_FILE);
+    let mut mcap = McapRecording::create(&path)?;
+    let graph_toml = ctx.graph.to_toml();
+    mcap.attach("graph.toml", "application/toml", graph_toml.as_bytes())?;
+    let mut run_params = BTreeMap::new();
+    for (k, v) in [
+        ("graph", ctx.graph.name().to_string()),
+        ("domain", ctx.domain.clone()),
+        ("mode", ctx.graph.mode().as_str().to_string()),
+        ("rate_hz", ctx.graph.rate_hz().to_string()),
+        ("seed", ctx.graph.seed().to_string()),
+        ("git_revision", GIT_REVISION.to_string()),
+        ("reflex_version", env!("CARGO_PKG_VERSION").to_string()),
+    ] {
+        run_params.insert(k.to_string(), v);
+    }
+    mcap.metadata("run", run_params)?;
+
+    let recorded: Vec<Box<dyn RecordedTopic>> = vec![
+        subscribe(&ctx, &mut mcap, &topics::GRAPH_CONTROL)?,
+        subscribe(&ctx, &mut mcap, &topics::GRAPH_STATUS)?,
+        subscribe(&ctx, &mut mcap, &topics::WORLD_TRIALS)?,
+        subscribe(&ctx, &mut mcap, &topics::TRAILER_STATE)?,
+        subscribe(&ctx, &mut mcap, &topics::LEARNER_COMMAND)?,
+        subscribe(&ctx, &mut mcap, &topics::ACTUATOR_COMMAND)?,
+        subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
+    ];
+
+    let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
+    let writer = std::thread::Builder::new()
+        .name("mcap-writer".into())
+        .spawn(move || -> Result<u64, McapError> {
+            loop {
+                match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
+                    Ok(m) => mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?,
+                    Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+                    Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+                }
+                mcap.flush_if_due()?;
+            }
+            mcap.finish()
+        })?;
+    ctx.report_ready()?;
+
+    let ws = waitset()?;
+    let mut guards = Vec::new();
+    for r in &recorded {
+        guards.push(ws.attach_notification(r.listener()).map_err(ipc_err)?);
+    }
+    let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
+    loop {
+        for r in &recorded {
+            if let Err(e) = r.drain(&tx) {
+                error = Some(e);
+            }
+        }
+        if error.is_some() || writer.is_finished() {
+            break;
+        }
+        match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(_) => {}
+            Err(e) => {
+                error = Some(ipc_err(e).into());
+                break;
+            }
+        }
+    }
+    // Whatever arrived before the stop is still written.
+    for r in &recorded {
+        let _ = r.drain(&tx);
+    }
+    drop(guards);
+    drop(tx);
+    let written = match writer.join() {
+        Ok(Ok(n)) => n,
+        Ok(Err(e)) => {
+            error.get_or_insert(e.into());
+            0
+        }
+        Err(_) => {
+            error.get_or_insert("the MCAP writer thread panicked".into());
+            0
+        }
+    };
+    for r in &recorded {
+        r.record_stats(&mut ctx.stats);
+    }
+    ctx.stats.counters.insert("mcap_messages".into(), written);
+    ctx.write_stats()?;
+    error.map_or(Ok(()), Err)
+}

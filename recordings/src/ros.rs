@@ -1,0 +1,598 @@
+//! Every stream's ROS 2 message type: its `ros2msg` definition and its CDR encoding.
+//!
+//! MCAP readers that know ROS 2 (Foxglove, Rerun's MCAP importer, `ros2 bag`) decode a
+//! channel from its `ros2msg` schema text, so each sample type gets a message definition
+//! here and a serde mirror that the `cdr` crate encodes (little-endian, with the 4-byte
+//! encapsulation header ROS 2 uses). Every message starts with the sample header: the
+//! sample's timestamp as `builtin_interfaces/Time`, its sequence number, its control tick
+//! and its source node.
+
+use serde::{Deserialize, Serialize};
+
+use reflex_runtime::samples::{
+    ActuatorCommand, AppliedActuation, GraphControl, NodeStatus, Pose2, SampleHeader, Stamped,
+    SteeringCommand, TrailerState, TrialResult,
+};
+
+/// Why a message could not be encoded or decoded.
+#[derive(Debug, thiserror::Error)]
+#[error("CDR {what} of {schema}: {reason}")]
+pub struct CdrError {
+    /// `encoding` or `decoding`.
+    pub what: &'static str,
+    /// The schema name.
+    pub schema: &'static str,
+    /// The codec's message.
+    pub reason: String,
+}
+
+/// A sample type with a ROS 2 message type.
+pub trait RosMessage: Stamped {
+    /// The ROS 2 type name, e.g. `reflex_msgs/msg/TrailerState`.
+    const SCHEMA_NAME: &'static str;
+    /// The `ros2msg` definition, dependencies appended after `=====` separators.
+    const DEFINITION: &'static str;
+    /// The serde mirror the CDR codec writes.
+    type Ros: Serialize + for<'de> Deserialize<'de>;
+    /// The mirror of `self`.
+    fn to_ros(&self) -> Self::Ros;
+    /// The sample back from its mirror (for replay).
+    fn from_ros(ros: &Self::Ros) -> Self;
+
+    /// CDR (little-endian, encapsulated) bytes of `self`.
+    fn to_cdr(&self) -> Result<Vec<u8>, CdrError> {
+        cdr::serialize::<_, _, cdr::CdrLe>(&self.to_ros(), cdr::Infinite).map_err(|e| CdrError {
+            what: "encoding",
+            schema: Self::SCHEMA_NAME,
+            reason: e.to_string(),
+        })
+    }
+
+    /// Decodes CDR bytes written by [`RosMessage::to_cdr`] (or any ROS 2 writer).
+    fn from_cdr(bytes: &[u8]) -> Result<Self, CdrError> {
+        let ros: Self::Ros = cdr::deserialize(bytes).map_err(|e| CdrError {
+            what: "decoding",
+            schema: Self::SCHEMA_NAME,
+            reason: e.to_string(),
+        })?;
+        Ok(Self::from_ros(&ros))
+    }
+}
+
+macro_rules! time_msg {
+    () => {
+        "================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"
+    };
+}
+
+macro_rules! pose_msg {
+    () => {
+        "================================================================================
+MSG: reflex_msgs/Pose2
+# Planar pose: metres, heading in radians counter-clockwise from +x.
+float64 x
+float64 y
+float64 heading
+"
+    };
+}
+
+/// `builtin_interfaces/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RosTime {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second.
+    pub nanosec: u32,
+}
+
+/// The sample header as every message carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RosHeader {
+    /// Sample timestamp (`CLOCK_MONOTONIC`).
+    pub stamp: RosTime,
+    /// Publisher's sequence number.
+    pub sequence: u64,
+    /// Control tick.
+    pub tick: u64,
+    /// Publishing node's index.
+    pub source_node: u32,
+}
+
+impl RosHeader {
+    fn of(h: &SampleHeader) -> Self {
+        Self {
+            stamp: RosTime {
+                sec: (h.timestamp_ns / 1_000_000_000).min(i32::MAX as u64) as i32,
+                nanosec: (h.timestamp_ns % 1_000_000_000) as u32,
+            },
+            sequence: h.sequence,
+            tick: h.tick,
+            source_node: h.source_node,
+        }
+    }
+
+    fn to_sample(self) -> SampleHeader {
+        SampleHeader {
+            sequence: self.sequence,
+            tick: self.tick,
+            timestamp_ns: self.stamp.sec.max(0) as u64 * 1_000_000_000 + self.stamp.nanosec as u64,
+            source_node: self.source_node,
+            reserved: 0,
+        }
+    }
+}
+
+macro_rules! header_fields {
+    () => {
+        "builtin_interfaces/Time stamp
+uint64 sequence
+uint64 tick
+uint32 source_node
+"
+    };
+}
+
+macro_rules! definition {
+    ($body:expr $(, $dep:expr)*) => {
+        concat!(header_fields!(), $body $(, $dep)*)
+    };
+}
+
+/// `reflex_msgs/Pose2`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RosPose2 {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub heading: f64,
+}
+
+impl From<&Pose2> for RosPose2 {
+    fn from(p: &Pose2) -> Self {
+        Self {
+            x: p.x,
+            y: p.y,
+            heading: p.heading,
+        }
+    }
+}
+
+impl From<&RosPose2> for Pose2 {
+    fn from(p: &RosPose2) -> Self {
+        Pose2 {
+            x: p.x,
+            y: p.y,
+            heading: p.heading,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/TrailerState`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosTrailerState {
+    pub header: RosHeader,
+    pub trial: u32,
+    pub trial_tick: u32,
+    pub outcome: u32,
+    pub trailer_count: u32,
+    pub goal_angle: f64,
+    pub hitch_angles: [f64; 2],
+    pub cab: RosPose2,
+    pub trailers: [RosPose2; 2],
+    pub goal: [f64; 2],
+}
+
+impl RosMessage for TrailerState {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/TrailerState";
+    const DEFINITION: &'static str = definition!(
+        "# The rig: the world's state once per tick. Angles in radians.
+uint32 trial
+uint32 trial_tick
+# 0 running, 1 success, 2 failure, 3 timeout
+uint32 outcome
+uint32 trailer_count
+float64 goal_angle
+float64[2] hitch_angles
+# Cab pose at its rear axle (the first hitch); trailers at their rear ends.
+reflex_msgs/Pose2 cab
+reflex_msgs/Pose2[2] trailers
+float64[2] goal
+",
+        time_msg!(),
+        pose_msg!()
+    );
+    type Ros = RosTrailerState;
+    fn to_ros(&self) -> RosTrailerState {
+        RosTrailerState {
+            header: RosHeader::of(&self.header),
+            trial: self.trial,
+            trial_tick: self.trial_tick,
+            outcome: self.outcome,
+            trailer_count: self.trailer_count,
+            goal_angle: self.goal_angle,
+            hitch_angles: self.hitch_angles,
+            cab: (&self.cab).into(),
+            trailers: [(&self.trailers[0]).into(), (&self.trailers[1]).into()],
+            goal: self.goal,
+        }
+    }
+    fn from_ros(r: &RosTrailerState) -> Self {
+        TrailerState {
+            header: r.header.to_sample(),
+            trial: r.trial,
+            trial_tick: r.trial_tick,
+            outcome: r.outcome,
+            trailer_count: r.trailer_count,
+            goal_angle: r.goal_angle,
+            hitch_angles: r.hitch_angles,
+            cab: (&r.cab).into(),
+            trailers: [(&r.trailers[0]).into(), (&r.trailers[1]).into()],
+            goal: r.goal,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/SteeringCommand`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosSteeringCommand {
+    pub header: RosHeader,
+    pub steering: f64,
+    pub throttle: f64,
+}
+
+impl RosMessage for SteeringCommand {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/SteeringCommand";
+    const DEFINITION: &'static str = definition!(
+        "# The learner's proposal. Steering in radians, positive left; throttle in [-1, 1].
+float64 steering
+float64 throttle
+",
+        time_msg!()
+    );
+    type Ros = RosSteeringCommand;
+    fn to_ros(&self) -> RosSteeringCommand {
+        RosSteeringCommand {
+            header: RosHeader::of(&self.header),
+            steering: self.steering,
+            throttle: self.throttle,
+        }
+    }
+    fn from_ros(r: &RosSteeringCommand) -> Self {
+        SteeringCommand {
+            header: r.header.to_sample(),
+            steering: r.steering,
+            throttle: r.throttle,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/ActuatorCommand`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosActuatorCommand {
+    pub header: RosHeader,
+    pub steering: f64,
+    pub throttle: f64,
+    pub interventions: u32,
+}
+
+impl RosMessage for ActuatorCommand {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/ActuatorCommand";
+    const DEFINITION: &'static str = definition!(
+        "# The safety supervisor's approved command.
+float64 steering
+float64 throttle
+# Bits: 1 clamped, 2 stale or missing command, 4 non-finite command.
+uint32 interventions
+",
+        time_msg!()
+    );
+    type Ros = RosActuatorCommand;
+    fn to_ros(&self) -> RosActuatorCommand {
+        RosActuatorCommand {
+            header: RosHeader::of(&self.header),
+            steering: self.steering,
+            throttle: self.throttle,
+            interventions: self.interventions,
+        }
+    }
+    fn from_ros(r: &RosActuatorCommand) -> Self {
+        ActuatorCommand {
+            header: r.header.to_sample(),
+            steering: r.steering,
+            throttle: r.throttle,
+            interventions: r.interventions,
+            reserved: 0,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/AppliedActuation`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosAppliedActuation {
+    pub header: RosHeader,
+    pub steering: f64,
+    pub speed: f64,
+}
+
+impl RosMessage for AppliedActuation {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/AppliedActuation";
+    const DEFINITION: &'static str = definition!(
+        "# What the actuators did: wheel angle in radians, signed speed in m/s.
+float64 steering
+float64 speed
+",
+        time_msg!()
+    );
+    type Ros = RosAppliedActuation;
+    fn to_ros(&self) -> RosAppliedActuation {
+        RosAppliedActuation {
+            header: RosHeader::of(&self.header),
+            steering: self.steering,
+            speed: self.speed,
+        }
+    }
+    fn from_ros(r: &RosAppliedActuation) -> Self {
+        AppliedActuation {
+            header: r.header.to_sample(),
+            steering: r.steering,
+            speed: r.speed,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/TrialResult`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosTrialResult {
+    pub header: RosHeader,
+    pub trial: u32,
+    pub outcome: u32,
+    pub ticks: u32,
+    pub successes: u32,
+}
+
+impl RosMessage for TrialResult {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/TrialResult";
+    const DEFINITION: &'static str = definition!(
+        "# One finished trial. outcome: 1 success, 2 failure, 3 timeout.
+uint32 trial
+uint32 outcome
+uint32 ticks
+uint32 successes
+",
+        time_msg!()
+    );
+    type Ros = RosTrialResult;
+    fn to_ros(&self) -> RosTrialResult {
+        RosTrialResult {
+            header: RosHeader::of(&self.header),
+            trial: self.trial,
+            outcome: self.outcome,
+            ticks: self.ticks,
+            successes: self.successes,
+        }
+    }
+    fn from_ros(r: &RosTrialResult) -> Self {
+        TrialResult {
+            header: r.header.to_sample(),
+            trial: r.trial,
+            outcome: r.outcome,
+            ticks: r.ticks,
+            successes: r.successes,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/NodeStatus`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosNodeStatus {
+    pub header: RosHeader,
+    pub node_index: u32,
+    pub state: u32,
+    pub ticks_processed: u64,
+}
+
+impl RosMessage for NodeStatus {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/NodeStatus";
+    const DEFINITION: &'static str = definition!(
+        "# A node's lifecycle report to the launcher.
+uint32 node_index
+uint32 state
+uint64 ticks_processed
+",
+        time_msg!()
+    );
+    type Ros = RosNodeStatus;
+    fn to_ros(&self) -> RosNodeStatus {
+        RosNodeStatus {
+            header: RosHeader::of(&self.header),
+            node_index: self.node_index,
+            state: self.state,
+            ticks_processed: self.ticks_processed,
+        }
+    }
+    fn from_ros(r: &RosNodeStatus) -> Self {
+        NodeStatus {
+            header: r.header.to_sample(),
+            node_index: r.node_index,
+            state: r.state,
+            ticks_processed: r.ticks_processed,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/GraphControl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosGraphControl {
+    pub header: RosHeader,
+    pub command: u32,
+}
+
+impl RosMessage for GraphControl {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/GraphControl";
+    const DEFINITION: &'static str = definition!(
+        "# The launcher's command to the graph. 1: start.
+uint32 command
+",
+        time_msg!()
+    );
+    type Ros = RosGraphControl;
+    fn to_ros(&self) -> RosGraphControl {
+        RosGraphControl {
+            header: RosHeader::of(&self.header),
+            command: self.command,
+        }
+    }
+    fn from_ros(r: &RosGraphControl) -> Self {
+        GraphControl {
+            header: r.header.to_sample(),
+            command: r.command,
+            reserved: 0,
+        }
+    }
+}
+
+/// A decoded message of any recorded stream.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(missing_docs)]
+pub enum RecordedSample {
+    TrailerState(TrailerState),
+    SteeringCommand(SteeringCommand),
+    ActuatorCommand(ActuatorCommand),
+    AppliedActuation(AppliedActuation),
+    TrialResult(TrialResult),
+    NodeStatus(NodeStatus),
+    GraphControl(GraphControl),
+}
+
+impl RecordedSample {
+    /// The sample's header.
+    pub fn header(&self) -> &SampleHeader {
+        match self {
+            Self::TrailerState(s) => s.header(),
+            Self::SteeringCommand(s) => s.header(),
+            Self::ActuatorCommand(s) => s.header(),
+            Self::AppliedActuation(s) => s.header(),
+            Self::TrialResult(s) => s.header(),
+            Self::NodeStatus(s) => s.header(),
+            Self::GraphControl(s) => s.header(),
+        }
+    }
+}
+
+/// Decodes a CDR message of the ROS 2 type `schema_name`.
+pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError> {
+    Ok(match schema_name {
+        TrailerState::SCHEMA_NAME => RecordedSample::TrailerState(TrailerState::from_cdr(cdr)?),
+        SteeringCommand::SCHEMA_NAME => {
+            RecordedSample::SteeringCommand(SteeringCommand::from_cdr(cdr)?)
+        }
+        ActuatorCommand::SCHEMA_NAME => {
+            RecordedSample::ActuatorCommand(ActuatorCommand::from_cdr(cdr)?)
+        }
+        AppliedActuation::SCHEMA_NAME => {
+            RecordedSample::AppliedActuation(AppliedActuation::from_cdr(cdr)?)
+        }
+        TrialResult::SCHEMA_NAME => RecordedSample::TrialResult(TrialResult::from_cdr(cdr)?),
+        NodeStatus::SCHEMA_NAME => RecordedSample::NodeStatus(NodeStatus::from_cdr(cdr)?),
+        GraphControl::SCHEMA_NAME => RecordedSample::GraphControl(GraphControl::from_cdr(cdr)?),
+        _ => {
+            return Err(CdrError {
+                what: "decoding",
+                schema: "unknown",
+                reason: format!("no reflex stream has the ROS 2 type {schema_name:?}"),
+            });
+        }
+    })
+}
+
+/// The header fields every definition starts with (for documentation and tests).
+pub const SAMPLE_HEADER_FIELDS: &str = header_fields!();
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> SampleHeader {
+        SampleHeader {
+            sequence: 41,
+            tick: 7,
+            timestamp_ns: 3_500_000_123,
+            source_node: 2,
+            reserved: 0,
+        }
+    }
+
+    #[test]
+    fn cdr_round_trip_keeps_every_field() {
+        let s = TrailerState {
+            header: header(),
+            trial: 3,
+            trial_tick: 9,
+            outcome: 1,
+            trailer_count: 2,
+            goal_angle: 0.25,
+            hitch_angles: [0.1, -0.2],
+            cab: Pose2 {
+                x: 1.0,
+                y: 2.0,
+                heading: 0.5,
+            },
+            trailers: [
+                Pose2::default(),
+                Pose2 {
+                    x: 3.0,
+                    y: 4.0,
+                    heading: -1.0,
+                },
+            ],
+            goal: [0.0, 0.0],
+            ..TrailerState::default()
+        };
+        let bytes = s.to_cdr().unwrap();
+        // Encapsulation header: CDR little-endian.
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+        assert_eq!(TrailerState::from_cdr(&bytes).unwrap(), s);
+        let c = ActuatorCommand {
+            header: header(),
+            steering: -0.5,
+            throttle: -1.0,
+            interventions: 3,
+            reserved: 0,
+        };
+        assert_eq!(ActuatorCommand::from_cdr(&c.to_cdr().unwrap()).unwrap(), c);
+        assert!(TrailerState::from_cdr(&[0, 1, 0, 0, 1]).is_err());
+    }
+
+    #[test]
+    fn header_layout_matches_the_definition() {
+        // stamp (sec i32, nanosec u32) then uint64 sequence: 4 + 4 + 4 + 8 ...
+        let c = GraphControl {
+            header: header(),
+            command: 1,
+            reserved: 0,
+        };
+        let b = c.to_cdr().unwrap();
+        assert_eq!(i32::from_le_bytes(b[4..8].try_into().unwrap()), 3);
+        assert_eq!(
+            u32::from_le_bytes(b[8..12].try_into().unwrap()),
+            500_000_123
+        );
+        assert_eq!(u64::from_le_bytes(b[12..20].try_into().unwrap()), 41);
+        assert!(GraphControl::DEFINITION.starts_with(SAMPLE_HEADER_FIELDS));
+        assert!(TrailerState::DEFINITION.contains("MSG: reflex_msgs/Pose2"));
+    }
+}

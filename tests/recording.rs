@@ -1,0 +1,238 @@
+//! End-to-end tests of the recorder: real graphs, real iceoryx2 samples, and the MCAP file
+//! read back with the `mcap` crate's readers.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use reflex_recordings::ros::{self, RecordedSample};
+
+fn reflex() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_reflex"))
+}
+
+fn domain(test: &str) -> String {
+    format!("test-rec-{test}-{}", std::process::id())
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Every message of an MCAP file, by topic, decoded with its channel's schema. Reads
+/// messages until the first unreadable record (a file cut short by a kill ends there).
+fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSample>> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let stream = if whole {
+        mcap::MessageStream::new(&bytes)
+    } else {
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+    }
+    .expect("MCAP header");
+    let mut by_topic: BTreeMap<String, Vec<RecordedSample>> = BTreeMap::new();
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) if !whole => {
+                eprintln!("stream ends: {e}");
+                break;
+            }
+            Err(e) => panic!("{}: {e}", path.display()),
+        };
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "ros2msg");
+        assert_eq!(m.channel.message_encoding, "cdr");
+        let sample = ros::decode(&schema.name, &m.data)
+            .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
+        assert_eq!(
+            m.log_time,
+            sample.header().timestamp_ns,
+            "log_time is the sample time"
+        );
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(sample);
+    }
+    by_topic
+}
+
+#[test]
+fn a_lockstep_run_records_every_sample_of_every_topic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = reflex()
+        .args(["launch", "trailer", "--trials", "40", "--seed", "3", "-q"])
+        .args(["--domain", &domain("all")])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    let path = out.join("recording.mcap");
+
+    // The indexed reader: the summary section is there and agrees.
+    let bytes = std::fs::read(&path).unwrap();
+    let summary_section = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .expect("a finished file has a summary");
+    let stats = summary_section.stats.expect("statistics record");
+
+    let recorded = read_mcap(&path, true);
+    let mut total = 0;
+    for t in s["topics"].as_array().unwrap() {
+        let name = t["name"].as_str().unwrap();
+        let published = t["published"].as_u64().unwrap() as usize;
+        assert_eq!(t["lost"], 0, "{t}");
+        let got = recorded.get(&format!("/{name}")).map_or(0, Vec::len);
+        assert_eq!(got, published, "{name}: recorded vs published");
+        total += got;
+    }
+    assert_eq!(stats.message_count as usize, total);
+    // Every tick's state is there, in order, with its sequence number.
+    let states = &recorded["/trailer/state"];
+    assert_eq!(states.len() as u64, s["ticks"].as_u64().unwrap());
+    for (i, st) in states.iter().enumerate() {
+        assert_eq!(st.header().tick, i as u64);
+        assert_eq!(st.header().sequence, i as u64);
+    }
+    let trials: Vec<_> = recorded["/world/trials"]
+        .iter()
+        .map(|t| match t {
+            RecordedSample::TrialResult(r) => (r.trial, r.outcome),
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(trials.len(), 40);
+    let outcomes = s["trial_outcomes"].as_array().unwrap();
+    for ((trial, outcome), rec) in trials.iter().zip(outcomes) {
+        assert_eq!(*trial as u64, rec["trial"].as_u64().unwrap());
+        let name = reflex_runtime::samples::TrialOutcome::from_code(*outcome)
+            .unwrap()
+            .as_str();
+        assert_eq!(name, rec["outcome"]);
+    }
+
+    // The graph as run is attached; the run parameters are metadata.
+    let graph = std::fs::read_to_string(out.join("graph.toml")).unwrap();
+    let mut found_graph = false;
+    for a in &summary_section.attachment_indexes {
+        let att = mcap::read::attachment(&bytes, a).unwrap();
+        if att.name == "graph.toml" {
+            assert_eq!(std::str::from_utf8(&att.data).unwrap(), graph);
+            found_graph = true;
+        }
+    }
+    assert!(found_graph, "graph.toml attachment");
+    let mut found_meta = false;
+    for m in &summary_section.metadata_indexes {
+        let meta = mcap::read::metadata(&bytes, m).unwrap();
+        if meta.name == "run" {
+            assert_eq!(meta.metadata["seed"], "3");
+            assert_eq!(meta.metadata["mode"], "lockstep");
+            assert!(meta.metadata.contains_key("git_revision"));
+            found_meta = true;
+        }
+    }
+    assert!(found_meta, "run metadata");
+}
+
+#[test]
+fn no_record_runs_without_a_recorder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = reflex()
+        .args(["launch", "trailer", "--trials", "2", "--no-record", "-q"])
+        .args(["--domain", &domain("none")])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!out.join("recording.mcap").exists());
+    let s = summary(&out);
+    assert!(
+        s["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|n| n["name"] != "recorder")
+    );
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut child = reflex()
+        .args(["launch", "trailer", "--trials", "100000"])
+        .args(["--domain", &domain("kill")])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The first progress line comes after 2 s of running: several chunks are on disk.
+    let err = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(err).lines();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let line = lines.next().expect("launcher output").unwrap();
+        if line.contains("reflex: trials") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no progress line");
+    }
+    let launcher = child.id();
+    let children =
+        std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children")).unwrap();
+    let recorder = children
+        .split_whitespace()
+        .find(|c| {
+            let cmdline = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
+            cmdline
+                .split(|b| *b == 0)
+                .collect::<Vec<_>>()
+                .windows(2)
+                .any(|w| w[0] == b"--node" && w[1] == b"recorder")
+        })
+        .expect("a recorder process")
+        .parse::<i32>()
+        .unwrap();
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(recorder),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+    // Drain the launcher's output so it never blocks, then wait for it.
+    for _ in lines.by_ref() {}
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "a lost recorder fails the run");
+
+    let recorded = read_mcap(&out.join("recording.mcap"), false);
+    let states = recorded.get("/trailer/state").map_or(0, Vec::len);
+    let s = summary(&out);
+    let ticks = s["ticks"].as_u64().unwrap() as usize;
+    eprintln!("recorded {states} of {ticks} states before the kill");
+    // At least 2 s of a 20 k ticks/s loop were flushed (one flush per 200 ms).
+    assert!(states > 1000, "{states} states");
+    assert!(states <= ticks);
+    // What was recorded is the run's beginning, in order, without holes.
+    for (i, st) in recorded["/trailer/state"].iter().enumerate() {
+        assert_eq!(st.header().tick, i as u64);
+    }
+}
