@@ -1,10 +1,13 @@
 //! The `recorder` role: subscribes to every topic and writes `recording.mcap` into the
 //! run directory.
 //!
-//! Two threads keep the control loop from ever waiting on the disk: the node's main thread
-//! only drains the iceoryx2 subscribers (with [`RECORDER_BUFFER`]-deep queues) and encodes
-//! each sample to CDR; a writer thread, fed through an unbounded crossbeam channel, owns
-//! the file. A slow disk grows the channel, not the loop's latency.
+//! The control loop never waits on the recorder, nor pays for it:
+//! - its subscribers have no event listeners ([`TopicSubscriber::open_polled`]), so no
+//!   publisher sends it a wake-up; a timer at [`POLL_HZ`] drains them instead, and their
+//!   [`RECORDER_BUFFER`]-deep queues hold far more than one poll period of samples;
+//! - the main thread only drains and encodes to CDR; a writer thread, fed through an
+//!   unbounded crossbeam channel, owns the file, so a slow disk grows the channel, not the
+//!   loop's latency.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -13,6 +16,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::Deserialize;
 
+use reflex_runtime::clock::TickTimer;
 use reflex_runtime::node::{NodeContext, NodeStats, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::topic::{RECORDER_BUFFER, Topic, TopicSubscriber};
@@ -32,6 +36,10 @@ pub const ROLE: RoleSpec = RoleSpec {
     validate_params,
     run,
 };
+
+/// How often the recorder drains its subscribers. At 20 k ticks/s a 2 ms period leaves
+/// about 40 samples per topic queued, against [`RECORDER_BUFFER`].
+pub const POLL_HZ: f64 = 500.0;
 
 /// The file name of the MCAP recording in a run directory.
 pub const MCAP_FILE: &str = "recording.mcap";
@@ -55,7 +63,6 @@ struct Encoded {
 
 /// A subscribed topic of any sample type.
 trait RecordedTopic {
-    fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service>;
     /// Drains pending samples into `out`; returns how many.
     fn drain(
         &self,
@@ -70,10 +77,6 @@ struct Recorded<T: RosMessage> {
 }
 
 impl<T: RosMessage> RecordedTopic for Recorded<T> {
-    fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service> {
-        self.subscriber.listener()
-    }
-
     fn drain(
         &self,
         out: &crossbeam_channel::Sender<Encoded>,
@@ -111,7 +114,7 @@ fn subscribe<T: RosMessage>(
     topic: &Topic<T>,
 ) -> Result<Box<dyn RecordedTopic>, Box<dyn std::error::Error + Send + Sync>> {
     let subscriber =
-        TopicSubscriber::open_with_buffer(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
+        TopicSubscriber::open_polled(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
     let channel = mcap.add_topic(
         &format!("/{}", topic.spec.name),
         T::SCHEMA_NAME,
@@ -175,11 +178,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         })?;
     ctx.report_ready()?;
 
+    let timer = TickTimer::new(POLL_HZ)?;
     let ws = waitset()?;
-    let mut guards = Vec::new();
-    for r in &recorded {
-        guards.push(ws.attach_notification(r.listener()).map_err(ipc_err)?);
-    }
+    let guard = ws.attach_notification(&timer).map_err(ipc_err)?;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     loop {
         for r in &recorded {
@@ -192,7 +193,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
         match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
             Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
-            Ok(_) => {}
+            Ok(_) => {
+                timer.expirations()?;
+            }
             Err(e) => {
                 error = Some(ipc_err(e).into());
                 break;
@@ -203,7 +206,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     for r in &recorded {
         let _ = r.drain(&tx);
     }
-    drop(guards);
+    drop(guard);
     drop(tx);
     let written = match writer.join() {
         Ok(Ok(n)) => n,

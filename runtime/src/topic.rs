@@ -276,7 +276,9 @@ pub struct TopicSubscriber<T: Stamped> {
     topic: String,
     relative: &'static str,
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    /// `None` for a polled subscriber: publishers then have nobody to notify, so it costs
+    /// the control loop nothing.
+    listener: Option<Listener<ipc::Service>>,
     // Next expected sequence per source node; sources are graph indices, so a small vector.
     // Interior mutability lets `drain` take `&self` while a WaitSet guard borrows the
     // listener.
@@ -304,8 +306,22 @@ impl<T: Stamped> TopicSubscriber<T> {
         Self::open_with_buffer(node, domain, topic, topic.spec.subscriber_buffer)
     }
 
+    /// A subscriber without an event listener, read on its reader's own schedule (the
+    /// recorder's timer), with a buffer of `buffer` samples, at most [`RECORDER_BUFFER`].
+    /// Publishers do not notify it, so it adds no work to the control loop.
+    pub fn open_polled(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        topic: &Topic<T>,
+        buffer: usize,
+    ) -> Result<Self, TopicError> {
+        let mut s = Self::open_with_buffer(node, domain, topic, buffer)?;
+        s.listener = None;
+        Ok(s)
+    }
+
     /// Like [`TopicSubscriber::open`] with a buffer of `buffer` samples, at most
-    /// [`RECORDER_BUFFER`] (the recorder's).
+    /// [`RECORDER_BUFFER`].
     pub fn open_with_buffer(
         node: &Node<ipc::Service>,
         domain: &str,
@@ -327,24 +343,31 @@ impl<T: Stamped> TopicSubscriber<T> {
             topic: full,
             relative: topic.spec.name,
             subscriber,
-            listener,
+            listener: Some(listener),
             expected: core::cell::RefCell::new(Vec::new()),
             counters: core::cell::Cell::new(SubscriberCounters::default()),
         })
     }
 
     /// The event listener to attach to a `WaitSet`.
+    ///
+    /// # Panics
+    /// On a subscriber made with [`TopicSubscriber::open_polled`], which has none.
     pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.listener
+            .as_ref()
+            .expect("a polled subscriber has no listener")
     }
 
     /// Consumes pending wake-ups, then hands every available sample to `on_sample`, oldest
     /// first. Wake-ups are consumed before reading so that a sample published meanwhile
     /// leaves its wake-up pending for the next wait.
     pub fn drain(&self, mut on_sample: impl FnMut(&T)) -> Result<usize, TopicError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| io_err(&self.topic, "listener wait", e))?;
+        if let Some(listener) = &self.listener {
+            listener
+                .try_wait(|_| {})
+                .map_err(|e| io_err(&self.topic, "listener wait", e))?;
+        }
         let mut n = 0;
         loop {
             let sample = self
