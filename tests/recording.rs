@@ -150,6 +150,62 @@ fn a_lockstep_run_records_every_sample_of_every_topic() {
     assert!(found_meta, "run metadata");
 }
 
+/// Entity paths of every data chunk in an `.rrd` file, decoded with Rerun's own decoder;
+/// stops at the first undecodable message (a file cut short by a kill ends there).
+fn rrd_entities(path: &Path) -> BTreeMap<String, usize> {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut entities = BTreeMap::new();
+    for msg in re_log_encoding::DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("rrd stream ends: {e}");
+                break;
+            }
+        };
+        if let re_log_types::LogMsg::ArrowMsg(_, arrow) = &msg {
+            let chunk = re_chunk::Chunk::from_arrow_msg(arrow).expect("a valid chunk");
+            *entities.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
+        }
+    }
+    entities
+}
+
+#[test]
+fn the_rrd_holds_the_rig_signals_and_trials() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = reflex()
+        .args(["launch", "trailer", "--trials", "20", "-q"])
+        .args(["--domain", &domain("rrd")])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    let ticks = s["ticks"].as_u64().unwrap() as usize;
+    let entities = rrd_entities(&out.join("recording.rrd"));
+    eprintln!("{entities:?}");
+    for e in [
+        "/world/rig",
+        "/world/goal",
+        "/world/trajectory",
+        "/signals/goal_angle_deg",
+        "/signals/hitch_angle_deg/1",
+        "/signals/steering_deg/learner",
+        "/signals/steering_deg/approved",
+        "/trials/outcome",
+        "/trials/success_rate",
+        "/trials/log",
+    ] {
+        assert!(entities.contains_key(e), "{e} missing from {entities:?}");
+    }
+    // One rig drawing per tick, one outcome per trial.
+    assert_eq!(entities["/world/rig"], ticks);
+    assert_eq!(entities["/trials/outcome"], 20);
+}
+
 #[test]
 fn no_record_runs_without_a_recorder() {
     let tmp = tempfile::tempdir().unwrap();
@@ -163,6 +219,7 @@ fn no_record_runs_without_a_recorder() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!out.join("recording.mcap").exists());
+    assert!(!out.join("recording.rrd").exists());
     let s = summary(&out);
     assert!(
         s["nodes"]
@@ -235,4 +292,9 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
     for (i, st) in recorded["/trailer/state"].iter().enumerate() {
         assert_eq!(st.header().tick, i as u64);
     }
+    // The .rrd, too, decodes up to the kill.
+    let entities = rrd_entities(&out.join("recording.rrd"));
+    let rigs = entities.get("/world/rig").copied().unwrap_or(0);
+    eprintln!("rrd: {rigs} rig drawings before the kill");
+    assert!(rigs > 1000, "{rigs} rig drawings");
 }

@@ -1,5 +1,5 @@
-//! The `recorder` role: subscribes to every topic and writes `recording.mcap` into the
-//! run directory.
+//! The `recorder` role: subscribes to every topic and writes `recording.mcap` and
+//! `recording.rrd` into the run directory.
 //!
 //! The control loop never waits on the recorder, nor pays for it:
 //! - its subscribers have no event listeners ([`TopicSubscriber::open_polled`]), so no
@@ -23,12 +23,13 @@ use reflex_runtime::topic::{RECORDER_BUFFER, Topic, TopicSubscriber};
 use reflex_runtime::topics;
 
 use crate::mcap_file::{McapError, McapRecording};
-use crate::ros::RosMessage;
+use crate::rerun_view::{RerunView, RigGeometry};
+use crate::ros::{RecordedSample, RosMessage};
 
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
     name: "recorder",
-    summary: "records every topic to recording.mcap in the run directory",
+    summary: "records every topic to recording.mcap and recording.rrd in the run directory",
     publishes: &["graph/status"],
     // It opens every topic itself; none is required to have a publisher.
     subscribes: &[],
@@ -43,6 +44,30 @@ pub const POLL_HZ: f64 = 500.0;
 
 /// The file name of the MCAP recording in a run directory.
 pub const MCAP_FILE: &str = "recording.mcap";
+
+/// The file name of the Rerun recording in a run directory.
+pub const RRD_FILE: &str = "recording.rrd";
+
+/// Why the writer thread stopped.
+#[derive(Debug, thiserror::Error)]
+enum WriteError {
+    #[error(transparent)]
+    Mcap(#[from] McapError),
+    #[error(transparent)]
+    Rerun(#[from] crate::rerun_view::RerunError),
+}
+
+/// The rig's drawing dimensions, from the graph's world node (defaults if it has none).
+fn rig_geometry(ctx: &NodeContext) -> RigGeometry {
+    let world = ctx
+        .graph
+        .nodes()
+        .iter()
+        .find(|n| n.role() == Some(reflex_sensors::TRAILER_SIM_ROLE.name))
+        .and_then(|n| parse_params::<reflex_sensors::TrailerConfig>(&n.params()).ok())
+        .unwrap_or_default();
+    RigGeometry::from(&world)
+}
 
 /// Recorder parameters.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
@@ -59,6 +84,7 @@ struct Encoded {
     sequence: u64,
     log_time: u64,
     cdr: Vec<u8>,
+    sample: RecordedSample,
 }
 
 /// A subscribed topic of any sample type.
@@ -92,6 +118,7 @@ impl<T: RosMessage> RecordedTopic for Recorded<T> {
                         sequence: h.sequence,
                         log_time: h.timestamp_ns,
                         cdr,
+                        sample: s.recorded(),
                     });
                 }
                 Err(e) => failure = Some(e),
@@ -113,8 +140,7 @@ fn subscribe<T: RosMessage>(
     mcap: &mut McapRecording,
     topic: &Topic<T>,
 ) -> Result<Box<dyn RecordedTopic>, Box<dyn std::error::Error + Send + Sync>> {
-    let subscriber =
-        TopicSubscriber::open_polled(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
+    let subscriber = TopicSubscriber::open_polled(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
     let channel = mcap.add_topic(
         &format!("/{}", topic.spec.name),
         T::SCHEMA_NAME,
@@ -162,19 +188,28 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
     ];
 
+    let mut rerun = RerunView::create(
+        &ctx.run_dir.join(RRD_FILE),
+        ctx.graph.name(),
+        rig_geometry(&ctx),
+    )?;
     let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
     let writer = std::thread::Builder::new()
-        .name("mcap-writer".into())
-        .spawn(move || -> Result<u64, McapError> {
+        .name("recording-writer".into())
+        .spawn(move || -> Result<u64, WriteError> {
             loop {
                 match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
-                    Ok(m) => mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?,
+                    Ok(m) => {
+                        mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?;
+                        rerun.log(&m.sample)?;
+                    }
                     Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
                     Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
                 }
                 mcap.flush_if_due()?;
             }
-            mcap.finish()
+            rerun.finish()?;
+            Ok(mcap.finish()?)
         })?;
     ctx.report_ready()?;
 
@@ -215,7 +250,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             0
         }
         Err(_) => {
-            error.get_or_insert("the MCAP writer thread panicked".into());
+            error.get_or_insert("the recording writer thread panicked".into());
             0
         }
     };

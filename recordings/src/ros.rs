@@ -38,6 +38,8 @@ pub trait RosMessage: Stamped {
     fn to_ros(&self) -> Self::Ros;
     /// The sample back from its mirror (for replay).
     fn from_ros(ros: &Self::Ros) -> Self;
+    /// The sample as a [`RecordedSample`].
+    fn recorded(&self) -> RecordedSample;
 
     /// CDR (little-endian, encapsulated) bytes of `self`.
     fn to_cdr(&self) -> Result<Vec<u8>, CdrError> {
@@ -210,6 +212,9 @@ float64[2] goal
         pose_msg!()
     );
     type Ros = RosTrailerState;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::TrailerState(*self)
+    }
     fn to_ros(&self) -> RosTrailerState {
         RosTrailerState {
             header: RosHeader::of(&self.header),
@@ -259,6 +264,9 @@ float64 throttle
         time_msg!()
     );
     type Ros = RosSteeringCommand;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::SteeringCommand(*self)
+    }
     fn to_ros(&self) -> RosSteeringCommand {
         RosSteeringCommand {
             header: RosHeader::of(&self.header),
@@ -297,6 +305,9 @@ uint32 interventions
         time_msg!()
     );
     type Ros = RosActuatorCommand;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::ActuatorCommand(*self)
+    }
     fn to_ros(&self) -> RosActuatorCommand {
         RosActuatorCommand {
             header: RosHeader::of(&self.header),
@@ -335,6 +346,9 @@ float64 speed
         time_msg!()
     );
     type Ros = RosAppliedActuation;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::AppliedActuation(*self)
+    }
     fn to_ros(&self) -> RosAppliedActuation {
         RosAppliedActuation {
             header: RosHeader::of(&self.header),
@@ -374,6 +388,9 @@ uint32 successes
         time_msg!()
     );
     type Ros = RosTrialResult;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::TrialResult(*self)
+    }
     fn to_ros(&self) -> RosTrialResult {
         RosTrialResult {
             header: RosHeader::of(&self.header),
@@ -415,6 +432,9 @@ uint64 ticks_processed
         time_msg!()
     );
     type Ros = RosNodeStatus;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::NodeStatus(*self)
+    }
     fn to_ros(&self) -> RosNodeStatus {
         RosNodeStatus {
             header: RosHeader::of(&self.header),
@@ -450,6 +470,9 @@ uint32 command
         time_msg!()
     );
     type Ros = RosGraphControl;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::GraphControl(*self)
+    }
     fn to_ros(&self) -> RosGraphControl {
         RosGraphControl {
             header: RosHeader::of(&self.header),

@@ -1,0 +1,298 @@
+//! The Rerun side of a recording: `recording.rrd`, with pictures a person wants to look
+//! at, not just numbers.
+//!
+//! Timelines: `tick` (the control tick) and `sample_time` (seconds since the first sample).
+//! Entities:
+//! - `world/rig`: the cab and trailers drawn in 2-D as line segments, `world/hitches` the
+//!   joints, `world/goal` the goal with its success radius;
+//! - `world/trajectory`: the path of the last trailer's rear in the current trial;
+//! - `signals/*`: goal and hitch angles, the learner's and the supervisor's steering, the
+//!   applied speed, as scalars;
+//! - `trials/*`: each trial's outcome, the running success rate, and a log line per trial;
+//! - `supervisor/interventions`: every tick the supervisor changed a command, as a
+//!   warning text entry;
+//! - `graph/events`: lifecycle messages.
+//!
+//! Each stream's visualization lives in one `match` arm of [`RerunView::log`].
+
+use std::path::Path;
+
+use reflex_runtime::samples::{ActuatorCommand, TrailerState, TrialOutcome};
+use reflex_sensors::TrailerConfig;
+
+use crate::ros::RecordedSample;
+
+/// The Rerun SDK version the files are written with; the viewer of the same minor version
+/// opens them.
+pub const RERUN_VERSION: &str = "0.36";
+
+/// Why the `.rrd` file could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("recording {path}: {reason}")]
+pub struct RerunError {
+    /// The file.
+    pub path: String,
+    /// What failed.
+    pub reason: String,
+}
+
+/// Lengths the drawing needs that the state sample does not carry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigGeometry {
+    /// Cab rear axle to front bumper, m.
+    pub cab_length_m: f64,
+    /// Success radius around the goal, m.
+    pub goal_radius_m: f64,
+}
+
+impl From<&TrailerConfig> for RigGeometry {
+    fn from(c: &TrailerConfig) -> Self {
+        Self {
+            cab_length_m: c.cab_wheelbase_m + c.cab_front_overhang_m,
+            goal_radius_m: c.goal_radius_m,
+        }
+    }
+}
+
+/// Ticks between redraws of the trajectory so far (each redraw sends the whole path).
+const TRAJECTORY_EVERY: u32 = 10;
+
+/// An `.rrd` file being written.
+pub struct RerunView {
+    rec: rerun::RecordingStream,
+    path: String,
+    geometry: RigGeometry,
+    first_ns: Option<u64>,
+    trajectory: Vec<[f32; 2]>,
+    trial: u32,
+    goal_logged: bool,
+}
+
+impl core::fmt::Debug for RerunView {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("RerunView")
+            .field("path", &self.path)
+            .finish()
+    }
+}
+
+fn deg(rad: f64) -> f64 {
+    rad.to_degrees()
+}
+
+impl RerunView {
+    /// Creates `path` for application `app` (the graph name).
+    pub fn create(path: &Path, app: &str, geometry: RigGeometry) -> Result<Self, RerunError> {
+        let err = |reason: String| RerunError {
+            path: path.display().to_string(),
+            reason,
+        };
+        let app_id = rerun::ApplicationId::try_from(format!("reflex-{app}"))
+            .map_err(|e| err(format!("application id: {e}")))?;
+        let rec = rerun::RecordingStreamBuilder::new(app_id)
+            .save(path)
+            .map_err(|e| RerunError {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            })?;
+        Ok(Self {
+            rec,
+            path: path.display().to_string(),
+            geometry,
+            first_ns: None,
+            trajectory: Vec::new(),
+            trial: 0,
+            goal_logged: false,
+        })
+    }
+
+    fn err(&self, e: impl std::fmt::Display) -> RerunError {
+        RerunError {
+            path: self.path.clone(),
+            reason: e.to_string(),
+        }
+    }
+
+    fn set_time(&mut self, tick: u64, timestamp_ns: u64) {
+        let first = *self.first_ns.get_or_insert(timestamp_ns);
+        self.rec.set_time_sequence("tick", tick as i64);
+        self.rec.set_duration_secs(
+            "sample_time",
+            timestamp_ns.saturating_sub(first) as f64 * 1e-9,
+        );
+    }
+
+    fn scalar(&self, entity: &str, value: f64) -> Result<(), RerunError> {
+        self.rec
+            .log(entity, &rerun::Scalars::new([value]))
+            .map_err(|e| self.err(e))
+    }
+
+    /// Logs one recorded sample.
+    pub fn log(&mut self, sample: &RecordedSample) -> Result<(), RerunError> {
+        let h = *sample.header();
+        self.set_time(h.tick, h.timestamp_ns);
+        match sample {
+            RecordedSample::TrailerState(s) => self.log_state(s)?,
+            RecordedSample::SteeringCommand(c) => {
+                self.scalar("signals/steering_deg/learner", deg(c.steering))?
+            }
+            RecordedSample::ActuatorCommand(c) => self.log_command(c)?,
+            RecordedSample::AppliedActuation(a) => self.scalar("signals/speed_mps", a.speed)?,
+            RecordedSample::TrialResult(t) => {
+                let outcome = TrialOutcome::from_code(t.outcome).unwrap_or(TrialOutcome::Failure);
+                let success = outcome == TrialOutcome::Success;
+                self.scalar("trials/outcome", if success { 1.0 } else { 0.0 })?;
+                self.scalar(
+                    "trials/success_rate",
+                    t.successes as f64 / t.trial.max(1) as f64,
+                )?;
+                let level = if success {
+                    rerun::TextLogLevel::INFO
+                } else {
+                    rerun::TextLogLevel::WARN
+                };
+                self.rec
+                    .log(
+                        "trials/log",
+                        &rerun::TextLog::new(format!(
+                            "trial {}: {} after {} ticks ({} successes so far)",
+                            t.trial,
+                            outcome.as_str(),
+                            t.ticks,
+                            t.successes
+                        ))
+                        .with_level(level),
+                    )
+                    .map_err(|e| self.err(e))?;
+            }
+            RecordedSample::NodeStatus(n) => self
+                .rec
+                .log(
+                    "graph/events",
+                    &rerun::TextLog::new(format!(
+                        "node {} reports state {} after {} ticks",
+                        n.node_index, n.state, n.ticks_processed
+                    )),
+                )
+                .map_err(|e| self.err(e))?,
+            RecordedSample::GraphControl(c) => self
+                .rec
+                .log(
+                    "graph/events",
+                    &rerun::TextLog::new(format!("launcher command {}", c.command)),
+                )
+                .map_err(|e| self.err(e))?,
+        }
+        Ok(())
+    }
+
+    fn log_state(&mut self, s: &TrailerState) -> Result<(), RerunError> {
+        let p = |x: f64, y: f64| [x as f32, y as f32];
+        if !self.goal_logged {
+            self.rec
+                .log_static(
+                    "world/goal",
+                    &rerun::Points2D::new([p(s.goal[0], s.goal[1])])
+                        .with_radii([self.geometry.goal_radius_m as f32])
+                        .with_colors([rerun::Color::from_rgb(40, 170, 70)])
+                        .with_labels(["goal"]),
+                )
+                .map_err(|e| self.err(e))?;
+            self.goal_logged = true;
+        }
+        let n = (s.trailer_count as usize).clamp(1, 2);
+        let hitch = p(s.cab.x, s.cab.y);
+        let front = p(
+            s.cab.x + self.geometry.cab_length_m * s.cab.heading.cos(),
+            s.cab.y + self.geometry.cab_length_m * s.cab.heading.sin(),
+        );
+        let mut strips = vec![vec![hitch, front]];
+        let mut joint = hitch;
+        for t in &s.trailers[..n] {
+            let end = p(t.x, t.y);
+            strips.push(vec![joint, end]);
+            joint = end;
+        }
+        let mut colours = vec![rerun::Color::from_rgb(30, 110, 220)];
+        colours.extend((0..n).map(|_| rerun::Color::from_rgb(230, 120, 20)));
+        self.rec
+            .log(
+                "world/rig",
+                &rerun::LineStrips2D::new(strips)
+                    .with_colors(colours)
+                    .with_radii([0.02f32]),
+            )
+            .map_err(|e| self.err(e))?;
+        let mut joints = vec![hitch];
+        joints.extend(
+            s.trailers[..n.saturating_sub(1)]
+                .iter()
+                .map(|t| p(t.x, t.y)),
+        );
+        self.rec
+            .log(
+                "world/hitches",
+                &rerun::Points2D::new(joints).with_radii([0.03f32]),
+            )
+            .map_err(|e| self.err(e))?;
+
+        if s.trial != self.trial {
+            self.trial = s.trial;
+            self.trajectory.clear();
+        }
+        self.trajectory.push(joint);
+        let terminal = TrialOutcome::from_code(s.outcome).is_some_and(|o| o.is_terminal());
+        if terminal || s.trial_tick.is_multiple_of(TRAJECTORY_EVERY) {
+            self.rec
+                .log(
+                    "world/trajectory",
+                    &rerun::LineStrips2D::new([self.trajectory.clone()])
+                        .with_colors([rerun::Color::from_rgb(120, 120, 120)])
+                        .with_radii([0.008f32]),
+                )
+                .map_err(|e| self.err(e))?;
+        }
+        self.scalar("signals/goal_angle_deg", deg(s.goal_angle))?;
+        self.scalar("signals/hitch_angle_deg/1", deg(s.hitch_angles[0]))?;
+        if n > 1 {
+            self.scalar("signals/hitch_angle_deg/2", deg(s.hitch_angles[1]))?;
+        }
+        Ok(())
+    }
+
+    fn log_command(&mut self, c: &ActuatorCommand) -> Result<(), RerunError> {
+        self.scalar("signals/steering_deg/approved", deg(c.steering))?;
+        if c.interventions != 0 {
+            let mut rules = Vec::new();
+            for (bit, name) in [
+                (1, "clamped"),
+                (2, "stale or missing command"),
+                (4, "non-finite command"),
+            ] {
+                if c.interventions & bit != 0 {
+                    rules.push(name);
+                }
+            }
+            self.rec
+                .log(
+                    "supervisor/interventions",
+                    &rerun::TextLog::new(format!(
+                        "tick {}: {} (steering {:.1}°, throttle {:.2})",
+                        c.header.tick,
+                        rules.join(", "),
+                        deg(c.steering),
+                        c.throttle
+                    ))
+                    .with_level(rerun::TextLogLevel::WARN),
+                )
+                .map_err(|e| self.err(e))?;
+        }
+        Ok(())
+    }
+
+    /// Flushes everything to the file.
+    pub fn finish(self) -> Result<(), RerunError> {
+        self.rec.flush_blocking().map_err(|e| self.err(e))
+    }
+}
