@@ -4,7 +4,7 @@
 //! Timelines: `tick` (the control tick) and `sample_time` (seconds since the first sample).
 //! Entities:
 //! - `world/rig`: the cab and trailers drawn in 2-D as line segments, `world/hitches` the
-//!   joints, `world/goal` the goal with its success radius;
+//!   joints, `world/goal` the goal with its success radius, `world/arena` the ring;
 //! - `world/trajectory`: the path of the last trailer's rear in the current trial;
 //! - `signals/*`: goal and hitch angles, the learner's and the supervisor's steering, the
 //!   applied speed, as scalars;
@@ -43,6 +43,8 @@ pub struct RigGeometry {
     pub cab_length_m: f64,
     /// Success radius around the goal, m.
     pub goal_radius_m: f64,
+    /// Radius of the arena ring around the goal, m.
+    pub arena_radius_m: f64,
 }
 
 impl From<&TrailerConfig> for RigGeometry {
@@ -50,8 +52,46 @@ impl From<&TrailerConfig> for RigGeometry {
         Self {
             cab_length_m: c.cab_wheelbase_m + c.cab_front_overhang_m,
             goal_radius_m: c.goal_radius_m,
+            arena_radius_m: c.arena_radius_m,
         }
     }
+}
+
+/// The layout the viewer opens with: the rig large on the left with the trial log under
+/// it; angles, steering and the success rate stacked on the right, with the supervisor's
+/// interventions; the time cursor following the newest data.
+fn blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, TextLogView, TimePanel, TimeSeriesView, Vertical,
+    };
+    let left = Vertical::new([
+        Spatial2DView::new("Rig, goal and this trial's path")
+            .with_origin("/world")
+            .into(),
+        TextLogView::new("Trials").with_origin("/trials/log").into(),
+    ])
+    .with_row_shares([3.0, 1.0]);
+    let right = Vertical::new([
+        TimeSeriesView::new("Goal and hitch angles (deg)")
+            .with_contents(["/signals/goal_angle_deg", "/signals/hitch_angle_deg/**"])
+            .into(),
+        TimeSeriesView::new("Steering: learner vs approved (deg)")
+            .with_origin("/signals/steering_deg")
+            .into(),
+        TimeSeriesView::new("Success rate and outcomes")
+            .with_origin("/trials")
+            .with_contents(["/trials/success_rate", "/trials/outcome"])
+            .into(),
+        TextLogView::new("Supervisor interventions")
+            .with_origin("/supervisor")
+            .into(),
+    ]);
+    Blueprint::new(Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]))
+        .with_time_panel(
+            TimePanel::new()
+                .with_timeline("tick")
+                .with_play_state(rerun::blueprint::components::PlayState::Following),
+        )
 }
 
 /// Ticks between redraws of the trajectory so far (each redraw sends the whole path).
@@ -90,6 +130,7 @@ impl RerunView {
         let app_id = rerun::ApplicationId::try_from(format!("reflex-{app}"))
             .map_err(|e| err(format!("application id: {e}")))?;
         let rec = rerun::RecordingStreamBuilder::new(app_id)
+            .with_blueprint(blueprint())
             .save(path)
             .map_err(|e| RerunError {
                 path: path.display().to_string(),
@@ -197,6 +238,22 @@ impl RerunView {
                         .with_radii([self.geometry.goal_radius_m as f32])
                         .with_colors([rerun::Color::from_rgb(40, 170, 70)])
                         .with_labels(["goal"]),
+                )
+                .map_err(|e| self.err(e))?;
+            // The arena ring: context for the rig, and the view's extent.
+            let r = self.geometry.arena_radius_m;
+            let ring: Vec<[f32; 2]> = (0..=96)
+                .map(|i| {
+                    let a = i as f64 / 96.0 * core::f64::consts::TAU;
+                    p(s.goal[0] + r * a.cos(), s.goal[1] + r * a.sin())
+                })
+                .collect();
+            self.rec
+                .log_static(
+                    "world/arena",
+                    &rerun::LineStrips2D::new([ring])
+                        .with_colors([rerun::Color::from_rgb(90, 90, 90)])
+                        .with_radii([0.006f32]),
                 )
                 .map_err(|e| self.err(e))?;
             self.goal_logged = true;
