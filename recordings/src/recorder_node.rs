@@ -160,6 +160,14 @@ const GIT_REVISION: &str = match option_env!("REFLEX_GIT_REVISION") {
 
 fn run(mut ctx: NodeContext) -> RoleResult {
     let _config: RecorderConfig = ctx.params()?;
+    // Keep the encoder, the writer and the Rerun SDK's threads (all started below, so they
+    // inherit this) off the control loop's CPUs.
+    if ctx.spec.cpu.is_none() {
+        if let Some(free) = reflex_runtime::node::cpus_left_free(&ctx.graph) {
+            reflex_runtime::node::pin_to_cpus(&free)
+                .map_err(|e| format!("cannot keep to CPUs {free:?}: {e}"))?;
+        }
+    }
     let path: PathBuf = ctx.run_dir.join(MCAP_FILE);
     let mut mcap = McapRecording::create(&path)?;
     let graph_toml = ctx.graph.to_toml();

@@ -437,11 +437,33 @@ pub fn online_cpus() -> usize {
 }
 
 fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    pin_to_cpus(&[cpu])
+}
+
+/// Restricts the calling thread, and every thread it starts afterwards, to `cpus`.
+pub fn pin_to_cpus(cpus: &[usize]) -> Result<(), String> {
     use nix::sched::{CpuSet, sched_setaffinity};
     use nix::unistd::Pid;
     let mut set = CpuSet::new();
-    set.set(cpu).map_err(|e| e.to_string())?;
+    for &cpu in cpus {
+        set.set(cpu).map_err(|e| e.to_string())?;
+    }
     sched_setaffinity(Pid::from_raw(0), &set).map_err(|e| e.to_string())
+}
+
+/// The CPUs no node of the graph is pinned to, when the graph pins some and leaves some
+/// free: where background work (the recorder) keeps out of the control loop's way.
+pub fn cpus_left_free(graph: &Graph) -> Option<Vec<usize>> {
+    let pinned: Vec<usize> = graph
+        .nodes()
+        .iter()
+        .filter_map(|n| n.cpu.as_ref().map(|c| *c.get_ref()))
+        .collect();
+    if pinned.is_empty() {
+        return None;
+    }
+    let free: Vec<usize> = (0..online_cpus()).filter(|c| !pinned.contains(c)).collect();
+    (!free.is_empty()).then_some(free)
 }
 
 /// Removes the iceoryx2 resources of nodes that died without cleaning up (SIGKILL, power
