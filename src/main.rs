@@ -90,6 +90,27 @@ struct LaunchArgs {
 }
 
 #[derive(clap::Args, Clone)]
+struct ReplayArgs {
+    /// A run directory (its recording.mcap) or an MCAP file.
+    target: PathBuf,
+    /// iceoryx2 domain to publish into (the consumers' `--domain`).
+    #[arg(long)]
+    domain: String,
+    /// Playback speed relative to the recorded timing.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "as_fast_as_possible")]
+    speed: f64,
+    /// Publish without pacing.
+    #[arg(long)]
+    as_fast_as_possible: bool,
+    /// Only these topics (comma-separated relative names, e.g. trailer/state).
+    #[arg(long, value_delimiter = ',')]
+    topics: Vec<String>,
+    /// Seconds to wait for every replayed topic to have a subscriber.
+    #[arg(long, default_value_t = 10.0)]
+    wait: f64,
+}
+
+#[derive(clap::Args, Clone)]
 struct EvalArgs {
     /// A run directory (uses its graph.toml and checkpoints/) or a checkpoint file.
     target: PathBuf,
@@ -167,6 +188,9 @@ enum Cmd {
     Graphs,
     /// List the built-in node roles.
     Roles,
+    /// Publish a recording's streams back into iceoryx2, under their original names and
+    /// types, for a graph to run against.
+    Replay(ReplayArgs),
     /// Test a trained learner with learning switched off: runs the graph again from a run
     /// directory or checkpoint and writes eval.json.
     Eval(EvalArgs),
@@ -360,6 +384,48 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    use reflex_recordings::replay::{self, Pace, ReplayOptions};
+    if !(args.speed.is_finite() && args.speed > 0.0) {
+        bail!("--speed {}: must be a positive number", args.speed);
+    }
+    if !(args.wait.is_finite() && args.wait >= 0.0) {
+        bail!("--wait {}: must be zero or more seconds", args.wait);
+    }
+    let file = replay::recording_path(&args.target);
+    let options = ReplayOptions {
+        domain: args.domain.clone(),
+        pace: if args.as_fast_as_possible {
+            Pace::AsFastAsPossible
+        } else {
+            Pace::Speed(args.speed)
+        },
+        topics: args.topics.clone(),
+        wait_for_subscribers: Duration::from_secs_f64(args.wait),
+    };
+    let summary = replay::replay(&file, &options)?;
+    for t in &summary.unsubscribed {
+        eprintln!(
+            "reflex replay: warning: nobody subscribed to {t} in domain {:?}",
+            args.domain
+        );
+    }
+    if summary.truncated {
+        eprintln!(
+            "reflex replay: {} ends early (a killed recorder); replayed what was readable",
+            file.display()
+        );
+    }
+    println!(
+        "reflex replay: {} messages on {} topics into domain {:?} from {}",
+        summary.published,
+        summary.topics.len(),
+        args.domain,
+        file.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
     let ctx = NodeContext::start(&args, ROLES).with_context(|| format!("node {:?}", args.node))?;
     let Some(role) = ctx
@@ -397,6 +463,7 @@ fn main() -> ExitCode {
         }),
         Some(Cmd::Launch(args)) => launch(args),
         Some(Cmd::Experiment(args)) => experiment(args),
+        Some(Cmd::Replay(args)) => replay(args),
         Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(

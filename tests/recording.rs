@@ -298,3 +298,103 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
     eprintln!("rrd: {rigs} rig drawings before the kill");
     assert!(rigs > 1000, "{rigs} rig drawings");
 }
+
+#[test]
+fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
+    let tmp = tempfile::tempdir().unwrap();
+    let first = tmp.path().join("first");
+    let o = reflex()
+        .args(["launch", "trailer", "--trials", "10", "-q"])
+        .args(["--domain", &domain("replay-src")])
+        .arg("--out")
+        .arg(&first)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // A lone recorder in another domain, started as the launcher would start it.
+    let dom = domain("replay-dst");
+    let second = tmp.path().join("second");
+    std::fs::create_dir_all(&second).unwrap();
+    let mut recorder = reflex()
+        .args(["node", "--node", "recorder", "--domain", &dom, "--graph"])
+        .arg(first.join("graph.toml"))
+        .arg("--run-dir")
+        .arg(&second)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Replay waits (bounded) until every topic has the recorder subscribed.
+    let o = reflex()
+        .arg("replay")
+        .arg(&first)
+        .args(["--domain", &dom])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("nobody subscribed"), "{}", stderr(&o));
+    assert!(stdout.contains("messages on 7 topics"), "{stdout}");
+    // Stop the recorder cleanly: it drains what is queued before it closes the files.
+    let want = read_mcap(&first.join("recording.mcap"), true);
+    let total: usize = want.values().map(Vec::len).sum();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(recorder.id() as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        )
+        .unwrap();
+        if recorder.wait().is_ok() || Instant::now() > deadline {
+            break;
+        }
+    }
+    let mut got = read_mcap(&second.join("recording.mcap"), true);
+    // The second recorder also recorded its own ready report on graph/status; everything
+    // else is the replayed stream.
+    let status = got.get_mut("/graph/status").unwrap();
+    let own = status
+        .iter()
+        .position(|s| !want["/graph/status"].contains(s))
+        .expect("the second recorder's own status");
+    status.remove(own);
+    assert_eq!(got.values().map(Vec::len).sum::<usize>(), total);
+    // Per publisher, in order: several publishers on one topic (graph/status) interleave
+    // by time on replay, by drain order in the original recording.
+    let by_publisher = |m: &BTreeMap<String, Vec<RecordedSample>>| {
+        let mut m = m.clone();
+        for v in m.values_mut() {
+            v.sort_by_key(|s| (s.header().source_node, s.header().sequence));
+        }
+        m
+    };
+    let (got, want) = (by_publisher(&got), by_publisher(&want));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>()
+    );
+    for (topic, msgs) in &want {
+        for (i, (a, b)) in msgs.iter().zip(&got[topic]).enumerate() {
+            assert!(
+                a == b,
+                "{topic} message {i}: recorded {a:?}, replayed {b:?}"
+            );
+        }
+        assert_eq!(msgs.len(), got[topic].len(), "{topic}");
+    }
+
+    // Bad input is named.
+    let o = reflex()
+        .arg("replay")
+        .arg(&first)
+        .args(["--domain", &dom, "--topics", "lidar/scan", "--wait", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("no topic \"lidar/scan\""),
+        "{}",
+        stderr(&o)
+    );
+}

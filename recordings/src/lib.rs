@@ -3,10 +3,12 @@
 //! The [`recorder_node`] subscribes to every topic and writes `recording.mcap`
 //! ([`mcap_file`]): `ros2msg` schemas and CDR messages ([`ros`]) that Foxglove, Rerun's
 //! MCAP importer and ROS 2 tools decode; and `recording.rrd` ([`rerun_view`]) for the
-//! Rerun viewer. The Rerun SDK is used in this crate only.
+//! Rerun viewer. The Rerun SDK is used in this crate only. [`replay`] publishes a
+//! recording back into iceoryx2.
 
 pub mod mcap_file;
 pub mod recorder_node;
+pub mod replay;
 pub mod rerun_view;
 pub mod ros;
 

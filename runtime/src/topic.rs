@@ -178,6 +178,7 @@ pub struct TopicPublisher<T: Stamped> {
     relative: &'static str,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    service: PubSubFactory<T>,
     source_node: u32,
     next_sequence: u64,
 }
@@ -221,6 +222,7 @@ impl<T: Stamped> TopicPublisher<T> {
             relative: topic.spec.name,
             publisher,
             notifier,
+            service: pubsub,
             source_node,
             next_sequence: 0,
         })
@@ -248,6 +250,28 @@ impl<T: Stamped> TopicPublisher<T> {
             .notify()
             .map_err(|e| io_err(&self.topic, "notify", e))?;
         Ok(header)
+    }
+
+    /// Publishes `value` with its header exactly as it is (sequence, tick, timestamp and
+    /// source node of the original): replay of a recording.
+    pub fn publish_recorded(&mut self, value: T) -> Result<(), TopicError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| io_err(&self.topic, "loan", e))?;
+        let sample = sample.write_payload(value);
+        sample.send().map_err(|e| io_err(&self.topic, "send", e))?;
+        self.next_sequence += 1;
+        self.notifier
+            .notify()
+            .map_err(|e| io_err(&self.topic, "notify", e))?;
+        Ok(())
+    }
+
+    /// Subscribers currently connected to the topic (any process).
+    pub fn subscribers(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Samples published so far.
