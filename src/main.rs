@@ -288,6 +288,16 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         graph.file.trials = None;
     }
     let summary = run_graph(graph, args.domain, args.out, args.quiet)?;
+    // Lost samples are never silent: per topic, summed over its subscribers (the
+    // recorder among them).
+    for t in summary.topics.iter().filter(|t| t.lost > 0) {
+        eprintln!(
+            "reflex: warning: topic {} lost {} samples (subscribers: {})",
+            t.name,
+            t.lost,
+            t.subscribers.join(", ")
+        );
+    }
     println!(
         "reflex: {} {}: {} trials, {} successes ({:.1}%), {} ticks, {:.0} loop steps/s, {} deadline misses; summary in {}/summary.json",
         summary.graph,
