@@ -23,6 +23,20 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Runs `reflex launch trailer <args> -q` in its own domain into `out` and checks it
+/// succeeded.
+fn launch(args: &[&str], test: &str, out: &Path) {
+    let o = reflex()
+        .args(["launch", "trailer", "-q"])
+        .args(args)
+        .args(["--domain", &domain(test)])
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
 fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -73,14 +87,7 @@ fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSample>> 
 fn a_lockstep_run_records_every_sample_of_every_topic() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let o = reflex()
-        .args(["launch", "trailer", "--trials", "40", "--seed", "3", "-q"])
-        .args(["--domain", &domain("all")])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    launch(&["--trials", "40", "--seed", "3"], "all", &out);
     let s = summary(&out);
     let path = out.join("recording.mcap");
 
@@ -175,14 +182,7 @@ fn rrd_entities(path: &Path) -> BTreeMap<String, usize> {
 fn the_rrd_holds_the_rig_signals_and_trials() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let o = reflex()
-        .args(["launch", "trailer", "--trials", "20", "-q"])
-        .args(["--domain", &domain("rrd")])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    launch(&["--trials", "20"], "rrd", &out);
     let s = summary(&out);
     let ticks = s["ticks"].as_u64().unwrap() as usize;
     let entities = rrd_entities(&out.join("recording.rrd"));
@@ -210,14 +210,7 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
 fn no_record_runs_without_a_recorder() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let o = reflex()
-        .args(["launch", "trailer", "--trials", "2", "--no-record", "-q"])
-        .args(["--domain", &domain("none")])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    launch(&["--trials", "2", "--no-record"], "none", &out);
     assert!(!out.join("recording.mcap").exists());
     assert!(!out.join("recording.rrd").exists());
     let s = summary(&out);
@@ -303,14 +296,7 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
 fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     let tmp = tempfile::tempdir().unwrap();
     let first = tmp.path().join("first");
-    let o = reflex()
-        .args(["launch", "trailer", "--trials", "10", "-q"])
-        .args(["--domain", &domain("replay-src")])
-        .arg("--out")
-        .arg(&first)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    launch(&["--trials", "10"], "replay-src", &first);
 
     // A lone recorder in another domain, started as the launcher would start it.
     let dom = domain("replay-dst");

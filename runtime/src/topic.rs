@@ -239,16 +239,7 @@ impl<T: Stamped> TopicPublisher<T> {
             reserved: 0,
         };
         *value.header_mut() = header;
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| io_err(&self.topic, "loan", e))?;
-        let sample = sample.write_payload(value);
-        sample.send().map_err(|e| io_err(&self.topic, "send", e))?;
-        self.next_sequence += 1;
-        self.notifier
-            .notify()
-            .map_err(|e| io_err(&self.topic, "notify", e))?;
+        self.publish_recorded(value)?;
         Ok(header)
     }
 
