@@ -17,7 +17,13 @@ use reflex_runtime::role::RoleSpec;
 mod eval;
 
 /// Built-in graphs, addressable by name from any directory.
-const BUILTIN_GRAPHS: &[(&str, &str)] = &[("trailer", include_str!("../graphs/trailer.toml"))];
+const BUILTIN_GRAPHS: &[(&str, &str)] = &[
+    ("trailer", include_str!("../graphs/trailer.toml")),
+    (
+        "trailer-replay",
+        include_str!("../graphs/trailer-replay.toml"),
+    ),
+];
 
 /// Every built-in role.
 const ROLES: &[RoleSpec] = &[
@@ -26,6 +32,7 @@ const ROLES: &[RoleSpec] = &[
     reflex_actuators::SAFETY_SUPERVISOR_ROLE,
     reflex_actuators::ACTUATOR_BRIDGE_ROLE,
     reflex_recordings::RECORDER_ROLE,
+    reflex_recordings::REPLAY_ROLE,
 ];
 
 /// The node the launcher adds to every graph unless `--no-record`.

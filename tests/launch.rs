@@ -282,10 +282,18 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
     // The loop kept running through the swap: the supervisor filled the gap.
     let sup = node(&s, "supervisor");
     assert_eq!(sup["ticks_processed"], s["ticks"], "{sup}");
-    // The new learner resumed from the periodic checkpoint: at most the trials since the
-    // last one (25), the one in flight and any that timed out during the restart were lost.
+    // The new learner resumed from the last periodic checkpoint on disk (written every 25
+    // trials by a background thread, so as fresh as the disk allows) and learned on from
+    // there: what it ends with is that checkpoint plus what it learned itself.
     let log = std::fs::read_to_string(out1.join("logs/learner.log")).unwrap();
-    assert!(log.contains("restart 1: resuming from"), "{log}");
+    let resumed_at: u64 = log
+        .split("restart 1: resuming from ")
+        .nth(1)
+        .and_then(|rest| rest.split(" at trial ").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no resume line in {log}"));
+    assert!(resumed_at > 1, "resumed from an empty checkpoint: {log}");
     let ck: Value = serde_json::from_str(
         &std::fs::read_to_string(out1.join("checkpoints/learner.json")).unwrap(),
     )
@@ -294,9 +302,11 @@ fn killed_nodes_restart_or_fail_the_graph_and_the_next_launch_starts_cleanly() {
         ck["trials"].as_u64().unwrap(),
         s["trials"].as_u64().unwrap(),
     );
+    let new_incarnation = node(&s, "learner")["ticks_processed"].as_u64().unwrap();
+    assert!(new_incarnation > 0);
     assert!(
-        learned <= trials && learned + 35 >= trials,
-        "learned {learned} of {trials}"
+        learned >= resumed_at && learned <= trials,
+        "learned {learned} of {trials}, resumed at trial {resumed_at}"
     );
 
     // 2. The bridge has no restart policy: killing it fails the graph, non-zero exit.
@@ -508,4 +518,36 @@ fn realtime_mode_paces_ticks_and_counts_deadline_misses() {
     assert!(s["deadline_misses"].as_u64().is_some());
     let rate = s["loop_steps_per_s"].as_f64().unwrap();
     assert!((120.0..=260.0).contains(&rate), "rate {rate}");
+
+    // Loop nodes run under SCHED_FIFO with locked memory where the machine allows it, and
+    // the launcher says so where it does not; the recorder always stays normal.
+    let refused = stderr(&o).contains("runs under the normal scheduler");
+    for n in s["nodes"].as_array().unwrap() {
+        let (name, sched) = (
+            n["name"].as_str().unwrap(),
+            n["scheduling"].as_str().unwrap(),
+        );
+        if name == "recorder" || refused {
+            assert_eq!(sched, "other", "{n}");
+        } else {
+            assert_eq!(sched, "fifo:80", "{n}");
+            assert_eq!(n["memory_locked"], true, "{n}");
+        }
+    }
+}
+
+#[test]
+fn lockstep_nodes_keep_the_normal_scheduler() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ls");
+    let o = launch(
+        &["trailer", "--trials", "1", "--no-record"],
+        &domain("lockstep-sched"),
+        &out,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for n in summary(&out)["nodes"].as_array().unwrap() {
+        assert_eq!(n["scheduling"], "other", "{n}");
+        assert_eq!(n["memory_locked"], false, "{n}");
+    }
 }

@@ -116,6 +116,8 @@ fn a_lockstep_run_records_every_sample_of_every_topic() {
         assert_eq!(st.header().tick, i as u64);
         assert_eq!(st.header().sequence, i as u64);
     }
+    // The learner's partition: once at the start, then after every trial.
+    assert_eq!(recorded["/learner/partition"].len(), 41);
     let trials: Vec<_> = recorded["/world/trials"]
         .iter()
         .map(|t| match t {
@@ -198,12 +200,17 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
         "/trials/outcome",
         "/trials/success_rate",
         "/trials/log",
+        "/learner/partition/cells",
+        "/learner/partition/units",
+        "/learner/partition/input",
     ] {
         assert!(entities.contains_key(e), "{e} missing from {entities:?}");
     }
     // One rig drawing per tick, one outcome per trial.
     assert_eq!(entities["/world/rig"], ticks);
     assert_eq!(entities["/trials/outcome"], 20);
+    // The learner's partition at the start and after every trial.
+    assert_eq!(entities["/learner/partition/cells"], 21);
 }
 
 #[test]
@@ -321,7 +328,7 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("nobody subscribed"), "{}", stderr(&o));
-    assert!(stdout.contains("messages on 7 topics"), "{stdout}");
+    assert!(stdout.contains("messages on 8 topics"), "{stdout}");
     // Stop the recorder cleanly: it drains what is queued before it closes the files.
     let want = read_mcap(&first.join("recording.mcap"), true);
     let total: usize = want.values().map(Vec::len).sum();
@@ -380,6 +387,76 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     assert_eq!(o.status.code(), Some(2));
     assert!(
         stderr(&o).contains("no topic \"lidar/scan\""),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn a_graph_runs_its_learner_against_a_recording_in_place_of_the_simulation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let first = tmp.path().join("first");
+    launch(
+        &["--trials", "12", "--seed", "5"],
+        "graph-replay-src",
+        &first,
+    );
+    let original = summary(&first);
+
+    let second = tmp.path().join("second");
+    let o = reflex()
+        .args(["launch", "trailer-replay", "-q", "--set"])
+        .arg(format!("replay.recording={}", first.display()))
+        .args(["--domain", &domain("graph-replay")])
+        .arg("--out")
+        .arg(&second)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let replayed = summary(&second);
+    // Every recorded tick went round the loop, and the trials are the recorded ones.
+    for key in ["ticks", "trials", "successes", "trial_outcomes"] {
+        assert_eq!(replayed[key], original[key], "{key}");
+    }
+    let topic = |s: &Value, name: &str| -> Value {
+        s["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {name} in {s}"))
+    };
+    let ticks = original["ticks"].as_u64().unwrap();
+    for name in ["learner/command", "actuator/command", "actuator/applied"] {
+        assert_eq!(topic(&replayed, name)["published"], ticks, "{name}");
+        assert_eq!(topic(&replayed, name)["lost"], 0, "{name}");
+    }
+    // The new recording holds the recorded states, unchanged.
+    let want = read_mcap(&first.join("recording.mcap"), true);
+    let got = read_mcap(&second.join("recording.mcap"), true);
+    assert_eq!(got["/trailer/state"], want["/trailer/state"]);
+    assert_eq!(got["/world/trials"], want["/world/trials"]);
+
+    // Without a recording named, the launch stops before anything starts and says why.
+    let o = reflex()
+        .args(["launch", "trailer-replay", "-q", "--set"])
+        .arg("replay.recording=/nonexistent/run")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("/nonexistent/run") && e.contains("replay"),
+        "{e}"
+    );
+    let o = reflex()
+        .args(["launch", "trailer-replay", "-q"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--set replay.recording="),
         "{}",
         stderr(&o)
     );

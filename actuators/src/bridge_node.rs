@@ -18,6 +18,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     publishes: &["actuator/applied", "graph/status"],
     subscribes: &["actuator/command"],
     clock: false,
+    background: false,
     validate_params,
     run,
 };

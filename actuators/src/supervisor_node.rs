@@ -22,6 +22,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     publishes: &["actuator/command", "graph/status"],
     subscribes: &["trailer/state", "learner/command"],
     clock: false,
+    background: false,
     validate_params,
     run,
 };

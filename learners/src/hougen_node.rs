@@ -16,10 +16,13 @@ use iceoryx2::waitset::WaitSetRunResult;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use reflex_runtime::checkpoint;
+use reflex_runtime::checkpoint::{self, CheckpointWriter};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{SteeringCommand, TrailerState, TrialOutcome};
+use reflex_runtime::samples::{
+    LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, SteeringCommand, TrailerState,
+    TrialOutcome,
+};
 use reflex_runtime::topics;
 
 use crate::hougen::{HougenConfig, HougenLearner, TrailerLearner};
@@ -28,9 +31,10 @@ use crate::hougen::{HougenConfig, HougenLearner, TrailerLearner};
 pub const ROLE: RoleSpec = RoleSpec {
     name: "hougen-learner",
     summary: "Hougen's trailer-backing learners (fixed/learned partition, individual/cooperative)",
-    publishes: &["learner/command", "graph/status"],
+    publishes: &["learner/command", "learner/partition", "graph/status"],
     subscribes: &["trailer/state"],
     clock: false,
+    background: false,
     validate_params,
     run,
 };
@@ -128,19 +132,45 @@ fn build_learner(ctx: &NodeContext) -> Result<HougenLearner, String> {
     }
 }
 
+/// The learner's input partition as a `learner/partition` sample (header left to the
+/// publisher). Config validation bounds inputs and units to the sample's capacity.
+pub fn partition_sample(learner: &HougenLearner) -> LearnerPartition {
+    let layer = learner.input_layer();
+    let axes = learner.config().axes();
+    let mut p = LearnerPartition {
+        trial: learner.trial().saturating_sub(1),
+        dims: layer.dims().min(PARTITION_MAX_DIMS) as u32,
+        learned: u32::from(learner.config().variant.learned_partition()),
+        ..LearnerPartition::default()
+    };
+    for d in 0..p.dims as usize {
+        let w = layer.weights(d);
+        let n = w.len().min(PARTITION_MAX_UNITS);
+        p.units[d] = n as u32;
+        p.weights[d][..n].copy_from_slice(&w[..n]);
+        if let Some(a) = axes.get(d) {
+            p.min[d] = a.min;
+            p.max[d] = a.max;
+        }
+    }
+    p
+}
+
 fn run(mut ctx: NodeContext) -> RoleResult {
     let mut learner = build_learner(&ctx).map_err(|e| format!("params: {e}"))?;
     let throttle = learner.config().throttle;
     let inputs = learner.config().inputs;
     let states = ctx.subscriber(&topics::TRAILER_STATE)?;
     let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
+    let mut partitions = ctx.publisher(&topics::LEARNER_PARTITION)?;
+    partitions.publish(0, partition_sample(&learner))?;
     ctx.report_ready()?;
 
     let ws = waitset()?;
     let _guard = ws.attach_notification(states.listener()).map_err(ipc_err)?;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     let mut checked_inputs = false;
-    let own_checkpoint = checkpoint_path(&ctx.run_dir, ctx.name());
+    let mut checkpoints = CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
     loop {
         let mut pending: Vec<TrailerState> = Vec::new();
         states.drain(|s| pending.push(*s))?;
@@ -171,12 +201,16 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             };
             let command = if outcome.is_terminal() {
                 learner.end_trial(outcome);
+                if let Err(e) = partitions.publish(s.header.tick, partition_sample(&learner)) {
+                    error = Some(e.into());
+                    break;
+                }
                 let learned = learner.trial() - 1;
                 if learner.config().learning
                     && learned > 0
                     && learned % CHECKPOINT_EVERY_TRIALS == 0
                 {
-                    if let Err(e) = checkpoint::save(&own_checkpoint, &learner) {
+                    if let Err(e) = checkpoints.submit(learner.clone()) {
                         error = Some(e.into());
                         break;
                     }
@@ -208,9 +242,13 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
     }
     // The learner is written even after an error: the trials it did learn are kept.
-    let saved = checkpoint::save(&own_checkpoint, &learner);
+    ctx.stats
+        .counters
+        .insert("checkpoints_superseded".into(), checkpoints.superseded());
+    let saved = checkpoints.finish(&learner);
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_publisher(&commands);
+    ctx.stats.record_publisher(&partitions);
     ctx.stats
         .counters
         .insert("trials_learned".into(), (learner.trial() - 1) as u64);

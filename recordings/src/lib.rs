@@ -4,12 +4,15 @@
 //! ([`mcap_file`]): `ros2msg` schemas and CDR messages ([`ros`]) that Foxglove, Rerun's
 //! MCAP importer and ROS 2 tools decode; and `recording.rrd` ([`rerun_view`]) for the
 //! Rerun viewer. The Rerun SDK is used in this crate only. [`replay`] publishes a
-//! recording back into iceoryx2.
+//! recording back into iceoryx2; [`replay_node`] does it as a graph's clock, in place of
+//! the simulation.
 
 pub mod mcap_file;
 pub mod recorder_node;
 pub mod replay;
+pub mod replay_node;
 pub mod rerun_view;
 pub mod ros;
 
 pub use recorder_node::ROLE as RECORDER_ROLE;
+pub use replay_node::ROLE as REPLAY_ROLE;

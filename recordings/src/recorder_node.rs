@@ -34,6 +34,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     // It opens every topic itself; none is required to have a publisher.
     subscribes: &[],
     clock: false,
+    background: true,
     validate_params,
     run,
 };
@@ -194,6 +195,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         subscribe(&ctx, &mut mcap, &topics::LEARNER_COMMAND)?,
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_COMMAND)?,
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
+        subscribe(&ctx, &mut mcap, &topics::LEARNER_PARTITION)?,
     ];
 
     let mut rerun = RerunView::create(

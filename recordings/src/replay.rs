@@ -104,6 +104,7 @@ struct Publishers {
     trials: Option<TopicPublisher<reflex_runtime::samples::TrialResult>>,
     status: Option<TopicPublisher<reflex_runtime::samples::NodeStatus>>,
     control: Option<TopicPublisher<reflex_runtime::samples::GraphControl>>,
+    partition: Option<TopicPublisher<reflex_runtime::samples::LearnerPartition>>,
     // Last: dropped after the ports it made.
     ipc: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
 }
@@ -134,7 +135,9 @@ impl Publishers {
                 }
             )*};
         }
-        count!(state, learner, command, applied, trials, status, control);
+        count!(
+            state, learner, command, applied, trials, status, control, partition
+        );
         v
     }
 
@@ -153,6 +156,9 @@ impl Publishers {
             RecordedSample::TrialResult(s) => self.trials.as_mut().map(|p| p.publish_recorded(s)),
             RecordedSample::NodeStatus(s) => self.status.as_mut().map(|p| p.publish_recorded(s)),
             RecordedSample::GraphControl(s) => self.control.as_mut().map(|p| p.publish_recorded(s)),
+            RecordedSample::LearnerPartition(s) => {
+                self.partition.as_mut().map(|p| p.publish_recorded(*s))
+            }
         };
         match sent {
             None => Ok(false),
@@ -161,8 +167,17 @@ impl Publishers {
     }
 }
 
-/// Replays `file` (an MCAP recording) with `options`.
-pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, ReplayError> {
+/// A recording's messages, decoded, in sample-time order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// `(topic, sample)` pairs, topics relative (`trailer/state`).
+    pub messages: Vec<(String, RecordedSample)>,
+    /// Whether the file ended early (a recorder that was killed); what was readable is here.
+    pub truncated: bool,
+}
+
+/// Reads and decodes every message of an MCAP recording, tolerating a file cut short.
+pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     let read_err = |reason: String| ReplayError::Read {
         path: file.to_path_buf(),
         reason,
@@ -193,6 +208,18 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     // The recorder writes topic by topic each poll; replay in sample-time order. The sort
     // is stable, so each topic keeps its recorded order.
     messages.sort_by_key(|(_, s)| s.header().timestamp_ns);
+    Ok(Recording {
+        messages,
+        truncated,
+    })
+}
+
+/// Replays `file` (an MCAP recording) with `options`.
+pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, ReplayError> {
+    let Recording {
+        messages,
+        truncated,
+    } = read_recording(file)?;
 
     let available: BTreeSet<String> = messages.iter().map(|(t, _)| t.clone()).collect();
     let wanted: BTreeSet<String> = if options.topics.is_empty() {
@@ -227,6 +254,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         trials: None,
         status: None,
         control: None,
+        partition: None,
         ipc,
     };
     p.state = open(&p, &wanted, &topics::TRAILER_STATE)?;
@@ -236,6 +264,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     p.trials = open(&p, &wanted, &topics::WORLD_TRIALS)?;
     p.status = open(&p, &wanted, &topics::GRAPH_STATUS)?;
     p.control = open(&p, &wanted, &topics::GRAPH_CONTROL)?;
+    p.partition = open(&p, &wanted, &topics::LEARNER_PARTITION)?;
 
     // Bounded wait for the consumers: a sample published before anyone subscribes is gone.
     let deadline = Instant::now() + options.wait_for_subscribers;

@@ -11,13 +11,16 @@
 //! - `trials/*`: each trial's outcome, the running success rate, and a log line per trial;
 //! - `supervisor/interventions`: every tick the supervisor changed a command, as a
 //!   warning text entry;
+//! - `learner/partition`: the learner's input partition over the (goal angle, hitch angle)
+//!   plane in degrees, redrawn after every trial: `cells` the cell boundaries inside the
+//!   expected range, `units` the unit weights, `input` the current state's point;
 //! - `graph/events`: lifecycle messages.
 //!
 //! Each stream's visualization lives in one `match` arm of [`RerunView::log`].
 
 use std::path::Path;
 
-use reflex_runtime::samples::{ActuatorCommand, TrailerState, TrialOutcome};
+use reflex_runtime::samples::{ActuatorCommand, LearnerPartition, TrailerState, TrialOutcome};
 use reflex_sensors::TrailerConfig;
 
 use crate::ros::RecordedSample;
@@ -57,17 +60,25 @@ impl From<&TrailerConfig> for RigGeometry {
     }
 }
 
-/// The layout the viewer opens with: the rig large on the left with the trial log under
-/// it; angles, steering and the success rate stacked on the right, with the supervisor's
+/// The layout the viewer opens with: the rig large on the left beside the learner's input
+/// partition, the trial log under them; angles, steering and the success rate stacked on the right, with the supervisor's
 /// interventions; the time cursor following the newest data.
 fn blueprint() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
-        Blueprint, Horizontal, Spatial2DView, TextLogView, TimePanel, TimeSeriesView, Vertical,
+        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
+        TimePanel, TimeSeriesView, Vertical,
     };
-    let left = Vertical::new([
+    let top = Horizontal::new([
         Spatial2DView::new("Rig, goal and this trial's path")
             .with_origin("/world")
             .into(),
+        Spatial2DView::new("Learner's input partition: goal angle × hitch angle (deg)")
+            .with_origin("/learner/partition")
+            .into(),
+    ])
+    .with_column_shares([1.4, 1.0]);
+    let left = Vertical::new([
+        top.into(),
         TextLogView::new("Trials").with_origin("/trials/log").into(),
     ])
     .with_row_shares([3.0, 1.0]);
@@ -86,7 +97,11 @@ fn blueprint() -> rerun::blueprint::Blueprint {
             .with_origin("/supervisor")
             .into(),
     ]);
+    // The side panels start collapsed: the views are what a person opens the file for.
+    use rerun::blueprint::components::PanelState;
     Blueprint::new(Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]))
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
         .with_time_panel(
             TimePanel::new()
                 .with_timeline("tick")
@@ -106,6 +121,7 @@ pub struct RerunView {
     trajectory: Vec<[f32; 2]>,
     trial: u32,
     goal_logged: bool,
+    partition_seen: bool,
 }
 
 impl core::fmt::Debug for RerunView {
@@ -144,6 +160,7 @@ impl RerunView {
             trajectory: Vec::new(),
             trial: 0,
             goal_logged: false,
+            partition_seen: false,
         })
     }
 
@@ -217,6 +234,7 @@ impl RerunView {
                     )),
                 )
                 .map_err(|e| self.err(e))?,
+            RecordedSample::LearnerPartition(p) => self.log_partition(p)?,
             RecordedSample::GraphControl(c) => self
                 .rec
                 .log(
@@ -310,11 +328,70 @@ impl RerunView {
                 )
                 .map_err(|e| self.err(e))?;
         }
+        if self.partition_seen {
+            self.rec
+                .log(
+                    "learner/partition/input",
+                    &rerun::Points2D::new([[
+                        deg(s.goal_angle) as f32,
+                        deg(s.hitch_angles[0]) as f32,
+                    ]])
+                    .with_radii([2.5f32])
+                    .with_colors([rerun::Color::from_rgb(230, 120, 20)]),
+                )
+                .map_err(|e| self.err(e))?;
+        }
         self.scalar("signals/goal_angle_deg", deg(s.goal_angle))?;
         self.scalar("signals/hitch_angle_deg/1", deg(s.hitch_angles[0]))?;
         if n > 1 {
             self.scalar("signals/hitch_angle_deg/2", deg(s.hitch_angles[1]))?;
         }
+        Ok(())
+    }
+
+    /// Draws the first two input dimensions: nearest-unit cells in one dimension are
+    /// bounded by the midpoints between neighbouring (sorted) unit weights.
+    fn log_partition(&mut self, p: &LearnerPartition) -> Result<(), RerunError> {
+        if p.dims < 2 {
+            return Ok(());
+        }
+        let sorted = |d: usize| {
+            let n = (p.units[d] as usize).min(p.weights[d].len());
+            let mut w: Vec<f64> = p.weights[d][..n].iter().map(|&r| deg(r)).collect();
+            w.sort_by(f64::total_cmp);
+            w
+        };
+        let (goal, hitch) = (sorted(0), sorted(1));
+        let (x0, x1) = (deg(p.min[0]) as f32, deg(p.max[0]) as f32);
+        let (y0, y1) = (deg(p.min[1]) as f32, deg(p.max[1]) as f32);
+        let mut strips = vec![vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]];
+        for b in goal.windows(2).map(|w| ((w[0] + w[1]) / 2.0) as f32) {
+            strips.push(vec![[b, y0], [b, y1]]);
+        }
+        for b in hitch.windows(2).map(|w| ((w[0] + w[1]) / 2.0) as f32) {
+            strips.push(vec![[x0, b], [x1, b]]);
+        }
+        self.rec
+            .log(
+                "learner/partition/cells",
+                &rerun::LineStrips2D::new(strips)
+                    .with_colors([rerun::Color::from_rgb(90, 90, 90)])
+                    .with_radii([0.4f32]),
+            )
+            .map_err(|e| self.err(e))?;
+        let units: Vec<[f32; 2]> = goal
+            .iter()
+            .flat_map(|&g| hitch.iter().map(move |&h| [g as f32, h as f32]))
+            .collect();
+        self.rec
+            .log(
+                "learner/partition/units",
+                &rerun::Points2D::new(units)
+                    .with_radii([1.2f32])
+                    .with_colors([rerun::Color::from_rgb(30, 110, 220)]),
+            )
+            .map_err(|e| self.err(e))?;
+        self.partition_seen = true;
         Ok(())
     }
 

@@ -10,8 +10,9 @@
 use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, GraphControl, NodeStatus, Pose2, SampleHeader, Stamped,
-    SteeringCommand, TrailerState, TrialResult,
+    ActuatorCommand, AppliedActuation, GraphControl, LearnerPartition, NodeStatus,
+    PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2, SampleHeader, Stamped, SteeringCommand,
+    TrailerState, TrialResult,
 };
 
 /// Why a message could not be encoded or decoded.
@@ -488,6 +489,68 @@ uint32 command
     }
 }
 
+/// `reflex_msgs/msg/LearnerPartition`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosLearnerPartition {
+    pub header: RosHeader,
+    pub trial: u32,
+    pub dims: u32,
+    pub units: [u32; PARTITION_MAX_DIMS],
+    pub learned: u32,
+    pub min: [f64; PARTITION_MAX_DIMS],
+    pub max: [f64; PARTITION_MAX_DIMS],
+    // Nested fixed arrays encode as consecutive elements: the definition's float64[96].
+    pub weights: [[f64; PARTITION_MAX_UNITS]; PARTITION_MAX_DIMS],
+}
+
+impl RosMessage for LearnerPartition {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/LearnerPartition";
+    const DEFINITION: &'static str = definition!(
+        "# A learner's input partition: per input dimension, the unit weights (rad) whose
+# nearest-unit regions are the cells. weights is row-major, 32 per dimension: dimension d's
+# units are weights[32*d .. 32*d + units[d]]; unused entries are 0. learned: 1 if the
+# partition self-organizes, 0 if fixed. min/max: each dimension's expected range (rad).
+uint32 trial
+uint32 dims
+uint32[3] units
+uint32 learned
+float64[3] min
+float64[3] max
+float64[96] weights
+",
+        time_msg!()
+    );
+    type Ros = RosLearnerPartition;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::LearnerPartition(Box::new(*self))
+    }
+    fn to_ros(&self) -> RosLearnerPartition {
+        RosLearnerPartition {
+            header: RosHeader::of(&self.header),
+            trial: self.trial,
+            dims: self.dims,
+            units: self.units,
+            learned: self.learned,
+            min: self.min,
+            max: self.max,
+            weights: self.weights,
+        }
+    }
+    fn from_ros(r: &RosLearnerPartition) -> Self {
+        LearnerPartition {
+            header: r.header.to_sample(),
+            trial: r.trial,
+            dims: r.dims,
+            units: r.units,
+            learned: r.learned,
+            min: r.min,
+            max: r.max,
+            weights: r.weights,
+        }
+    }
+}
+
 /// A decoded message of any recorded stream.
 #[derive(Debug, Clone, PartialEq)]
 #[allow(missing_docs)]
@@ -499,6 +562,8 @@ pub enum RecordedSample {
     TrialResult(TrialResult),
     NodeStatus(NodeStatus),
     GraphControl(GraphControl),
+    // Boxed: 872 bytes against the others' few dozen.
+    LearnerPartition(Box<LearnerPartition>),
 }
 
 impl RecordedSample {
@@ -512,6 +577,7 @@ impl RecordedSample {
             Self::TrialResult(s) => s.header(),
             Self::NodeStatus(s) => s.header(),
             Self::GraphControl(s) => s.header(),
+            Self::LearnerPartition(s) => s.header(),
         }
     }
 }
@@ -532,6 +598,9 @@ pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError>
         TrialResult::SCHEMA_NAME => RecordedSample::TrialResult(TrialResult::from_cdr(cdr)?),
         NodeStatus::SCHEMA_NAME => RecordedSample::NodeStatus(NodeStatus::from_cdr(cdr)?),
         GraphControl::SCHEMA_NAME => RecordedSample::GraphControl(GraphControl::from_cdr(cdr)?),
+        LearnerPartition::SCHEMA_NAME => {
+            RecordedSample::LearnerPartition(Box::new(LearnerPartition::from_cdr(cdr)?))
+        }
         _ => {
             return Err(CdrError {
                 what: "decoding",
@@ -598,6 +667,27 @@ mod tests {
         };
         assert_eq!(ActuatorCommand::from_cdr(&c.to_cdr().unwrap()).unwrap(), c);
         assert!(TrailerState::from_cdr(&[0, 1, 0, 0, 1]).is_err());
+        let mut p = LearnerPartition {
+            header: header(),
+            trial: 12,
+            dims: 2,
+            units: [8, 8, 0],
+            learned: 1,
+            min: [-1.5, -1.5, 0.0],
+            max: [1.5, 1.5, 0.0],
+            ..LearnerPartition::default()
+        };
+        p.weights[1][7] = 0.75;
+        let bytes = p.to_cdr().unwrap();
+        // Fixed arrays carry no length prefix, so weights[1][7] sits 57 float64 from the end.
+        assert_eq!(LearnerPartition::from_cdr(&bytes).unwrap(), p);
+        let last = f64::from_le_bytes(bytes[bytes.len() - 8..].try_into().unwrap());
+        assert_eq!(last, 0.0);
+        let at = bytes.len() - 8 * (PARTITION_MAX_UNITS * 2 - 7);
+        assert_eq!(
+            f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()),
+            0.75
+        );
     }
 
     #[test]

@@ -203,6 +203,93 @@ pub fn load<T: Checkpointable>(path: &Path) -> Result<T, CheckpointError> {
     })
 }
 
+/// Writes checkpoints on a background thread, so that a control loop never waits on the
+/// disk. The thread runs under the normal scheduler even when the loop is realtime.
+///
+/// [`submit`](Self::submit) hands over a copy of the state and returns at once. It waits in
+/// a one-slot queue; a newer copy replaces one still waiting there, so a disk slower than
+/// the trials costs intermediate checkpoints, never freshness: the next write is always
+/// of the newest state. [`finish`](Self::finish) waits and writes the final state.
+#[derive(Debug)]
+pub struct CheckpointWriter<T: Checkpointable + Send + 'static> {
+    path: PathBuf,
+    queue: Option<crossbeam_channel::Sender<T>>,
+    // The queue's other end, to take back a copy that a newer one replaces.
+    pending: crossbeam_channel::Receiver<T>,
+    errors: crossbeam_channel::Receiver<CheckpointError>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    superseded: u64,
+}
+
+impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
+    /// A writer for `path`.
+    pub fn new(path: PathBuf) -> Self {
+        let (queue, jobs) = crossbeam_channel::bounded::<T>(1);
+        let (report, errors) = crossbeam_channel::unbounded();
+        let target = path.clone();
+        let pending = jobs.clone();
+        let thread = std::thread::Builder::new()
+            .name("checkpoint-writer".into())
+            .spawn(move || {
+                crate::realtime::set_normal_for_this_thread();
+                for state in jobs {
+                    if let Err(e) = save(&target, &state) {
+                        let _ = report.send(e);
+                    }
+                }
+            })
+            .ok();
+        Self {
+            path,
+            queue: Some(queue),
+            pending,
+            errors,
+            thread,
+            superseded: 0,
+        }
+    }
+
+    /// Queues `state` for writing. Returns the error of an earlier write, if one failed.
+    pub fn submit(&mut self, state: T) -> Result<(), CheckpointError> {
+        if let Some(e) = self.errors.try_iter().next() {
+            return Err(e);
+        }
+        match (&self.queue, &self.thread) {
+            (Some(q), Some(_)) => {
+                if let Err(crossbeam_channel::TrySendError::Full(state)) = q.try_send(state) {
+                    // The disk is slower than the trials: drop the waiting copy for this one.
+                    if self.pending.try_recv().is_ok() {
+                        self.superseded += 1;
+                    }
+                    // The writer is the only other taker, so the slot is free now.
+                    let _ = q.try_send(state);
+                }
+                Ok(())
+            }
+            // No thread (spawn failed): write in place rather than not at all.
+            _ => save(&self.path, &state),
+        }
+    }
+
+    /// Checkpoints replaced by a newer one before the disk got to them.
+    pub fn superseded(&self) -> u64 {
+        self.superseded
+    }
+
+    /// Waits for queued writes, then writes `last` and returns the first error met.
+    pub fn finish(mut self, last: &T) -> Result<(), CheckpointError> {
+        // A copy still waiting is older than `last`; only the one being written is awaited.
+        while self.pending.try_recv().is_ok() {}
+        self.queue = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        let earlier = self.errors.try_iter().next();
+        save(&self.path, last)?;
+        earlier.map_or(Ok(()), Err)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,6 +327,37 @@ mod tests {
         let i = info(&path).unwrap();
         assert_eq!((i.learner.as_str(), i.version, i.trials), ("toy", 2, 7));
         assert!(i.written_by.starts_with("reflex "));
+    }
+
+    #[test]
+    fn background_writer_writes_the_last_state_and_reports_failures() {
+        let path = dir().join("writer.json");
+        let mut w = CheckpointWriter::new(path.clone());
+        for trial in 1..=50 {
+            w.submit(Toy {
+                weights: vec![f64::from(trial)],
+                trial,
+            })
+            .unwrap();
+        }
+        let last = Toy {
+            weights: vec![99.0],
+            trial: 51,
+        };
+        w.finish(&last).unwrap();
+        assert_eq!(load::<Toy>(&path).unwrap(), last);
+
+        // A directory where the file should go: every write fails, and the failure surfaces.
+        let blocked = dir().join("blocked");
+        std::fs::create_dir_all(blocked.join("x.json")).unwrap();
+        let toy = || Toy {
+            weights: vec![],
+            trial: 1,
+        };
+        let mut w = CheckpointWriter::new(blocked.join("x.json"));
+        w.submit(toy()).unwrap();
+        let e = w.finish(&toy()).unwrap_err().to_string();
+        assert!(e.contains("x.json"), "{e}");
     }
 
     fn write(name: &str, text: &str) -> PathBuf {

@@ -108,6 +108,10 @@ pub struct NodeSpec {
     /// CPU core to pin the process to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu: Option<Spanned<usize>>,
+    /// `SCHED_FIFO` priority in realtime mode (1–99, 0 = normal scheduler), overriding the
+    /// graph's `realtime_priority`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priority: Option<Spanned<u8>>,
     /// What to do when the process fails.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -163,9 +167,25 @@ pub struct GraphFile {
     /// Stop after this many seconds of wall time.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub duration_s: Option<Spanned<f64>>,
+    /// `SCHED_FIFO` priority (1–99) of the control-loop nodes in realtime mode; 0 keeps
+    /// the normal scheduler. Background roles (the recorder) never get it, and a node's own
+    /// `priority` overrides it.
+    #[serde(default = "default_realtime_priority")]
+    pub realtime_priority: Spanned<u8>,
     /// The nodes, in start order (they stop in reverse order).
     #[serde(default)]
     pub nodes: Vec<NodeSpec>,
+}
+
+/// The default `realtime_priority`: above interrupt threads' usual 50, below the kernel's
+/// own watchdogs at 99.
+pub const DEFAULT_REALTIME_PRIORITY: u8 = 80;
+
+/// The highest `SCHED_FIFO` priority Linux has.
+pub const MAX_REALTIME_PRIORITY: u8 = 99;
+
+fn default_realtime_priority() -> Spanned<u8> {
+    Spanned::new(0..0, DEFAULT_REALTIME_PRIORITY)
 }
 
 fn default_rate() -> Spanned<f64> {
@@ -248,6 +268,9 @@ pub struct Graph {
     pub file: GraphFile,
     /// Index of the clock node in `file.nodes`.
     pub clock_node: usize,
+    /// Per node, whether its role runs outside the control loop (see
+    /// [`RoleSpec::background`]).
+    background: Vec<bool>,
 }
 
 impl Graph {
@@ -278,6 +301,20 @@ impl Graph {
     /// Nodes in start order.
     pub fn nodes(&self) -> &[NodeSpec] {
         &self.file.nodes
+    }
+    /// The `SCHED_FIFO` priority node `index` runs at, or `None` for the normal scheduler:
+    /// only in realtime mode, never for background roles, the node's `priority` before the
+    /// graph's `realtime_priority`, and 0 meaning none.
+    pub fn realtime_priority(&self, index: usize) -> Option<u8> {
+        if self.mode() != ClockMode::Realtime || self.background.get(index).copied()? {
+            return None;
+        }
+        let node = self.file.nodes.get(index)?;
+        let p = node
+            .priority
+            .as_ref()
+            .map_or(*self.file.realtime_priority.get_ref(), |p| *p.get_ref());
+        (p > 0).then_some(p)
     }
     /// The graph as TOML, overrides applied: the run directory's `graph.toml`.
     pub fn to_toml(&self) -> String {
@@ -461,6 +498,26 @@ pub fn parse(
             "rate_hz",
             format!("rate {rate} Hz is out of range; expected a number in (0, {MAX_RATE_HZ}]"),
         ));
+    }
+    let priority_range = |p: &Spanned<u8>, field: String| {
+        if *p.get_ref() > MAX_REALTIME_PRIORITY {
+            Err(loc.at(
+                p.span(),
+                field,
+                format!(
+                    "priority {} is out of range; SCHED_FIFO priorities are 1..={MAX_REALTIME_PRIORITY}, 0 for the normal scheduler",
+                    p.get_ref()
+                ),
+            ))
+        } else {
+            Ok(())
+        }
+    };
+    priority_range(&file.realtime_priority, "realtime_priority".into())?;
+    for (i, node) in file.nodes.iter().enumerate() {
+        if let Some(p) = &node.priority {
+            priority_range(p, format!("nodes[{i}].priority"))?;
+        }
     }
     if let Some(t) = &file.trials {
         if *t.get_ref() == 0 {
@@ -691,6 +748,7 @@ pub fn parse(
                 exec: None,
                 args: Vec::new(),
                 cpu: None,
+                priority: None,
                 restart: RestartPolicy::default(),
                 params: None,
                 publishes: Vec::new(),
@@ -700,10 +758,20 @@ pub fn parse(
         clock_node += 1;
     }
 
+    let background = file
+        .nodes
+        .iter()
+        .map(|n| {
+            n.role()
+                .and_then(|r| roles.iter().find(|s| s.name == r))
+                .is_some_and(|s| s.background)
+        })
+        .collect();
     Ok(Graph {
         source: file_label.to_string(),
         file,
         clock_node,
+        background,
     })
 }
 
@@ -731,6 +799,7 @@ mod tests {
             publishes: &["trailer/state", "world/trials", "graph/status"],
             subscribes: &["actuator/applied", "graph/control"],
             clock: true,
+            background: false,
             validate_params: ok_params,
             run: no_run,
         },
@@ -740,6 +809,7 @@ mod tests {
             publishes: &["actuator/applied"],
             subscribes: &["actuator/command"],
             clock: false,
+            background: false,
             validate_params: ok_params,
             run: no_run,
         },
@@ -749,6 +819,17 @@ mod tests {
             publishes: &["actuator/command"],
             subscribes: &["trailer/state"],
             clock: false,
+            background: false,
+            validate_params: ok_params,
+            run: no_run,
+        },
+        RoleSpec {
+            name: "rec",
+            summary: "",
+            publishes: &[],
+            subscribes: &[],
+            clock: false,
+            background: true,
             validate_params: ok_params,
             run: no_run,
         },
@@ -778,6 +859,40 @@ role = "bridge"
         assert_eq!(g.rate_hz(), DEFAULT_RATE_HZ);
         assert_eq!(g.clock_node, 0);
         assert_eq!(g.nodes().len(), 3);
+    }
+
+    #[test]
+    fn realtime_priority_applies_to_loop_nodes_in_realtime_mode_only() {
+        let lockstep = parse_str(GOOD).unwrap();
+        assert_eq!(lockstep.realtime_priority(0), None);
+
+        let realtime = Overrides {
+            mode: Some(ClockMode::Realtime),
+            prepend_nodes: vec![("recorder".into(), "rec".into())],
+            ..Overrides::default()
+        };
+        let text = GOOD.replace("role = \"bridge\"", "role = \"bridge\"\npriority = 0");
+        let g = parse("g.toml", &text, &realtime, ROLES, 2).unwrap();
+        let by_name = |name: &str| {
+            let i = g.nodes().iter().position(|n| n.name() == name).unwrap();
+            g.realtime_priority(i)
+        };
+        assert_eq!(by_name("sim"), Some(DEFAULT_REALTIME_PRIORITY));
+        assert_eq!(by_name("sup"), Some(DEFAULT_REALTIME_PRIORITY));
+        assert_eq!(by_name("bridge"), None, "priority = 0 opts out");
+        assert_eq!(by_name("recorder"), None, "background roles stay normal");
+
+        let text = GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 30");
+        let g = parse("g.toml", &text, &realtime, ROLES, 2).unwrap();
+        assert_eq!(g.realtime_priority(1), Some(30));
+
+        let e = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 120"))
+            .unwrap_err();
+        assert_eq!(e.field, "realtime_priority");
+        assert!(e.to_string().contains("1..=99"), "{e}");
+        let e =
+            parse_str(&GOOD.replace("role = \"sup", "priority = 100\nrole = \"sup")).unwrap_err();
+        assert_eq!(e.field, "nodes[1].priority");
     }
 
     #[test]

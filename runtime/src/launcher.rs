@@ -95,6 +95,25 @@ pub struct LaunchOptions {
     pub quiet: bool,
 }
 
+/// Warns when a node did not get its `SCHED_FIFO` priority (no `CAP_SYS_NICE`, say): the
+/// run goes on under the normal scheduler, where deadlines are missed more often.
+fn check_realtime_priority(node: &str, pid: u32, priority: u8) {
+    let expected = format!("fifo:{priority}");
+    if crate::realtime::scheduling_of(pid) == expected {
+        return;
+    }
+    // Ask again from here to learn why the child's own attempt failed.
+    match crate::realtime::set_fifo(pid, priority) {
+        // Already gone: its exit is reported on its own.
+        Err(e) if e.raw_os_error() == Some(libc::ESRCH) => {}
+        Err(e) => eprintln!(
+            "reflex: warning: node {node:?} runs under the normal scheduler: SCHED_FIFO priority {priority} was refused ({e}); \
+             run as root or with CAP_SYS_NICE, or set realtime_priority = 0 in the graph to silence this"
+        ),
+        Ok(()) => {}
+    }
+}
+
 /// A child's pidfd: readable once the process has exited, so a `WaitSet` can wake on it.
 #[derive(Debug)]
 struct PidFd(FileDescriptor);
@@ -413,8 +432,13 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             .process_group(0);
         // SAFETY: prctl is async-signal-safe; it makes the kernel send SIGTERM to the node if
         // the launcher dies, so no orphan keeps running the robot.
+        // Scheduling is set before exec so that every thread the node starts inherits it.
+        let priority = graph.realtime_priority(i);
         unsafe {
-            cmd.pre_exec(|| {
+            cmd.pre_exec(move || {
+                if let Some(p) = priority {
+                    crate::realtime::set_fifo_in_child(p);
+                }
                 nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
                     .map_err(std::io::Error::from)
             });
@@ -425,6 +449,9 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             reason: e.to_string(),
         })?;
         p.pid = child.id();
+        if let Some(prio) = priority {
+            check_realtime_priority(&p.name, p.pid, prio);
+        }
         p.pidfd = PidFd::open(p.pid);
         p.child = Some(child);
         p.ready = false;
@@ -834,6 +861,8 @@ fn build_summary(
                 ticks_processed: s.ticks_processed,
                 tick_gaps: s.tick_gaps,
                 sequence_gaps: s.received.values().map(|r| r.gaps).sum(),
+                scheduling: s.scheduling.clone(),
+                memory_locked: s.memory_locked,
             }
         })
         .collect();

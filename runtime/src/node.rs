@@ -105,6 +105,12 @@ pub struct NodeStats {
     /// Role-specific counters, e.g. `interventions.stale_command` for the supervisor.
     #[serde(default)]
     pub counters: BTreeMap<String, u64>,
+    /// How the process was scheduled: `fifo:80` or `other`.
+    #[serde(default)]
+    pub scheduling: String,
+    /// Whether its memory was locked into RAM (realtime loop nodes).
+    #[serde(default)]
+    pub memory_locked: bool,
 }
 
 impl NodeStats {
@@ -206,7 +212,7 @@ impl NodeContext {
             .iter()
             .enumerate()
             .find(|(_, n)| n.name() == args.node)
-            .map(|(i, n)| (i as u32, n.clone()))
+            .map(|(i, n)| (i, n.clone()))
             .ok_or_else(|| NodeError::UnknownNode(args.node.clone()))?;
         if let Some(cpu) = &spec.cpu {
             pin_to_cpu(*cpu.get_ref()).map_err(|reason| NodeError::Affinity {
@@ -215,12 +221,27 @@ impl NodeContext {
                 reason,
             })?;
         }
+        // Before iceoryx2 maps its segments, so that they are locked as they are mapped.
+        let memory_locked = graph.realtime_priority(index).is_some()
+            && match crate::realtime::lock_memory() {
+                Ok(()) => true,
+                Err(e) => {
+                    eprintln!(
+                        "{}: warning: cannot lock memory ({e}); page faults may delay ticks",
+                        args.node
+                    );
+                    false
+                }
+            };
         let ipc = create_ipc_node(&format!("{}/{}", args.domain, args.node))?;
+        let index = index as u32;
         let status = TopicPublisher::open(&ipc, &args.domain, &topics::GRAPH_STATUS, index)?;
         let stats = NodeStats {
             name: args.node.clone(),
             role: spec.role().unwrap_or("exec").to_string(),
             pid: std::process::id(),
+            scheduling: crate::realtime::scheduling_of(0),
+            memory_locked,
             ..NodeStats::default()
         };
         Ok(Self {

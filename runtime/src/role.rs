@@ -23,6 +23,9 @@ pub struct RoleSpec {
     /// Whether this role drives the graph's clock (the world simulation). A graph has
     /// exactly one clock node.
     pub clock: bool,
+    /// Whether the role works outside the control loop (the recorder): it never gets the
+    /// realtime priority, so it cannot delay a tick.
+    pub background: bool,
     /// Checks the node's `[params]` table before anything starts; the error names the field.
     pub validate_params: fn(&toml::Table) -> Result<(), String>,
     /// The node's main loop, run inside its own process.

@@ -234,7 +234,38 @@ pub struct GraphControl {
     pub reserved: u32,
 }
 
+/// Most input dimensions a [`LearnerPartition`] carries.
+pub const PARTITION_MAX_DIMS: usize = 3;
+/// Most units per input dimension a [`LearnerPartition`] carries.
+pub const PARTITION_MAX_UNITS: usize = 32;
+
+/// A learner's input partition (stream `learner/partition`): for each input dimension, the
+/// weights of its units, whose nearest-unit regions are the cells. Published when the
+/// learner starts and after every trial, so a viewer can watch the partition organize.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::LearnerPartition")]
+pub struct LearnerPartition {
+    /// Common header; `tick` is the tick it was taken after.
+    pub header: SampleHeader,
+    /// Trials learned when it was taken.
+    pub trial: u32,
+    /// Input dimensions in use, at most [`PARTITION_MAX_DIMS`].
+    pub dims: u32,
+    /// Units in use per dimension, each at most [`PARTITION_MAX_UNITS`].
+    pub units: [u32; PARTITION_MAX_DIMS],
+    /// 1 when the partition is learned (self-organizing), 0 when fixed.
+    pub learned: u32,
+    /// Expected input range per dimension, lower bound (rad).
+    pub min: [f64; PARTITION_MAX_DIMS],
+    /// Expected input range per dimension, upper bound (rad).
+    pub max: [f64; PARTITION_MAX_DIMS],
+    /// Unit weights per dimension in unit order (rad); entries past `units[d]` are 0.
+    pub weights: [[f64; PARTITION_MAX_UNITS]; PARTITION_MAX_DIMS],
+}
+
 stamped!(
+    LearnerPartition,
     TrailerState,
     SteeringCommand,
     ActuatorCommand,
@@ -276,6 +307,7 @@ mod tests {
                 <TrialResult as ZeroCopySend>::type_name(),
                 <NodeStatus as ZeroCopySend>::type_name(),
                 <GraphControl as ZeroCopySend>::type_name(),
+                <LearnerPartition as ZeroCopySend>::type_name(),
             ]
         };
         assert_eq!(
@@ -287,7 +319,8 @@ mod tests {
                 "reflex::AppliedActuation",
                 "reflex::TrialResult",
                 "reflex::NodeStatus",
-                "reflex::GraphControl"
+                "reflex::GraphControl",
+                "reflex::LearnerPartition"
             ]
         );
     }

@@ -35,6 +35,13 @@ pub struct NodeRecord {
     pub tick_gaps: u64,
     /// Samples it never received, summed over its subscriptions.
     pub sequence_gaps: u64,
+    /// How it was scheduled: `fifo:80` (realtime loop nodes) or `other`; empty for an
+    /// `exec` node that wrote no stats file.
+    #[serde(default)]
+    pub scheduling: String,
+    /// Whether its memory was locked into RAM.
+    #[serde(default)]
+    pub memory_locked: bool,
 }
 
 /// One topic's traffic.

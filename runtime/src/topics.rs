@@ -9,13 +9,14 @@
 //! | `learner/command` | [`SteeringCommand`] | learner | supervisor | every tick |
 //! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
 //! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
+//! | `learner/partition` | [`LearnerPartition`] | learner | recorder, tools | once per trial |
 //!
 //! The iceoryx2 service name is `reflex/<domain>/<topic>`; the domain defaults to the graph
 //! name.
 
 use crate::samples::{
-    ActuatorCommand, AppliedActuation, GraphControl, NodeStatus, SteeringCommand, TrailerState,
-    TrialResult,
+    ActuatorCommand, AppliedActuation, GraphControl, LearnerPartition, NodeStatus, SteeringCommand,
+    TrailerState, TrialResult,
 };
 use crate::topic::{Topic, TopicSpec};
 
@@ -107,6 +108,18 @@ pub const ACTUATOR_APPLIED: Topic<AppliedActuation> = Topic::new(TopicSpec {
     max_nodes: MAX_NODES,
 });
 
+/// Learner → recorder and tools: the input partition after each trial. Two publishers for
+/// the hot-swap, like `learner/command`; lossy, so a slow reader never holds up a learner.
+pub const LEARNER_PARTITION: Topic<LearnerPartition> = Topic::new(TopicSpec {
+    name: "learner/partition",
+    max_publishers: 2,
+    max_subscribers: 8,
+    subscriber_buffer: 64,
+    history: 1,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
 /// Every topic's spec, for validation and tools.
 pub const ALL: &[TopicSpec] = &[
     GRAPH_CONTROL.spec,
@@ -116,6 +129,7 @@ pub const ALL: &[TopicSpec] = &[
     LEARNER_COMMAND.spec,
     ACTUATOR_COMMAND.spec,
     ACTUATOR_APPLIED.spec,
+    LEARNER_PARTITION.spec,
 ];
 
 /// Looks a topic up by its relative name.

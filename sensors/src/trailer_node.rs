@@ -27,6 +27,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     publishes: &["trailer/state", "world/trials", "graph/status"],
     subscribes: &["actuator/applied", "graph/control"],
     clock: true,
+    background: false,
     validate_params,
     run,
 };
@@ -162,6 +163,9 @@ fn run_lockstep(
     }
 }
 
+/// Deadline misses described one by one in the node's log; the rest are only counted.
+const MISSES_LOGGED: u64 = 20;
+
 fn run_realtime(
     ctx: &mut NodeContext,
     sim: &mut Sim,
@@ -205,10 +209,25 @@ fn run_realtime(
             continue;
         }
         // Expirations beyond the first are whole periods the loop slept through.
-        ctx.stats.deadline_misses += expirations - 1;
-        if answer.is_none() {
-            ctx.stats.deadline_misses += 1;
-        } else {
+        let missed = expirations - 1 + u64::from(answer.is_none());
+        if missed > 0 && ctx.stats.deadline_misses < MISSES_LOGGED {
+            eprintln!(
+                "{}: tick {tick}: deadline missed ({}){}",
+                ctx.name(),
+                if answer.is_none() {
+                    "actuation not back in time"
+                } else {
+                    "the clock node itself woke late"
+                },
+                if expirations > 1 {
+                    format!(", {} period(s) slept through", expirations - 1)
+                } else {
+                    String::new()
+                }
+            );
+        }
+        ctx.stats.deadline_misses += missed;
+        if answer.is_some() {
             last = answer;
         }
         if sim.budget_spent() {

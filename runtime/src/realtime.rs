@@ -1,0 +1,96 @@
+//! Realtime scheduling for control-loop processes: `SCHED_FIFO` and locked memory.
+//!
+//! On a shared machine a normal-priority loop process waits behind whatever else is
+//! runnable, and a page fault on first touch costs tens of microseconds; at 1 kHz either is
+//! a missed deadline. The launcher puts realtime-mode loop nodes under `SCHED_FIFO` (see
+//! [`crate::graph::Graph::realtime_priority`]) and each such node locks its memory.
+
+use std::io;
+
+/// Puts process `pid` (0 = the caller) under `SCHED_FIFO` at `priority` (1–99).
+///
+/// Needs root or `CAP_SYS_NICE` (or an `RLIMIT_RTPRIO` of at least `priority`); the error
+/// is then `EPERM`.
+pub fn set_fifo(pid: u32, priority: u8) -> io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: sched_setscheduler reads `param` and touches nothing else.
+    let rc = unsafe { libc::sched_setscheduler(pid as libc::pid_t, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Sets `SCHED_FIFO` for the calling process; for `Command::pre_exec`, where only
+/// async-signal-safe calls are allowed. Failure is ignored here: the launcher checks the
+/// result afterwards with [`scheduling_of`] and reports it.
+pub fn set_fifo_in_child(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: a plain syscall, async-signal-safe.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+    }
+}
+
+/// Puts the calling thread back under the normal scheduler: for helper threads of a
+/// realtime node (disk writers) that must not compete with its loop.
+pub fn set_normal_for_this_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: on Linux pid 0 names the calling thread; `param` is only read.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+    }
+}
+
+/// How process `pid` (0 = the caller) is scheduled: `fifo:80`, `rr:10` or `other`.
+pub fn scheduling_of(pid: u32) -> String {
+    let pid = pid as libc::pid_t;
+    // SAFETY: both calls only read the kernel's view of `pid` into locals.
+    let policy = unsafe { libc::sched_getscheduler(pid) };
+    let mut param = libc::sched_param { sched_priority: 0 };
+    let got = unsafe { libc::sched_getparam(pid, &mut param) };
+    match policy {
+        libc::SCHED_FIFO if got == 0 => format!("fifo:{}", param.sched_priority),
+        libc::SCHED_RR if got == 0 => format!("rr:{}", param.sched_priority),
+        -1 => "unknown".to_string(),
+        _ => "other".to_string(),
+    }
+}
+
+/// Locks every current and future page of the calling process into RAM, so the loop never
+/// waits on a page fault (iceoryx2 segments mapped later are locked as they are mapped).
+pub fn lock_memory() -> io::Result<()> {
+    // SAFETY: mlockall takes flags only.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reports_the_callers_scheduling() {
+        // Test threads run under the normal scheduler unless someone started cargo under chrt.
+        let s = scheduling_of(0);
+        assert!(
+            s == "other" || s.starts_with("fifo:") || s.starts_with("rr:"),
+            "{s}"
+        );
+    }
+
+    #[test]
+    fn bad_priority_is_an_error() {
+        // 100 is above every policy's maximum, whatever the caller's privileges.
+        assert!(set_fifo(0, 100).is_err());
+    }
+}
