@@ -29,6 +29,7 @@ const BUILTIN_GRAPHS: &[(&str, &str)] = &[
 const ROLES: &[RoleSpec] = &[
     reflex_sensors::TRAILER_SIM_ROLE,
     reflex_learners::HOUGEN_LEARNER_ROLE,
+    reflex_learners::CHAOS_LEARNER_ROLE,
     reflex_actuators::SAFETY_SUPERVISOR_ROLE,
     reflex_actuators::ACTUATOR_BRIDGE_ROLE,
     reflex_recordings::RECORDER_ROLE,
@@ -118,6 +119,19 @@ struct ReplayArgs {
 }
 
 #[derive(clap::Args, Clone)]
+struct EStopArgs {
+    /// The running graph's iceoryx2 domain (its `--domain`, by default the graph name).
+    #[arg(long, default_value = "trailer")]
+    domain: String,
+    /// Release a latched e-stop instead of engaging it.
+    #[arg(long)]
+    release: bool,
+    /// Who or why, recorded with the e-stop (up to 32 bytes).
+    #[arg(long, default_value = "reflex estop")]
+    reason: String,
+}
+
+#[derive(clap::Args, Clone)]
 struct EvalArgs {
     /// A run directory (uses its graph.toml and checkpoints/) or a checkpoint file.
     target: PathBuf,
@@ -198,6 +212,9 @@ enum Cmd {
     /// Publish a recording's streams back into iceoryx2, under their original names and
     /// types, for a graph to run against.
     Replay(ReplayArgs),
+    /// Engage (or `--release`) the e-stop of a running graph: the safety supervisor sends
+    /// only the safe command until it is released.
+    Estop(EStopArgs),
     /// Test a trained learner with learning switched off: runs the graph again from a run
     /// directory or checkpoint and writes eval.json.
     Eval(EvalArgs),
@@ -443,6 +460,75 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn estop(args: EStopArgs) -> anyhow::Result<ExitCode> {
+    use reflex_runtime::samples::{EStop, EStopCommand};
+    use reflex_runtime::topic::TopicPublisher;
+    let ipc = reflex_runtime::node::create_ipc_node(&format!("{}/estop", args.domain))?;
+    let mut publisher = TopicPublisher::open(
+        &ipc,
+        &args.domain,
+        &reflex_runtime::topics::SAFETY_ESTOP,
+        reflex_runtime::launcher::LAUNCHER_SOURCE,
+    )?;
+    let mut msg = EStop {
+        engage: if args.release {
+            EStopCommand::Release as u32
+        } else {
+            EStopCommand::Engage as u32
+        },
+        ..EStop::default()
+    };
+    msg.set_reason(&args.reason);
+    // Without a subscriber there is nobody to stop, and the operator must know.
+    if publisher.subscribers() == 0 {
+        bail!(
+            "no safety supervisor is listening on safety/estop in domain {:?}; is a graph running there (see `--domain`)?",
+            args.domain
+        );
+    }
+    // Confirmation end to end: the supervisor's next actuator commands carry (or no longer
+    // carry) the e-stop bit. This process, and so the message, stays until then.
+    let commands = reflex_runtime::topic::TopicSubscriber::open(
+        &ipc,
+        &args.domain,
+        &reflex_runtime::topics::ACTUATOR_COMMAND,
+    )?;
+    publisher.publish(0, msg)?;
+    let bit = reflex_runtime::samples::SafetyRule::EStop.code();
+    let ws = reflex_runtime::node::waitset()?;
+    let _guard = ws
+        .attach_notification(commands.listener())
+        .map_err(reflex_runtime::node::ipc_err)?;
+    let deadline = std::time::Instant::now() + ESTOP_CONFIRM_WITHIN;
+    let mut confirmed = false;
+    while !confirmed && std::time::Instant::now() < deadline {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        ws.wait_and_process_once_with_timeout(
+            |_| reflex_runtime::iceoryx2::prelude::CallbackProgression::Continue,
+            left,
+        )
+        .map_err(reflex_runtime::node::ipc_err)?;
+        commands.drain(|c| confirmed |= (c.interventions & bit != 0) != args.release)?;
+    }
+    let state = if args.release { "released" } else { "ENGAGED" };
+    if confirmed {
+        println!(
+            "reflex estop: {state} in domain {:?}; the supervisor's commands confirm it",
+            args.domain
+        );
+        Ok(ExitCode::SUCCESS)
+    } else {
+        bail!(
+            "e-stop {state} sent to domain {:?}, but no actuator command confirmed it within {} s (is the loop running?)",
+            args.domain,
+            ESTOP_CONFIRM_WITHIN.as_secs()
+        )
+    }
+}
+
+/// How long `reflex estop` waits for the supervisor's commands to show the change.
+const ESTOP_CONFIRM_WITHIN: Duration = Duration::from_secs(3);
+
 fn run_node(args: NodeArgs) -> anyhow::Result<ExitCode> {
     let ctx = NodeContext::start(&args, ROLES).with_context(|| format!("node {:?}", args.node))?;
     let Some(role) = ctx
@@ -481,6 +567,7 @@ fn main() -> ExitCode {
         Some(Cmd::Launch(args)) => launch(args),
         Some(Cmd::Experiment(args)) => experiment(args),
         Some(Cmd::Replay(args)) => replay(args),
+        Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(

@@ -1,50 +1,14 @@
 //! End-to-end tests: real `reflex` processes exchanging real samples over iceoryx2.
 //! Every test uses its own iceoryx2 domain, so tests run in parallel without interfering.
 
-use std::io::{BufRead, BufReader};
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
 
-fn reflex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reflex"))
-}
-
-fn domain(test: &str) -> String {
-    format!("test-{test}-{}", std::process::id())
-}
-
-fn summary(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json exists");
-    serde_json::from_str(&text).expect("summary.json is JSON")
-}
-
-fn launch(args: &[&str], dom: &str, out: &Path) -> Output {
-    reflex()
-        .arg("launch")
-        .args(args)
-        .args(["--domain", dom, "--out"])
-        .arg(out)
-        .output()
-        .expect("reflex runs")
-}
-
-/// A node's record in `summary.json`, by name.
-fn node<'a>(s: &'a Value, name: &str) -> &'a Value {
-    s["nodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|n| n["name"] == name)
-        .unwrap_or_else(|| panic!("no node {name:?} in {s}"))
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{Running, domain, kill, launch, node, reflex, stderr, summary};
 
 #[test]
 fn default_graph_every_node_processes_every_tick_without_gaps() {
@@ -154,106 +118,6 @@ fn lockstep_runs_with_the_same_seed_are_identical() {
     assert_eq!(runs[0].len(), 30);
     assert_eq!(runs[0], runs[1], "same seed, same per-trial outcomes");
     assert_ne!(runs[0], runs[2], "another seed gives other trials");
-}
-
-/// A launched graph with its stderr lines arriving on a channel.
-struct Running {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: Vec<String>,
-}
-
-impl Running {
-    fn start(args: &[&str], dom: &str, out: &Path) -> Self {
-        let mut child = reflex()
-            .arg("launch")
-            .args(args)
-            .args(["--domain", dom, "--out"])
-            .arg(out)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let (tx, lines) = mpsc::channel();
-        let err = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Self {
-            child,
-            lines,
-            seen: vec![],
-        }
-    }
-
-    /// Waits, up to `limit`, for a stderr line containing `needle`.
-    fn wait_for(&mut self, needle: &str, limit: Duration) -> String {
-        let deadline = Instant::now() + limit;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) => {
-                    self.seen.push(line.clone());
-                    if line.contains(needle) {
-                        return line;
-                    }
-                }
-                Err(_) => panic!(
-                    "no line with {needle:?} within {limit:?}; saw:\n{}",
-                    self.seen.join("\n")
-                ),
-            }
-        }
-    }
-
-    /// The node processes: children of the launcher, by node name.
-    fn node_pid(&self, node: &str) -> i32 {
-        let pid = self.child.id();
-        let children = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap();
-        for c in children.split_whitespace() {
-            let cmdline = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
-            let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-            if args
-                .windows(2)
-                .any(|w| w[0] == b"--node" && w[1] == node.as_bytes())
-            {
-                return c.parse().unwrap();
-            }
-        }
-        panic!("no node {node:?} among the launcher's children {children:?}");
-    }
-
-    fn wait(mut self, limit: Duration) -> std::process::ExitStatus {
-        let deadline = Instant::now() + limit;
-        loop {
-            if let Some(st) = self.child.try_wait().unwrap() {
-                return st;
-            }
-            // Drain stderr meanwhile so the launcher never blocks on a full pipe.
-            match self.lines.recv_timeout(Duration::from_millis(100)) {
-                Ok(line) => self.seen.push(line),
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    return self.child.wait().unwrap();
-                }
-            }
-            if Instant::now() > deadline {
-                let _ = self.child.kill();
-                panic!(
-                    "launcher still running after {limit:?}; saw:\n{}",
-                    self.seen.join("\n")
-                );
-            }
-        }
-    }
-}
-
-fn kill(pid: i32, sig: nix::sys::signal::Signal) {
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig).unwrap();
 }
 
 #[test]

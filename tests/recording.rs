@@ -9,7 +9,10 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use reflex_recordings::ros::{self, RecordedSample};
+use reflex_recordings::ros::RecordedSample;
+
+mod common;
+use common::read_mcap;
 
 fn reflex() -> Command {
     Command::new(env!("CARGO_BIN_EXE_reflex"))
@@ -39,48 +42,6 @@ fn launch(args: &[&str], test: &str, out: &Path) {
 
 fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-/// Every message of an MCAP file, by topic, decoded with its channel's schema. Reads
-/// messages until the first unreadable record (a file cut short by a kill ends there).
-fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSample>> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let stream = if whole {
-        mcap::MessageStream::new(&bytes)
-    } else {
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-    }
-    .expect("MCAP header");
-    let mut by_topic: BTreeMap<String, Vec<RecordedSample>> = BTreeMap::new();
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) if !whole => {
-                eprintln!("stream ends: {e}");
-                break;
-            }
-            Err(e) => panic!("{}: {e}", path.display()),
-        };
-        let schema = m
-            .channel
-            .schema
-            .as_ref()
-            .expect("every channel has a schema");
-        assert_eq!(schema.encoding, "ros2msg");
-        assert_eq!(m.channel.message_encoding, "cdr");
-        let sample = ros::decode(&schema.name, &m.data)
-            .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
-        assert_eq!(
-            m.log_time,
-            sample.header().timestamp_ns,
-            "log_time is the sample time"
-        );
-        by_topic
-            .entry(m.channel.topic.clone())
-            .or_default()
-            .push(sample);
-    }
-    by_topic
 }
 
 #[test]

@@ -10,11 +10,21 @@ use reflex_runtime::samples::{ActuatorCommand, AppliedActuation};
 pub struct BridgeConfig {
     /// Speed at throttle ±1, m/s.
     pub max_speed_mps: f64,
+    /// Watchdog, realtime mode: with no command for this many tick periods the bridge
+    /// goes to the neutral output on its own, even if the supervisor is dead.
+    pub watchdog_ticks: u32,
+    /// Watchdog, lockstep mode, ms. Longer than the supervisor's own 1 s timeout, so a
+    /// slow but live supervisor is never pre-empted.
+    pub watchdog_ms: f64,
 }
 
 impl Default for BridgeConfig {
     fn default() -> Self {
-        Self { max_speed_mps: 0.2 }
+        Self {
+            max_speed_mps: 0.2,
+            watchdog_ticks: 3,
+            watchdog_ms: 2000.0,
+        }
     }
 }
 
@@ -25,6 +35,18 @@ impl BridgeConfig {
             return Err(format!(
                 "max_speed_mps = {}: must be a positive number",
                 self.max_speed_mps
+            ));
+        }
+        if !(1..=10_000).contains(&self.watchdog_ticks) {
+            return Err(format!(
+                "watchdog_ticks = {}: must be in 1..=10000",
+                self.watchdog_ticks
+            ));
+        }
+        if !(self.watchdog_ms.is_finite() && self.watchdog_ms > 0.0) {
+            return Err(format!(
+                "watchdog_ms = {}: must be a positive number",
+                self.watchdog_ms
             ));
         }
         Ok(())
@@ -43,6 +65,11 @@ impl ActuatorBridge {
         Self {
             max_speed: config.max_speed_mps,
         }
+    }
+
+    /// The neutral output: wheels straight, stopped.
+    pub fn neutral() -> AppliedActuation {
+        AppliedActuation::default()
     }
 
     /// The actuation for an approved command. Defensive: a non-finite value (which the

@@ -1,41 +1,81 @@
-//! The safety supervisor's rules.
+//! The safety supervisor's rules: what may reach the actuators, whatever the learner says.
+//!
+//! For each tick [`SafetySupervisor::decide`] takes the learner's proposal (or its absence)
+//! and what the world's sensors say, and returns the command that goes out and one
+//! [`SafetyEvent`] per rule that changed it. Rules, in the order they apply:
+//!
+//! 1. `estop`: a latched e-stop gives the safe command;
+//! 2. `stale_sensor`: sensor data older than the limit gives the safe command;
+//! 3. `stale_command`: no fresh proposal: the last command is held for up to
+//!    `stale_command_ticks − 1` ticks, then the safe command goes out;
+//! 4. `non_finite`: a NaN or infinite value gives the safe command;
+//! 5. `clamp`: steering and throttle are clamped to range;
+//! 6. `rate_limit`: the change from the last command is limited per tick;
+//! 7. `jackknife`: a hitch angle beyond the limit gives the safe command (stop);
+//! 8. `proximity`: an obstacle nearer than the limit removes forward motion.
+//!
+//! The safe command is wheels straight, stopped. It bypasses the rate limit: stopping is
+//! never too fast.
 
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{ActuatorCommand, SteeringCommand};
+use reflex_runtime::samples::{ActuatorCommand, SafetyEvent, SafetyRule, SteeringCommand};
 
-/// Bit in [`ActuatorCommand::interventions`]: steering or throttle was clamped to range.
-pub const CLAMPED: u32 = 1 << 0;
-/// Bit: the learner's command for this tick was missing or stale; the neutral command went out.
-pub const STALE_COMMAND: u32 = 1 << 1;
-/// Bit: the learner's command had a NaN or infinite value; the neutral command went out.
-pub const NON_FINITE: u32 = 1 << 2;
-
-/// Rule names, by bit, as they appear in stats and summaries.
-pub const RULES: &[(u32, &str)] = &[
-    (CLAMPED, "clamp"),
-    (STALE_COMMAND, "stale_command"),
-    (NON_FINITE, "non_finite"),
-];
-
-/// Supervisor parameters.
+/// Supervisor parameters (the node's `params`); every field has a default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SupervisorConfig {
     /// Steering is clamped to ±this, degrees.
     pub max_steering_deg: f64,
-    /// How long to wait for the learner's command for a tick before sending the neutral
-    /// command, ms. Unset: 1000 ms in lockstep (generous, so a loaded machine does not change
-    /// a deterministic run), half the tick period in realtime.
+    /// Throttle is clamped to ±this (1 = full).
+    pub max_throttle: f64,
+    /// Largest steering change per tick, degrees. The default, 60, lets the papers'
+    /// bang-bang learners switch from +30° to −30° in one tick.
+    pub max_steering_step_deg: f64,
+    /// Largest throttle change per tick. The default, 2, never limits.
+    pub max_throttle_step: f64,
+    /// Ticks without a fresh learner command before the safe command goes out; before
+    /// that the last command is held. 1 (the default): the safe command on the first
+    /// missing tick.
+    pub stale_command_ticks: u32,
+    /// How long to wait for the learner's command for a tick before it counts as missing,
+    /// ms. Unset: 1000 ms in lockstep (generous, so a loaded machine does not change a
+    /// deterministic run), half the tick period in realtime.
     pub command_timeout_ms: Option<f64>,
+    /// Sensor data older than this, ms, gives the safe command; and in realtime, no sensor
+    /// data for this long makes the supervisor send the safe command on its own. Unset: off
+    /// in lockstep (wall time means nothing there), 3 tick periods in realtime.
+    pub stale_sensor_ms: Option<f64>,
+    /// Jackknife guard: any hitch angle beyond ±this, degrees, stops the rig. The default
+    /// is the trailer world's failure angle, so the guard never changes the papers'
+    /// learning problem; set it tighter on a real rig. `0` turns the rule off.
+    pub jackknife_deg: f64,
+    /// Proximity stop for LiDAR worlds: the nearest return under this, metres, removes
+    /// forward motion. Unset: off.
+    pub proximity_stop_m: Option<f64>,
 }
 
 impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
             max_steering_deg: 30.0,
+            max_throttle: 1.0,
+            max_steering_step_deg: 60.0,
+            max_throttle_step: 2.0,
+            stale_command_ticks: 1,
             command_timeout_ms: None,
+            stale_sensor_ms: None,
+            jackknife_deg: 90.0,
+            proximity_stop_m: None,
         }
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{name} = {v}: must be a positive number"))
     }
 }
 
@@ -51,80 +91,222 @@ impl SupervisorConfig {
                 self.max_steering_deg
             ));
         }
+        if !(self.max_throttle.is_finite() && self.max_throttle > 0.0 && self.max_throttle <= 1.0) {
+            return Err(format!(
+                "max_throttle = {}: must be in (0, 1]",
+                self.max_throttle
+            ));
+        }
+        positive("max_steering_step_deg", self.max_steering_step_deg)?;
+        positive("max_throttle_step", self.max_throttle_step)?;
+        if !(1..=10_000).contains(&self.stale_command_ticks) {
+            return Err(format!(
+                "stale_command_ticks = {}: must be in 1..=10000",
+                self.stale_command_ticks
+            ));
+        }
         if let Some(t) = self.command_timeout_ms {
-            if !(t.is_finite() && t > 0.0) {
-                return Err(format!(
-                    "command_timeout_ms = {t}: must be a positive number"
-                ));
-            }
+            positive("command_timeout_ms", t)?;
+        }
+        if let Some(t) = self.stale_sensor_ms {
+            positive("stale_sensor_ms", t)?;
+        }
+        if !(self.jackknife_deg.is_finite() && (0.0..=180.0).contains(&self.jackknife_deg)) {
+            return Err(format!(
+                "jackknife_deg = {}: must be in [0, 180] (0 = off)",
+                self.jackknife_deg
+            ));
+        }
+        if let Some(d) = self.proximity_stop_m {
+            positive("proximity_stop_m", d)?;
         }
         Ok(())
     }
 }
 
+/// What the world's sensors say at the tick being decided.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WorldView<'a> {
+    /// Age of the sensor sample, ms, when the command is decided (`None`: not checked).
+    pub sensor_age_ms: Option<f64>,
+    /// Hitch angles, rad (trailer worlds).
+    pub hitch_angles: &'a [f64],
+    /// Nearest obstacle return, m (LiDAR worlds).
+    pub nearest_obstacle_m: Option<f64>,
+}
+
+/// The command for one tick and the interventions that shaped it (headers unset; the
+/// publisher stamps them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// What goes to the actuators; `interventions` holds the rules' bits.
+    pub command: ActuatorCommand,
+    /// One event per rule that changed the command.
+    pub events: Vec<SafetyEvent>,
+}
+
 /// Turns the learner's proposals into approved actuator commands.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetySupervisor {
+    config: SupervisorConfig,
     max_steering: f64,
-    counts: [u64; 3],
+    max_steering_step: f64,
+    jackknife: Option<f64>,
+    last: ActuatorCommand,
+    missing_streak: u32,
+    estop: bool,
+    counts: [u64; SafetyRule::ALL.len()],
 }
 
 impl SafetySupervisor {
     /// A supervisor with the given rules.
     pub fn new(config: &SupervisorConfig) -> Self {
         Self {
+            config: config.clone(),
             max_steering: config.max_steering_deg.to_radians(),
-            counts: [0; 3],
+            max_steering_step: config.max_steering_step_deg.to_radians(),
+            jackknife: (config.jackknife_deg > 0.0).then(|| config.jackknife_deg.to_radians()),
+            last: Self::safe(),
+            missing_streak: 0,
+            estop: false,
+            counts: [0; SafetyRule::ALL.len()],
         }
     }
 
     /// The command that is always safe: wheels straight, stopped.
-    pub fn neutral() -> ActuatorCommand {
+    pub fn safe() -> ActuatorCommand {
         ActuatorCommand::default()
     }
 
-    /// Approves a proposal: non-finite values give the neutral command, out-of-range values
-    /// are clamped.
-    pub fn approve(&mut self, proposal: &SteeringCommand) -> ActuatorCommand {
-        if !(proposal.steering.is_finite() && proposal.throttle.is_finite()) {
-            return self.intervene(Self::neutral(), NON_FINITE);
+    /// Engages (latches) or releases the e-stop.
+    pub fn set_estop(&mut self, engaged: bool) {
+        self.estop = engaged;
+    }
+
+    /// Whether the e-stop is latched.
+    pub fn estop_engaged(&self) -> bool {
+        self.estop
+    }
+
+    /// The command for one tick: `proposal` is the learner's command for it, `None` if it
+    /// is missing or stale.
+    pub fn decide(&mut self, proposal: Option<&SteeringCommand>, world: &WorldView) -> Decision {
+        let before = proposal.map(|p| (p.steering, p.throttle));
+        let mut d = Decision {
+            command: Self::safe(),
+            events: Vec::new(),
+        };
+        let stale_sensor = matches!(
+            (world.sensor_age_ms, self.config.stale_sensor_ms),
+            (Some(age), Some(limit)) if age > limit
+        );
+        if self.estop {
+            self.fire(&mut d, SafetyRule::EStop, before, Self::safe());
+        } else if stale_sensor {
+            self.fire(&mut d, SafetyRule::StaleSensor, before, Self::safe());
+        } else if let Some(p) = proposal {
+            self.missing_streak = 0;
+            self.approve(&mut d, p, world);
+        } else {
+            self.missing_streak = self.missing_streak.saturating_add(1);
+            let out = if self.missing_streak < self.config.stale_command_ticks {
+                self.last
+            } else {
+                Self::safe()
+            };
+            self.fire(&mut d, SafetyRule::StaleCommand, None, out);
         }
-        let steering = proposal
-            .steering
-            .clamp(-self.max_steering, self.max_steering);
-        let throttle = proposal.throttle.clamp(-1.0, 1.0);
-        let cmd = ActuatorCommand {
-            steering,
-            throttle,
+        self.last = d.command;
+        d
+    }
+
+    fn approve(&mut self, d: &mut Decision, p: &SteeringCommand, world: &WorldView) {
+        let before = Some((p.steering, p.throttle));
+        if !(p.steering.is_finite() && p.throttle.is_finite()) {
+            self.fire(d, SafetyRule::NonFinite, before, Self::safe());
+            return;
+        }
+        let mut cmd = ActuatorCommand {
+            steering: p.steering.clamp(-self.max_steering, self.max_steering),
+            throttle: p
+                .throttle
+                .clamp(-self.config.max_throttle, self.config.max_throttle),
             ..ActuatorCommand::default()
         };
-        if steering != proposal.steering || throttle != proposal.throttle {
-            self.intervene(cmd, CLAMPED)
-        } else {
-            cmd
+        if (cmd.steering, cmd.throttle) != (p.steering, p.throttle) {
+            self.fire(d, SafetyRule::Clamp, before, cmd);
         }
+        let limited = ActuatorCommand {
+            steering: step_towards(self.last.steering, cmd.steering, self.max_steering_step),
+            throttle: step_towards(
+                self.last.throttle,
+                cmd.throttle,
+                self.config.max_throttle_step,
+            ),
+            ..cmd
+        };
+        if (limited.steering, limited.throttle) != (cmd.steering, cmd.throttle) {
+            cmd = limited;
+            self.fire(d, SafetyRule::RateLimit, before, cmd);
+        }
+        if let Some(limit) = self.jackknife {
+            // Only a moving rig needs stopping: on a failed trial's last tick the learner
+            // already sends the stop, and that is no intervention.
+            if cmd.throttle != 0.0 && world.hitch_angles.iter().any(|h| h.abs() > limit) {
+                cmd = Self::safe();
+                self.fire(d, SafetyRule::Jackknife, before, cmd);
+            }
+        }
+        if let (Some(near), Some(limit)) = (world.nearest_obstacle_m, self.config.proximity_stop_m)
+        {
+            if near < limit && cmd.throttle > 0.0 {
+                cmd.throttle = 0.0;
+                self.fire(d, SafetyRule::Proximity, before, cmd);
+            }
+        }
+        d.command.steering = cmd.steering;
+        d.command.throttle = cmd.throttle;
     }
 
-    /// The learner's command for the current tick did not arrive in time.
-    pub fn missing(&mut self) -> ActuatorCommand {
-        self.intervene(Self::neutral(), STALE_COMMAND)
-    }
-
-    fn intervene(&mut self, mut cmd: ActuatorCommand, rule: u32) -> ActuatorCommand {
-        cmd.interventions |= rule;
-        if let Some(i) = RULES.iter().position(|(bit, _)| *bit == rule) {
+    /// Records that `rule` set the command to `after`.
+    fn fire(
+        &mut self,
+        d: &mut Decision,
+        rule: SafetyRule,
+        before: Option<(f64, f64)>,
+        after: ActuatorCommand,
+    ) {
+        d.command.steering = after.steering;
+        d.command.throttle = after.throttle;
+        d.command.interventions |= rule.code();
+        let (bs, bt) = before.unwrap_or((0.0, 0.0));
+        d.events.push(SafetyEvent {
+            rule: rule.code(),
+            had_command: u32::from(before.is_some()),
+            before_steering: bs,
+            before_throttle: bt,
+            after_steering: after.steering,
+            after_throttle: after.throttle,
+            ..SafetyEvent::default()
+        });
+        if let Some(i) = SafetyRule::ALL.iter().position(|r| *r == rule) {
             self.counts[i] += 1;
         }
-        cmd
     }
 
-    /// Interventions so far, by rule name.
+    /// Interventions so far, by rule name (every rule, zeros included).
     pub fn interventions(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
-        RULES
+        SafetyRule::ALL
             .iter()
             .zip(self.counts)
-            .map(|((_, name), n)| (*name, n))
+            .filter(|(r, _)| **r != SafetyRule::Watchdog)
+            .map(|(r, n)| (r.name(), n))
     }
+}
+
+/// `from` moved towards `to` by at most `step`.
+fn step_towards(from: f64, to: f64, step: f64) -> f64 {
+    from + (to - from).clamp(-step, step)
 }
 
 #[cfg(test)]
@@ -139,34 +321,175 @@ mod tests {
         }
     }
 
+    fn rules(d: &Decision) -> Vec<&'static str> {
+        d.events
+            .iter()
+            .map(|e| SafetyRule::from_code(e.rule).unwrap().name())
+            .collect()
+    }
+
+    const CALM: WorldView<'static> = WorldView {
+        sensor_age_ms: None,
+        hitch_angles: &[0.0],
+        nearest_obstacle_m: None,
+    };
+
     #[test]
     fn passes_in_range_commands_and_clamps_the_rest() {
         let mut s = SafetySupervisor::new(&SupervisorConfig::default());
-        let ok = s.approve(&cmd(0.3, -1.0));
-        assert_eq!((ok.steering, ok.throttle, ok.interventions), (0.3, -1.0, 0));
-        let c = s.approve(&cmd(2.0, -3.0));
-        assert!((c.steering - 30f64.to_radians()).abs() < 1e-12);
-        assert_eq!(c.throttle, -1.0);
-        assert_eq!(c.interventions, CLAMPED);
+        let ok = s.decide(Some(&cmd(0.3, -1.0)), &CALM);
+        assert_eq!(
+            (
+                ok.command.steering,
+                ok.command.throttle,
+                ok.command.interventions
+            ),
+            (0.3, -1.0, 0)
+        );
+        assert!(ok.events.is_empty());
+        let c = s.decide(Some(&cmd(2.0, -3.0)), &CALM);
+        assert!((c.command.steering - 30f64.to_radians()).abs() < 1e-12);
+        assert_eq!(c.command.throttle, -1.0);
+        assert_eq!(c.command.interventions, SafetyRule::Clamp.code());
+        let e = c.events[0];
+        assert_eq!((e.before_steering, e.before_throttle), (2.0, -3.0));
+        assert_eq!(e.after_throttle, -1.0);
     }
 
     #[test]
-    fn non_finite_and_missing_give_neutral() {
+    fn bang_bang_steering_passes_the_default_rate_limit_and_a_tight_one_limits_it() {
         let mut s = SafetySupervisor::new(&SupervisorConfig::default());
-        let c = s.approve(&cmd(f64::NAN, -1.0));
-        assert_eq!(
-            (c.steering, c.throttle, c.interventions),
-            (0.0, 0.0, NON_FINITE)
+        let r = 30f64.to_radians();
+        for i in 0..10 {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            assert!(
+                s.decide(Some(&cmd(sign * r, -1.0)), &CALM)
+                    .events
+                    .is_empty()
+            );
+        }
+        let mut s = SafetySupervisor::new(&SupervisorConfig {
+            max_steering_step_deg: 10.0,
+            max_throttle_step: 0.5,
+            ..SupervisorConfig::default()
+        });
+        let d = s.decide(Some(&cmd(r, -1.0)), &CALM);
+        assert_eq!(rules(&d), ["rate_limit"]);
+        assert!((d.command.steering - 10f64.to_radians()).abs() < 1e-12);
+        assert_eq!(d.command.throttle, -0.5);
+        let d = s.decide(Some(&cmd(r, -1.0)), &CALM);
+        assert!((d.command.steering - 20f64.to_radians()).abs() < 1e-12);
+        assert_eq!(d.command.throttle, -1.0);
+    }
+
+    #[test]
+    fn non_finite_and_missing_give_the_safe_command() {
+        let mut s = SafetySupervisor::new(&SupervisorConfig::default());
+        let d = s.decide(Some(&cmd(f64::NAN, -1.0)), &CALM);
+        assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
+        assert_eq!(rules(&d), ["non_finite"]);
+        assert!(d.events[0].before_steering.is_nan());
+        let d = s.decide(None, &CALM);
+        assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
+        assert_eq!(rules(&d), ["stale_command"]);
+        assert_eq!(d.events[0].had_command, 0);
+        let counts: Vec<_> = s.interventions().filter(|(_, n)| *n > 0).collect();
+        assert_eq!(counts, vec![("stale_command", 1), ("non_finite", 1)]);
+    }
+
+    #[test]
+    fn a_missing_command_is_held_for_k_minus_one_ticks() {
+        let mut s = SafetySupervisor::new(&SupervisorConfig {
+            stale_command_ticks: 3,
+            ..SupervisorConfig::default()
+        });
+        s.decide(Some(&cmd(0.2, -1.0)), &CALM);
+        for _ in 0..2 {
+            let d = s.decide(None, &CALM);
+            assert_eq!((d.command.steering, d.command.throttle), (0.2, -1.0));
+            assert_eq!(rules(&d), ["stale_command"]);
+        }
+        let d = s.decide(None, &CALM);
+        assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
+        // A fresh command resets the count.
+        s.decide(Some(&cmd(0.1, -1.0)), &CALM);
+        assert_eq!(s.decide(None, &CALM).command.steering, 0.1);
+    }
+
+    #[test]
+    fn jackknife_stale_sensor_proximity_and_estop() {
+        let mut s = SafetySupervisor::new(&SupervisorConfig {
+            jackknife_deg: 45.0,
+            stale_sensor_ms: Some(30.0),
+            proximity_stop_m: Some(0.2),
+            ..SupervisorConfig::default()
+        });
+        let bent = WorldView {
+            hitch_angles: &[0.0, (-50f64).to_radians()],
+            ..CALM
+        };
+        let d = s.decide(Some(&cmd(0.1, -1.0)), &bent);
+        assert_eq!(rules(&d), ["jackknife"]);
+        assert_eq!(d.command.throttle, 0.0);
+
+        let old = WorldView {
+            sensor_age_ms: Some(31.0),
+            ..CALM
+        };
+        let d = s.decide(Some(&cmd(0.1, -1.0)), &old);
+        assert_eq!(rules(&d), ["stale_sensor"]);
+
+        let near = WorldView {
+            nearest_obstacle_m: Some(0.1),
+            ..CALM
+        };
+        let d = s.decide(Some(&cmd(0.1, 0.5)), &near);
+        assert_eq!(rules(&d), ["proximity"]);
+        assert_eq!((d.command.steering, d.command.throttle), (0.1, 0.0));
+        // Reversing away from the obstacle is allowed.
+        assert!(s.decide(Some(&cmd(0.1, -0.5)), &near).events.is_empty());
+
+        s.set_estop(true);
+        for _ in 0..3 {
+            let d = s.decide(Some(&cmd(0.1, -1.0)), &CALM);
+            assert_eq!(rules(&d), ["estop"]);
+            assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
+        }
+        s.set_estop(false);
+        assert!(s.decide(Some(&cmd(0.1, -1.0)), &CALM).events.is_empty());
+    }
+
+    #[test]
+    fn bad_params_name_the_field() {
+        let bad = |c: SupervisorConfig| c.validate().unwrap_err();
+        let d = SupervisorConfig::default;
+        assert!(
+            bad(SupervisorConfig {
+                stale_command_ticks: 0,
+                ..d()
+            })
+            .contains("stale_command_ticks")
         );
-        let c = s.missing();
-        assert_eq!(
-            (c.steering, c.throttle, c.interventions),
-            (0.0, 0.0, STALE_COMMAND)
+        assert!(
+            bad(SupervisorConfig {
+                jackknife_deg: f64::NAN,
+                ..d()
+            })
+            .contains("jackknife_deg")
         );
-        let counts: Vec<_> = s.interventions().collect();
-        assert_eq!(
-            counts,
-            vec![("clamp", 0), ("stale_command", 1), ("non_finite", 1)]
+        assert!(
+            bad(SupervisorConfig {
+                max_throttle: 2.0,
+                ..d()
+            })
+            .contains("max_throttle")
+        );
+        assert!(
+            bad(SupervisorConfig {
+                proximity_stop_m: Some(-1.0),
+                ..d()
+            })
+            .contains("proximity_stop_m")
         );
     }
 }

@@ -1,26 +1,30 @@
 //! The `safety-supervisor` role. For every `trailer/state` tick it publishes exactly one
-//! `actuator/command`: the learner's command for that tick, checked, or the neutral command
-//! if the learner's does not arrive within the timeout.
+//! `actuator/command`: the learner's command for that tick, checked by the
+//! [`SafetySupervisor`]'s rules, or the safe command if the learner's does not arrive
+//! within the timeout. Every intervention also goes out on `safety/events`. It follows the
+//! e-stop on `safety/estop`, and in realtime mode, if the sensor stream stops, it sends the
+//! safe command on its own.
 
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use reflex_runtime::clock::ClockMode;
+use reflex_runtime::clock::{ClockMode, monotonic_ns};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{ActuatorCommand, SteeringCommand};
+use reflex_runtime::samples::{EStopCommand, SteeringCommand, TrailerState};
+use reflex_runtime::topic::TopicPublisher;
 use reflex_runtime::topics;
 
-use crate::supervisor::{SafetySupervisor, SupervisorConfig};
+use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView};
 
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
     name: "safety-supervisor",
-    summary: "the only publisher of actuator commands: clamps, rejects and times out the learner",
-    publishes: &["actuator/command", "graph/status"],
-    subscribes: &["trailer/state", "learner/command"],
+    summary: "the only publisher of actuator commands: clamps, rate-limits, rejects, times out and e-stops the learner",
+    publishes: &["actuator/command", "safety/events", "graph/status"],
+    subscribes: &["trailer/state", "learner/command", "safety/estop"],
     clock: false,
     background: false,
     validate_params,
@@ -32,20 +36,86 @@ fn validate_params(params: &toml::Table) -> Result<(), String> {
     cfg.validate()
 }
 
+type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+/// The supervisor's output ports.
+struct Outputs {
+    commands: TopicPublisher<reflex_runtime::samples::ActuatorCommand>,
+    events: TopicPublisher<reflex_runtime::samples::SafetyEvent>,
+}
+
+impl Outputs {
+    fn send(&mut self, tick: u64, d: Decision, ctx: &mut NodeContext) -> Result<(), BoxError> {
+        self.commands.publish(tick, d.command)?;
+        for e in d.events {
+            self.events.publish(tick, e)?;
+        }
+        ctx.stats.tick(tick);
+        Ok(())
+    }
+}
+
+/// A tick whose state has arrived and whose command has not gone out yet.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    state: TrailerState,
+    deadline: Instant,
+}
+
+fn world_view<'a>(s: &'a TrailerState, check_age: bool) -> WorldView<'a> {
+    let n = (s.trailer_count as usize).clamp(1, s.hitch_angles.len());
+    WorldView {
+        sensor_age_ms: check_age
+            .then(|| monotonic_ns().saturating_sub(s.header.timestamp_ns) as f64 * 1e-6),
+        hitch_angles: &s.hitch_angles[..n],
+        nearest_obstacle_m: None,
+    }
+}
+
+/// Where a run keeps a latched e-stop: present while engaged.
+pub fn estop_latch_path(ctx: &NodeContext) -> std::path::PathBuf {
+    ctx.run_dir.join("safety").join("estop-engaged")
+}
+
 fn run(mut ctx: NodeContext) -> RoleResult {
-    let config: SupervisorConfig = ctx.params()?;
+    let mut config: SupervisorConfig = ctx.params()?;
     config.validate()?;
+    let period_ms = 1000.0 / ctx.graph.rate_hz();
+    let realtime = ctx.mode() == ClockMode::Realtime;
+    if config.stale_sensor_ms.is_none() && realtime {
+        config.stale_sensor_ms = Some(3.0 * period_ms);
+    }
     let timeout = Duration::from_secs_f64(
-        config.command_timeout_ms.unwrap_or(match ctx.mode() {
-            ClockMode::Lockstep => 1000.0,
-            ClockMode::Realtime => 500.0 / ctx.graph.rate_hz(),
-        }) / 1000.0,
+        config
+            .command_timeout_ms
+            .unwrap_or(if realtime { period_ms / 2.0 } else { 1000.0 })
+            / 1000.0,
     );
+    let stale_sensor = config
+        .stale_sensor_ms
+        .filter(|_| realtime)
+        .map(|ms| Duration::from_secs_f64(ms / 1000.0));
+    let check_age = config.stale_sensor_ms.is_some();
     let mut supervisor = SafetySupervisor::new(&config);
+    // The latch outlives this process: a supervisor restarted during an e-stop comes back
+    // engaged (the `reflex estop` that engaged it may be long gone).
+    let latch = estop_latch_path(&ctx);
+    if latch.exists() {
+        eprintln!(
+            "{}: e-stop still ENGAGED ({}); release it with `reflex estop --release`",
+            ctx.name(),
+            latch.display()
+        );
+        supervisor.set_estop(true);
+    }
     let states = ctx.subscriber(&topics::TRAILER_STATE)?;
     let proposals = ctx.subscriber(&topics::LEARNER_COMMAND)?;
+    let estop = ctx.subscriber(&topics::SAFETY_ESTOP)?;
     // Single-publisher service: a second publisher (say, a learner that opens it) is refused.
-    let mut commands = ctx.publisher(&topics::ACTUATOR_COMMAND)?;
+    let mut out = Outputs {
+        commands: ctx.publisher(&topics::ACTUATOR_COMMAND)?,
+        events: ctx.publisher(&topics::SAFETY_EVENTS)?,
+    };
     ctx.report_ready()?;
 
     let ws = waitset()?;
@@ -53,55 +123,94 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let _g2 = ws
         .attach_notification(proposals.listener())
         .map_err(ipc_err)?;
-    // The tick waiting for a learner command, and when we give up on it.
-    let mut pending: Option<(u64, Instant)> = None;
+    let _g3 = ws.attach_notification(estop.listener()).map_err(ipc_err)?;
+    let mut pending: Option<Pending> = None;
     let mut latest: Option<SteeringCommand> = None;
+    // The last tick a state arrived for, and when: the sensor watchdog's reference.
+    let mut last_state: Option<(u64, Instant)> = None;
     let mut result: RoleResult = Ok(());
-    let mut send = |tick: u64, cmd: ActuatorCommand, ctx: &mut NodeContext| -> RoleResult {
-        commands.publish(tick, cmd)?;
-        ctx.stats.tick(tick);
-        Ok(())
-    };
-    loop {
-        let mut new_ticks: Vec<u64> = Vec::new();
-        states.drain(|s| new_ticks.push(s.header.tick))?;
+    'run: loop {
+        let mut switches: Vec<(bool, String)> = Vec::new();
+        estop
+            .drain(|e| switches.push((e.engage == EStopCommand::Engage as u32, e.reason_text())))?;
+        for (engage, reason) in switches {
+            if engage != supervisor.estop_engaged() {
+                eprintln!(
+                    "{}: e-stop {} ({reason})",
+                    ctx.name(),
+                    if engage { "ENGAGED" } else { "released" }
+                );
+                let persisted = if engage {
+                    latch
+                        .parent()
+                        .map_or(Ok(()), std::fs::create_dir_all)
+                        .and_then(|()| std::fs::write(&latch, reason.as_bytes()))
+                } else {
+                    std::fs::remove_file(&latch)
+                };
+                if let Err(e) = persisted {
+                    // The in-memory latch still holds; only a restart would forget it.
+                    eprintln!("{}: cannot update {}: {e}", ctx.name(), latch.display());
+                }
+            }
+            supervisor.set_estop(engage);
+        }
+        let mut new_states: Vec<TrailerState> = Vec::new();
+        states.drain(|s| new_states.push(*s))?;
         proposals.drain(|c| {
             if latest.is_none_or(|l| c.header.tick >= l.header.tick) {
                 latest = Some(*c);
             }
         })?;
-        for tick in new_ticks {
+        for state in new_states {
             // A newer state supersedes a tick still waiting: that tick's command is stale.
-            if let Some((old, _)) = pending.take() {
-                if let Err(e) = send(old, supervisor.missing(), &mut ctx) {
+            if let Some(p) = pending.take() {
+                let d = supervisor.decide(None, &world_view(&p.state, check_age));
+                if let Err(e) = out.send(p.state.header.tick, d, &mut ctx) {
                     result = Err(e);
+                    break 'run;
                 }
             }
-            pending = Some((tick, Instant::now() + timeout));
+            last_state = Some((state.header.tick, Instant::now()));
+            pending = Some(Pending {
+                state,
+                deadline: Instant::now() + timeout,
+            });
         }
-        if let (Some((tick, _)), Some(cmd)) = (pending, latest) {
-            if cmd.header.tick == tick {
-                let approved = supervisor.approve(&cmd);
-                if let Err(e) = send(tick, approved, &mut ctx) {
+        if let Some(p) = pending {
+            let answered = latest.filter(|c| c.header.tick == p.state.header.tick);
+            if answered.is_some() || Instant::now() >= p.deadline {
+                let d = supervisor.decide(answered.as_ref(), &world_view(&p.state, check_age));
+                if let Err(e) = out.send(p.state.header.tick, d, &mut ctx) {
                     result = Err(e);
+                    break 'run;
                 }
                 pending = None;
             }
         }
-        if let Some((tick, deadline)) = pending {
-            if Instant::now() >= deadline {
-                if let Err(e) = send(tick, supervisor.missing(), &mut ctx) {
+        // No sensor data for too long (realtime): hold the actuators at the safe command
+        // rather than leave them at the last one.
+        if let (Some(limit), Some((tick, at)), None) = (stale_sensor, last_state, pending) {
+            if at.elapsed() >= limit {
+                let before = latest.filter(|c| c.header.tick > tick);
+                let view = WorldView {
+                    sensor_age_ms: Some(at.elapsed().as_secs_f64() * 1000.0),
+                    ..WorldView::default()
+                };
+                let d = supervisor.decide(before.as_ref(), &view);
+                debug_assert!(d.command.interventions != 0);
+                if let Err(e) = out.send(tick + 1, d, &mut ctx) {
                     result = Err(e);
+                    break 'run;
                 }
-                pending = None;
+                last_state = Some((tick + 1, Instant::now()));
             }
         }
-        if result.is_err() {
-            break;
-        }
-        let wait = match pending {
-            Some((_, deadline)) => deadline.saturating_duration_since(Instant::now()),
-            None => Duration::MAX,
+        let now = Instant::now();
+        let wait = match (pending, stale_sensor, last_state) {
+            (Some(p), _, _) => p.deadline.saturating_duration_since(now),
+            (None, Some(limit), Some((_, at))) => (at + limit).saturating_duration_since(now),
+            _ => Duration::MAX,
         };
         match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
             Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
@@ -114,7 +223,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     }
     ctx.stats.record_subscriber(&states);
     ctx.stats.record_subscriber(&proposals);
-    ctx.stats.record_publisher(&commands);
+    ctx.stats.record_subscriber(&estop);
+    ctx.stats.record_publisher(&out.commands);
+    ctx.stats.record_publisher(&out.events);
     for (rule, n) in supervisor.interventions() {
         ctx.stats
             .counters

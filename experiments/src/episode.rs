@@ -11,6 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
 use reflex_learners::TrailerLearner;
 use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
@@ -83,12 +84,19 @@ impl TrailerLoop {
         while !self.world.outcome().is_terminal() {
             let inputs = self.world.inputs();
             let steering = learner.act(&inputs[..inputs_len]);
-            let approved = self.supervisor.approve(&SteeringCommand {
-                steering,
-                throttle: self.throttle,
-                ..SteeringCommand::default()
-            });
-            let applied = self.bridge.apply(&approved);
+            let view = WorldView {
+                hitch_angles: &inputs[1..inputs_len],
+                ..WorldView::default()
+            };
+            let approved = self.supervisor.decide(
+                Some(&SteeringCommand {
+                    steering,
+                    throttle: self.throttle,
+                    ..SteeringCommand::default()
+                }),
+                &view,
+            );
+            let applied = self.bridge.apply(&approved.command);
             self.world.step(applied.steering, applied.speed);
             on_tick(&self.world);
         }

@@ -7,6 +7,7 @@
 //! output network that learns each cell's response, individually or cooperatively
 //! ([`output`]). [`hougen`] puts them together in four variants.
 
+pub mod chaos_node;
 pub mod eligibility;
 pub mod hougen;
 pub mod hougen_node;
@@ -14,5 +15,6 @@ pub mod output;
 pub mod partition;
 pub mod som;
 
+pub use chaos_node::ROLE as CHAOS_LEARNER_ROLE;
 pub use hougen::{HougenConfig, HougenLearner, HougenVariant, TrailerLearner};
 pub use hougen_node::ROLE as HOUGEN_LEARNER_ROLE;

@@ -196,6 +196,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_COMMAND)?,
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
         subscribe(&ctx, &mut mcap, &topics::LEARNER_PARTITION)?,
+        subscribe(&ctx, &mut mcap, &topics::SAFETY_EVENTS)?,
+        subscribe(&ctx, &mut mcap, &topics::SAFETY_ESTOP)?,
     ];
 
     let mut rerun = RerunView::create(

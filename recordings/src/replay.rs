@@ -105,6 +105,8 @@ struct Publishers {
     status: Option<TopicPublisher<reflex_runtime::samples::NodeStatus>>,
     control: Option<TopicPublisher<reflex_runtime::samples::GraphControl>>,
     partition: Option<TopicPublisher<reflex_runtime::samples::LearnerPartition>>,
+    safety: Option<TopicPublisher<reflex_runtime::samples::SafetyEvent>>,
+    estop: Option<TopicPublisher<reflex_runtime::samples::EStop>>,
     // Last: dropped after the ports it made.
     ipc: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
 }
@@ -136,7 +138,7 @@ impl Publishers {
             )*};
         }
         count!(
-            state, learner, command, applied, trials, status, control, partition
+            state, learner, command, applied, trials, status, control, partition, safety, estop
         );
         v
     }
@@ -156,6 +158,8 @@ impl Publishers {
             RecordedSample::TrialResult(s) => self.trials.as_mut().map(|p| p.publish_recorded(s)),
             RecordedSample::NodeStatus(s) => self.status.as_mut().map(|p| p.publish_recorded(s)),
             RecordedSample::GraphControl(s) => self.control.as_mut().map(|p| p.publish_recorded(s)),
+            RecordedSample::SafetyEvent(s) => self.safety.as_mut().map(|p| p.publish_recorded(s)),
+            RecordedSample::EStop(s) => self.estop.as_mut().map(|p| p.publish_recorded(s)),
             RecordedSample::LearnerPartition(s) => {
                 self.partition.as_mut().map(|p| p.publish_recorded(*s))
             }
@@ -255,6 +259,8 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         status: None,
         control: None,
         partition: None,
+        safety: None,
+        estop: None,
         ipc,
     };
     p.state = open(&p, &wanted, &topics::TRAILER_STATE)?;
@@ -265,6 +271,8 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     p.status = open(&p, &wanted, &topics::GRAPH_STATUS)?;
     p.control = open(&p, &wanted, &topics::GRAPH_CONTROL)?;
     p.partition = open(&p, &wanted, &topics::LEARNER_PARTITION)?;
+    p.safety = open(&p, &wanted, &topics::SAFETY_EVENTS)?;
+    p.estop = open(&p, &wanted, &topics::SAFETY_ESTOP)?;
 
     // Bounded wait for the consumers: a sample published before anyone subscribes is gone.
     let deadline = Instant::now() + options.wait_for_subscribers;

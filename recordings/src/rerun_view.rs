@@ -9,8 +9,8 @@
 //! - `signals/*`: goal and hitch angles, the learner's and the supervisor's steering, the
 //!   applied speed, as scalars;
 //! - `trials/*`: each trial's outcome, the running success rate, and a log line per trial;
-//! - `supervisor/interventions`: every tick the supervisor changed a command, as a
-//!   warning text entry;
+//! - `supervisor/interventions`: every `safety/events` intervention (rule, tick, command
+//!   before and after) as a warning text entry, and e-stop changes;
 //! - `learner/partition`: the learner's input partition over the (goal angle, hitch angle)
 //!   plane in degrees, redrawn after every trial: `cells` the cell boundaries inside the
 //!   expected range, `units` the unit weights, `input` the current state's point;
@@ -20,7 +20,10 @@
 
 use std::path::Path;
 
-use reflex_runtime::samples::{ActuatorCommand, LearnerPartition, TrailerState, TrialOutcome};
+use reflex_runtime::samples::{
+    ActuatorCommand, EStop, EStopCommand, LearnerPartition, SafetyEvent, SafetyRule, TrailerState,
+    TrialOutcome,
+};
 use reflex_sensors::TrailerConfig;
 
 use crate::ros::RecordedSample;
@@ -235,6 +238,8 @@ impl RerunView {
                 )
                 .map_err(|e| self.err(e))?,
             RecordedSample::LearnerPartition(p) => self.log_partition(p)?,
+            RecordedSample::SafetyEvent(e) => self.log_safety_event(e)?,
+            RecordedSample::EStop(e) => self.log_estop(e)?,
             RecordedSample::GraphControl(c) => self
                 .rec
                 .log(
@@ -396,33 +401,51 @@ impl RerunView {
     }
 
     fn log_command(&mut self, c: &ActuatorCommand) -> Result<(), RerunError> {
-        self.scalar("signals/steering_deg/approved", deg(c.steering))?;
-        if c.interventions != 0 {
-            let mut rules = Vec::new();
-            for (bit, name) in [
-                (1, "clamped"),
-                (2, "stale or missing command"),
-                (4, "non-finite command"),
-            ] {
-                if c.interventions & bit != 0 {
-                    rules.push(name);
-                }
-            }
-            self.rec
-                .log(
-                    "supervisor/interventions",
-                    &rerun::TextLog::new(format!(
-                        "tick {}: {} (steering {:.1}°, throttle {:.2})",
-                        c.header.tick,
-                        rules.join(", "),
-                        deg(c.steering),
-                        c.throttle
-                    ))
-                    .with_level(rerun::TextLogLevel::WARN),
-                )
-                .map_err(|e| self.err(e))?;
-        }
-        Ok(())
+        self.scalar("signals/steering_deg/approved", deg(c.steering))
+    }
+
+    fn log_safety_event(&mut self, e: &SafetyEvent) -> Result<(), RerunError> {
+        let rule = SafetyRule::from_code(e.rule).map_or("unknown rule", SafetyRule::name);
+        let before = if e.had_command != 0 {
+            format!(
+                "steering {:.1}°, throttle {:.2}",
+                deg(e.before_steering),
+                e.before_throttle
+            )
+        } else {
+            "no command".to_string()
+        };
+        self.rec
+            .log(
+                "supervisor/interventions",
+                &rerun::TextLog::new(format!(
+                    "tick {}: {rule}: {before} → steering {:.1}°, throttle {:.2}",
+                    e.header.tick,
+                    deg(e.after_steering),
+                    e.after_throttle
+                ))
+                .with_level(rerun::TextLogLevel::WARN),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    fn log_estop(&mut self, e: &EStop) -> Result<(), RerunError> {
+        let engaged = e.engage == EStopCommand::Engage as u32;
+        self.rec
+            .log(
+                "supervisor/interventions",
+                &rerun::TextLog::new(format!(
+                    "e-stop {} ({})",
+                    if engaged { "ENGAGED" } else { "released" },
+                    e.reason_text()
+                ))
+                .with_level(if engaged {
+                    rerun::TextLogLevel::ERROR
+                } else {
+                    rerun::TextLogLevel::INFO
+                }),
+            )
+            .map_err(|e| self.err(e))
     }
 
     /// Flushes everything to the file.

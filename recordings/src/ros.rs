@@ -10,9 +10,9 @@
 use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, GraphControl, LearnerPartition, NodeStatus,
-    PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2, SampleHeader, Stamped, SteeringCommand,
-    TrailerState, TrialResult,
+    ActuatorCommand, AppliedActuation, EStop, GraphControl, LearnerPartition, NodeStatus,
+    PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2, SafetyEvent, SampleHeader, Stamped,
+    SteeringCommand, TrailerState, TrialResult,
 };
 
 /// Why a message could not be encoded or decoded.
@@ -551,6 +551,101 @@ float64[96] weights
     }
 }
 
+/// `reflex_msgs/msg/SafetyEvent`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosSafetyEvent {
+    pub header: RosHeader,
+    pub rule: u32,
+    pub had_command: u32,
+    pub before_steering: f64,
+    pub before_throttle: f64,
+    pub after_steering: f64,
+    pub after_throttle: f64,
+}
+
+impl RosMessage for SafetyEvent {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/SafetyEvent";
+    const DEFINITION: &'static str = definition!(
+        "# One intervention of the safety layer. rule: 1 clamp, 2 stale_command, 4 non_finite,
+# 8 rate_limit, 16 stale_sensor, 32 jackknife, 64 proximity, 128 estop, 256 watchdog.
+# had_command: 1 if before_* hold the proposed command, 0 if it was missing.
+uint32 rule
+uint32 had_command
+float64 before_steering
+float64 before_throttle
+float64 after_steering
+float64 after_throttle
+",
+        time_msg!()
+    );
+    type Ros = RosSafetyEvent;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::SafetyEvent(*self)
+    }
+    fn to_ros(&self) -> RosSafetyEvent {
+        RosSafetyEvent {
+            header: RosHeader::of(&self.header),
+            rule: self.rule,
+            had_command: self.had_command,
+            before_steering: self.before_steering,
+            before_throttle: self.before_throttle,
+            after_steering: self.after_steering,
+            after_throttle: self.after_throttle,
+        }
+    }
+    fn from_ros(r: &RosSafetyEvent) -> Self {
+        SafetyEvent {
+            header: r.header.to_sample(),
+            rule: r.rule,
+            had_command: r.had_command,
+            before_steering: r.before_steering,
+            before_throttle: r.before_throttle,
+            after_steering: r.after_steering,
+            after_throttle: r.after_throttle,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/EStop`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosEStop {
+    pub header: RosHeader,
+    pub engage: u32,
+    pub reason: [u8; 32],
+}
+
+impl RosMessage for EStop {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/EStop";
+    const DEFINITION: &'static str = definition!(
+        "# An operator's e-stop. engage: 1 engage (latches), 0 release. reason: UTF-8, NUL-padded.
+uint32 engage
+uint8[32] reason
+",
+        time_msg!()
+    );
+    type Ros = RosEStop;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::EStop(*self)
+    }
+    fn to_ros(&self) -> RosEStop {
+        RosEStop {
+            header: RosHeader::of(&self.header),
+            engage: self.engage,
+            reason: self.reason,
+        }
+    }
+    fn from_ros(r: &RosEStop) -> Self {
+        EStop {
+            header: r.header.to_sample(),
+            engage: r.engage,
+            reserved: 0,
+            reason: r.reason,
+        }
+    }
+}
+
 /// A decoded message of any recorded stream.
 #[derive(Debug, Clone, PartialEq)]
 #[allow(missing_docs)]
@@ -564,6 +659,8 @@ pub enum RecordedSample {
     GraphControl(GraphControl),
     // Boxed: 872 bytes against the others' few dozen.
     LearnerPartition(Box<LearnerPartition>),
+    SafetyEvent(SafetyEvent),
+    EStop(EStop),
 }
 
 impl RecordedSample {
@@ -578,6 +675,8 @@ impl RecordedSample {
             Self::NodeStatus(s) => s.header(),
             Self::GraphControl(s) => s.header(),
             Self::LearnerPartition(s) => s.header(),
+            Self::SafetyEvent(s) => s.header(),
+            Self::EStop(s) => s.header(),
         }
     }
 }
@@ -598,6 +697,8 @@ pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError>
         TrialResult::SCHEMA_NAME => RecordedSample::TrialResult(TrialResult::from_cdr(cdr)?),
         NodeStatus::SCHEMA_NAME => RecordedSample::NodeStatus(NodeStatus::from_cdr(cdr)?),
         GraphControl::SCHEMA_NAME => RecordedSample::GraphControl(GraphControl::from_cdr(cdr)?),
+        SafetyEvent::SCHEMA_NAME => RecordedSample::SafetyEvent(SafetyEvent::from_cdr(cdr)?),
+        EStop::SCHEMA_NAME => RecordedSample::EStop(EStop::from_cdr(cdr)?),
         LearnerPartition::SCHEMA_NAME => {
             RecordedSample::LearnerPartition(Box::new(LearnerPartition::from_cdr(cdr)?))
         }
@@ -666,6 +767,24 @@ mod tests {
             reserved: 0,
         };
         assert_eq!(ActuatorCommand::from_cdr(&c.to_cdr().unwrap()).unwrap(), c);
+        let ev = SafetyEvent {
+            header: header(),
+            rule: 4,
+            had_command: 1,
+            before_steering: f64::INFINITY,
+            before_throttle: -1.0,
+            after_steering: 0.0,
+            after_throttle: 0.0,
+        };
+        let back = SafetyEvent::from_cdr(&ev.to_cdr().unwrap()).unwrap();
+        assert_eq!((back.rule, back.before_steering), (4, f64::INFINITY));
+        let mut stop = EStop {
+            header: header(),
+            engage: 1,
+            ..EStop::default()
+        };
+        stop.set_reason("bench");
+        assert_eq!(EStop::from_cdr(&stop.to_cdr().unwrap()).unwrap(), stop);
         assert!(TrailerState::from_cdr(&[0, 1, 0, 0, 1]).is_err());
         let mut p = LearnerPartition {
             header: header(),

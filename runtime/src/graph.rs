@@ -302,6 +302,10 @@ impl Graph {
     pub fn nodes(&self) -> &[NodeSpec] {
         &self.file.nodes
     }
+    /// Whether node `index`'s role works outside the control loop (the recorder).
+    pub fn is_background(&self, index: usize) -> bool {
+        self.background.get(index).copied().unwrap_or(false)
+    }
     /// The `SCHED_FIFO` priority node `index` runs at, or `None` for the normal scheduler:
     /// only in realtime mode, never for background roles, the node's `priority` before the
     /// graph's `realtime_priority`, and 0 meaning none.
@@ -550,6 +554,12 @@ pub fn parse(
             .entry(t.to_string())
             .or_default()
             .push("launcher".into());
+    }
+    for t in topics::OPERATOR_PUBLISHES {
+        publishers
+            .entry(t.to_string())
+            .or_default()
+            .push("operator".into());
     }
 
     for (i, node) in file.nodes.iter().enumerate() {

@@ -479,74 +479,90 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
         }
     };
 
-    for i in 0..procs.len() {
-        if let Err(e) = spawn(i, &mut procs[i]) {
-            shutdown_all(&mut procs);
-            return Err(e);
-        }
-    }
-
-    // Start-up: wait for every node's Ready.
+    // Start-up in two phases: background nodes (the recorder) first, so that they are
+    // subscribed before any other node publishes (its Ready included); then the rest.
+    // Each phase waits for its nodes' Ready.
     let startup_deadline = Instant::now() + opts.startup_timeout;
     let mut startup_error = None;
     let mut interrupted = false;
-    while procs.iter().any(|p| !p.ready) {
-        let now = Instant::now();
-        if now >= startup_deadline {
-            let missing: Vec<String> = procs
-                .iter()
-                .filter(|p| !p.ready)
-                .map(|p| p.name.clone())
-                .collect();
-            startup_error = Some(LaunchError::StartupTimeout(
-                opts.startup_timeout,
-                missing.join(", "),
-            ));
+    let mut spawned = vec![false; procs.len()];
+    for background_phase in [true, false] {
+        if startup_error.is_some() || interrupted {
             break;
         }
-        let ws = match WaitSetBuilder::new().create::<ipc::Service>() {
-            Ok(ws) => ws,
-            Err(e) => {
-                startup_error = Some(LaunchError::Ipc(format!("{e:?}")));
+        for i in 0..procs.len() {
+            if spawned[i] || graph.is_background(i) != background_phase {
+                continue;
+            }
+            if let Err(e) = spawn(i, &mut procs[i]) {
+                shutdown_all(&mut procs);
+                return Err(e);
+            }
+            spawned[i] = true;
+        }
+        while procs
+            .iter()
+            .zip(&spawned)
+            .any(|(p, &started)| started && !p.ready)
+        {
+            let now = Instant::now();
+            if now >= startup_deadline {
+                let missing: Vec<String> = procs
+                    .iter()
+                    .zip(&spawned)
+                    .filter(|(p, started)| **started && !p.ready)
+                    .map(|(p, _)| p.name.clone())
+                    .collect();
+                startup_error = Some(LaunchError::StartupTimeout(
+                    opts.startup_timeout,
+                    missing.join(", "),
+                ));
                 break;
             }
-        };
-        let _g1 = ws.attach_notification(status.listener());
-        let guards: Vec<_> = procs
-            .iter()
-            .filter_map(|p| p.pidfd.as_ref())
-            .map(|fd| ws.attach_notification(fd))
-            .collect();
-        let res = ws.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            startup_deadline - now,
-        );
-        drop(guards);
-        drop(_g1);
-        if matches!(
-            res,
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
-        ) {
-            interrupted = true;
-            break;
-        }
-        let _ = status.drain(|s: &NodeStatus| {
-            if s.state == LifecycleState::Ready as u32 {
-                if let Some(p) = procs.get_mut(s.node_index as usize) {
-                    p.ready = true;
+            let ws = match WaitSetBuilder::new().create::<ipc::Service>() {
+                Ok(ws) => ws,
+                Err(e) => {
+                    startup_error = Some(LaunchError::Ipc(format!("{e:?}")));
+                    break;
                 }
+            };
+            let _g1 = ws.attach_notification(status.listener());
+            let guards: Vec<_> = procs
+                .iter()
+                .filter_map(|p| p.pidfd.as_ref())
+                .map(|fd| ws.attach_notification(fd))
+                .collect();
+            let res = ws.wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                startup_deadline - now,
+            );
+            drop(guards);
+            drop(_g1);
+            if matches!(
+                res,
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
+            ) {
+                interrupted = true;
+                break;
             }
-        });
-        let exited = procs.iter_mut().position(|p| !p.ready && reap(p).is_some());
-        if let Some(p) = exited.map(|i| &procs[i]) {
-            let st = p.last_exit.map(|s| describe(&s)).unwrap_or_default();
-            startup_error = Some(LaunchError::StartupFailed {
-                node: p.name.clone(),
-                status: format!("ended with {st}"),
-                log: p.log.display().to_string(),
-                tail: log_tail(&p.log, 12),
+            let _ = status.drain(|s: &NodeStatus| {
+                if s.state == LifecycleState::Ready as u32 {
+                    if let Some(p) = procs.get_mut(s.node_index as usize) {
+                        p.ready = true;
+                    }
+                }
             });
-            break;
+            let exited = procs.iter_mut().position(|p| !p.ready && reap(p).is_some());
+            if let Some(p) = exited.map(|i| &procs[i]) {
+                let st = p.last_exit.map(|s| describe(&s)).unwrap_or_default();
+                startup_error = Some(LaunchError::StartupFailed {
+                    node: p.name.clone(),
+                    status: format!("ended with {st}"),
+                    log: p.log.display().to_string(),
+                    tail: log_tail(&p.log, 12),
+                });
+                break;
+            }
         }
     }
     if let Some(e) = startup_error {
@@ -867,6 +883,14 @@ fn build_summary(
         })
         .collect();
 
+    let mut safety_interventions: BTreeMap<String, u64> = BTreeMap::new();
+    for s in stats.iter().flatten() {
+        for (k, n) in &s.counters {
+            if let Some(rule) = k.strip_prefix("interventions.") {
+                *safety_interventions.entry(rule.to_string()).or_default() += n;
+            }
+        }
+    }
     let mut all: Vec<NodeStats> = stats.into_iter().flatten().collect();
     all.push(launcher);
     let mut by_topic: BTreeMap<String, TopicRecord> = BTreeMap::new();
@@ -887,6 +911,7 @@ fn build_summary(
     }
     let trials = trial_outcomes.len() as u32;
     RunSummary {
+        safety_interventions,
         graph: graph.name().to_string(),
         domain: domain.to_string(),
         mode: graph.mode().as_str().to_string(),

@@ -234,6 +234,140 @@ pub struct GraphControl {
     pub reserved: u32,
 }
 
+/// The safety rules, as carried in [`SafetyEvent::rule`] and as bits of
+/// [`ActuatorCommand::interventions`]. The codes and names are part of the wire contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum SafetyRule {
+    /// A value was outside its range and was clamped.
+    Clamp = 1 << 0,
+    /// The learner's command was missing or stale; the last one was held or the safe
+    /// command went out.
+    StaleCommand = 1 << 1,
+    /// A NaN or infinite value; the safe command went out.
+    NonFinite = 1 << 2,
+    /// The command changed faster than the rate limit allows and was limited.
+    RateLimit = 1 << 3,
+    /// The sensor data was stale; the safe command went out.
+    StaleSensor = 1 << 4,
+    /// A hitch angle beyond the jackknife limit: stop.
+    Jackknife = 1 << 5,
+    /// An obstacle nearer than the proximity limit: no forward motion.
+    Proximity = 1 << 6,
+    /// The e-stop is engaged: the safe command until it is released.
+    EStop = 1 << 7,
+    /// The actuator bridge had no command for too long and went to neutral on its own.
+    Watchdog = 1 << 8,
+}
+
+impl SafetyRule {
+    /// Every rule, in code order.
+    pub const ALL: [SafetyRule; 9] = [
+        Self::Clamp,
+        Self::StaleCommand,
+        Self::NonFinite,
+        Self::RateLimit,
+        Self::StaleSensor,
+        Self::Jackknife,
+        Self::Proximity,
+        Self::EStop,
+        Self::Watchdog,
+    ];
+
+    /// The wire code (one bit).
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The rule for a code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.code() == code)
+    }
+
+    /// The name in graph files, `summary.json` and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clamp => "clamp",
+            Self::StaleCommand => "stale_command",
+            Self::NonFinite => "non_finite",
+            Self::RateLimit => "rate_limit",
+            Self::StaleSensor => "stale_sensor",
+            Self::Jackknife => "jackknife",
+            Self::Proximity => "proximity",
+            Self::EStop => "estop",
+            Self::Watchdog => "watchdog",
+        }
+    }
+}
+
+/// One intervention of the safety layer (stream `safety/events`): which rule changed which
+/// command at which tick. Published by the safety supervisor, and by the actuator bridge
+/// when its watchdog fires.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::SafetyEvent")]
+pub struct SafetyEvent {
+    /// Common header; `tick` is the tick of the command that was changed.
+    pub header: SampleHeader,
+    /// A [`SafetyRule`] code.
+    pub rule: u32,
+    /// 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
+    pub had_command: u32,
+    /// The command as proposed: steering, rad.
+    pub before_steering: f64,
+    /// The command as proposed: throttle.
+    pub before_throttle: f64,
+    /// The command that went out: steering, rad.
+    pub after_steering: f64,
+    /// The command that went out: throttle.
+    pub after_throttle: f64,
+}
+
+/// E-stop commands in [`EStop::engage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum EStopCommand {
+    /// Release a latched e-stop.
+    Release = 0,
+    /// Engage the e-stop; it latches until released.
+    Engage = 1,
+}
+
+/// An operator's e-stop (stream `safety/estop`). Engaging latches: the supervisor sends only
+/// the safe command until a release arrives. The topic keeps the last message for late
+/// subscribers, so a restarted supervisor comes back latched.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::EStop")]
+pub struct EStop {
+    /// Common header.
+    pub header: SampleHeader,
+    /// An [`EStopCommand`] code.
+    pub engage: u32,
+    /// Reserved; always 0.
+    pub reserved: u32,
+    /// Who or why, UTF-8, NUL-padded.
+    pub reason: [u8; 32],
+}
+
+impl EStop {
+    /// The reason as text (up to the first NUL).
+    pub fn reason_text(&self) -> String {
+        let end = self.reason.iter().position(|&b| b == 0).unwrap_or(32);
+        String::from_utf8_lossy(&self.reason[..end]).into_owned()
+    }
+
+    /// Sets the reason, cut to 32 bytes at a character boundary.
+    pub fn set_reason(&mut self, text: &str) {
+        self.reason = [0; 32];
+        let mut end = text.len().min(32);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.reason[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+}
+
 /// Most input dimensions a [`LearnerPartition`] carries.
 pub const PARTITION_MAX_DIMS: usize = 3;
 /// Most units per input dimension a [`LearnerPartition`] carries.
@@ -265,6 +399,8 @@ pub struct LearnerPartition {
 }
 
 stamped!(
+    SafetyEvent,
+    EStop,
     LearnerPartition,
     TrailerState,
     SteeringCommand,
@@ -291,6 +427,9 @@ mod tests {
         assert_eq!(size_of::<TrialResult>(), 48);
         assert_eq!(size_of::<NodeStatus>(), 48);
         assert_eq!(size_of::<GraphControl>(), 40);
+        assert_eq!(size_of::<LearnerPartition>(), 32 + 24 + 48 + 768);
+        assert_eq!(size_of::<SafetyEvent>(), 32 + 8 + 32);
+        assert_eq!(size_of::<EStop>(), 32 + 8 + 32);
         assert_eq!(align_of::<TrailerState>(), 8);
     }
 
@@ -308,6 +447,8 @@ mod tests {
                 <NodeStatus as ZeroCopySend>::type_name(),
                 <GraphControl as ZeroCopySend>::type_name(),
                 <LearnerPartition as ZeroCopySend>::type_name(),
+                <SafetyEvent as ZeroCopySend>::type_name(),
+                <EStop as ZeroCopySend>::type_name(),
             ]
         };
         assert_eq!(
@@ -320,9 +461,24 @@ mod tests {
                 "reflex::TrialResult",
                 "reflex::NodeStatus",
                 "reflex::GraphControl",
-                "reflex::LearnerPartition"
+                "reflex::LearnerPartition",
+                "reflex::SafetyEvent",
+                "reflex::EStop"
             ]
         );
+    }
+
+    #[test]
+    fn safety_rules_and_estop_reasons() {
+        for r in SafetyRule::ALL {
+            assert_eq!(SafetyRule::from_code(r.code()), Some(r));
+            assert_eq!(r.code().count_ones(), 1);
+        }
+        assert_eq!(SafetyRule::from_code(3), None);
+        let mut e = EStop::default();
+        e.set_reason("operator: ålesund bench test, far too long to fit");
+        assert!(e.reason_text().starts_with("operator: ålesund"));
+        assert!(e.reason_text().len() <= 32);
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! `summary.json`: what a run did. Scripts and later tools rely on these fields; add new
 //! ones, never rename or remove existing ones.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 /// One trial's outcome.
@@ -98,4 +100,8 @@ pub struct RunSummary {
     pub nodes: Vec<NodeRecord>,
     /// Topics, by name.
     pub topics: Vec<TopicRecord>,
+    /// Safety interventions by rule name (`clamp`, `stale_command`, ..., the bridge's
+    /// `watchdog`), from the nodes' stats files (a restarted node's last incarnation).
+    #[serde(default)]
+    pub safety_interventions: BTreeMap<String, u64>,
 }

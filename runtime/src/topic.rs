@@ -38,6 +38,19 @@ pub enum TopicError {
         /// What iceoryx2 said.
         reason: String,
     },
+    /// The topic already has as many publishers as it admits. For `actuator/command` this
+    /// is the exclusive-authority rule: only the safety supervisor commands the actuators.
+    #[error(
+        "topic {topic:?} admits {max} publisher(s) and already has them; refusing another{hint}"
+    )]
+    PublisherLimit {
+        /// Full service name.
+        topic: String,
+        /// The topic's publisher limit.
+        max: usize,
+        /// Why the limit exists, when it is a rule rather than a size.
+        hint: &'static str,
+    },
     /// Sending, receiving or notifying failed at run time.
     #[error("topic {topic:?}: {what} failed: {reason}")]
     Io {
@@ -212,7 +225,20 @@ impl<T: Stamped> TopicPublisher<T> {
             .max_loaned_samples(2)
             .backpressure_strategy(strategy)
             .create()
-            .map_err(|e| open_err(&full, "publisher", e))?;
+            .map_err(|e| match e {
+                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    TopicError::PublisherLimit {
+                        topic: full.clone(),
+                        max: topic.spec.max_publishers,
+                        hint: if topic.spec.name == crate::topics::ACTUATOR_COMMAND.spec.name {
+                            ": only the safety supervisor may command the actuators"
+                        } else {
+                            ""
+                        },
+                    }
+                }
+                e => open_err(&full, "publisher", e),
+            })?;
         let notifier = event
             .notifier_builder()
             .create()

@@ -10,13 +10,15 @@
 //! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
 //! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
 //! | `learner/partition` | [`LearnerPartition`] | learner | recorder, tools | once per trial |
+//! | `safety/events` | [`SafetyEvent`] | supervisor, bridge | recorder, tools | per intervention |
+//! | `safety/estop` | [`EStop`] | operators (`reflex estop`) | supervisor | on demand |
 //!
 //! The iceoryx2 service name is `reflex/<domain>/<topic>`; the domain defaults to the graph
 //! name.
 
 use crate::samples::{
-    ActuatorCommand, AppliedActuation, GraphControl, LearnerPartition, NodeStatus, SteeringCommand,
-    TrailerState, TrialResult,
+    ActuatorCommand, AppliedActuation, EStop, GraphControl, LearnerPartition, NodeStatus,
+    SafetyEvent, SteeringCommand, TrailerState, TrialResult,
 };
 use crate::topic::{Topic, TopicSpec};
 
@@ -120,6 +122,31 @@ pub const LEARNER_PARTITION: Topic<LearnerPartition> = Topic::new(TopicSpec {
     max_nodes: MAX_NODES,
 });
 
+/// Supervisor and bridge → recorder and tools: every intervention. At most one per rule per
+/// tick, so the buffer rides out a flood from a broken learner; lossy, so no reader can
+/// hold up the safety layer.
+pub const SAFETY_EVENTS: Topic<SafetyEvent> = Topic::new(TopicSpec {
+    name: "safety/events",
+    max_publishers: 2,
+    max_subscribers: 8,
+    subscriber_buffer: 256,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// Operators → supervisor: engage or release the e-stop. History 1, so a supervisor that
+/// (re)starts sees the latched state; lossless, so an e-stop is never dropped.
+pub const SAFETY_ESTOP: Topic<EStop> = Topic::new(TopicSpec {
+    name: "safety/estop",
+    max_publishers: 4,
+    max_subscribers: 8,
+    subscriber_buffer: 8,
+    history: 1,
+    lossless: true,
+    max_nodes: MAX_NODES,
+});
+
 /// Every topic's spec, for validation and tools.
 pub const ALL: &[TopicSpec] = &[
     GRAPH_CONTROL.spec,
@@ -130,6 +157,8 @@ pub const ALL: &[TopicSpec] = &[
     ACTUATOR_COMMAND.spec,
     ACTUATOR_APPLIED.spec,
     LEARNER_PARTITION.spec,
+    SAFETY_EVENTS.spec,
+    SAFETY_ESTOP.spec,
 ];
 
 /// Looks a topic up by its relative name.
@@ -139,5 +168,8 @@ pub fn spec(name: &str) -> Option<&'static TopicSpec> {
 
 /// Topics the launcher itself publishes.
 pub const LAUNCHER_PUBLISHES: &[&str] = &["graph/control"];
+/// Topics operators' tools publish into a running graph (`reflex estop`); a node may
+/// subscribe to them although no node publishes them.
+pub const OPERATOR_PUBLISHES: &[&str] = &["safety/estop"];
 /// Topics the launcher itself subscribes to.
 pub const LAUNCHER_SUBSCRIBES: &[&str] = &["graph/status", "world/trials"];

@@ -200,6 +200,11 @@ fn run_realtime(
             if a.header.tick == tick {
                 answer = Some(*a);
             }
+            // The actuators hold whatever was applied last, whichever tick it answered:
+            // the bridge's watchdog output (neutral, when commands stop) included.
+            if last.is_none_or(|l| a.header.tick >= l.header.tick) {
+                last = Some(*a);
+            }
         })?;
         if !fired {
             continue;
@@ -227,9 +232,6 @@ fn run_realtime(
             );
         }
         ctx.stats.deadline_misses += missed;
-        if answer.is_some() {
-            last = answer;
-        }
         if sim.budget_spent() {
             return Ok(true);
         }

@@ -1,0 +1,194 @@
+//! Helpers shared by the end-to-end tests: running `reflex`, reading its summaries, and
+//! following a launched graph's stderr.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use std::collections::BTreeMap;
+
+use reflex_recordings::ros::{self, RecordedSample};
+use serde_json::Value;
+
+pub fn reflex() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_reflex"))
+}
+
+pub fn domain(test: &str) -> String {
+    format!("test-{test}-{}", std::process::id())
+}
+
+pub fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json exists");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+pub fn launch(args: &[&str], dom: &str, out: &Path) -> Output {
+    reflex()
+        .arg("launch")
+        .args(args)
+        .args(["--domain", dom, "--out"])
+        .arg(out)
+        .output()
+        .expect("reflex runs")
+}
+
+/// A node's record in `summary.json`, by name.
+pub fn node<'a>(s: &'a Value, name: &str) -> &'a Value {
+    s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == name)
+        .unwrap_or_else(|| panic!("no node {name:?} in {s}"))
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A launched graph with its stderr lines arriving on a channel.
+pub struct Running {
+    /// The launcher process.
+    pub child: Child,
+    lines: mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Running {
+    pub fn start(args: &[&str], dom: &str, out: &Path) -> Self {
+        let mut child = reflex()
+            .arg("launch")
+            .args(args)
+            .args(["--domain", dom, "--out"])
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            child,
+            lines,
+            seen: vec![],
+        }
+    }
+
+    /// Waits, up to `limit`, for a stderr line containing `needle`.
+    pub fn wait_for(&mut self, needle: &str, limit: Duration) -> String {
+        let deadline = Instant::now() + limit;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!(
+                    "no line with {needle:?} within {limit:?}; saw:\n{}",
+                    self.seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    /// The node processes: children of the launcher, by node name.
+    pub fn node_pid(&self, node: &str) -> i32 {
+        let pid = self.child.id();
+        let children = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap();
+        for c in children.split_whitespace() {
+            let cmdline = std::fs::read(format!("/proc/{c}/cmdline")).unwrap_or_default();
+            let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+            if args
+                .windows(2)
+                .any(|w| w[0] == b"--node" && w[1] == node.as_bytes())
+            {
+                return c.parse().unwrap();
+            }
+        }
+        panic!("no node {node:?} among the launcher's children {children:?}");
+    }
+
+    pub fn wait(mut self, limit: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return st;
+            }
+            // Drain stderr meanwhile so the launcher never blocks on a full pipe.
+            match self.lines.recv_timeout(Duration::from_millis(100)) {
+                Ok(line) => self.seen.push(line),
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return self.child.wait().unwrap();
+                }
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!(
+                    "launcher still running after {limit:?}; saw:\n{}",
+                    self.seen.join("\n")
+                );
+            }
+        }
+    }
+}
+
+pub fn kill(pid: i32, sig: nix::sys::signal::Signal) {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig).unwrap();
+}
+
+/// Every message of an MCAP file, by topic, decoded with its channel's schema. Reads
+/// messages until the first unreadable record (a file cut short by a kill ends there).
+pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSample>> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let stream = if whole {
+        mcap::MessageStream::new(&bytes)
+    } else {
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+    }
+    .expect("MCAP header");
+    let mut by_topic: BTreeMap<String, Vec<RecordedSample>> = BTreeMap::new();
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) if !whole => {
+                eprintln!("stream ends: {e}");
+                break;
+            }
+            Err(e) => panic!("{}: {e}", path.display()),
+        };
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "ros2msg");
+        assert_eq!(m.channel.message_encoding, "cdr");
+        let sample = ros::decode(&schema.name, &m.data)
+            .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
+        assert_eq!(
+            m.log_time,
+            sample.header().timestamp_ns,
+            "log_time is the sample time"
+        );
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(sample);
+    }
+    by_topic
+}

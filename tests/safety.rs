@@ -1,0 +1,404 @@
+//! End-to-end tests of the safety layer: a deliberately broken learner, a second would-be
+//! commander of the actuators, the e-stop, and the bridge's watchdog, each in a real graph
+//! with real iceoryx2 samples, checked against the recording.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use reflex_recordings::ros::RecordedSample;
+use reflex_runtime::samples::{SafetyRule, TrailerState};
+use reflex_runtime::topic::{TopicError, TopicPublisher};
+use reflex_runtime::topics;
+
+use common::{Running, domain, kill, node, read_mcap, reflex, stderr, summary};
+
+/// A trailer graph with `learner_role` as the learner and `extra` appended to the file.
+fn graph(dir: &Path, learner: &str, extra: &str) -> PathBuf {
+    let text = format!(
+        r#"
+name = "safety"
+[[nodes]]
+name = "sim"
+role = "trailer-sim"
+cpu = 0
+[[nodes]]
+name = "learner"
+{learner}
+cpu = 0
+[[nodes]]
+name = "supervisor"
+role = "safety-supervisor"
+cpu = 0
+{extra}
+[[nodes]]
+name = "bridge"
+role = "actuator-bridge"
+cpu = 0
+"#
+    );
+    let path = dir.join("graph.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn counts(s: &serde_json::Value) -> &serde_json::Map<String, serde_json::Value> {
+    s["safety_interventions"]
+        .as_object()
+        .expect("safety_interventions")
+}
+
+#[test]
+fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = graph(
+        tmp.path(),
+        "role = \"chaos-learner\"\nparams = { fault = \"mixed\" }",
+        "params = { command_timeout_ms = 20 }",
+    );
+    let out = tmp.path().join("run");
+    let o = reflex()
+        .arg("launch")
+        .arg(&g)
+        .args(["--trials", "3", "-q", "--domain", &domain("chaos"), "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    let c = counts(&s);
+    let ticks = s["ticks"].as_u64().unwrap();
+    // One tick in five each: NaN, out of range, a flood, silence.
+    for rule in ["non_finite", "clamp", "stale_command"] {
+        assert!(c[rule].as_u64().unwrap() > ticks / 10, "{rule}: {c:?}");
+    }
+
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    let max = 30f64.to_radians() + 1e-12;
+    let commands = &rec["/actuator/command"];
+    assert_eq!(commands.len() as u64, ticks, "one command per tick");
+    for m in commands {
+        let RecordedSample::ActuatorCommand(c) = m else {
+            panic!("{m:?}")
+        };
+        assert!(
+            c.steering.is_finite() && c.steering.abs() <= max && c.throttle.abs() <= 1.0,
+            "escaped the supervisor: {c:?}"
+        );
+    }
+    // Every counted intervention is on safety/events, with the rule and the command before.
+    let events = &rec["/safety/events"];
+    let total: u64 = c.values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(events.len() as u64, total);
+    let mut nan_seen = 0;
+    for m in events {
+        let RecordedSample::SafetyEvent(e) = m else {
+            panic!("{m:?}")
+        };
+        let rule = SafetyRule::from_code(e.rule).expect("a known rule");
+        if rule == SafetyRule::NonFinite {
+            assert!(e.before_steering.is_nan() && e.had_command == 1, "{e:?}");
+            assert_eq!((e.after_steering, e.after_throttle), (0.0, 0.0));
+            nan_seen += 1;
+        }
+        if rule == SafetyRule::StaleCommand {
+            assert_eq!(e.had_command, 0, "{e:?}");
+        }
+    }
+    assert_eq!(nan_seen, c["non_finite"].as_u64().unwrap());
+}
+
+#[test]
+fn only_the_supervisor_can_command_the_actuators() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("authority");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "30",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+
+    // A buggy learner that opens the actuator command service is refused, by name.
+    reflex_runtime::iceoryx2::prelude::set_log_level(
+        reflex_runtime::iceoryx2::prelude::LogLevel::Error,
+    );
+    let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/rogue")).unwrap();
+    let refused = TopicPublisher::open(&ipc, &dom, &topics::ACTUATOR_COMMAND, 7).unwrap_err();
+    assert!(
+        matches!(refused, TopicError::PublisherLimit { max: 1, .. }),
+        "{refused:?}"
+    );
+    let text = refused.to_string();
+    assert!(
+        text.contains("actuator/command") && text.contains("only the safety supervisor"),
+        "{text}"
+    );
+    // Other topics still admit a second publisher (the hot-swap relies on it).
+    TopicPublisher::open(&ipc, &dom, &topics::LEARNER_COMMAND, 7).expect("learner/command");
+    drop(ipc);
+
+    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+    // The supervisor was never displaced: it sent every command.
+    let s = summary(&out);
+    let sup = node(&s, "supervisor");
+    assert_eq!(sup["exit_status"], "exit 0", "{sup}");
+
+    // A graph that declares a second publisher is refused before anything starts.
+    let g = graph(
+        tmp.path(),
+        "exec = \"/bin/true\"\npublishes = [\"learner/command\", \"actuator/command\"]\nsubscribes = [\"trailer/state\"]",
+        "",
+    );
+    let o = reflex().arg("check").arg(&g).output().unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("actuator/command") && e.contains("admits 1"),
+        "{e}"
+    );
+}
+
+/// Waits, up to `limit`, until `path` contains `needle`.
+fn wait_for_file(path: &Path, needle: &str, limit: Duration) {
+    let deadline = Instant::now() + limit;
+    let mut delay = Duration::from_millis(5);
+    loop {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if text.contains(needle) {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{} has no {needle:?} after {limit:?}:\n{text}",
+            path.display()
+        );
+        // Polling a log file against a deadline, not waiting for a process to finish.
+        std::thread::sleep(delay);
+        delay = (delay * 2).min(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn the_estop_latches_until_released() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("estop");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "200",
+            "--duration",
+            "30",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let estop = |args: &[&str]| {
+        let o = reflex()
+            .arg("estop")
+            .args(["--domain", &dom])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    assert!(estop(&["--reason", "test"]).contains("ENGAGED"));
+    let log = out.join("logs/supervisor.log");
+    wait_for_file(&log, "e-stop ENGAGED (test)", Duration::from_secs(10));
+    assert!(
+        out.join("safety/estop-engaged").exists(),
+        "the latch is on disk"
+    );
+    // Latched: it holds with no further message. Let 50 ticks pass under it.
+    let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/watcher")).unwrap();
+    let commands =
+        reflex_runtime::topic::TopicSubscriber::open(&ipc, &dom, &topics::ACTUATOR_COMMAND)
+            .unwrap();
+    let ws = reflex_runtime::node::waitset().unwrap();
+    let _guard = ws.attach_notification(commands.listener()).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut stopped = 0;
+    while stopped < 50 {
+        assert!(
+            Instant::now() < deadline,
+            "{stopped} e-stopped commands seen"
+        );
+        ws.wait_and_process_once_with_timeout(
+            |_| reflex_runtime::iceoryx2::prelude::CallbackProgression::Continue,
+            Duration::from_millis(100),
+        )
+        .unwrap();
+        commands
+            .drain(|c| {
+                if c.interventions & SafetyRule::EStop.code() != 0 {
+                    stopped += 1;
+                }
+            })
+            .unwrap();
+    }
+    drop(_guard);
+    drop(commands);
+    drop(ipc);
+    assert!(estop(&["--release"]).contains("released"));
+    wait_for_file(&log, "e-stop released", Duration::from_secs(10));
+    assert!(!out.join("safety/estop-engaged").exists());
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+
+    let s = summary(&out);
+    let stops = counts(&s)["estop"].as_u64().unwrap();
+    assert!(stops > 0, "{s}");
+    // In the recording: between the e-stop's messages every command is the safe one, and
+    // steering resumes after the release.
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    let msgs = &rec["/safety/estop"];
+    assert_eq!(msgs.len(), 2, "{msgs:?}");
+    let (on, off) = (msgs[0].header().timestamp_ns, msgs[1].header().timestamp_ns);
+    let mut during = 0;
+    let mut moving_after = 0;
+    for m in &rec["/actuator/command"] {
+        let RecordedSample::ActuatorCommand(c) = m else {
+            panic!("{m:?}")
+        };
+        let t = c.header.timestamp_ns;
+        // A small margin on each side: the supervisor acts on the message it has received.
+        if t > on + 20_000_000 && t + 20_000_000 < off {
+            assert_eq!((c.steering, c.throttle), (0.0, 0.0), "{c:?}");
+            assert_ne!(c.interventions & SafetyRule::EStop.code(), 0, "{c:?}");
+            during += 1;
+        }
+        if t > off + 20_000_000 && c.throttle != 0.0 {
+            moving_after += 1;
+        }
+    }
+    assert!(during > 0 && moving_after > 0, "{during} {moving_after}");
+
+    // Nobody to stop: a clear error, not a silent success.
+    let o = reflex()
+        .args(["estop", "--domain", "no-such-graph-here"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("no safety supervisor"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("watchdog");
+    let g = graph(
+        tmp.path(),
+        "role = \"hougen-learner\"",
+        "restart = { policy = \"on-failure\", max_restarts = 1, backoff_ms = 500 }",
+    );
+    let out = tmp.path().join("run");
+    let g = g.to_str().unwrap().to_string();
+    let mut run = Running::start(
+        &[
+            &g,
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "30",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(
+        run.node_pid("supervisor"),
+        nix::sys::signal::Signal::SIGKILL,
+    );
+    run.wait_for("restarting", Duration::from_secs(10));
+    wait_for_file(
+        &out.join("logs/bridge.log"),
+        "watchdog: no command",
+        Duration::from_secs(10),
+    );
+    // The supervisor is back and commanding again.
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+
+    let s = summary(&out);
+    assert_eq!(node(&s, "supervisor")["restarts"], 1);
+    let trips = counts(&s)["watchdog"].as_u64().unwrap();
+    // 500 ms without a supervisor at 100 Hz, the watchdog at 3 ticks: about 16 trips.
+    assert!(trips >= 5, "watchdog trips {trips}");
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    let watchdog: Vec<u64> = rec["/safety/events"]
+        .iter()
+        .filter_map(|m| match m {
+            RecordedSample::SafetyEvent(e) if e.rule == SafetyRule::Watchdog.code() => {
+                Some(e.header.tick)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(watchdog.len() as u64, trips);
+    // While the watchdog held the output, the bridge applied neutral, and the rig stood
+    // still: no state changed position between the first and the last trip.
+    let neutral: Vec<_> = rec["/actuator/applied"]
+        .iter()
+        .filter_map(|m| match m {
+            RecordedSample::AppliedActuation(a) if watchdog.contains(&a.header.tick) => Some(*a),
+            _ => None,
+        })
+        .collect();
+    assert!(!neutral.is_empty());
+    assert!(neutral.iter().all(|a| a.speed == 0.0 && a.steering == 0.0));
+    // From one period after the first trip to the last one, the rig did not move.
+    let trip_times: Vec<u64> = rec["/safety/events"]
+        .iter()
+        .filter_map(|m| match m {
+            RecordedSample::SafetyEvent(e) if e.rule == SafetyRule::Watchdog.code() => {
+                Some(e.header.timestamp_ns)
+            }
+            _ => None,
+        })
+        .collect();
+    let (from, to) = (trip_times[0] + 20_000_000, *trip_times.last().unwrap());
+    let states: Vec<TrailerState> = rec["/trailer/state"]
+        .iter()
+        .filter_map(|m| match m {
+            RecordedSample::TrailerState(s) if (from..=to).contains(&s.header.timestamp_ns) => {
+                Some(*s)
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(
+        states.len() > 2,
+        "{} states under the watchdog",
+        states.len()
+    );
+    for w in states.windows(2) {
+        if w[0].trial == w[1].trial {
+            assert_eq!(w[0].cab, w[1].cab, "the rig moved under the watchdog");
+        }
+    }
+}
