@@ -119,6 +119,32 @@ struct ReplayArgs {
 }
 
 #[derive(clap::Args, Clone)]
+struct SwapArgs {
+    /// The learner node to swap (the default graph's is `learner`).
+    node: String,
+    /// The running graph's iceoryx2 domain (its `--domain`, by default the graph name).
+    #[arg(long, default_value = "trailer")]
+    domain: String,
+    /// Start the incoming learner as this Hougen variant (needs --no-checkpoint or a
+    /// --checkpoint of that variant).
+    #[arg(long, conflicts_with = "exec")]
+    learner: Option<String>,
+    /// Run this executable (and the arguments after it) as the incoming learner; it must
+    /// speak the documented topics.
+    #[arg(long, num_args = 1.., allow_hyphen_values = true, value_name = "PATH ARGS")]
+    exec: Option<Vec<String>>,
+    /// Start the incoming learner from this checkpoint instead of the outgoing one's state.
+    #[arg(long, conflicts_with = "no_checkpoint")]
+    checkpoint: Option<PathBuf>,
+    /// Start the incoming learner untrained.
+    #[arg(long)]
+    no_checkpoint: bool,
+    /// Seconds to wait for the swap to finish.
+    #[arg(long, default_value_t = 30.0)]
+    timeout: f64,
+}
+
+#[derive(clap::Args, Clone)]
 struct EStopArgs {
     /// The running graph's iceoryx2 domain (its `--domain`, by default the graph name).
     #[arg(long, default_value = "trailer")]
@@ -212,6 +238,9 @@ enum Cmd {
     /// Publish a recording's streams back into iceoryx2, under their original names and
     /// types, for a graph to run against.
     Replay(ReplayArgs),
+    /// Hot-swap a learner of a running graph, make-before-break: the new process takes
+    /// over at a tick boundary once it keeps up, or the swap is rolled back.
+    Swap(SwapArgs),
     /// Engage (or `--release`) the e-stop of a running graph: the safety supervisor sends
     /// only the safe command until it is released.
     Estop(EStopArgs),
@@ -460,6 +489,74 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn swap(args: SwapArgs) -> anyhow::Result<ExitCode> {
+    use reflex_runtime::swap::{SwapCommand, SwapOutcome, SwapState};
+    if !(args.timeout.is_finite() && args.timeout > 0.0) {
+        bail!(
+            "--timeout {}: must be a positive number of seconds",
+            args.timeout
+        );
+    }
+    let source = match (&args.checkpoint, args.no_checkpoint) {
+        (Some(path), _) => {
+            // The node process resolves it from the launcher's directory, not ours.
+            let path = std::path::absolute(path)
+                .with_context(|| format!("--checkpoint {}", path.display()))?;
+            if !path.is_file() {
+                bail!("--checkpoint {}: no such file", path.display());
+            }
+            SwapState::File(path)
+        }
+        (None, true) => SwapState::Fresh,
+        (None, false) => SwapState::Handover,
+    };
+    let exec = match args.exec {
+        Some(mut parts) if !parts.is_empty() => {
+            let exe = parts.remove(0);
+            let exe = std::path::absolute(&exe)
+                .ok()
+                .filter(|p| p.is_file())
+                .map_or(exe, |p| p.display().to_string());
+            Some((exe, parts))
+        }
+        _ => None,
+    };
+    let command = SwapCommand {
+        node: args.node.clone(),
+        variant: args.learner.clone(),
+        exec,
+        source,
+    };
+    let result = reflex_runtime::swap::request(
+        &args.domain,
+        &command,
+        Duration::from_secs_f64(args.timeout),
+    )?;
+    let line = format!(
+        "reflex swap: {} {}: {} in {:.1} ms, {} missed tick(s): {}",
+        args.node,
+        result.outcome.as_str(),
+        if result.outcome == SwapOutcome::Refused {
+            "nothing changed".to_string()
+        } else {
+            format!(
+                "incarnation {} -> {}",
+                result.from_incarnation, result.to_incarnation
+            )
+        },
+        result.duration_ms,
+        result.missed_ticks,
+        result.message
+    );
+    if result.outcome == SwapOutcome::Swapped {
+        println!("{line}");
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!("{line}");
+        Ok(ExitCode::from(1))
+    }
+}
+
 fn estop(args: EStopArgs) -> anyhow::Result<ExitCode> {
     use reflex_runtime::samples::{EStop, EStopCommand};
     use reflex_runtime::topic::TopicPublisher;
@@ -568,6 +665,7 @@ fn main() -> ExitCode {
         Some(Cmd::Experiment(args)) => experiment(args),
         Some(Cmd::Replay(args)) => replay(args),
         Some(Cmd::Estop(args)) => estop(args),
+        Some(Cmd::Swap(args)) => swap(args),
         Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(

@@ -378,7 +378,13 @@ fn realtime_mode_paces_ticks_and_counts_deadline_misses() {
     assert_eq!(s["rate_hz"], 200.0);
     let ticks = s["ticks"].as_u64().unwrap();
     // About 1.5 s at 200 Hz; generous bounds for a loaded CI machine.
-    assert!((150..=330).contains(&ticks), "ticks {ticks}");
+    assert!(
+        (150..=330).contains(&ticks),
+        "ticks {ticks}, wall {}, nodes {}\n{}",
+        s["wall_time_s"],
+        s["nodes"],
+        stderr(&o)
+    );
     assert!(s["deadline_misses"].as_u64().is_some());
     let rate = s["loop_steps_per_s"].as_f64().unwrap();
     assert!((120.0..=260.0).contains(&rate), "rate {rate}");

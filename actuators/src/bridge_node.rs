@@ -14,7 +14,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 use reflex_runtime::clock::ClockMode;
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{ActuatorCommand, SafetyEvent, SafetyRule};
+use reflex_runtime::samples::{ActuatorCommand, ControlCommand, SafetyEvent, SafetyRule};
 use reflex_runtime::topics;
 
 use crate::bridge::{ActuatorBridge, BridgeConfig};
@@ -24,7 +24,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     name: "actuator-bridge",
     summary: "applies approved actuator commands to the (simulated) vehicle; its own watchdog stops it when commands stop",
     publishes: &["actuator/applied", "safety/events", "graph/status"],
-    subscribes: &["actuator/command"],
+    subscribes: &["actuator/command", "graph/control"],
     clock: false,
     background: false,
     validate_params,
@@ -47,6 +47,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     };
     let bridge = ActuatorBridge::new(&config);
     let commands = ctx.subscriber(&topics::ACTUATOR_COMMAND)?;
+    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut applied = ctx.publisher(&topics::ACTUATOR_APPLIED)?;
     let mut events = ctx.publisher(&topics::SAFETY_EVENTS)?;
     ctx.report_ready()?;
@@ -60,7 +61,11 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     // until the first command: before the loop starts, silence is normal.
     let mut last: Option<(u64, Instant)> = None;
     let mut trips = 0u64;
+    let mut stopping = false;
     'run: loop {
+        // At the end of a run the commands stop before the bridge does; not a fault.
+        control.drain(|c| stopping |= c.command == ControlCommand::Stop as u32)?;
+
         let mut pending: Vec<ActuatorCommand> = Vec::new();
         commands.drain(|c| pending.push(*c))?;
         for c in pending {
@@ -71,7 +76,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             ctx.stats.tick(c.header.tick);
             last = Some((c.header.tick, Instant::now()));
         }
-        if let Some((tick, at)) = last {
+        if let Some((tick, at)) = last.filter(|_| !stopping) {
             if at.elapsed() >= watchdog {
                 // The tick the simulation waits for next: lockstep moves on at neutral.
                 let next = tick + 1;
@@ -101,7 +106,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 last = Some((next, Instant::now()));
             }
         }
-        let wait = last.map_or(Duration::MAX, |(_, at)| {
+        let wait = last.filter(|_| !stopping).map_or(Duration::MAX, |(_, at)| {
             (at + watchdog).saturating_duration_since(Instant::now())
         });
         match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
@@ -114,6 +119,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
     }
     ctx.stats.record_subscriber(&commands);
+    // The launcher's last word (Stop) arrives as the run ends; it is read, not lost.
+    let _ = control.drain(|_| {});
+    ctx.stats.record_subscriber(&control);
     ctx.stats.record_publisher(&applied);
     ctx.stats.record_publisher(&events);
     ctx.stats

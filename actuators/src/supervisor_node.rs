@@ -13,7 +13,9 @@ use iceoryx2::waitset::WaitSetRunResult;
 use reflex_runtime::clock::{ClockMode, monotonic_ns};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{EStopCommand, SteeringCommand, TrailerState};
+use reflex_runtime::samples::{
+    ControlCommand, EStopCommand, LifecycleState, SteeringCommand, TrailerState,
+};
 use reflex_runtime::topic::TopicPublisher;
 use reflex_runtime::topics;
 
@@ -24,7 +26,12 @@ pub const ROLE: RoleSpec = RoleSpec {
     name: "safety-supervisor",
     summary: "the only publisher of actuator commands: clamps, rate-limits, rejects, times out and e-stops the learner",
     publishes: &["actuator/command", "safety/events", "graph/status"],
-    subscribes: &["trailer/state", "learner/command", "safety/estop"],
+    subscribes: &[
+        "trailer/state",
+        "learner/command",
+        "safety/estop",
+        "graph/control",
+    ],
     clock: false,
     background: false,
     validate_params,
@@ -111,6 +118,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let states = ctx.subscriber(&topics::TRAILER_STATE)?;
     let proposals = ctx.subscriber(&topics::LEARNER_COMMAND)?;
     let estop = ctx.subscriber(&topics::SAFETY_ESTOP)?;
+    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     // Single-publisher service: a second publisher (say, a learner that opens it) is refused.
     let mut out = Outputs {
         commands: ctx.publisher(&topics::ACTUATOR_COMMAND)?,
@@ -124,8 +132,19 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         .attach_notification(proposals.listener())
         .map_err(ipc_err)?;
     let _g3 = ws.attach_notification(estop.listener()).map_err(ipc_err)?;
+    let _g4 = ws
+        .attach_notification(control.listener())
+        .map_err(ipc_err)?;
     let mut pending: Option<Pending> = None;
-    let mut latest: Option<SteeringCommand> = None;
+    // Learner authority: whose commands count, as (node index, incarnation). `None` until
+    // the launcher first authorizes one: any learner's newest command counts.
+    let mut authority: Option<(u32, u32)> = None;
+    let mut authority_changed: Option<(u32, u32)> = None;
+    let mut stopping = false;
+    // The newest command per publisher (node, incarnation), so that the command an
+    // incoming learner already sent for the pending tick counts the moment it is
+    // authorized: the switch costs no tick.
+    let mut newest: Vec<SteeringCommand> = Vec::new();
     // The last tick a state arrived for, and when: the sensor watchdog's reference.
     let mut last_state: Option<(u64, Instant)> = None;
     let mut result: RoleResult = Ok(());
@@ -157,11 +176,53 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
         let mut new_states: Vec<TrailerState> = Vec::new();
         states.drain(|s| new_states.push(*s))?;
-        proposals.drain(|c| {
-            if latest.is_none_or(|l| c.header.tick >= l.header.tick) {
-                latest = Some(*c);
+        control.drain(|c| {
+            if c.command == ControlCommand::Authorize as u32 {
+                authority_changed = Some((c.node_index, c.incarnation));
+            }
+            if c.command == ControlCommand::Stop as u32 {
+                stopping = true;
             }
         })?;
+        if let Some(a) = authority_changed.take() {
+            if authority != Some(a) {
+                authority = Some(a);
+                // The switch happens at a tick boundary: the next command decided is the
+                // first under the new authority.
+                let first = pending.map_or_else(
+                    || last_state.map_or(0, |(t, _)| t + 1),
+                    |p| p.state.header.tick,
+                );
+                eprintln!(
+                    "{}: learner authority to node {} incarnation {} from tick {first}",
+                    ctx.name(),
+                    a.0,
+                    a.1
+                );
+                if let Err(e) = ctx.report_state(LifecycleState::Authorized, first) {
+                    result = Err(e.into());
+                    break 'run;
+                }
+            }
+        }
+        proposals.drain(|c| {
+            let from = |x: &SteeringCommand| (x.header.source_node, x.incarnation);
+            match newest.iter_mut().find(|n| from(n) == from(c)) {
+                Some(n) if c.header.tick >= n.header.tick => *n = *c,
+                Some(_) => {}
+                None => newest.push(*c),
+            }
+        })?;
+        // Publishers come and go with swaps and restarts; a handful is all there can be.
+        if newest.len() > 8 {
+            newest.sort_by_key(|n| std::cmp::Reverse(n.header.tick));
+            newest.truncate(4);
+        }
+        let latest: Option<SteeringCommand> = newest
+            .iter()
+            .filter(|c| authority.is_none_or(|a| (c.header.source_node, c.incarnation) == a))
+            .max_by_key(|c| c.header.tick)
+            .copied();
         for state in new_states {
             // A newer state supersedes a tick still waiting: that tick's command is stale.
             if let Some(p) = pending.take() {
@@ -191,7 +252,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         // No sensor data for too long (realtime): hold the actuators at the safe command
         // rather than leave them at the last one.
         if let (Some(limit), Some((tick, at)), None) = (stale_sensor, last_state, pending) {
-            if at.elapsed() >= limit {
+            // At the end of a run the simulation stops first; that silence is not a fault.
+            if at.elapsed() >= limit && !stopping {
                 let before = latest.filter(|c| c.header.tick > tick);
                 let view = WorldView {
                     sensor_age_ms: Some(at.elapsed().as_secs_f64() * 1000.0),
@@ -209,7 +271,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         let now = Instant::now();
         let wait = match (pending, stale_sensor, last_state) {
             (Some(p), _, _) => p.deadline.saturating_duration_since(now),
-            (None, Some(limit), Some((_, at))) => (at + limit).saturating_duration_since(now),
+            (None, Some(limit), Some((_, at))) if !stopping => {
+                (at + limit).saturating_duration_since(now)
+            }
             _ => Duration::MAX,
         };
         match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
@@ -221,7 +285,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             }
         }
     }
+    let _ = control.drain(|_| {});
     ctx.stats.record_subscriber(&states);
+    ctx.stats.record_subscriber(&control);
     ctx.stats.record_subscriber(&proposals);
     ctx.stats.record_subscriber(&estop);
     ctx.stats.record_publisher(&out.commands);

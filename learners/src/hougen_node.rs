@@ -20,8 +20,8 @@ use reflex_runtime::checkpoint::{self, CheckpointWriter};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{
-    LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, SteeringCommand, TrailerState,
-    TrialOutcome,
+    ControlCommand, LearnerPartition, LifecycleState, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS,
+    SteeringCommand, TrailerState, TrialOutcome,
 };
 use reflex_runtime::topics;
 
@@ -32,7 +32,7 @@ pub const ROLE: RoleSpec = RoleSpec {
     name: "hougen-learner",
     summary: "Hougen's trailer-backing learners (fixed/learned partition, individual/cooperative)",
     publishes: &["learner/command", "learner/partition", "graph/status"],
-    subscribes: &["trailer/state"],
+    subscribes: &["trailer/state", "graph/control"],
     clock: false,
     background: false,
     validate_params,
@@ -103,11 +103,30 @@ fn validate_params(params: &toml::Table) -> Result<(), String> {
     Ok(())
 }
 
+/// States an incoming learner must answer in shadow mode before it reports ready.
+pub const SHADOW_TICKS: u64 = 10;
+
 fn build_learner(ctx: &NodeContext) -> Result<HougenLearner, String> {
+    if let Some(path) = ctx
+        .swap_checkpoint
+        .as_ref()
+        .filter(|p| !p.as_os_str().is_empty())
+    {
+        // The incoming side of a hot-swap: the outgoing learner's state.
+        let learner = load_checkpoint(path)?;
+        eprintln!(
+            "{}: incarnation {}: taking over from {} at trial {}",
+            ctx.name(),
+            ctx.incarnation,
+            path.display(),
+            learner.trial()
+        );
+        return Ok(learner);
+    }
     match learner_source(&ctx.spec.params())? {
         LearnerSource::Fresh(config) => {
             let own = checkpoint_path(&ctx.run_dir, ctx.name());
-            if ctx.incarnation > 0 && own.is_file() {
+            if ctx.incarnation > 0 && ctx.swap_checkpoint.is_none() && own.is_file() {
                 // A restart: carry on from the last checkpoint of this run.
                 let learner = load_checkpoint(&own)?;
                 eprintln!(
@@ -161,17 +180,75 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let throttle = learner.config().throttle;
     let inputs = learner.config().inputs;
     let states = ctx.subscriber(&topics::TRAILER_STATE)?;
+    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
     let mut partitions = ctx.publisher(&topics::LEARNER_PARTITION)?;
-    partitions.publish(0, partition_sample(&learner))?;
-    ctx.report_ready()?;
+    // The incoming side of a hot-swap shadows: it answers every tick (the supervisor
+    // ignores it until it is authorized) and reports ready once it keeps up.
+    let incoming = ctx.swap_checkpoint.is_some();
+    if !incoming {
+        partitions.publish(0, partition_sample(&learner))?;
+        ctx.report_ready()?;
+    }
 
     let ws = waitset()?;
     let _guard = ws.attach_notification(states.listener()).map_err(ipc_err)?;
+    let _control_guard = ws
+        .attach_notification(control.listener())
+        .map_err(ipc_err)?;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     let mut checked_inputs = false;
     let mut checkpoints = CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
+    let me = (ctx.index, ctx.incarnation);
+    // Whether this process's checkpoints are the node's: not while shadowing, never again
+    // once another incarnation has taken over.
+    let mut owns_checkpoint = !incoming;
+    let mut superseded = false;
+    let mut shadow_answered = 0u64;
+    let mut handover: Option<std::thread::JoinHandle<Result<u32, String>>> = None;
     loop {
+        let mut requests: Vec<(u32, u32, u32)> = Vec::new();
+        control.drain(|c| requests.push((c.command, c.node_index, c.incarnation)))?;
+        for (command, node, incarnation) in requests {
+            if node != me.0 {
+                continue;
+            }
+            if command == ControlCommand::Checkpoint as u32 && incarnation == me.1 {
+                // Written off the loop; reported when done (below).
+                let path =
+                    reflex_runtime::swap::handover_checkpoint(&ctx.run_dir, ctx.name(), me.1);
+                let state = learner.clone();
+                handover = Some(std::thread::spawn(move || {
+                    reflex_runtime::realtime::set_normal_for_this_thread();
+                    checkpoint::save(&path, &state)
+                        .map(|()| state.trial().saturating_sub(1))
+                        .map_err(|e| e.to_string())
+                }));
+            } else if command == ControlCommand::Authorize as u32 {
+                if incarnation == me.1 {
+                    owns_checkpoint = true;
+                } else if !superseded {
+                    superseded = true;
+                    owns_checkpoint = false;
+                    eprintln!(
+                        "{}: incarnation {} hands over to incarnation {incarnation}",
+                        ctx.name(),
+                        me.1
+                    );
+                }
+            }
+        }
+        if handover.as_ref().is_some_and(|h| h.is_finished()) {
+            if let Some(h) = handover.take() {
+                match h.join() {
+                    Ok(Ok(trials)) => {
+                        ctx.report_state(LifecycleState::CheckpointWritten, u64::from(trials))?
+                    }
+                    Ok(Err(e)) => eprintln!("{}: hand-over checkpoint failed: {e}", ctx.name()),
+                    Err(_) => eprintln!("{}: hand-over checkpoint writer panicked", ctx.name()),
+                }
+            }
+        }
         let mut pending: Vec<TrailerState> = Vec::new();
         states.drain(|s| pending.push(*s))?;
         for s in pending {
@@ -207,6 +284,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 }
                 let learned = learner.trial() - 1;
                 if learner.config().learning
+                    && owns_checkpoint
                     && learned > 0
                     && learned % CHECKPOINT_EVERY_TRIALS == 0
                 {
@@ -224,10 +302,21 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                     ..SteeringCommand::default()
                 }
             };
+            let command = SteeringCommand {
+                incarnation: me.1,
+                ..command
+            };
             if let Err(e) = commands.publish(s.header.tick, command) {
                 error = Some(e.into());
             }
             ctx.stats.tick(s.header.tick);
+            if incoming && shadow_answered < SHADOW_TICKS {
+                shadow_answered += 1;
+                if shadow_answered == SHADOW_TICKS {
+                    partitions.publish(s.header.tick, partition_sample(&learner))?;
+                    ctx.report_ready()?;
+                }
+            }
         }
         if error.is_some() {
             break;
@@ -241,12 +330,20 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             }
         }
     }
+    ctx.leave_loop();
     // The learner is written even after an error: the trials it did learn are kept.
     ctx.stats
         .counters
         .insert("checkpoints_superseded".into(), checkpoints.superseded());
-    let saved = checkpoints.finish(&learner);
+    let saved = if owns_checkpoint {
+        checkpoints.finish(&learner)
+    } else {
+        checkpoints.abandon();
+        Ok(())
+    };
+    let _ = control.drain(|_| {});
     ctx.stats.record_subscriber(&states);
+    ctx.stats.record_subscriber(&control);
     ctx.stats.record_publisher(&commands);
     ctx.stats.record_publisher(&partitions);
     ctx.stats

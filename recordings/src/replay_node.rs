@@ -20,7 +20,7 @@ use serde::Deserialize;
 use reflex_runtime::clock::{ClockMode, TickTimer};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{AppliedActuation, TrailerState, TrialResult};
+use reflex_runtime::samples::{AppliedActuation, GraphControl, TrailerState, TrialResult};
 use reflex_runtime::topic::{TopicPublisher, TopicSubscriber};
 use reflex_runtime::topics;
 
@@ -157,8 +157,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     if ctx.wait_for_start(&control)? {
         let started = Instant::now();
         let finished = match ctx.mode() {
-            ClockMode::Lockstep => run_lockstep(&mut ctx, &mut replay, &applied)?,
-            ClockMode::Realtime => run_realtime(&mut ctx, &mut replay, &applied)?,
+            ClockMode::Lockstep => run_lockstep(&mut ctx, &mut replay, &applied, &control)?,
+            ClockMode::Realtime => run_realtime(&mut ctx, &mut replay, &applied, &control)?,
         };
         let elapsed = started.elapsed().as_secs_f64();
         if elapsed > 0.0 {
@@ -172,6 +172,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     ctx.stats.record_publisher(&replay.state);
     ctx.stats.record_publisher(&replay.trials);
     ctx.stats.record_subscriber(&applied);
+    // The launcher's last word (Stop) arrives as the run ends; it is read, not lost.
+    let _ = control.drain(|_| {});
     ctx.stats.record_subscriber(&control);
     ctx.write_stats()?;
     Ok(())
@@ -183,12 +185,15 @@ fn run_lockstep(
     ctx: &mut NodeContext,
     replay: &mut Replay,
     applied: &TopicSubscriber<AppliedActuation>,
+    control: &TopicSubscriber<GraphControl>,
 ) -> Result<bool, BoxError> {
     let ws = waitset()?;
     let _guard = ws
         .attach_notification(applied.listener())
         .map_err(ipc_err)?;
     loop {
+        // Commands meant for other nodes (hot-swap); read so they never pile up.
+        control.drain(|_| {})?;
         let Some(tick) = replay.publish_next(ctx)? else {
             return Ok(true);
         };
@@ -213,6 +218,7 @@ fn run_realtime(
     ctx: &mut NodeContext,
     replay: &mut Replay,
     applied: &TopicSubscriber<AppliedActuation>,
+    control: &TopicSubscriber<GraphControl>,
 ) -> Result<bool, BoxError> {
     let timer = TickTimer::new(ctx.graph.rate_hz())?;
     let ws = waitset()?;
@@ -225,6 +231,8 @@ fn run_realtime(
     };
     let mut answered = false;
     loop {
+        // Commands meant for other nodes (hot-swap); read so they never pile up.
+        control.drain(|_| {})?;
         let mut fired = false;
         let result = ws.wait_and_process_once(|id| {
             if id.has_event_from(&timer_guard) {

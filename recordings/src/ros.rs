@@ -104,6 +104,8 @@ pub struct RosHeader {
     pub tick: u64,
     /// Publishing node's index.
     pub source_node: u32,
+    /// Publishing process's incarnation.
+    pub incarnation: u32,
 }
 
 impl RosHeader {
@@ -116,6 +118,7 @@ impl RosHeader {
             sequence: h.sequence,
             tick: h.tick,
             source_node: h.source_node,
+            incarnation: h.incarnation,
         }
     }
 
@@ -125,7 +128,7 @@ impl RosHeader {
             tick: self.tick,
             timestamp_ns: self.stamp.sec.max(0) as u64 * 1_000_000_000 + self.stamp.nanosec as u64,
             source_node: self.source_node,
-            reserved: 0,
+            incarnation: self.incarnation,
         }
     }
 }
@@ -136,6 +139,7 @@ macro_rules! header_fields {
 uint64 sequence
 uint64 tick
 uint32 source_node
+uint32 incarnation
 "
     };
 }
@@ -253,14 +257,17 @@ pub struct RosSteeringCommand {
     pub header: RosHeader,
     pub steering: f64,
     pub throttle: f64,
+    pub incarnation: u32,
 }
 
 impl RosMessage for SteeringCommand {
     const SCHEMA_NAME: &'static str = "reflex_msgs/msg/SteeringCommand";
     const DEFINITION: &'static str = definition!(
         "# The learner's proposal. Steering in radians, positive left; throttle in [-1, 1].
+# incarnation: the publishing learner process's incarnation (two publish during a hot-swap).
 float64 steering
 float64 throttle
+uint32 incarnation
 ",
         time_msg!()
     );
@@ -273,6 +280,7 @@ float64 throttle
             header: RosHeader::of(&self.header),
             steering: self.steering,
             throttle: self.throttle,
+            incarnation: self.incarnation,
         }
     }
     fn from_ros(r: &RosSteeringCommand) -> Self {
@@ -280,6 +288,8 @@ float64 throttle
             header: r.header.to_sample(),
             steering: r.steering,
             throttle: r.throttle,
+            incarnation: r.incarnation,
+            reserved: 0,
         }
     }
 }
@@ -460,13 +470,18 @@ uint64 ticks_processed
 pub struct RosGraphControl {
     pub header: RosHeader,
     pub command: u32,
+    pub node_index: u32,
+    pub incarnation: u32,
 }
 
 impl RosMessage for GraphControl {
     const SCHEMA_NAME: &'static str = "reflex_msgs/msg/GraphControl";
     const DEFINITION: &'static str = definition!(
-        "# The launcher's command to the graph. 1: start.
+        "# The launcher's command to the graph. 1: start; 2: checkpoint (node_index,
+# incarnation); 3: authorize learner incarnation of node node_index.
 uint32 command
+uint32 node_index
+uint32 incarnation
 ",
         time_msg!()
     );
@@ -478,12 +493,16 @@ uint32 command
         RosGraphControl {
             header: RosHeader::of(&self.header),
             command: self.command,
+            node_index: self.node_index,
+            incarnation: self.incarnation,
         }
     }
     fn from_ros(r: &RosGraphControl) -> Self {
         GraphControl {
             header: r.header.to_sample(),
             command: r.command,
+            node_index: r.node_index,
+            incarnation: r.incarnation,
             reserved: 0,
         }
     }
@@ -725,7 +744,7 @@ mod tests {
             tick: 7,
             timestamp_ns: 3_500_000_123,
             source_node: 2,
-            reserved: 0,
+            incarnation: 1,
         }
     }
 
@@ -815,7 +834,7 @@ mod tests {
         let c = GraphControl {
             header: header(),
             command: 1,
-            reserved: 0,
+            ..GraphControl::default()
         };
         let b = c.to_cdr().unwrap();
         assert_eq!(i32::from_le_bytes(b[4..8].try_into().unwrap()), 3);

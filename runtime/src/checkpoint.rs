@@ -276,6 +276,17 @@ impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
         self.superseded
     }
 
+    /// Stops without writing anything more (a learner that has handed over to its
+    /// replacement must not overwrite the replacement's checkpoints). Waits for a write in
+    /// progress.
+    pub fn abandon(mut self) {
+        while self.pending.try_recv().is_ok() {}
+        self.queue = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+
     /// Waits for queued writes, then writes `last` and returns the first error met.
     pub fn finish(mut self, last: &T) -> Result<(), CheckpointError> {
         // A copy still waiting is older than `last`; only the one being written is awaited.

@@ -271,6 +271,9 @@ pub struct Graph {
     /// Per node, whether its role runs outside the control loop (see
     /// [`RoleSpec::background`]).
     background: Vec<bool>,
+    /// Per node, whether it publishes `learner/command`: a learner, which the hot-swap
+    /// and the supervisor's authority are about.
+    learners: Vec<bool>,
 }
 
 impl Graph {
@@ -301,6 +304,10 @@ impl Graph {
     /// Nodes in start order.
     pub fn nodes(&self) -> &[NodeSpec] {
         &self.file.nodes
+    }
+    /// Whether node `index` is a learner (publishes `learner/command`).
+    pub fn is_learner(&self, index: usize) -> bool {
+        self.learners.get(index).copied().unwrap_or(false)
     }
     /// Whether node `index`'s role works outside the control loop (the recorder).
     pub fn is_background(&self, index: usize) -> bool {
@@ -777,11 +784,23 @@ pub fn parse(
                 .is_some_and(|s| s.background)
         })
         .collect();
+    let learners = file
+        .nodes
+        .iter()
+        .map(|n| match n.role() {
+            Some(r) => roles
+                .iter()
+                .find(|s| s.name == r)
+                .is_some_and(|s| s.publishes.contains(&"learner/command")),
+            None => n.publishes.iter().any(|t| t.get_ref() == "learner/command"),
+        })
+        .collect();
     Ok(Graph {
         source: file_label.to_string(),
         file,
         clock_node,
         background,
+        learners,
     })
 }
 

@@ -14,11 +14,14 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::graph::{Graph, RestartKind};
-use crate::node::{self, NodeStats, stats_path};
+use crate::node::{self, NodeStats};
 use crate::samples::{
-    ControlCommand, GraphControl, LifecycleState, NodeStatus, TrialOutcome, TrialResult,
+    ControlCommand, GraphControl, LifecycleState, NodeStatus, SafetyRule, TrialOutcome, TrialResult,
 };
-use crate::summary::{NodeRecord, RunSummary, TopicRecord, TrialRecord};
+use crate::summary::{NodeRecord, RunSummary, SwapRecord, TopicRecord, TrialRecord};
+use crate::swap::{
+    self, ControlServer, PendingSwap, SwapCommand, SwapOutcome, SwapResult, SwapState,
+};
 use crate::topic::{TopicPublisher, TopicSubscriber};
 use crate::topics;
 
@@ -95,9 +98,14 @@ pub struct LaunchOptions {
     pub quiet: bool,
 }
 
-/// Warns when a node did not get its `SCHED_FIFO` priority (no `CAP_SYS_NICE`, say): the
-/// run goes on under the normal scheduler, where deadlines are missed more often.
-fn check_realtime_priority(node: &str, pid: u32, priority: u8) {
+/// Checks, when a node reports ready, that it runs at its `SCHED_FIFO` priority, setting it
+/// from here if not (an `exec` node that started as a hot-swap's incoming side), and warns
+/// when that is refused (no `CAP_SYS_NICE`, say): the run goes on under the normal
+/// scheduler, where deadlines are missed more often.
+fn check_realtime_priority(node: &str, pid: u32, priority: Option<u8>) {
+    let Some(priority) = priority else {
+        return;
+    };
     let expected = format!("fifo:{priority}");
     if crate::realtime::scheduling_of(pid) == expected {
         return;
@@ -144,6 +152,8 @@ struct NodeProcess {
     pidfd: Option<PidFd>,
     pid: u32,
     restarts: u32,
+    /// The process's `REFLEX_INCARNATION`: 0, then one more per restart or hot-swap.
+    incarnation: u32,
     last_exit: Option<ExitStatus>,
     respawn_at: Option<Instant>,
     ready: bool,
@@ -336,21 +346,34 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let ipc = node::create_ipc_node(&format!("{domain}/launcher"))
         .map_err(|e| LaunchError::Ipc(e.to_string()))?;
     let mut control = TopicPublisher::open(&ipc, &domain, &topics::GRAPH_CONTROL, LAUNCHER_SOURCE)
-        .map_err(|e| {
-            let text = e.to_string();
-            if text.contains("ExceedsMaxSupportedPublishers") {
-                LaunchError::DomainBusy {
-                    domain: domain.clone(),
-                    topic: crate::topic::service_name(&domain, topics::GRAPH_CONTROL.name()),
-                }
-            } else {
-                LaunchError::Ipc(text)
-            }
+        .map_err(|e| match e {
+            crate::topic::TopicError::PublisherLimit { .. } => LaunchError::DomainBusy {
+                domain: domain.clone(),
+                topic: crate::topic::service_name(&domain, topics::GRAPH_CONTROL.name()),
+            },
+            e => LaunchError::Ipc(e.to_string()),
         })?;
     let status = TopicSubscriber::open(&ipc, &domain, &topics::GRAPH_STATUS)
         .map_err(|e| LaunchError::Ipc(e.to_string()))?;
     let trials_sub = TopicSubscriber::open(&ipc, &domain, &topics::WORLD_TRIALS)
         .map_err(|e| LaunchError::Ipc(e.to_string()))?;
+    // The hot-swap control service and the safety events it counts missed ticks from.
+    // Opened before the nodes start: under contention iceoryx2 may take a while to create
+    // a service, which must not eat into the run's duration.
+    let server = match ControlServer::create(&ipc, &domain) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            say(format!("reflex: warning: hot-swap unavailable: {e}"));
+            None
+        }
+    };
+    let safety_events = TopicSubscriber::open_polled(
+        &ipc,
+        &domain,
+        &topics::SAFETY_EVENTS,
+        crate::topic::RECORDER_BUFFER,
+    )
+    .ok();
 
     say(format!(
         "reflex: launching graph {:?} ({}, {} nodes, seed {}) in domain {domain:?}; run directory {}",
@@ -377,101 +400,111 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             pidfd: None,
             pid: 0,
             restarts: 0,
+            incarnation: 0,
             last_exit: None,
             respawn_at: None,
             ready: false,
         })
         .collect();
 
-    let spawn = |i: usize, p: &mut NodeProcess| -> Result<(), LaunchError> {
-        let spec = &graph.nodes()[i];
-        let log = File::options()
-            .create(true)
-            .append(true)
-            .open(&p.log)
-            .map_err(|e| LaunchError::RunDir {
+    // Per node: the highest incarnation handed out so far, and whether the next Ready (of a
+    // restarted learner) must be given the learner authority.
+    let mut next_incarnation: Vec<u32> = vec![0; procs.len()];
+    let mut reauthorize: Vec<bool> = vec![false; procs.len()];
+    let mut swap_records: Vec<SwapRecord> = Vec::new();
+
+    let spawn =
+        |i: usize, p: &mut NodeProcess, swap: Option<&SwapSpawn>| -> Result<(), LaunchError> {
+            let spec = &graph.nodes()[i];
+            let node_graph = swap
+                .and_then(|s| s.graph.clone())
+                .unwrap_or(graph_path.clone());
+            let log = File::options()
+                .create(true)
+                .append(true)
+                .open(&p.log)
+                .map_err(|e| LaunchError::RunDir {
+                    path: p.log.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+            let log2 = log.try_clone().map_err(|e| LaunchError::RunDir {
                 path: p.log.display().to_string(),
                 reason: e.to_string(),
             })?;
-        let log2 = log.try_clone().map_err(|e| LaunchError::RunDir {
-            path: p.log.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        let (program, mut cmd) = match &spec.exec {
-            Some(exec) => {
-                let mut c = Command::new(exec.get_ref());
-                c.args(&spec.args);
-                (exec.get_ref().clone(), c)
-            }
-            None => {
-                let mut c = Command::new(&opts.node_exe);
-                c.arg("node")
-                    .arg("--graph")
-                    .arg(&graph_path)
-                    .arg("--node")
-                    .arg(&p.name)
-                    .arg("--domain")
-                    .arg(&domain)
-                    .arg("--run-dir")
-                    .arg(&run_dir)
-                    .args(&spec.args);
-                (opts.node_exe.display().to_string(), c)
-            }
-        };
-        cmd.env("REFLEX_GRAPH", &graph_path)
-            .env("REFLEX_NODE", &p.name)
-            .env("REFLEX_NODE_INDEX", i.to_string())
-            .env("REFLEX_DOMAIN", &domain)
-            .env("REFLEX_RUN_DIR", &run_dir)
-            .env("REFLEX_INCARNATION", p.restarts.to_string())
-            .stdin(Stdio::null())
-            .stdout(log)
-            .stderr(log2)
-            // Own process group: a terminal's Ctrl-C reaches only the launcher, which then
-            // stops the nodes in reverse order.
-            .process_group(0);
-        // SAFETY: prctl is async-signal-safe; it makes the kernel send SIGTERM to the node if
-        // the launcher dies, so no orphan keeps running the robot.
-        // Scheduling is set before exec so that every thread the node starts inherits it.
-        let priority = graph.realtime_priority(i);
-        unsafe {
-            cmd.pre_exec(move || {
-                if let Some(p) = priority {
-                    crate::realtime::set_fifo_in_child(p);
+            let exec = match swap.and_then(|s| s.exec.clone()) {
+                Some(e) => Some(e),
+                None => spec
+                    .exec
+                    .as_ref()
+                    .map(|e| (e.get_ref().clone(), spec.args.clone())),
+            };
+            let (program, mut cmd) = match exec {
+                Some((exe, args)) => {
+                    let mut c = Command::new(&exe);
+                    c.args(&args);
+                    (exe, c)
                 }
-                nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
-                    .map_err(std::io::Error::from)
-            });
-        }
-        let child = cmd.spawn().map_err(|e| LaunchError::Spawn {
-            node: p.name.clone(),
-            program,
-            reason: e.to_string(),
-        })?;
-        p.pid = child.id();
-        if let Some(prio) = priority {
-            check_realtime_priority(&p.name, p.pid, prio);
-        }
-        p.pidfd = PidFd::open(p.pid);
-        p.child = Some(child);
-        p.ready = false;
-        p.respawn_at = None;
-        Ok(())
-    };
-
-    // Collects a child that has exited (non-blocking).
-    fn reap(p: &mut NodeProcess) -> Option<ExitStatus> {
-        let child = p.child.as_mut()?;
-        match child.try_wait() {
-            Ok(Some(st)) => {
-                p.child = None;
-                p.pidfd = None;
-                p.last_exit = Some(st);
-                Some(st)
+                None => {
+                    let mut c = Command::new(&opts.node_exe);
+                    c.arg("node")
+                        .arg("--graph")
+                        .arg(&node_graph)
+                        .arg("--node")
+                        .arg(&p.name)
+                        .arg("--domain")
+                        .arg(&domain)
+                        .arg("--run-dir")
+                        .arg(&run_dir)
+                        .args(&spec.args);
+                    (opts.node_exe.display().to_string(), c)
+                }
+            };
+            if let Some(s) = swap {
+                cmd.env(node::SWAP_CHECKPOINT_ENV, &s.checkpoint);
             }
-            _ => None,
-        }
-    }
+            cmd.env("REFLEX_GRAPH", &node_graph)
+                .env("REFLEX_NODE", &p.name)
+                .env("REFLEX_NODE_INDEX", i.to_string())
+                .env("REFLEX_DOMAIN", &domain)
+                .env("REFLEX_RUN_DIR", &run_dir)
+                .env("REFLEX_INCARNATION", p.incarnation.to_string())
+                .stdin(Stdio::null())
+                .stdout(log)
+                .stderr(log2)
+                // Own process group: a terminal's Ctrl-C reaches only the launcher, which then
+                // stops the nodes in reverse order.
+                .process_group(0);
+            // SAFETY: prctl is async-signal-safe; it makes the kernel send SIGTERM to the node if
+            // the launcher dies, so no orphan keeps running the robot.
+            // Built-in roles raise their own priority once they are set up (`report_ready`),
+            // so that a node starting while the loop runs (a restart, the incoming side of a
+            // hot-swap) cannot hold up the loop with its start-up work. An `exec` node cannot
+            // be relied on to do that: it gets the priority before exec, inherited by its
+            // threads, except as the incoming side of a swap.
+            let priority = graph
+                .realtime_priority(i)
+                .filter(|_| spec.exec.is_some() && swap.is_none());
+            unsafe {
+                cmd.pre_exec(move || {
+                    if let Some(p) = priority {
+                        crate::realtime::set_fifo_in_child(p);
+                    }
+                    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+                        .map_err(std::io::Error::from)
+                });
+            }
+            let child = cmd.spawn().map_err(|e| LaunchError::Spawn {
+                node: p.name.clone(),
+                program,
+                reason: e.to_string(),
+            })?;
+            p.pid = child.id();
+            p.pidfd = PidFd::open(p.pid);
+            p.child = Some(child);
+            p.ready = false;
+            p.respawn_at = None;
+            Ok(())
+        };
 
     let shutdown_all = |procs: &mut Vec<NodeProcess>| {
         for p in procs.iter_mut().rev() {
@@ -494,7 +527,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             if spawned[i] || graph.is_background(i) != background_phase {
                 continue;
             }
-            if let Err(e) = spawn(i, &mut procs[i]) {
+            if let Err(e) = spawn(i, &mut procs[i], None) {
                 shutdown_all(&mut procs);
                 return Err(e);
             }
@@ -547,8 +580,10 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             }
             let _ = status.drain(|s: &NodeStatus| {
                 if s.state == LifecycleState::Ready as u32 {
-                    if let Some(p) = procs.get_mut(s.node_index as usize) {
+                    let i = s.node_index as usize;
+                    if let Some(p) = procs.get_mut(i) {
                         p.ready = true;
+                        check_realtime_priority(&p.name, p.pid, graph.realtime_priority(i));
                     }
                 }
             });
@@ -575,6 +610,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let mut trial_records: Vec<TrialRecord> = Vec::new();
     let mut successes = 0u32;
     let mut last_tick = 0u64;
+    let mut active: Option<ActiveSwap> = None;
     let end = if interrupted {
         RunEnd::Interrupted
     } else {
@@ -592,6 +628,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             .duration_s()
             .map(|d| started + Duration::from_secs_f64(d));
         let clock_index = graph.clock_node;
+
         loop {
             let now = Instant::now();
             if let Some(d) = deadline {
@@ -599,8 +636,9 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                     break RunEnd::Completed;
                 }
             }
-            // Wake on samples, child exits, a pending restart, the duration, or for progress.
-            let mut timeout = Duration::from_millis(250);
+            // Wake on samples, child exits, a pending restart, the duration, or for progress;
+            // often enough to pick up a swap request and follow a swap in progress.
+            let mut timeout = Duration::from_millis(if active.is_some() { 5 } else { 50 });
             if let Some(d) = deadline {
                 timeout = timeout.min(d - now);
             }
@@ -617,6 +655,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             let g2 = ws.attach_notification(trials_sub.listener());
             let guards: Vec<_> = procs
                 .iter()
+                .chain(active.as_ref().map(|a| &a.incoming))
                 .filter_map(|p| p.pidfd.as_ref())
                 .map(|fd| ws.attach_notification(fd))
                 .collect();
@@ -643,16 +682,109 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                 });
             });
             let mut clock_done = false;
-            let _ = status.drain(|s: &NodeStatus| {
-                if s.node_index as usize == clock_index && s.state == LifecycleState::Done as u32 {
+            let mut statuses: Vec<NodeStatus> = Vec::new();
+            let _ = status.drain(|s: &NodeStatus| statuses.push(*s));
+            for s in &statuses {
+                let i = s.node_index as usize;
+                if i == clock_index && s.state == LifecycleState::Done as u32 {
                     clock_done = true;
                 }
-                if s.state == LifecycleState::Ready as u32 {
-                    if let Some(p) = procs.get_mut(s.node_index as usize) {
+                let swapping = active.as_ref().is_some_and(|a| a.node == i);
+                if s.state == LifecycleState::Ready as u32 && !swapping {
+                    if let Some(p) = procs.get_mut(i) {
                         p.ready = true;
+                        check_realtime_priority(&p.name, p.pid, graph.realtime_priority(i));
+                        // A restarted learner takes over the authority of the one it
+                        // replaces (after a swap the supervisor follows only one).
+                        if reauthorize.get(i).copied().unwrap_or(false) {
+                            reauthorize[i] = false;
+                            let _ = control.publish(0, authorize(i, p.incarnation));
+                        }
                     }
                 }
-            });
+            }
+            if let Some(events) = &safety_events {
+                let _ = events.drain(|e| {
+                    if let Some(a) = active.as_mut() {
+                        if e.rule == SafetyRule::StaleCommand.code()
+                            && e.header.timestamp_ns >= a.started_ns
+                        {
+                            a.missed += 1;
+                        }
+                    }
+                });
+            }
+            if let Some(pending) = server.as_ref().and_then(ControlServer::poll) {
+                match SwapCommand::decode(&pending) {
+                    Err(e) => swap::reply(pending, &refused(format!("bad request: {e}"))),
+                    Ok(_) if active.is_some() => swap::reply(
+                        pending,
+                        &refused("a swap is already in progress; try again when it ends".into()),
+                    ),
+                    Ok(cmd) => match begin_swap(&cmd, graph, &procs, &next_incarnation, &run_dir) {
+                        Err(why) => {
+                            swap_records.push(SwapRecord {
+                                node: cmd.node.clone(),
+                                from: cmd.node.clone(),
+                                to: describe_incoming(&cmd, 0),
+                                outcome: SwapOutcome::Refused.as_str().into(),
+                                duration_ms: 0.0,
+                                missed_ticks: 0,
+                                message: why.clone(),
+                            });
+                            swap::reply(pending, &refused(why));
+                        }
+                        Ok(mut a) => {
+                            next_incarnation[a.node] = a.to;
+                            progress.println(&format!(
+                                "reflex: swapping {:?}: incarnation {} -> {} ({})",
+                                procs[a.node].name, a.from, a.to, a.to_label
+                            ));
+                            a.request = Some(pending);
+                            if a.phase == SwapPhase::Checkpoint {
+                                let _ = control.publish(
+                                    0,
+                                    GraphControl {
+                                        command: ControlCommand::Checkpoint as u32,
+                                        node_index: a.node as u32,
+                                        incarnation: a.from,
+                                        ..GraphControl::default()
+                                    },
+                                );
+                            } else if let Err(e) = spawn(a.node, &mut a.incoming, Some(&a.spawn)) {
+                                a.fail = Some(e.to_string());
+                            }
+                            active = Some(a);
+                        }
+                    },
+                }
+            }
+            if let Some(mut a) = active.take() {
+                let finished = drive_swap(
+                    &mut a,
+                    &statuses,
+                    &mut control,
+                    &mut procs,
+                    &spawn,
+                    opts.stop_timeout,
+                    &run_dir,
+                );
+                match finished {
+                    None => active = Some(a),
+                    Some(result) => {
+                        progress.println(&format!(
+                            "reflex: swap of {:?} {}: {}",
+                            procs[a.node].name,
+                            result.outcome.as_str(),
+                            result.message
+                        ));
+                        swap_records.push(swap_record(&procs[a.node].name, &a, &result));
+                        if let Some(pending) = a.request.take() {
+                            swap::reply(pending, &result);
+                        }
+                    }
+                }
+            }
             progress.update(
                 trial_records.len() as u32,
                 graph.trials(),
@@ -710,7 +842,12 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                     // topics; clean them before the new one opens its ports.
                     node::remove_dead_nodes();
                     p.restarts += 1;
-                    if let Err(e) = spawn(i, p) {
+                    next_incarnation[i] += 1;
+                    p.incarnation = next_incarnation[i];
+                    if graph.is_learner(i) {
+                        reauthorize[i] = true;
+                    }
+                    if let Err(e) = spawn(i, p, None) {
                         failure = Some(e.to_string());
                         break;
                     }
@@ -729,6 +866,34 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     }
     let wall = started.elapsed().as_secs_f64();
     progress.finish();
+    let _ = control.publish(
+        last_tick,
+        GraphControl {
+            command: ControlCommand::Stop as u32,
+            ..GraphControl::default()
+        },
+    );
+    if let Some(mut a) = active.take() {
+        // The run ends before the swap did: the incoming learner goes, and the caller
+        // hears why.
+        stop_process(&mut a.incoming, opts.stop_timeout);
+        let result = SwapResult {
+            outcome: SwapOutcome::RolledBack,
+            from_incarnation: a.from,
+            to_incarnation: a.to,
+            duration_ms: a.started.elapsed().as_secs_f64() * 1000.0,
+            missed_ticks: a.missed,
+            message: format!(
+                "the run ended while waiting for {}; incarnation {} kept control",
+                a.phase.waiting_for(),
+                a.from
+            ),
+        };
+        swap_records.push(swap_record(&procs[a.node].name, &a, &result));
+        if let Some(pending) = a.request.take() {
+            swap::reply(pending, &result);
+        }
+    }
     match &end {
         RunEnd::Interrupted => say("reflex: interrupted; stopping nodes in reverse order".into()),
         RunEnd::NodeFailed(msg) => eprintln!("reflex: {msg}"),
@@ -763,7 +928,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     launcher_stats.record_subscriber(&status);
     launcher_stats.record_subscriber(&trials_sub);
 
-    let summary = build_summary(
+    let mut summary = build_summary(
         graph,
         &domain,
         &run_dir,
@@ -774,12 +939,342 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
         wall,
         &end,
     );
+    summary.swaps = swap_records;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     std::fs::write(run_dir.join("summary.json"), text).map_err(|e| LaunchError::RunDir {
         path: run_dir.join("summary.json").display().to_string(),
         reason: e.to_string(),
     })?;
     Ok(summary)
+}
+
+/// How the launcher starts the incoming side of a hot-swap.
+#[derive(Debug, Clone, Default)]
+struct SwapSpawn {
+    /// `REFLEX_SWAP_CHECKPOINT`: the state to start from (empty: untrained).
+    checkpoint: PathBuf,
+    /// A copy of the graph with the node's params changed (`--learner`).
+    graph: Option<PathBuf>,
+    /// An executable and arguments instead of the node's own (`--exec`).
+    exec: Option<(String, Vec<String>)>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SwapPhase {
+    /// Waiting for the outgoing learner's hand-over checkpoint.
+    Checkpoint,
+    /// The incoming learner is shadowing; waiting for its Ready.
+    Shadow,
+    /// Authority sent; waiting for the supervisor's acknowledgement.
+    Switch,
+}
+
+impl SwapPhase {
+    fn waiting_for(self) -> &'static str {
+        match self {
+            Self::Checkpoint => "the outgoing learner's hand-over checkpoint",
+            Self::Shadow => "the incoming learner's Ready (it must keep up in shadow mode)",
+            Self::Switch => "the supervisor's switch of authority",
+        }
+    }
+
+    /// How long the phase may take.
+    fn limit(self) -> Duration {
+        match self {
+            Self::Checkpoint => Duration::from_secs(5),
+            Self::Shadow => Duration::from_secs(15),
+            Self::Switch => Duration::from_secs(2),
+        }
+    }
+}
+
+/// A hot-swap in progress.
+struct ActiveSwap {
+    node: usize,
+    from: u32,
+    to: u32,
+    to_label: String,
+    incoming: NodeProcess,
+    spawn: SwapSpawn,
+    phase: SwapPhase,
+    phase_deadline: Instant,
+    started: Instant,
+    started_ns: u64,
+    request: Option<PendingSwap>,
+    missed: u64,
+    fail: Option<String>,
+    /// The node's realtime priority, checked when the incoming process is ready.
+    priority: Option<u8>,
+}
+
+fn swap_record(node: &str, a: &ActiveSwap, result: &SwapResult) -> SwapRecord {
+    SwapRecord {
+        node: node.to_string(),
+        from: format!("{node}#{}", a.from),
+        to: format!("{node}#{} ({})", a.to, a.to_label),
+        outcome: result.outcome.as_str().into(),
+        duration_ms: result.duration_ms,
+        missed_ticks: result.missed_ticks,
+        message: result.message.clone(),
+    }
+}
+
+fn authorize(node: usize, incarnation: u32) -> GraphControl {
+    GraphControl {
+        command: ControlCommand::Authorize as u32,
+        node_index: node as u32,
+        incarnation,
+        ..GraphControl::default()
+    }
+}
+
+fn refused(message: String) -> SwapResult {
+    SwapResult {
+        outcome: SwapOutcome::Refused,
+        from_incarnation: 0,
+        to_incarnation: 0,
+        duration_ms: 0.0,
+        missed_ticks: 0,
+        message,
+    }
+}
+
+fn describe_incoming(cmd: &SwapCommand, _incarnation: u32) -> String {
+    let what = match (&cmd.exec, &cmd.variant) {
+        (Some((exe, _)), _) => format!("exec {exe}"),
+        (None, Some(v)) => format!("variant {v}"),
+        (None, None) => "same learner".to_string(),
+    };
+    let state = match &cmd.source {
+        SwapState::Handover => "hand-over checkpoint".to_string(),
+        SwapState::File(p) => format!("checkpoint {}", p.display()),
+        SwapState::Fresh => "untrained".to_string(),
+    };
+    format!("{what}, {state}")
+}
+
+/// Checks a swap request against the running graph and prepares its first step.
+fn begin_swap(
+    cmd: &SwapCommand,
+    graph: &Graph,
+    procs: &[NodeProcess],
+    next_incarnation: &[u32],
+    run_dir: &Path,
+) -> Result<ActiveSwap, String> {
+    let learners: Vec<&str> = (0..procs.len())
+        .filter(|&i| graph.is_learner(i))
+        .map(|i| procs[i].name.as_str())
+        .collect();
+    let Some(i) = procs.iter().position(|p| p.name == cmd.node) else {
+        return Err(format!(
+            "no node {:?} in graph {:?}; its learners: {}",
+            cmd.node,
+            graph.name(),
+            learners.join(", ")
+        ));
+    };
+    if !graph.is_learner(i) {
+        return Err(format!(
+            "node {:?} is not a learner (it does not publish learner/command); learners: {}",
+            cmd.node,
+            learners.join(", ")
+        ));
+    }
+    let p = &procs[i];
+    if p.child.is_none() || !p.ready {
+        return Err(format!(
+            "node {:?} is not running right now (restarting?); try again",
+            cmd.node
+        ));
+    }
+    let to = next_incarnation[i].max(p.incarnation) + 1;
+    let mut spawn = SwapSpawn {
+        exec: cmd.exec.clone(),
+        ..SwapSpawn::default()
+    };
+    if let Some(variant) = &cmd.variant {
+        if cmd.exec.is_some() {
+            return Err("--learner and --exec exclude each other".into());
+        }
+        if cmd.source == SwapState::Handover {
+            return Err(format!(
+                "--learner {variant} starts another learner, which cannot take this one's hand-over state; add --no-checkpoint, or --checkpoint with a checkpoint of that variant"
+            ));
+        }
+        let mut file = graph.file.clone();
+        let node = &mut file.nodes[i];
+        if node.role.is_none() {
+            return Err(format!(
+                "--learner needs a built-in learner role; node {:?} is an exec node (use --exec)",
+                cmd.node
+            ));
+        }
+        let mut params = node.params();
+        params.insert("variant".into(), toml::Value::String(variant.clone()));
+        node.params = Some(toml::Spanned::new(0..0, params));
+        let path = run_dir.join(format!("graph.swap-{to}.toml"));
+        let text = toml::to_string_pretty(&file).map_err(|e| e.to_string())?;
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        spawn.graph = Some(path);
+    }
+    let phase = match &cmd.source {
+        SwapState::Handover => SwapPhase::Checkpoint,
+        SwapState::File(path) => {
+            if !path.is_file() {
+                return Err(format!("--checkpoint {}: no such file", path.display()));
+            }
+            spawn.checkpoint = path.clone();
+            SwapPhase::Shadow
+        }
+        SwapState::Fresh => SwapPhase::Shadow,
+    };
+    let now = Instant::now();
+    Ok(ActiveSwap {
+        node: i,
+        from: p.incarnation,
+        to,
+        to_label: describe_incoming(cmd, to),
+        incoming: NodeProcess {
+            name: p.name.clone(),
+            role: if cmd.exec.is_some() {
+                "exec".into()
+            } else {
+                p.role.clone()
+            },
+            log: run_dir.join("logs").join(format!("{}.{to}.log", p.name)),
+            child: None,
+            pidfd: None,
+            pid: 0,
+            restarts: 0,
+            incarnation: to,
+            last_exit: None,
+            respawn_at: None,
+            ready: false,
+        },
+        spawn,
+        phase,
+        phase_deadline: now + phase.limit(),
+        started: now,
+        started_ns: crate::clock::monotonic_ns(),
+        request: None,
+        missed: 0,
+        fail: None,
+        priority: graph.realtime_priority(i),
+    })
+}
+
+/// Moves a swap on by what the statuses say; returns its result when it is over.
+fn drive_swap<F>(
+    a: &mut ActiveSwap,
+    statuses: &[NodeStatus],
+    control: &mut TopicPublisher<GraphControl>,
+    procs: &mut [NodeProcess],
+    spawn: &F,
+    stop_timeout: Duration,
+    run_dir: &Path,
+) -> Option<SwapResult>
+where
+    F: Fn(usize, &mut NodeProcess, Option<&SwapSpawn>) -> Result<(), LaunchError>,
+{
+    let i = a.node;
+    let result = |a: &ActiveSwap, outcome, message: String| SwapResult {
+        outcome,
+        from_incarnation: a.from,
+        to_incarnation: a.to,
+        duration_ms: a.started.elapsed().as_secs_f64() * 1000.0,
+        missed_ticks: a.missed,
+        message,
+    };
+    let rollback = |a: &mut ActiveSwap, control: &mut TopicPublisher<GraphControl>, why: String| {
+        stop_process(&mut a.incoming, stop_timeout);
+        if a.phase == SwapPhase::Switch {
+            // The switch may have happened after all: give the authority back.
+            let _ = control.publish(0, authorize(i, a.from));
+        }
+        let tail = log_tail(&a.incoming.log, 6);
+        let mut message = format!("{why}; incarnation {} keeps control", a.from);
+        if !tail.trim().is_empty() {
+            message.push_str(&format!(
+                "; last lines of {}:
+{tail}",
+                a.incoming.log.display()
+            ));
+        }
+        result(a, SwapOutcome::RolledBack, message)
+    };
+    if let Some(why) = a.fail.take() {
+        return Some(rollback(a, control, why));
+    }
+    if a.incoming.child.is_some() {
+        if let Some(st) = reap(&mut a.incoming) {
+            let why = format!("the incoming learner ended with {}", describe(&st));
+            return Some(rollback(a, control, why));
+        }
+    }
+    let has = |state: LifecycleState, node: Option<usize>| {
+        statuses
+            .iter()
+            .any(|s| s.state == state as u32 && node.is_none_or(|n| s.node_index as usize == n))
+    };
+    match a.phase {
+        SwapPhase::Checkpoint if has(LifecycleState::CheckpointWritten, Some(i)) => {
+            a.spawn.checkpoint = crate::swap::handover_checkpoint(run_dir, &procs[i].name, a.from);
+            if let Err(e) = spawn(i, &mut a.incoming, Some(&a.spawn)) {
+                return Some(rollback(a, control, e.to_string()));
+            }
+            a.phase = SwapPhase::Shadow;
+            a.phase_deadline = Instant::now() + a.phase.limit();
+        }
+        SwapPhase::Shadow if has(LifecycleState::Ready, Some(i)) => {
+            check_realtime_priority(&a.incoming.name, a.incoming.pid, a.priority);
+            if let Err(e) = control.publish(0, authorize(i, a.to)) {
+                return Some(rollback(a, control, e.to_string()));
+            }
+            a.phase = SwapPhase::Switch;
+            a.phase_deadline = Instant::now() + a.phase.limit();
+        }
+        SwapPhase::Switch if has(LifecycleState::Authorized, None) => {
+            let first_tick = statuses
+                .iter()
+                .find(|s| s.state == LifecycleState::Authorized as u32)
+                .map_or(0, |s| s.ticks_processed);
+            let done = result(
+                a,
+                SwapOutcome::Swapped,
+                format!(
+                    "incarnation {} has authority from tick {first_tick}; incarnation {} stopped",
+                    a.to, a.from
+                ),
+            );
+            // Make-before-break: only now is the outgoing process stopped.
+            stop_process(&mut procs[i], stop_timeout);
+            let restarts = procs[i].restarts;
+            std::mem::swap(&mut procs[i], &mut a.incoming);
+            procs[i].restarts = restarts;
+            procs[i].ready = true;
+            return Some(done);
+        }
+        _ => {}
+    }
+    if Instant::now() >= a.phase_deadline {
+        let why = format!("no {} within {:?}", a.phase.waiting_for(), a.phase.limit());
+        return Some(rollback(a, control, why));
+    }
+    None
+}
+
+// Collects a child that has exited (non-blocking).
+fn reap(p: &mut NodeProcess) -> Option<ExitStatus> {
+    let child = p.child.as_mut()?;
+    match child.try_wait() {
+        Ok(Some(st)) => {
+            p.child = None;
+            p.pidfd = None;
+            p.last_exit = Some(st);
+            Some(st)
+        }
+        _ => None,
+    }
 }
 
 /// SIGTERM, wait up to `timeout` on the pidfd, then SIGKILL.
@@ -849,13 +1344,11 @@ fn build_summary(
     wall: f64,
     end: &RunEnd,
 ) -> RunSummary {
+    // Every incarnation of a node (restarts, hot-swaps) left its own stats; a node's
+    // counts are their sums.
     let stats: Vec<Option<NodeStats>> = procs
         .iter()
-        .map(|p| {
-            std::fs::read_to_string(stats_path(run_dir, &p.name))
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-        })
+        .map(|p| merge_incarnations(node::read_incarnation_stats(run_dir, &p.name)))
         .collect();
     let clock = stats[graph.clock_node].clone().unwrap_or_default();
 
@@ -911,6 +1404,7 @@ fn build_summary(
     }
     let trials = trial_outcomes.len() as u32;
     RunSummary {
+        swaps: Vec::new(),
         safety_interventions,
         graph: graph.name().to_string(),
         domain: domain.to_string(),
@@ -939,6 +1433,40 @@ fn build_summary(
         nodes,
         topics: by_topic.into_values().collect(),
     }
+}
+
+/// One node's stats over its incarnations: counts summed, the rest from the last.
+fn merge_incarnations(all: Vec<NodeStats>) -> Option<NodeStats> {
+    let mut it = all.into_iter();
+    let mut merged = it.next()?;
+    for s in it {
+        merged.pid = s.pid;
+        merged.incarnation = s.incarnation;
+        merged.ticks_processed += s.ticks_processed;
+        merged.tick_gaps += s.tick_gaps;
+        merged.deadline_misses += s.deadline_misses;
+        merged.last_tick = s.last_tick.or(merged.last_tick);
+        if s.loop_steps_per_s > 0.0 {
+            merged.loop_steps_per_s = s.loop_steps_per_s;
+        }
+        for (t, n) in s.published {
+            *merged.published.entry(t).or_default() += n;
+        }
+        for (t, r) in s.received {
+            let m = merged.received.entry(t).or_default();
+            m.received += r.received;
+            m.gaps += r.gaps;
+        }
+        for (k, n) in s.counters {
+            // Interventions add up; state counters (trials learned) are the last word.
+            if k.starts_with("interventions.") {
+                *merged.counters.entry(k).or_default() += n;
+            } else {
+                merged.counters.insert(k, n);
+            }
+        }
+    }
+    Some(merged)
 }
 
 fn topic_entry<'a>(m: &'a mut BTreeMap<String, TopicRecord>, name: &str) -> &'a mut TopicRecord {

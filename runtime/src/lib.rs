@@ -13,6 +13,7 @@ pub mod realtime;
 pub mod role;
 pub mod samples;
 pub mod summary;
+pub mod swap;
 pub mod topic;
 pub mod topics;
 

@@ -105,6 +105,9 @@ pub struct NodeStats {
     /// Role-specific counters, e.g. `interventions.stale_command` for the supervisor.
     #[serde(default)]
     pub counters: BTreeMap<String, u64>,
+    /// The process's incarnation (0, then one more per restart or hot-swap).
+    #[serde(default)]
+    pub incarnation: u32,
     /// How the process was scheduled: `fifo:80` or `other`.
     #[serde(default)]
     pub scheduling: String,
@@ -174,9 +177,13 @@ pub struct NodeContext {
     pub ipc: Node<ipc::Service>,
     /// Statistics written at exit.
     pub stats: NodeStats,
-    /// 0 for the node's first process in this run, n after its n-th restart (from the
-    /// launcher's `REFLEX_INCARNATION`).
+    /// 0 for the node's first process in this run, n for its n-th replacement, by a restart
+    /// or a hot-swap (from the launcher's `REFLEX_INCARNATION`).
     pub incarnation: u32,
+    /// Set when this process is the incoming side of a hot-swap: the hand-over checkpoint
+    /// to start from (`REFLEX_SWAP_CHECKPOINT`; empty for a swap without one). The process
+    /// runs in shadow mode until the supervisor authorizes it.
+    pub swap_checkpoint: Option<PathBuf>,
     status: TopicPublisher<NodeStatus>,
     started: Instant,
 }
@@ -235,11 +242,17 @@ impl NodeContext {
             };
         let ipc = create_ipc_node(&format!("{}/{}", args.domain, args.node))?;
         let index = index as u32;
-        let status = TopicPublisher::open(&ipc, &args.domain, &topics::GRAPH_STATUS, index)?;
+        let incarnation: u32 = std::env::var("REFLEX_INCARNATION")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
+        let status = TopicPublisher::open(&ipc, &args.domain, &topics::GRAPH_STATUS, index)?
+            .with_incarnation(incarnation);
         let stats = NodeStats {
             name: args.node.clone(),
             role: spec.role().unwrap_or("exec").to_string(),
             pid: std::process::id(),
+            incarnation,
             scheduling: crate::realtime::scheduling_of(0),
             memory_locked,
             ..NodeStats::default()
@@ -252,10 +265,8 @@ impl NodeContext {
             run_dir: args.run_dir.clone(),
             ipc,
             stats,
-            incarnation: std::env::var("REFLEX_INCARNATION")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(0),
+            incarnation,
+            swap_checkpoint: std::env::var_os(SWAP_CHECKPOINT_ENV).map(PathBuf::from),
             status,
             started: Instant::now(),
         })
@@ -287,12 +298,10 @@ impl NodeContext {
 
     /// Opens a publisher on `topic`.
     pub fn publisher<T: Stamped>(&self, topic: &Topic<T>) -> Result<TopicPublisher<T>, NodeError> {
-        Ok(TopicPublisher::open(
-            &self.ipc,
-            &self.domain,
-            topic,
-            self.index,
-        )?)
+        Ok(
+            TopicPublisher::open(&self.ipc, &self.domain, topic, self.index)?
+                .with_incarnation(self.incarnation),
+        )
     }
 
     /// Opens a subscriber on `topic`.
@@ -304,7 +313,19 @@ impl NodeContext {
     }
 
     /// Tells the launcher the node is ready for tick 0. Call it after every port is open.
+    ///
+    /// A realtime loop node raises itself to its `SCHED_FIFO` priority here, once its
+    /// start-up work is done; threads it starts afterwards inherit the priority.
     pub fn report_ready(&mut self) -> Result<(), NodeError> {
+        if let Some(p) = self.graph.realtime_priority(self.index as usize) {
+            if let Err(e) = crate::realtime::set_fifo(0, p) {
+                eprintln!(
+                    "{}: warning: SCHED_FIFO priority {p} refused ({e}); running under the normal scheduler",
+                    self.name()
+                );
+            }
+            self.stats.scheduling = crate::realtime::scheduling_of(0);
+        }
         self.report(LifecycleState::Ready)
     }
 
@@ -314,10 +335,17 @@ impl NodeContext {
     }
 
     fn report(&mut self, state: LifecycleState) -> Result<(), NodeError> {
+        let ticks = self.stats.ticks_processed;
+        self.report_state(state, ticks)
+    }
+
+    /// Reports `state` to the launcher with `value` in `ticks_processed` (for
+    /// [`LifecycleState::Authorized`], the first tick under the new authority).
+    pub fn report_state(&mut self, state: LifecycleState, value: u64) -> Result<(), NodeError> {
         let status = NodeStatus {
             node_index: self.index,
             state: state as u32,
-            ticks_processed: self.stats.ticks_processed,
+            ticks_processed: value,
             ..NodeStatus::default()
         };
         let tick = self.stats.last_tick.unwrap_or(0);
@@ -337,7 +365,9 @@ impl NodeContext {
             .map_err(ipc_err)?;
         loop {
             let mut started = false;
-            control.drain(|c| started |= c.command == ControlCommand::Start as u32)?;
+            // Any command implies the start: a node restarted after a hot-swap finds the
+            // swap's `Authorize` as the topic's last message, not `Start`.
+            control.drain(|c| started |= c.command >= ControlCommand::Start as u32)?;
             if started {
                 return Ok(true);
             }
@@ -377,8 +407,23 @@ impl NodeContext {
         self.started.elapsed().as_secs_f64()
     }
 
-    /// Writes the stats file (atomically: a reader never sees half a file).
+    /// Steps out of the control loop's way before shutting down: back to the normal
+    /// scheduler and onto the CPUs the graph leaves free. A process's exit (unmapping its
+    /// shared memory, freeing locked pages) can take milliseconds in the kernel; at the
+    /// loop's priority on the loop's CPU that is a missed tick, as when a hot-swapped
+    /// learner retires. Idempotent; `write_stats` calls it too.
+    pub fn leave_loop(&self) {
+        if self.graph.realtime_priority(self.index as usize).is_some() {
+            crate::realtime::set_normal_for_this_thread();
+            if let Some(free) = cpus_left_free(&self.graph) {
+                let _ = pin_to_cpus(&free);
+            }
+        }
+    }
+
+    /// Writes the stats file (atomically: a reader never sees half a file), at exit.
     pub fn write_stats(&mut self) -> Result<(), NodeError> {
+        self.leave_loop();
         let s = &self.status;
         self.stats.record_publisher(s);
         write_stats_file(&self.run_dir, &self.stats)
@@ -413,13 +458,53 @@ pub fn ipc_err(e: impl core::fmt::Debug) -> NodeError {
     }
 }
 
+/// The environment variable that marks a process as the incoming side of a hot-swap and
+/// names its hand-over checkpoint (empty: start fresh).
+pub const SWAP_CHECKPOINT_ENV: &str = "REFLEX_SWAP_CHECKPOINT";
+
 /// Where a node's stats file lives in a run directory.
 pub fn stats_path(run_dir: &Path, node: &str) -> PathBuf {
     run_dir.join("nodes").join(format!("{node}.json"))
 }
 
+/// Where incarnation `incarnation` of a node writes its stats: `nodes/<node>.json` for the
+/// first, `nodes/<node>.<incarnation>.json` for restarts and hot-swaps, so none is lost.
+pub fn incarnation_stats_path(run_dir: &Path, node: &str, incarnation: u32) -> PathBuf {
+    if incarnation == 0 {
+        stats_path(run_dir, node)
+    } else {
+        run_dir
+            .join("nodes")
+            .join(format!("{node}.{incarnation}.json"))
+    }
+}
+
+/// Every stats file of `node` in a run directory, first incarnation first.
+pub fn read_incarnation_stats(run_dir: &Path, node: &str) -> Vec<NodeStats> {
+    let read = |p: &Path| -> Option<NodeStats> {
+        serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
+    };
+    let mut all: Vec<NodeStats> = read(&stats_path(run_dir, node)).into_iter().collect();
+    let mut later: Vec<NodeStats> = std::fs::read_dir(run_dir.join("nodes"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_prefix(node)
+                .and_then(|r| r.strip_prefix('.'))
+                .and_then(|r| r.strip_suffix(".json"))
+                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+        })
+        .filter_map(|e| read(&e.path()))
+        .collect();
+    later.sort_by_key(|s| s.incarnation);
+    all.extend(later);
+    all
+}
+
 fn write_stats_file(run_dir: &Path, stats: &NodeStats) -> Result<(), NodeError> {
-    let path = stats_path(run_dir, &stats.name);
+    let path = incarnation_stats_path(run_dir, &stats.name, stats.incarnation);
     let err = |e: &dyn core::fmt::Display| NodeError::Stats {
         path: path.display().to_string(),
         reason: e.to_string(),

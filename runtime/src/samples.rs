@@ -19,8 +19,9 @@ pub struct SampleHeader {
     pub timestamp_ns: u64,
     /// Index of the publishing node in the graph file (`u32::MAX` for the launcher).
     pub source_node: u32,
-    /// Reserved for future use; always 0 today.
-    pub reserved: u32,
+    /// The publishing process's incarnation: 0, then one more per restart or hot-swap of
+    /// its node. With `source_node` it names the publisher, whose `sequence` it numbers.
+    pub incarnation: u32,
 }
 
 /// Access to the common header of a sample type.
@@ -139,6 +140,12 @@ pub struct SteeringCommand {
     pub steering: f64,
     /// Normalized drive, -1 (full reverse) to +1 (full forward).
     pub throttle: f64,
+    /// The publishing learner process's incarnation (`REFLEX_INCARNATION`): during a
+    /// hot-swap two processes of one learner node publish, and the supervisor takes
+    /// commands only from the one it has authorized.
+    pub incarnation: u32,
+    /// Reserved; always 0.
+    pub reserved: u32,
 }
 
 /// The command approved by the safety supervisor (stream `actuator/command`).
@@ -196,6 +203,11 @@ pub enum LifecycleState {
     Ready = 1,
     /// The node finished its work (the clock node: the trial or tick budget is spent).
     Done = 2,
+    /// A learner wrote the hand-over checkpoint the launcher asked for.
+    CheckpointWritten = 3,
+    /// The supervisor switched learner authority; `ticks_processed` is the first tick
+    /// decided under it.
+    Authorized = 4,
 }
 
 /// A node's lifecycle report to the launcher (stream `graph/status`).
@@ -213,12 +225,23 @@ pub struct NodeStatus {
     pub ticks_processed: u64,
 }
 
-/// Commands the launcher sends in [`GraphControl::command`].
+/// Commands the launcher sends in [`GraphControl::command`]. Every command after `Start`
+/// implies the graph has started (the topic keeps only the last one for late joiners).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum ControlCommand {
     /// Every node is ready: the clock node may publish tick 0.
     Start = 1,
+    /// Node `node_index`, incarnation `incarnation`: write your state to your hand-over
+    /// checkpoint now and report [`LifecycleState::CheckpointWritten`].
+    Checkpoint = 2,
+    /// From the next tick on, the learner commands of node `node_index` that count are
+    /// those of `incarnation`; the supervisor acknowledges with
+    /// [`LifecycleState::Authorized`], and other incarnations of that node stand down.
+    Authorize = 3,
+    /// The run is ending: the nodes are about to be stopped, clock first. Watchdogs stop
+    /// acting on the silence that follows.
+    Stop = 4,
 }
 
 /// The launcher's commands to the graph (stream `graph/control`).
@@ -230,6 +253,10 @@ pub struct GraphControl {
     pub header: SampleHeader,
     /// A [`ControlCommand`] code.
     pub command: u32,
+    /// The node the command is about (`Checkpoint`, `Authorize`).
+    pub node_index: u32,
+    /// The incarnation the command is about.
+    pub incarnation: u32,
     /// Reserved; always 0.
     pub reserved: u32,
 }
@@ -421,12 +448,12 @@ mod tests {
         // These sizes are part of the cross-language contract; a change here is breaking.
         assert_eq!(size_of::<SampleHeader>(), 32);
         assert_eq!(size_of::<TrailerState>(), 32 + 16 + 8 + 16 + 24 + 48 + 16);
-        assert_eq!(size_of::<SteeringCommand>(), 48);
+        assert_eq!(size_of::<SteeringCommand>(), 56);
         assert_eq!(size_of::<ActuatorCommand>(), 56);
         assert_eq!(size_of::<AppliedActuation>(), 48);
         assert_eq!(size_of::<TrialResult>(), 48);
         assert_eq!(size_of::<NodeStatus>(), 48);
-        assert_eq!(size_of::<GraphControl>(), 40);
+        assert_eq!(size_of::<GraphControl>(), 48);
         assert_eq!(size_of::<LearnerPartition>(), 32 + 24 + 48 + 768);
         assert_eq!(size_of::<SafetyEvent>(), 32 + 8 + 32);
         assert_eq!(size_of::<EStop>(), 32 + 8 + 32);

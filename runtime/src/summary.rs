@@ -104,4 +104,26 @@ pub struct RunSummary {
     /// `watchdog`), from the nodes' stats files (a restarted node's last incarnation).
     #[serde(default)]
     pub safety_interventions: BTreeMap<String, u64>,
+    /// Hot-swaps asked for during the run, in order.
+    #[serde(default)]
+    pub swaps: Vec<SwapRecord>,
+}
+
+/// One hot-swap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapRecord {
+    /// The node swapped.
+    pub node: String,
+    /// The outgoing process, `node#incarnation`.
+    pub from: String,
+    /// The incoming process, `node#incarnation (what it is, where its state came from)`.
+    pub to: String,
+    /// `swapped`, `rolled-back` or `refused`.
+    pub outcome: String,
+    /// From the request to the supervisor's switch (or to the rollback), ms.
+    pub duration_ms: f64,
+    /// Ticks the supervisor had no command from the learner in authority, during the swap.
+    pub missed_ticks: u64,
+    /// What happened.
+    pub message: String,
 }

@@ -193,6 +193,7 @@ pub struct TopicPublisher<T: Stamped> {
     notifier: Notifier<ipc::Service>,
     service: PubSubFactory<T>,
     source_node: u32,
+    incarnation: u32,
     next_sequence: u64,
 }
 
@@ -250,8 +251,15 @@ impl<T: Stamped> TopicPublisher<T> {
             notifier,
             service: pubsub,
             source_node,
+            incarnation: 0,
             next_sequence: 0,
         })
+    }
+
+    /// Stamps this publisher's samples with `incarnation` (see [`SampleHeader`]).
+    pub fn with_incarnation(mut self, incarnation: u32) -> Self {
+        self.incarnation = incarnation;
+        self
     }
 
     /// Publishes `value` for `tick`, filling in its header, and wakes the subscribers.
@@ -262,7 +270,7 @@ impl<T: Stamped> TopicPublisher<T> {
             tick,
             timestamp_ns: monotonic_ns(),
             source_node: self.source_node,
-            reserved: 0,
+            incarnation: self.incarnation,
         };
         *value.header_mut() = header;
         self.publish_recorded(value)?;
@@ -320,10 +328,10 @@ pub struct TopicSubscriber<T: Stamped> {
     /// `None` for a polled subscriber: publishers then have nobody to notify, so it costs
     /// the control loop nothing.
     listener: Option<Listener<ipc::Service>>,
-    // Next expected sequence per source node; sources are graph indices, so a small vector.
+    // Next expected sequence per publisher (source node, incarnation): a handful at most.
     // Interior mutability lets `drain` take `&self` while a WaitSet guard borrows the
     // listener.
-    expected: core::cell::RefCell<Vec<Option<u64>>>,
+    expected: core::cell::RefCell<Vec<((u32, u32), u64)>>,
     counters: core::cell::Cell<SubscriberCounters>,
 }
 
@@ -427,20 +435,21 @@ impl<T: Stamped> TopicSubscriber<T> {
     fn account(&self, header: &SampleHeader) {
         let mut c = self.counters.get();
         c.received += 1;
-        let src = header.source_node as usize;
         // Launcher and tool publishers (index >= 1024) are not sequence-tracked.
-        if src < 1024 {
+        if header.source_node < 1024 {
+            let publisher = (header.source_node, header.incarnation);
             let mut expected = self.expected.borrow_mut();
-            if expected.len() <= src {
-                expected.resize(src + 1, None);
-            }
-            if let Some(next) = expected[src] {
-                // A smaller sequence means the publisher restarted; counting starts afresh.
-                if header.sequence > next {
-                    c.gaps += header.sequence - next;
+            match expected.iter_mut().find(|(p, _)| *p == publisher) {
+                Some((_, next)) => {
+                    // A smaller sequence means the publisher restarted; counting starts
+                    // afresh.
+                    if header.sequence > *next {
+                        c.gaps += header.sequence - *next;
+                    }
+                    *next = header.sequence + 1;
                 }
+                None => expected.push((publisher, header.sequence + 1)),
             }
-            expected[src] = Some(header.sequence + 1);
         }
         self.counters.set(c);
     }

@@ -25,15 +25,18 @@ use crate::topic::{Topic, TopicSpec};
 /// Processes that may open one topic: the four nodes, the launcher, a recorder and tools.
 const MAX_NODES: usize = 16;
 
-/// Launcher → nodes: start and other graph-wide commands. One publisher, so a second
-/// launcher in the same domain is refused. History 1 lets a restarted node see `Start`.
+/// Launcher → nodes: start, hand-over checkpoints and learner authority. One publisher,
+/// so a second launcher in the same domain is refused. History 1 lets a restarted node see
+/// that the graph has started. Not lossless: the launcher must never block on a node that
+/// does not read (every node is subscribed before `Start`, and the few commands of a swap
+/// fit the buffer of a node that reads once per tick).
 pub const GRAPH_CONTROL: Topic<GraphControl> = Topic::new(TopicSpec {
     name: "graph/control",
     max_publishers: 1,
     max_subscribers: 16,
-    subscriber_buffer: 4,
+    subscriber_buffer: 16,
     history: 1,
-    lossless: true,
+    lossless: false,
     max_nodes: MAX_NODES,
 });
 

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use reflex_runtime::clock::{ClockMode, TickTimer};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{AppliedActuation, TrialOutcome, TrialResult};
+use reflex_runtime::samples::{AppliedActuation, GraphControl, TrialOutcome, TrialResult};
 use reflex_runtime::topic::{TopicPublisher, TopicSubscriber};
 use reflex_runtime::topics;
 
@@ -104,8 +104,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         sim.world.start_trial(&mut sim.rng);
         let started = Instant::now();
         let finished = match ctx.mode() {
-            ClockMode::Lockstep => run_lockstep(&mut ctx, &mut sim, &applied)?,
-            ClockMode::Realtime => run_realtime(&mut ctx, &mut sim, &applied)?,
+            ClockMode::Lockstep => run_lockstep(&mut ctx, &mut sim, &applied, &control)?,
+            ClockMode::Realtime => run_realtime(&mut ctx, &mut sim, &applied, &control)?,
         };
         let elapsed = started.elapsed().as_secs_f64();
         if elapsed > 0.0 {
@@ -119,6 +119,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     ctx.stats.record_publisher(&sim.state);
     ctx.stats.record_publisher(&sim.trials);
     ctx.stats.record_subscriber(&applied);
+    // The launcher's last word (Stop) arrives as the run ends; it is read, not lost.
+    let _ = control.drain(|_| {});
     ctx.stats.record_subscriber(&control);
     ctx.write_stats()?;
     Ok(())
@@ -129,6 +131,7 @@ fn run_lockstep(
     ctx: &mut NodeContext,
     sim: &mut Sim,
     applied: &TopicSubscriber<AppliedActuation>,
+    control: &TopicSubscriber<GraphControl>,
 ) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let ws = waitset()?;
     let _guard = ws
@@ -136,6 +139,8 @@ fn run_lockstep(
         .map_err(ipc_err)?;
     let mut tick = 0u64;
     loop {
+        // Commands meant for other nodes (hot-swap); read so they never pile up.
+        control.drain(|_| {})?;
         sim.publish(ctx, tick)?;
         let mut answer = None;
         while answer.is_none() {
@@ -170,6 +175,7 @@ fn run_realtime(
     ctx: &mut NodeContext,
     sim: &mut Sim,
     applied: &TopicSubscriber<AppliedActuation>,
+    control: &TopicSubscriber<GraphControl>,
 ) -> Result<bool, Box<dyn std::error::Error + Send + Sync>> {
     let timer = TickTimer::new(ctx.graph.rate_hz())?;
     let ws = waitset()?;
@@ -182,6 +188,8 @@ fn run_realtime(
     let mut last: Option<AppliedActuation> = None;
     sim.publish(ctx, tick)?;
     loop {
+        // Commands meant for other nodes (hot-swap); read so they never pile up.
+        control.drain(|_| {})?;
         let mut fired = false;
         let result = ws.wait_and_process_once(|id| {
             if id.has_event_from(&timer_guard) {
