@@ -227,35 +227,13 @@ fn the_estop_latches_until_released() {
         "the latch is on disk"
     );
     // Latched: it holds with no further message. Let 50 ticks pass under it.
-    let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/watcher")).unwrap();
-    let commands =
-        reflex_runtime::topic::TopicSubscriber::open(&ipc, &dom, &topics::ACTUATOR_COMMAND)
-            .unwrap();
-    let ws = reflex_runtime::node::waitset().unwrap();
-    let _guard = ws.attach_notification(commands.listener()).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    let mut stopped = 0;
-    while stopped < 50 {
-        assert!(
-            Instant::now() < deadline,
-            "{stopped} e-stopped commands seen"
-        );
-        ws.wait_and_process_once_with_timeout(
-            |_| reflex_runtime::iceoryx2::prelude::CallbackProgression::Continue,
-            Duration::from_millis(100),
-        )
-        .unwrap();
-        commands
-            .drain(|c| {
-                if c.interventions & SafetyRule::EStop.code() != 0 {
-                    stopped += 1;
-                }
-            })
-            .unwrap();
-    }
-    drop(_guard);
-    drop(commands);
-    drop(ipc);
+    common::wait_for_samples(
+        &dom,
+        &topics::ACTUATOR_COMMAND,
+        50,
+        Duration::from_secs(10),
+        |c| c.interventions & SafetyRule::EStop.code() != 0,
+    );
     assert!(estop(&["--release"]).contains("released"));
     wait_for_file(&log, "e-stop released", Duration::from_secs(10));
     assert!(!out.join("safety/estop-engaged").exists());
@@ -401,4 +379,92 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
             assert_eq!(w[0].cab, w[1].cab, "the rig moved under the watchdog");
         }
     }
+}
+
+#[test]
+fn a_hung_learner_is_covered_by_the_supervisor_and_resumes_after_sigcont() {
+    use nix::sys::signal::Signal;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("hang");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "200",
+            "--duration",
+            "60",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let learner = run.node_pid("learner");
+    kill(learner, Signal::SIGSTOP);
+    // The supervisor covers every tick with the safe command while the learner hangs.
+    let stale = SafetyRule::StaleCommand.code();
+    common::wait_for_samples(
+        &dom,
+        &topics::ACTUATOR_COMMAND,
+        40,
+        Duration::from_secs(10),
+        |c| c.interventions & stale != 0 && (c.steering, c.throttle) == (0.0, 0.0),
+    );
+    kill(learner, Signal::SIGCONT);
+    // Control resumes: commands pass without intervention again.
+    common::wait_for_samples(
+        &dom,
+        &topics::ACTUATOR_COMMAND,
+        40,
+        Duration::from_secs(10),
+        |c| c.interventions == 0 && c.throttle != 0.0,
+    );
+    kill(run.child.id() as i32, Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+    let s = summary(&out);
+    assert!(counts(&s)["stale_command"].as_u64().unwrap() >= 40, "{s}");
+    // The same process throughout: a hang is not a crash.
+    assert_eq!(node(&s, "learner")["restarts"], 0);
+    assert_eq!(node(&s, "learner")["exit_status"], "exit 0");
+}
+
+#[test]
+fn killing_the_simulation_or_the_recorder_ends_the_run_and_the_next_launch_starts_cleanly() {
+    use nix::sys::signal::Signal;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("killsim");
+    for (victim, i) in [("sim", 0), ("recorder", 1)] {
+        let out = tmp.path().join(format!("run{i}"));
+        let mut run = Running::start(&["trailer", "--trials", "100000"], &dom, &out);
+        run.wait_for("reflex: trials", Duration::from_secs(30));
+        kill(run.node_pid(victim), Signal::SIGKILL);
+        let st = run.wait(Duration::from_secs(60));
+        assert_eq!(
+            st.code(),
+            Some(1),
+            "{victim}: a failed node fails the launch"
+        );
+        let s = summary(&out);
+        assert_eq!(s["end_reason"], "node-failed");
+        assert_eq!(node(&s, victim)["exit_status"], "signal 9 (SIGKILL)");
+        // The recording up to the kill is readable either way.
+        let rec = read_mcap(&out.join("recording.mcap"), false);
+        assert!(
+            !rec.get("/trailer/state").is_none_or(Vec::is_empty),
+            "{victim}"
+        );
+    }
+    // Same domain again: dead nodes' resources are cleaned, no stale ports block it.
+    let out = tmp.path().join("again");
+    let o = reflex()
+        .args([
+            "launch", "trailer", "--trials", "3", "-q", "--domain", &dom, "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&out)["trials"], 3);
 }

@@ -9,7 +9,6 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 
 use reflex_runtime::clock::ClockMode;
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
@@ -110,7 +109,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             (at + watchdog).saturating_duration_since(Instant::now())
         });
         match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(r) if ctx.stop_requested(&r) => break,
             Ok(_) => {}
             Err(e) => {
                 result = Err(ipc_err(e).into());

@@ -8,7 +8,6 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 
 use reflex_runtime::clock::{ClockMode, monotonic_ns};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
@@ -277,7 +276,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             _ => Duration::MAX,
         };
         match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(r) if ctx.stop_requested(&r) => break,
             Ok(_) => {}
             Err(e) => {
                 result = Err(ipc_err(e).into());

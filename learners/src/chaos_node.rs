@@ -12,7 +12,6 @@
 //! delays the first one.
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -152,7 +151,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             ctx.stats.tick(tick);
         }
         match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(r) if ctx.stop_requested(&r) => break,
             Ok(_) => {}
             Err(e) => {
                 result = Err(ipc_err(e).into());

@@ -12,7 +12,6 @@
 use std::path::{Path, PathBuf};
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -322,7 +321,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             break;
         }
         match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(r) if ctx.stop_requested(&r) => break,
             Ok(_) => {}
             Err(e) => {
                 error = Some(ipc_err(e).into());

@@ -13,7 +13,6 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use serde::Deserialize;
 
 use reflex_runtime::clock::TickTimer;
@@ -239,7 +238,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             break;
         }
         match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(r) if ctx.stop_requested(&r) => break,
             Ok(_) => {
                 timer.expirations()?;
             }

@@ -14,7 +14,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use serde::Deserialize;
 
 use reflex_runtime::clock::{ClockMode, TickTimer};
@@ -204,7 +203,7 @@ fn run_lockstep(
                 break;
             }
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                Ok(r) if ctx.stop_requested(&r) => {
                     return Ok(false);
                 }
                 Ok(_) => {}
@@ -241,7 +240,7 @@ fn run_realtime(
             CallbackProgression::Continue
         });
         match result {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+            Ok(r) if ctx.stop_requested(&r) => {
                 return Ok(false);
             }
             Ok(_) => {}

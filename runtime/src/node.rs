@@ -272,6 +272,18 @@ impl NodeContext {
         })
     }
 
+    /// Whether a `WaitSet` result means the node should stop: a termination request, or an
+    /// interrupted wait (EINTR) behind which iceoryx2 saw SIGTERM or SIGINT. Any other
+    /// signal, such as the SIGCONT that resumes a stopped process, is not a stop.
+    pub fn stop_requested(&self, result: &WaitSetRunResult) -> bool {
+        match result {
+            WaitSetRunResult::TerminationRequest => true,
+            // `Node::wait` fails when iceoryx2's handler recorded SIGTERM or SIGINT.
+            WaitSetRunResult::Interrupt => self.ipc.wait(core::time::Duration::ZERO).is_err(),
+            _ => false,
+        }
+    }
+
     /// Node name.
     pub fn name(&self) -> &str {
         self.spec.name()
@@ -372,7 +384,7 @@ impl NodeContext {
                 return Ok(true);
             }
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                Ok(r) if self.stop_requested(&r) => {
                     return Ok(false);
                 }
                 Ok(_) => {}
@@ -393,7 +405,7 @@ impl NodeContext {
         loop {
             control.drain(|_| {})?;
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                Ok(r) if self.stop_requested(&r) => {
                     return Ok(());
                 }
                 Ok(_) => {}

@@ -7,7 +7,6 @@
 use std::time::Instant;
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -153,7 +152,7 @@ fn run_lockstep(
                 break;
             }
             match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                Ok(r) if ctx.stop_requested(&r) => {
                     return Ok(false);
                 }
                 Ok(_) => {}
@@ -198,7 +197,7 @@ fn run_realtime(
             CallbackProgression::Continue
         });
         match result {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+            Ok(r) if ctx.stop_requested(&r) => {
                 return Ok(false);
             }
             Ok(_) => {}

@@ -192,3 +192,40 @@ pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSampl
     }
     by_topic
 }
+
+/// Waits, up to `limit`, until `n` samples of `topic` in domain `dom` satisfy `pred`,
+/// subscribing from now on (event-driven, no polling sleeps).
+pub fn wait_for_samples<T: reflex_runtime::samples::Stamped>(
+    dom: &str,
+    topic: &reflex_runtime::topic::Topic<T>,
+    n: usize,
+    limit: Duration,
+    mut pred: impl FnMut(&T) -> bool,
+) {
+    use reflex_runtime::iceoryx2::prelude::{CallbackProgression, LogLevel, set_log_level};
+    set_log_level(LogLevel::Error);
+    let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/test-watcher")).unwrap();
+    let sub = reflex_runtime::topic::TopicSubscriber::open(&ipc, dom, topic).unwrap();
+    let ws = reflex_runtime::node::waitset().unwrap();
+    let _guard = ws.attach_notification(sub.listener()).unwrap();
+    let deadline = Instant::now() + limit;
+    let mut seen = 0;
+    while seen < n {
+        assert!(
+            Instant::now() < deadline,
+            "only {seen} of {n} matching {} samples within {limit:?}",
+            topic.name()
+        );
+        ws.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            Duration::from_millis(100),
+        )
+        .unwrap();
+        sub.drain(|s| {
+            if pred(s) {
+                seen += 1;
+            }
+        })
+        .unwrap();
+    }
+}
