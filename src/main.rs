@@ -145,6 +145,16 @@ struct SwapArgs {
 }
 
 #[derive(clap::Args, Clone)]
+struct PsArgs {
+    /// The running graph's iceoryx2 domain (its `--domain`, by default the graph name).
+    #[arg(long, default_value = "trailer")]
+    domain: String,
+    /// One JSON array instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args, Clone)]
 struct EStopArgs {
     /// The running graph's iceoryx2 domain (its `--domain`, by default the graph name).
     #[arg(long, default_value = "trailer")]
@@ -241,6 +251,9 @@ enum Cmd {
     /// Hot-swap a learner of a running graph, make-before-break: the new process takes
     /// over at a tick boundary once it keeps up, or the swap is rolled back.
     Swap(SwapArgs),
+    /// List the processes of a running graph: node, pid, state, restarts, ticks and the
+    /// active learner.
+    Ps(PsArgs),
     /// Engage (or `--release`) the e-stop of a running graph: the safety supervisor sends
     /// only the safe command until it is released.
     Estop(EStopArgs),
@@ -489,6 +502,32 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn ps(args: PsArgs) -> anyhow::Result<ExitCode> {
+    let rows = reflex_runtime::ps::request(&args.domain, Duration::from_secs(3))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&rows)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "{:<16} {:<20} {:>8} {:>4} {:>8} {:<10} {:>10}  learner",
+        "NODE", "ROLE", "PID", "INC", "RESTARTS", "STATE", "TICKS"
+    );
+    for r in rows {
+        println!(
+            "{:<16} {:<20} {:>8} {:>4} {:>8} {:<10} {:>10}  {}",
+            r.name,
+            r.role,
+            r.pid,
+            r.incarnation,
+            r.restarts,
+            r.state,
+            r.ticks_processed,
+            if r.active_learner { "active" } else { "" }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn swap(args: SwapArgs) -> anyhow::Result<ExitCode> {
     use reflex_runtime::swap::{SwapCommand, SwapOutcome, SwapState};
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
@@ -666,6 +705,7 @@ fn main() -> ExitCode {
         Some(Cmd::Replay(args)) => replay(args),
         Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Swap(args)) => swap(args),
+        Some(Cmd::Ps(args)) => ps(args),
         Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(

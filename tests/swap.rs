@@ -54,6 +54,29 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     let (ok, text) = swap(&dom, &[]);
     assert!(ok, "{text}");
     assert!(text.contains("swapped: incarnation 0 -> 1"), "{text}");
+    // `reflex ps` shows the new process in charge.
+    let o = reflex()
+        .args(["ps", "--json", "--domain", &dom])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["recorder", "sim", "learner", "supervisor", "bridge"]
+    );
+    let learner = &rows[2];
+    assert_eq!(learner["incarnation"], 1, "{learner}");
+    assert_eq!(learner["state"], "running");
+    assert_eq!(learner["active_learner"], true);
+    assert!(learner["pid"].as_u64().unwrap() > 0);
+    assert_eq!(rows[1]["active_learner"], false);
     // Then another variant, untrained: also a clean switch.
     let (ok, text) = swap(&dom, &["--learner", "fixed-cooperative", "--no-checkpoint"]);
     assert!(ok, "{text}");

@@ -72,7 +72,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 result = Err(e.into());
                 break 'run;
             }
-            ctx.stats.tick(c.header.tick);
+            ctx.tick(c.header.tick);
             last = Some((c.header.tick, Instant::now()));
         }
         if let Some((tick, at)) = last.filter(|_| !stopping) {

@@ -56,7 +56,7 @@ impl Outputs {
         for e in d.events {
             self.events.publish(tick, e)?;
         }
-        ctx.stats.tick(tick);
+        ctx.tick(tick);
         Ok(())
     }
 }

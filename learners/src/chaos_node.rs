@@ -148,7 +148,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                     break 'run;
                 }
             }
-            ctx.stats.tick(tick);
+            ctx.tick(tick);
         }
         match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
             Ok(r) if ctx.stop_requested(&r) => break,

@@ -308,7 +308,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             if let Err(e) = commands.publish(s.header.tick, command) {
                 error = Some(e.into());
             }
-            ctx.stats.tick(s.header.tick);
+            ctx.tick(s.header.tick);
             if incoming && shadow_answered < SHADOW_TICKS {
                 shadow_answered += 1;
                 if shadow_answered == SHADOW_TICKS {

@@ -123,7 +123,7 @@ impl Replay {
         self.next += 1;
         let tick = t.state.header.tick;
         self.state.publish_recorded(t.state)?;
-        ctx.stats.tick(tick);
+        ctx.tick(tick);
         if let Some(result) = t.trial {
             self.trials.publish_recorded(result)?;
             self.trials_done += 1;

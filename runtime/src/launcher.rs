@@ -367,6 +367,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             None
         }
     };
+    let ps_server = crate::ps::PsServer::create(&ipc, &domain).ok();
     let safety_events = TopicSubscriber::open_polled(
         &ipc,
         &domain,
@@ -412,6 +413,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let mut next_incarnation: Vec<u32> = vec![0; procs.len()];
     let mut reauthorize: Vec<bool> = vec![false; procs.len()];
     let mut swap_records: Vec<SwapRecord> = Vec::new();
+    // Ticks each node has reported (heartbeats), for `reflex ps`.
+    let mut live_ticks: Vec<u64> = vec![0; procs.len()];
 
     let spawn =
         |i: usize, p: &mut NodeProcess, swap: Option<&SwapSpawn>| -> Result<(), LaunchError> {
@@ -686,6 +689,15 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             let _ = status.drain(|s: &NodeStatus| statuses.push(*s));
             for s in &statuses {
                 let i = s.node_index as usize;
+                // Heartbeats of the process in charge only (not a swap's shadow).
+                let current = procs
+                    .get(i)
+                    .is_some_and(|p| p.incarnation == s.header.incarnation);
+                let progress_report = s.state == LifecycleState::Running as u32
+                    || s.state == LifecycleState::Done as u32;
+                if let (true, true, Some(t)) = (current, progress_report, live_ticks.get_mut(i)) {
+                    *t = s.ticks_processed;
+                }
                 if i == clock_index && s.state == LifecycleState::Done as u32 {
                     clock_done = true;
                 }
@@ -713,6 +725,9 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                         }
                     }
                 });
+            }
+            if let Some(ps) = &ps_server {
+                ps.answer(|| process_table(graph, &procs, active.as_ref(), &live_ticks));
             }
             if let Some(pending) = server.as_ref().and_then(ControlServer::poll) {
                 match SwapCommand::decode(&pending) {
@@ -1005,6 +1020,54 @@ struct ActiveSwap {
     fail: Option<String>,
     /// The node's realtime priority, checked when the incoming process is ready.
     priority: Option<u8>,
+}
+
+/// `reflex ps`'s table: the nodes in start order, then a swap's incoming learner.
+fn process_table(
+    graph: &Graph,
+    procs: &[NodeProcess],
+    active: Option<&ActiveSwap>,
+    live_ticks: &[u64],
+) -> Vec<crate::ps::ProcessView> {
+    use crate::ps::{ProcessState, ProcessView};
+    let mut rows: Vec<ProcessView> = procs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let state = if p.respawn_at.is_some() {
+                ProcessState::Restarting
+            } else if p.child.is_none() {
+                ProcessState::Exited
+            } else if p.ready {
+                ProcessState::Running
+            } else {
+                ProcessState::Starting
+            };
+            ProcessView {
+                name: p.name.clone(),
+                role: p.role.clone(),
+                pid: if p.child.is_some() { p.pid } else { 0 },
+                incarnation: p.incarnation,
+                restarts: p.restarts,
+                state: state.as_str().to_string(),
+                ticks_processed: live_ticks.get(i).copied().unwrap_or(0),
+                active_learner: graph.is_learner(i) && state == ProcessState::Running,
+            }
+        })
+        .collect();
+    if let Some(a) = active.filter(|a| a.incoming.child.is_some()) {
+        rows.push(ProcessView {
+            name: a.incoming.name.clone(),
+            role: a.incoming.role.clone(),
+            pid: a.incoming.pid,
+            incarnation: a.to,
+            restarts: 0,
+            state: ProcessState::Shadow.as_str().to_string(),
+            ticks_processed: 0,
+            active_learner: false,
+        });
+    }
+    rows
 }
 
 fn swap_record(node: &str, a: &ActiveSwap, result: &SwapResult) -> SwapRecord {

@@ -9,6 +9,7 @@ pub mod clock;
 pub mod graph;
 pub mod launcher;
 pub mod node;
+pub mod ps;
 pub mod realtime;
 pub mod role;
 pub mod samples;

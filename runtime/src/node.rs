@@ -186,6 +186,7 @@ pub struct NodeContext {
     pub swap_checkpoint: Option<PathBuf>,
     status: TopicPublisher<NodeStatus>,
     started: Instant,
+    last_heartbeat: Instant,
 }
 
 impl core::fmt::Debug for NodeContext {
@@ -269,6 +270,7 @@ impl NodeContext {
             swap_checkpoint: std::env::var_os(SWAP_CHECKPOINT_ENV).map(PathBuf::from),
             status,
             started: Instant::now(),
+            last_heartbeat: Instant::now(),
         })
     }
 
@@ -281,6 +283,18 @@ impl NodeContext {
             // `Node::wait` fails when iceoryx2's handler recorded SIGTERM or SIGINT.
             WaitSetRunResult::Interrupt => self.ipc.wait(core::time::Duration::ZERO).is_err(),
             _ => false,
+        }
+    }
+
+    /// Records that `tick` was handled (see [`NodeStats::tick`]) and, about once a second,
+    /// tells the launcher how far the node has got.
+    pub fn tick(&mut self, tick: u64) {
+        self.stats.tick(tick);
+        if self.last_heartbeat.elapsed() >= HEARTBEAT_EVERY {
+            self.last_heartbeat = Instant::now();
+            // A lost heartbeat only makes `reflex ps` a second staler.
+            let ticks = self.stats.ticks_processed;
+            let _ = self.report_state(LifecycleState::Running, ticks);
         }
     }
 
@@ -469,6 +483,9 @@ pub fn ipc_err(e: impl core::fmt::Debug) -> NodeError {
         reason: format!("{e:?}"),
     }
 }
+
+/// How often a node reports its progress to the launcher.
+pub const HEARTBEAT_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The environment variable that marks a process as the incoming side of a hot-swap and
 /// names its hand-over checkpoint (empty: start fresh).

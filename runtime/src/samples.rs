@@ -208,6 +208,9 @@ pub enum LifecycleState {
     /// The supervisor switched learner authority; `ticks_processed` is the first tick
     /// decided under it.
     Authorized = 4,
+    /// A heartbeat, about once a second while the node handles ticks, with its
+    /// `ticks_processed` (what `reflex ps` shows).
+    Running = 5,
 }
 
 /// A node's lifecycle report to the launcher (stream `graph/status`).

@@ -273,7 +273,7 @@ impl SwapResult {
 pub enum SwapError {
     /// No launcher serves the domain.
     #[error(
-        "no graph is running in domain {0:?} (nobody serves {SWAP_SERVICE}); start one with `reflex launch`, or pass --domain"
+        "no graph is running in domain {0:?} (no launcher serves its control services); start one with `reflex launch`, or pass --domain"
     )]
     NoGraph(String),
     /// The launcher did not answer in time.

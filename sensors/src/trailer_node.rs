@@ -49,7 +49,7 @@ impl Sim {
     /// Publishes the state for `tick`, and the trial result if the trial just ended.
     fn publish(&mut self, ctx: &mut NodeContext, tick: u64) -> RoleResult {
         self.state.publish(tick, self.world.to_sample())?;
-        ctx.stats.tick(tick);
+        ctx.tick(tick);
         let outcome = self.world.outcome();
         if outcome.is_terminal() {
             if outcome == TrialOutcome::Success {
