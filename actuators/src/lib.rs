@@ -12,3 +12,4 @@ pub use bridge_node::ROLE as ACTUATOR_BRIDGE_ROLE;
 pub use supervisor::{SafetySupervisor, SupervisorConfig};
 pub use supervisor_node::NAV_ROLE as NAV_SAFETY_SUPERVISOR_ROLE;
 pub use supervisor_node::ROLE as SAFETY_SUPERVISOR_ROLE;
+pub use supervisor_node::TURTLEBOT_ROLE as TURTLEBOT_SAFETY_SUPERVISOR_ROLE;

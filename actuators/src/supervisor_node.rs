@@ -16,6 +16,7 @@ use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{
     ControlCommand, EStopCommand, LifecycleState, NavState, Stamped, SteeringCommand, TrailerState,
+    TurtleState,
 };
 use reflex_runtime::topic::TopicPublisher;
 use reflex_runtime::topics;
@@ -57,6 +58,29 @@ pub const NAV_ROLE: RoleSpec = RoleSpec {
     run: run_for::<NavState>,
 };
 
+/// The same supervisor for the TurtleBot3 worlds: it follows `turtlebot/state`, and its
+/// proximity rule sees the nearest LiDAR return within [`PROXIMITY_SECTOR_DEG`] of the
+/// heading.
+pub const TURTLEBOT_ROLE: RoleSpec = RoleSpec {
+    name: "turtlebot-safety-supervisor",
+    summary: "the TurtleBot3 worlds' safety supervisor: the safety-supervisor's rules over turtlebot/state, with the LiDAR proximity stop",
+    publishes: &["actuator/command", "safety/events", "graph/status"],
+    subscribes: &[
+        "turtlebot/state",
+        "learner/command",
+        "safety/estop",
+        "graph/control",
+    ],
+    clock: false,
+    background: false,
+    validate_params,
+    run: run_for::<TurtleState>,
+};
+
+/// The LiDAR returns the proximity rule looks at: within ±this of the heading, degrees.
+/// Forward motion closes on what is ahead; a return abeam does not get nearer.
+pub const PROXIMITY_SECTOR_DEG: f64 = 60.0;
+
 /// A world-state stream the supervisor can follow: its topic and what the rules see.
 pub trait SupervisedState: Stamped {
     /// The stream.
@@ -84,6 +108,17 @@ impl SupervisedState for NavState {
             sensor_age_ms: None,
             hitch_angles: &[],
             nearest_obstacle_m: (self.obstacle_seen != 0).then_some(self.d_obs_mm / 1000.0),
+        }
+    }
+}
+
+impl SupervisedState for TurtleState {
+    const TOPIC: reflex_runtime::topic::Topic<Self> = topics::TURTLEBOT_STATE;
+    fn view(&self) -> WorldView<'_> {
+        WorldView {
+            sensor_age_ms: None,
+            hitch_angles: &[],
+            nearest_obstacle_m: self.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
         }
     }
 }

@@ -13,5 +13,6 @@ pub mod parallel;
 pub mod plot;
 pub mod report;
 pub mod training;
+pub mod turtlebot;
 
 pub use report::{ExperimentError, ExperimentOptions, Section};

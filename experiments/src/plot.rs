@@ -99,7 +99,13 @@ pub fn line_chart(
     x_max: f64,
     series: &[Series],
 ) -> Result<(), PlotError> {
-    curves(path, title, (x_label, 0.0..x_max), (y_label, 0.0..100.0), series)
+    curves(
+        path,
+        title,
+        (x_label, 0.0..x_max),
+        (y_label, 0.0..100.0),
+        series,
+    )
 }
 
 /// A scatter plot of (x, y) points in degrees.

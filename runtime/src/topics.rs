@@ -6,6 +6,8 @@
 //! | `graph/status` | [`NodeStatus`] | every node | launcher | on lifecycle changes |
 //! | `world/trials` | [`TrialResult`] | world simulation | launcher | once per trial |
 //! | `trailer/state` | [`TrailerState`] | trailer simulation | learner, supervisor | every tick |
+//! | `turtlebot/state` | [`TurtleState`] | TurtleBot3 simulation | learner, supervisor | every tick |
+//! | `learner/dqn` | [`DqnLearnerStatus`] | DQN learner | recorder, tools | once per episode |
 //! | `learner/command` | [`SteeringCommand`] | learner | supervisor | every tick |
 //! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
 //! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
@@ -17,8 +19,9 @@
 //! name.
 
 use crate::samples::{
-    ActuatorCommand, AppliedActuation, EStop, GraphControl, LearnerPartition, NavState, NodeStatus,
-    SafetyEvent, SteeringCommand, TdLearnerStatus, TrailerState, TrialResult,
+    ActuatorCommand, AppliedActuation, DqnLearnerStatus, EStop, GraphControl, LearnerPartition,
+    NavState, NodeStatus, SafetyEvent, SteeringCommand, TdLearnerStatus, TrailerState, TrialResult,
+    TurtleState,
 };
 use crate::topic::{Topic, TopicSpec};
 
@@ -92,6 +95,29 @@ pub const NAV_STATE: Topic<NavState> = Topic::new(TopicSpec {
 /// Tabular learner → recorder: ε and the last return, once per episode.
 pub const LEARNER_TD: Topic<TdLearnerStatus> = Topic::new(TopicSpec {
     name: "learner/td",
+    max_publishers: 2,
+    max_subscribers: 8,
+    subscriber_buffer: 256,
+    history: 1,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// TurtleBot3 simulation → learner, supervisor: odometry, scan and goal every tick.
+pub const TURTLEBOT_STATE: Topic<TurtleState> = Topic::new(TopicSpec {
+    name: "turtlebot/state",
+    max_publishers: 1,
+    max_subscribers: 8,
+    subscriber_buffer: CONTROL_BUFFER,
+    history: 0,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
+/// DQN learner → recorder: ε, loss and Q, once per episode. Two publishers for the
+/// hot-swap.
+pub const LEARNER_DQN: Topic<DqnLearnerStatus> = Topic::new(TopicSpec {
+    name: "learner/dqn",
     max_publishers: 2,
     max_subscribers: 8,
     subscriber_buffer: 256,
@@ -180,6 +206,8 @@ pub const ALL: &[TopicSpec] = &[
     TRAILER_STATE.spec,
     NAV_STATE.spec,
     LEARNER_TD.spec,
+    TURTLEBOT_STATE.spec,
+    LEARNER_DQN.spec,
     LEARNER_COMMAND.spec,
     ACTUATOR_COMMAND.spec,
     ACTUATOR_APPLIED.spec,

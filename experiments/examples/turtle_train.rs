@@ -1,0 +1,48 @@
+//! Trains the TurtleBot3 DQN in-process and evaluates it frozen, for tuning:
+//! `cargo run --release -p reflex-experiments --example turtle_train -- <stage> <steps> [key=value ...]`
+//! where each `key=value` is a `dqn-learner` parameter in TOML syntax.
+
+use std::time::Instant;
+
+use reflex_experiments::turtlebot::{evaluate, frozen, graph_supervisor, train};
+use reflex_learners::dqn_node::DqnNodeConfig;
+use reflex_sensors::turtlebot::TurtleConfig;
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let stage: u32 = args.first().and_then(|a| a.parse().ok()).unwrap_or(1);
+    let steps: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(50_000);
+    let mut table = toml::Table::new();
+    let mut proximity = Some(0.16);
+    for kv in args.iter().skip(2) {
+        let (k, v) = kv.split_once('=').ok_or(format!("{kv}: want key=value"))?;
+        if k == "proximity" {
+            proximity = v.parse().ok();
+            continue;
+        }
+        let t: toml::Table = toml::from_str(&format!("{k} = {v}")).map_err(|e| e.to_string())?;
+        table.extend(t);
+    }
+    let learner: DqnNodeConfig = table.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+    let world = TurtleConfig {
+        stage,
+        ..TurtleConfig::default()
+    };
+    let sup = graph_supervisor(proximity);
+    let t0 = Instant::now();
+    let (dqn, tally) = train(&world, &learner, &sup, 1, steps)?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "stage {stage}: {steps} steps in {secs:.1} s ({:.0} steps/s): {:?}, eps {:.3}",
+        steps as f64 / secs,
+        tally,
+        dqn.agent().epsilon()
+    );
+    let mut f = frozen(&dqn, learner.normalize_inputs);
+    let e = evaluate(&world, &sup, 99, 100, |s| Ok(f.on_state(s)?.action))?;
+    println!("eval (supervised): {:.0}% {:?}", 100.0 * e.success_rate(), e);
+    let mut f = frozen(&dqn, learner.normalize_inputs);
+    let e = evaluate(&world, &graph_supervisor(None), 99, 100, |s| Ok(f.on_state(s)?.action))?;
+    println!("eval (no proximity rule): {:.0}% {:?}", 100.0 * e.success_rate(), e);
+    Ok(())
+}

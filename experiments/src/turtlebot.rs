@@ -1,0 +1,182 @@
+//! The TurtleBot3 DQN loop in one process: the same world, learner, supervisor and bridge
+//! types the `turtlebot-stage*` graphs run, called in the graph's order without IPC. Used
+//! to tune and test the DQN quickly; the figures the README reports come from the graph
+//! (`reflex launch turtlebot-stage1 --learner dqn`, then `reflex eval`).
+
+use serde::Serialize;
+
+use reflex_actuators::supervisor::WorldView;
+use reflex_actuators::supervisor_node::PROXIMITY_SECTOR_DEG;
+use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
+use reflex_learners::dqn::DqnAgent;
+use reflex_learners::dqn_node::{DqnNodeConfig, TurtleDqn, command, observation_width};
+use reflex_runtime::samples::{SteeringCommand, TurtleState};
+use reflex_sensors::turtlebot::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
+
+/// World + supervisor + bridge.
+#[derive(Debug, Clone)]
+pub struct TurtleLoop {
+    run: TurtleEpisodes,
+    supervisor: SafetySupervisor,
+    bridge: ActuatorBridge,
+    state: Box<TurtleState>,
+}
+
+/// The supervisor parameters the `turtlebot-stage*` graphs use.
+pub fn graph_supervisor(proximity_stop_m: Option<f64>) -> SupervisorConfig {
+    SupervisorConfig {
+        max_steering_deg: 90.0,
+        max_steering_step_deg: 180.0,
+        proximity_stop_m,
+        ..SupervisorConfig::default()
+    }
+}
+
+/// The bridge parameters the graphs use: throttle 1 is ROBOTIS's 0.15 m/s.
+pub fn graph_bridge() -> BridgeConfig {
+    BridgeConfig {
+        max_speed_mps: 0.15,
+        ..BridgeConfig::default()
+    }
+}
+
+/// What a run of steps did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LoopTally {
+    /// Steps run.
+    pub steps: u64,
+    /// Episodes finished.
+    pub episodes: u32,
+    /// Goal attempts finished.
+    pub trials: u32,
+    /// Goals reached.
+    pub goals: u32,
+    /// Collisions.
+    pub collisions: u32,
+    /// Step limits hit.
+    pub timeouts: u32,
+    /// Commands the supervisor changed.
+    pub interventions: u64,
+}
+
+impl LoopTally {
+    /// Goals over goal attempts.
+    pub fn success_rate(&self) -> f64 {
+        if self.trials == 0 {
+            0.0
+        } else {
+            f64::from(self.goals) / f64::from(self.trials)
+        }
+    }
+}
+
+impl TurtleLoop {
+    /// A loop over a new world.
+    pub fn new(
+        world: TurtleConfig,
+        world_seed: u64,
+        supervisor: &SupervisorConfig,
+    ) -> Result<Self, String> {
+        let world = TurtleWorld::new(world, world_seed).map_err(|e| e.to_string())?;
+        Ok(Self {
+            run: TurtleEpisodes::new(world),
+            supervisor: SafetySupervisor::new(supervisor),
+            bridge: ActuatorBridge::new(&graph_bridge()),
+            state: Box::default(),
+        })
+    }
+
+    /// The state of this tick.
+    pub fn state(&mut self) -> &TurtleState {
+        self.run.state(&mut self.state);
+        &self.state
+    }
+
+    /// Runs `steps` ticks (or until `trials` goal attempts end), each one asking `choose`
+    /// for an action in the current state (`None`: neutral).
+    pub fn run(
+        &mut self,
+        steps: u64,
+        trials: Option<u32>,
+        mut choose: impl FnMut(&TurtleState) -> Result<Option<usize>, String>,
+    ) -> Result<LoopTally, String> {
+        let mut tally = LoopTally::default();
+        for _ in 0..steps {
+            self.run.state(&mut self.state);
+            let s = &*self.state;
+            let action = choose(s)?;
+            if let Some(t) = self.run.ended_trial() {
+                tally.trials += 1;
+                match t.outcome {
+                    TurtleOutcome::Goal => tally.goals += 1,
+                    TurtleOutcome::Collision => tally.collisions += 1,
+                    TurtleOutcome::Timeout => tally.timeouts += 1,
+                    TurtleOutcome::Running => {}
+                }
+            }
+            if self.run.episode_over() {
+                tally.episodes += 1;
+            }
+            let proposal = action.map_or_else(SteeringCommand::default, |a| command(s, a));
+            let view = WorldView {
+                nearest_obstacle_m: s.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
+                ..WorldView::default()
+            };
+            let d = self.supervisor.decide(Some(&proposal), &view);
+            if d.command.interventions != 0 {
+                tally.interventions += 1;
+            }
+            let applied = self.bridge.apply(&d.command);
+            tally.steps += 1;
+            if trials.is_some_and(|n| tally.trials >= n) {
+                break;
+            }
+            self.run.advance(Some((applied.speed, applied.steering)));
+        }
+        Ok(tally)
+    }
+}
+
+/// Trains a fresh DQN for `steps` environment steps; returns the learner and the tally.
+pub fn train(
+    world: &TurtleConfig,
+    learner: &DqnNodeConfig,
+    supervisor: &SupervisorConfig,
+    seed: u64,
+    steps: u64,
+) -> Result<(TurtleDqn, LoopTally), String> {
+    let mut lp = TurtleLoop::new(world.clone(), seed, supervisor)?;
+    let first = *lp.state();
+    let agent = DqnAgent::new(
+        learner.agent_config(),
+        observation_width(&first),
+        first.action_count as usize,
+        seed.wrapping_add(1),
+    )
+    .map_err(|e| e.to_string())?;
+    let mut dqn = TurtleDqn::new(agent, learner.normalize_inputs, true);
+    let tally = lp.run(steps, None, |s| Ok(dqn.on_state(s)?.action))?;
+    Ok((dqn, tally))
+}
+
+/// Runs `episodes` one-goal episodes with `choose` picking actions (as `reflex eval`).
+pub fn evaluate(
+    world: &TurtleConfig,
+    supervisor: &SupervisorConfig,
+    seed: u64,
+    episodes: u32,
+    choose: impl FnMut(&TurtleState) -> Result<Option<usize>, String>,
+) -> Result<LoopTally, String> {
+    let world = TurtleConfig {
+        goals_per_episode: Some(1),
+        ..world.clone()
+    };
+    let max = u64::from(episodes) * (u64::from(world.max_steps) + 2);
+    let mut lp = TurtleLoop::new(world, seed, supervisor)?;
+    lp.run(max, Some(episodes), choose)
+}
+
+/// A frozen copy of a trained learner, for [`evaluate`].
+pub fn frozen(dqn: &TurtleDqn, normalize: bool) -> TurtleDqn {
+    TurtleDqn::new(dqn.agent().clone(), normalize, false)
+}

@@ -1,0 +1,151 @@
+//! A bounded experience-replay buffer: the newest `capacity` transitions, overwritten
+//! oldest first, sampled uniformly.
+
+use rand::Rng;
+
+/// One transition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TransitionRef<'a> {
+    /// The state acted in.
+    pub state: &'a [f32],
+    /// The action taken.
+    pub action: usize,
+    /// The reward.
+    pub reward: f32,
+    /// The state reached.
+    pub next: &'a [f32],
+    /// Whether `next` is terminal (no value after it).
+    pub terminal: bool,
+}
+
+/// The buffer. Storage is allocated once, at `capacity`, so its memory is fixed.
+#[derive(Debug, Clone)]
+pub struct ReplayBuffer {
+    width: usize,
+    capacity: usize,
+    len: usize,
+    next_slot: usize,
+    states: Vec<f32>,
+    nexts: Vec<f32>,
+    actions: Vec<u32>,
+    rewards: Vec<f32>,
+    terminals: Vec<bool>,
+}
+
+impl ReplayBuffer {
+    /// A buffer for `capacity` transitions of `width`-wide states.
+    pub fn new(width: usize, capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Self {
+            width,
+            capacity,
+            len: 0,
+            next_slot: 0,
+            states: vec![0.0; width * capacity],
+            nexts: vec![0.0; width * capacity],
+            actions: vec![0; capacity],
+            rewards: vec![0.0; capacity],
+            terminals: vec![false; capacity],
+        }
+    }
+
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The most it holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// State width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Adds a transition, overwriting the oldest when full.
+    pub fn push(&mut self, t: TransitionRef<'_>) {
+        assert_eq!(t.state.len(), self.width);
+        assert_eq!(t.next.len(), self.width);
+        let i = self.next_slot;
+        let w = self.width;
+        self.states[i * w..(i + 1) * w].copy_from_slice(t.state);
+        self.nexts[i * w..(i + 1) * w].copy_from_slice(t.next);
+        self.actions[i] = t.action as u32;
+        self.rewards[i] = t.reward;
+        self.terminals[i] = t.terminal;
+        self.next_slot = (i + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+
+    /// Transition `i` (0 is the oldest held).
+    pub fn get(&self, i: usize) -> TransitionRef<'_> {
+        assert!(i < self.len);
+        let slot = if self.len < self.capacity {
+            i
+        } else {
+            (self.next_slot + i) % self.capacity
+        };
+        let w = self.width;
+        TransitionRef {
+            state: &self.states[slot * w..(slot + 1) * w],
+            action: self.actions[slot] as usize,
+            reward: self.rewards[slot],
+            next: &self.nexts[slot * w..(slot + 1) * w],
+            terminal: self.terminals[slot],
+        }
+    }
+
+    /// `n` indices drawn uniformly, with replacement, into `out`.
+    pub fn sample_indices(&self, n: usize, rng: &mut impl Rng, out: &mut Vec<usize>) {
+        out.clear();
+        if self.len == 0 {
+            return;
+        }
+        out.extend((0..n).map(|_| rng.random_range(0..self.len)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn t(v: f32) -> ([f32; 2], [f32; 2]) {
+        ([v, v], [v + 1.0, v + 1.0])
+    }
+
+    #[test]
+    fn keeps_the_newest_and_samples_within_bounds() {
+        let mut b = ReplayBuffer::new(2, 3);
+        for v in 0..5 {
+            let (s, n) = t(v as f32);
+            b.push(TransitionRef {
+                state: &s,
+                action: v,
+                reward: v as f32,
+                next: &n,
+                terminal: v == 4,
+            });
+        }
+        assert_eq!(b.len(), 3);
+        // Oldest held is transition 2.
+        let got: Vec<usize> = (0..3).map(|i| b.get(i).action).collect();
+        assert_eq!(got, [2, 3, 4]);
+        assert!(b.get(2).terminal && b.get(2).next == [5.0, 5.0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut idx = Vec::new();
+        b.sample_indices(100, &mut rng, &mut idx);
+        assert_eq!(idx.len(), 100);
+        assert!(idx.iter().all(|i| *i < 3));
+        for i in 0..3 {
+            assert!(idx.contains(&i));
+        }
+    }
+}
