@@ -117,7 +117,9 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     let ticks = s["ticks"].as_u64().unwrap();
     // A tick whose state comes late (a loaded machine) also gets the supervisor's own
     // safe command first (stale_sensor), so each of those adds one.
-    let stale = s["safety_interventions"]["stale_sensor"].as_u64().unwrap_or(0);
+    let stale = s["safety_interventions"]["stale_sensor"]
+        .as_u64()
+        .unwrap_or(0);
     assert_eq!(rec["/actuator/command"].len() as u64, ticks + stale);
     let switch_tick = |w: &Value| -> u64 {
         let m = w["message"].as_str().unwrap();
