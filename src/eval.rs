@@ -109,6 +109,10 @@ fn resolve(target: &Path, builtins: &[(&'static str, &'static str)]) -> anyhow::
             let name = match info.learner.as_str() {
                 "hougen" => "trailer",
                 "td-lambda" => "nav",
+                "dqn" => bail!(
+                    "checkpoint {} holds a DQN and is not inside a run directory; evaluate its run directory (the stage's graph is there), or copy it into <run>/checkpoints/",
+                    target.display()
+                ),
                 other => bail!(
                     "checkpoint {} holds a {other:?} learner and is not inside a run directory; no built-in graph runs it",
                     target.display()
@@ -205,6 +209,17 @@ pub fn run(
             origin: format!("--start-distribution {dist}"),
         });
     }
+    // One goal per episode: the episode ends when the goal is reached, so each test
+    // episode is one attempt from the start (TurtleBot3 worlds train with goals respawning).
+    let turtle = reflex_sensors::TURTLEBOT_SIM_ROLE.name;
+    if file.nodes.iter().any(|n| n.role() == Some(turtle)) {
+        params.push(ParamOverride {
+            target: ParamTarget::Role(turtle.into()),
+            key: "goals_per_episode".into(),
+            value: toml::Value::Integer(1),
+            origin: "reflex eval".into(),
+        });
+    }
     params.extend(crate::param_overrides(&args.set)?);
     let overrides = Overrides {
         seed: Some(seed),
@@ -220,7 +235,11 @@ pub fn run(
         .params()
         .get("start_distribution")
         .and_then(|v| v.as_str())
-        .unwrap_or("uniform")
+        .unwrap_or(if graph.nodes()[graph.clock_node].role() == Some(turtle) {
+            "origin, one random goal"
+        } else {
+            "uniform"
+        })
         .to_string();
     let out = args.out.clone().unwrap_or(target.default_out.clone());
     let summary = crate::run_graph(graph, args.domain.clone(), Some(out), args.quiet)?;

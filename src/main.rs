@@ -21,6 +21,22 @@ const BUILTIN_GRAPHS: &[(&str, &str)] = &[
     ("trailer", include_str!("../graphs/trailer.toml")),
     ("nav", include_str!("../graphs/nav.toml")),
     (
+        "turtlebot-stage1",
+        include_str!("../graphs/turtlebot-stage1.toml"),
+    ),
+    (
+        "turtlebot-stage2",
+        include_str!("../graphs/turtlebot-stage2.toml"),
+    ),
+    (
+        "turtlebot-stage3",
+        include_str!("../graphs/turtlebot-stage3.toml"),
+    ),
+    (
+        "turtlebot-stage4",
+        include_str!("../graphs/turtlebot-stage4.toml"),
+    ),
+    (
         "trailer-replay",
         include_str!("../graphs/trailer-replay.toml"),
     ),
@@ -32,6 +48,9 @@ const ROLES: &[RoleSpec] = &[
     reflex_sensors::NAV_SIM_ROLE,
     reflex_learners::TD_LEARNER_ROLE,
     reflex_actuators::NAV_SAFETY_SUPERVISOR_ROLE,
+    reflex_sensors::TURTLEBOT_SIM_ROLE,
+    reflex_learners::DQN_LEARNER_ROLE,
+    reflex_actuators::TURTLEBOT_SAFETY_SUPERVISOR_ROLE,
     reflex_learners::HOUGEN_LEARNER_ROLE,
     reflex_learners::CHAOS_LEARNER_ROLE,
     reflex_actuators::SAFETY_SUPERVISOR_ROLE,
@@ -86,7 +105,8 @@ struct LaunchArgs {
     /// by side in different domains.
     #[arg(long)]
     domain: Option<String>,
-    /// Learner for the graph's learner nodes: sarsa-lambda or q-lambda (nav graph), or a
+    /// Learner for the graph's learner nodes: dqn or double-dqn (turtlebot-stage* graphs),
+    /// sarsa-lambda or q-lambda (nav graph), or a
     /// Hougen variant (trailer graphs): fixed-individual, fixed-cooperative,
     /// learned-individual or learned-cooperative (the default graph's).
     #[arg(long)]
@@ -331,6 +351,7 @@ fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
 const LEARNER_ROLES: &[&str] = &[
     reflex_learners::HOUGEN_LEARNER_ROLE.name,
     reflex_learners::TD_LEARNER_ROLE.name,
+    reflex_learners::DQN_LEARNER_ROLE.name,
 ];
 
 fn param_overrides(set: &[String]) -> anyhow::Result<Vec<ParamOverride>> {
@@ -363,15 +384,18 @@ fn run_graph(
 fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
     let mut params = Vec::new();
     if let Some(variant) = &args.learner {
-        // A TD algorithm names the navigation learner, anything else a Hougen variant.
-        let role = if variant.parse::<reflex_learners::TdAlgorithm>().is_ok() {
+        // A DQN variant names the TurtleBot3 learner, a TD algorithm the navigation
+        // learner, anything else a Hougen variant.
+        let role = if variant.parse::<reflex_learners::DqnVariant>().is_ok() {
+            reflex_learners::DQN_LEARNER_ROLE.name
+        } else if variant.parse::<reflex_learners::TdAlgorithm>().is_ok() {
             reflex_learners::TD_LEARNER_ROLE.name
         } else {
             variant
                 .parse::<reflex_learners::HougenVariant>()
                 .map_err(|e| {
                     anyhow::anyhow!(
-                        "--learner: {e}; or, for the nav graph, sarsa-lambda or q-lambda"
+                        "--learner: {e}; or, for the nav graph, sarsa-lambda or q-lambda; for the turtlebot-stage* graphs, dqn or double-dqn"
                     )
                 })?;
             reflex_learners::HOUGEN_LEARNER_ROLE.name

@@ -23,7 +23,9 @@ fn main() -> Result<(), String> {
         let t: toml::Table = toml::from_str(&format!("{k} = {v}")).map_err(|e| e.to_string())?;
         table.extend(t);
     }
-    let learner: DqnNodeConfig = table.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+    let learner: DqnNodeConfig = table
+        .try_into()
+        .map_err(|e: toml::de::Error| e.to_string())?;
     let world = TurtleConfig {
         stage,
         ..TurtleConfig::default()
@@ -40,9 +42,19 @@ fn main() -> Result<(), String> {
     );
     let mut f = frozen(&dqn, learner.normalize_inputs);
     let e = evaluate(&world, &sup, 99, 100, |s| Ok(f.on_state(s)?.action))?;
-    println!("eval (supervised): {:.0}% {:?}", 100.0 * e.success_rate(), e);
+    println!(
+        "eval (supervised): {:.0}% {:?}",
+        100.0 * e.success_rate(),
+        e
+    );
     let mut f = frozen(&dqn, learner.normalize_inputs);
-    let e = evaluate(&world, &graph_supervisor(None), 99, 100, |s| Ok(f.on_state(s)?.action))?;
-    println!("eval (no proximity rule): {:.0}% {:?}", 100.0 * e.success_rate(), e);
+    let e = evaluate(&world, &graph_supervisor(None), 99, 100, |s| {
+        Ok(f.on_state(s)?.action)
+    })?;
+    println!(
+        "eval (no proximity rule): {:.0}% {:?}",
+        100.0 * e.success_rate(),
+        e
+    );
     Ok(())
 }

@@ -14,6 +14,7 @@ pub mod replay;
 pub mod replay_node;
 pub mod rerun_view;
 pub mod ros;
+pub mod turtle_view;
 
 pub use recorder_node::ROLE as RECORDER_ROLE;
 pub use replay_node::ROLE as REPLAY_ROLE;

@@ -80,6 +80,17 @@ fn nav_scene(ctx: &NodeContext) -> Option<crate::nav_view::NavScene> {
     crate::nav_view::NavScene::of(&config)
 }
 
+/// The TurtleBot3 scene, when the graph runs a TurtleBot3 world.
+fn turtle_scene(ctx: &NodeContext) -> Option<crate::turtle_view::TurtleScene> {
+    let node = ctx
+        .graph
+        .nodes()
+        .iter()
+        .find(|n| n.role() == Some(reflex_sensors::TURTLEBOT_SIM_ROLE.name))?;
+    let config = parse_params::<reflex_sensors::TurtleConfig>(&node.params()).ok()?;
+    crate::turtle_view::TurtleScene::of(&config)
+}
+
 /// Recorder parameters.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -95,7 +106,8 @@ struct Encoded {
     sequence: u64,
     log_time: u64,
     cdr: Vec<u8>,
-    sample: RecordedSample,
+    /// For the Rerun view; `None` for a derived channel's copy of a sample.
+    sample: Option<RecordedSample>,
 }
 
 /// A subscribed topic of any sample type.
@@ -111,6 +123,8 @@ trait RecordedTopic {
 struct Recorded<T: RosMessage> {
     subscriber: TopicSubscriber<T>,
     channel: u16,
+    /// The MCAP channel of each of `T::DERIVED`, in order.
+    derived: Vec<u16>,
 }
 
 impl<T: RosMessage> RecordedTopic for Recorded<T> {
@@ -129,10 +143,24 @@ impl<T: RosMessage> RecordedTopic for Recorded<T> {
                         sequence: h.sequence,
                         log_time: h.timestamp_ns,
                         cdr,
-                        sample: s.recorded(),
+                        sample: Some(s.recorded()),
                     });
                 }
                 Err(e) => failure = Some(e),
+            }
+            for (d, &channel) in T::DERIVED.iter().zip(&self.derived) {
+                match (d.encode)(s) {
+                    Ok(cdr) => {
+                        let _ = out.send(Encoded {
+                            channel,
+                            sequence: h.sequence,
+                            log_time: h.timestamp_ns,
+                            cdr,
+                            sample: None,
+                        });
+                    }
+                    Err(e) => failure = Some(e),
+                }
             }
         })?;
         match failure {
@@ -157,9 +185,14 @@ fn subscribe<T: RosMessage>(
         T::SCHEMA_NAME,
         T::DEFINITION,
     )?;
+    let mut derived = Vec::new();
+    for d in T::DERIVED {
+        derived.push(mcap.add_topic(&format!("/{}", d.topic), d.schema_name, d.definition)?);
+    }
     Ok(Box::new(Recorded {
         subscriber,
         channel,
+        derived,
     }))
 }
 
@@ -204,6 +237,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         subscribe(&ctx, &mut mcap, &topics::TRAILER_STATE)?,
         subscribe(&ctx, &mut mcap, &topics::NAV_STATE)?,
         subscribe(&ctx, &mut mcap, &topics::LEARNER_TD)?,
+        subscribe(&ctx, &mut mcap, &topics::TURTLEBOT_STATE)?,
+        subscribe(&ctx, &mut mcap, &topics::LEARNER_DQN)?,
         subscribe(&ctx, &mut mcap, &topics::LEARNER_COMMAND)?,
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_COMMAND)?,
         subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
@@ -212,11 +247,12 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         subscribe(&ctx, &mut mcap, &topics::SAFETY_ESTOP)?,
     ];
 
-    let mut rerun = RerunView::create_with(
+    let mut rerun = RerunView::create_for(
         &ctx.run_dir.join(RRD_FILE),
         ctx.graph.name(),
         rig_geometry(&ctx),
         nav_scene(&ctx),
+        turtle_scene(&ctx),
     )?;
     let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
     let writer = std::thread::Builder::new()
@@ -226,7 +262,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
                     Ok(m) => {
                         mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?;
-                        rerun.log(&m.sample)?;
+                        if let Some(sample) = &m.sample {
+                            rerun.log(sample)?;
+                        }
                     }
                     Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
                     Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,

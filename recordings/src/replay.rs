@@ -163,8 +163,11 @@ impl Publishers {
             RecordedSample::LearnerPartition(s) => {
                 self.partition.as_mut().map(|p| p.publish_recorded(*s))
             }
-            // Replay feeds trailer graphs; navigation streams are not replayed.
-            RecordedSample::NavState(_) | RecordedSample::TdLearnerStatus(_) => None,
+            // Replay feeds trailer graphs; navigation and TurtleBot3 streams are not replayed.
+            RecordedSample::NavState(_)
+            | RecordedSample::TdLearnerStatus(_)
+            | RecordedSample::TurtleState(_)
+            | RecordedSample::DqnLearnerStatus(_) => None,
         };
         match sent {
             None => Ok(false),
@@ -206,6 +209,11 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
         let Some(schema) = m.channel.schema.as_ref() else {
             continue;
         };
+        // Standard-type copies of a stream (LaserScan, Odometry of `turtlebot/state`) are
+        // for other tools; the lossless reflex_msgs channel is the one read back.
+        if !schema.name.starts_with("reflex_msgs/") {
+            continue;
+        }
         let sample = ros::decode(&schema.name, &m.data)
             .map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
         let topic = m.channel.topic.trim_start_matches('/').to_string();

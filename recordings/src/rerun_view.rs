@@ -126,6 +126,7 @@ pub struct RerunView {
     goal_logged: bool,
     partition_seen: bool,
     nav: Option<crate::nav_view::NavView>,
+    turtle: Option<crate::turtle_view::TurtleView>,
 }
 
 impl core::fmt::Debug for RerunView {
@@ -153,6 +154,18 @@ impl RerunView {
         geometry: RigGeometry,
         nav: Option<crate::nav_view::NavScene>,
     ) -> Result<Self, RerunError> {
+        Self::create_for(path, app, geometry, nav, None)
+    }
+
+    /// Creates `path` for the world whose scene is given (trailer if neither): the file
+    /// opens on that world's layout.
+    pub fn create_for(
+        path: &Path,
+        app: &str,
+        geometry: RigGeometry,
+        nav: Option<crate::nav_view::NavScene>,
+        turtle: Option<crate::turtle_view::TurtleScene>,
+    ) -> Result<Self, RerunError> {
         let err = |reason: String| RerunError {
             path: path.display().to_string(),
             reason,
@@ -160,7 +173,9 @@ impl RerunView {
         let app_id = rerun::ApplicationId::try_from(format!("reflex-{app}"))
             .map_err(|e| err(format!("application id: {e}")))?;
         let rec = rerun::RecordingStreamBuilder::new(app_id)
-            .with_blueprint(if nav.is_some() {
+            .with_blueprint(if turtle.is_some() {
+                crate::turtle_view::blueprint()
+            } else if nav.is_some() {
                 crate::nav_view::blueprint()
             } else {
                 blueprint()
@@ -180,6 +195,7 @@ impl RerunView {
             goal_logged: false,
             partition_seen: false,
             nav: nav.map(crate::nav_view::NavView::new),
+            turtle: turtle.map(crate::turtle_view::TurtleView::new),
         })
     }
 
@@ -217,6 +233,19 @@ impl RerunView {
                         path: self.path.clone(),
                         reason: e.to_string(),
                     })?;
+                }
+            }
+            RecordedSample::TurtleState(s) => {
+                if let Some(t) = self.turtle.as_mut() {
+                    t.log_state(&self.rec, s).map_err(|e| RerunError {
+                        path: self.path.clone(),
+                        reason: e.to_string(),
+                    })?;
+                }
+            }
+            RecordedSample::DqnLearnerStatus(d) => {
+                if let Some(t) = self.turtle.as_ref() {
+                    t.log_learner(&self.rec, d).map_err(|e| self.err(e))?;
                 }
             }
             RecordedSample::TdLearnerStatus(t) => {

@@ -10,9 +10,10 @@
 use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, EStop, GraphControl, LearnerPartition, NavState, NodeStatus,
-    PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2, SafetyEvent, SampleHeader, Stamped,
-    SteeringCommand, TdLearnerStatus, TrailerState, TrialResult,
+    ActuatorCommand, AppliedActuation, DqnLearnerStatus, EStop, GraphControl, LIDAR_MAX_BEAMS,
+    LearnerPartition, NavState, NodeStatus, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2,
+    SafetyEvent, SampleHeader, Stamped, SteeringCommand, TURTLE_MAX_CYLINDERS, TdLearnerStatus,
+    TrailerState, TrialResult, TurtleState,
 };
 
 /// Why a message could not be encoded or decoded.
@@ -39,6 +40,8 @@ pub trait RosMessage: Stamped {
     fn to_ros(&self) -> Self::Ros;
     /// The sample back from its mirror (for replay).
     fn from_ros(ros: &Self::Ros) -> Self;
+    /// Further channels each sample is also written to, in standard ROS 2 types.
+    const DERIVED: &'static [DerivedChannel<Self>] = &[];
     /// The sample as a [`RecordedSample`].
     fn recorded(&self) -> RecordedSample;
 
@@ -344,6 +347,439 @@ float64 episode_return
             theta_obs_deg: r.theta_obs_deg,
             reward: r.reward,
             episode_return: r.episode_return,
+        }
+    }
+}
+
+/// `reflex_msgs/msg/TurtleState`: the whole sample, lossless (replay reads it back). The
+/// recorder also writes each one as `sensor_msgs/msg/LaserScan` on `/turtlebot/scan` and
+/// `nav_msgs/msg/Odometry` on `/turtlebot/odom` ([`TurtleState::DERIVED`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosTurtleState {
+    pub header: RosHeader,
+    pub episode: u32,
+    pub step: u32,
+    pub trial: u32,
+    pub outcome: u32,
+    pub episode_over: u32,
+    pub goals: u32,
+    pub stage: u32,
+    pub nearest_index: u32,
+    pub action_count: u32,
+    pub max_angular_speed: f32,
+    pub pose: RosPose2,
+    pub linear_velocity: f64,
+    pub angular_velocity: f64,
+    pub goal: [f64; 2],
+    pub goal_heading: f64,
+    pub goal_distance: f64,
+    pub nearest_range: f64,
+    pub reward: f64,
+    pub episode_return: f64,
+    pub sim_time: f64,
+    pub cylinders: Vec<[f64; 3]>,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub angle_min: f32,
+    pub angle_increment: f32,
+    pub ranges: Vec<f32>,
+}
+
+impl RosMessage for TurtleState {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/TurtleState";
+    const DEFINITION: &'static str = definition!(
+        "# The TurtleBot3 world once per 0.2 s agent step. Metres, radians, seconds.
+uint32 episode
+uint32 step
+# The goal attempt this tick belongs to (the one that ended, when outcome != 0)
+uint32 trial
+# 0 running, 1 goal reached, 2 collision, 3 step limit
+uint32 outcome
+# 1 on the episode's last tick
+uint32 episode_over
+uint32 goals
+uint32 stage
+uint32 nearest_index
+uint32 action_count
+float32 max_angular_speed
+reflex_msgs/Pose2 pose
+float64 linear_velocity
+float64 angular_velocity
+float64[2] goal
+float64 goal_heading
+float64 goal_distance
+float64 nearest_range
+float64 reward
+float64 episode_return
+float64 sim_time
+# [x, y, radius] per cylinder
+float64[3][] cylinders
+float32 range_min
+float32 range_max
+float32 angle_min
+float32 angle_increment
+float32[] ranges
+",
+        time_msg!(),
+        pose_msg!()
+    );
+    const DERIVED: &'static [DerivedChannel<Self>] = &[
+        DerivedChannel {
+            topic: "turtlebot/scan",
+            schema_name: "sensor_msgs/msg/LaserScan",
+            definition: LASER_SCAN_DEFINITION,
+            encode: laser_scan_cdr,
+        },
+        DerivedChannel {
+            topic: "turtlebot/odom",
+            schema_name: "nav_msgs/msg/Odometry",
+            definition: ODOMETRY_DEFINITION,
+            encode: odometry_cdr,
+        },
+    ];
+    type Ros = RosTurtleState;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::TurtleState(Box::new(*self))
+    }
+    fn to_ros(&self) -> RosTurtleState {
+        RosTurtleState {
+            header: RosHeader::of(&self.header),
+            episode: self.episode,
+            step: self.step,
+            trial: self.trial,
+            outcome: self.outcome,
+            episode_over: self.episode_over,
+            goals: self.goals,
+            stage: self.stage,
+            nearest_index: self.nearest_index,
+            action_count: self.action_count,
+            max_angular_speed: self.max_angular_speed,
+            pose: (&self.pose).into(),
+            linear_velocity: self.linear_velocity,
+            angular_velocity: self.angular_velocity,
+            goal: self.goal,
+            goal_heading: self.goal_heading,
+            goal_distance: self.goal_distance,
+            nearest_range: self.nearest_range,
+            reward: self.reward,
+            episode_return: self.episode_return,
+            sim_time: self.sim_time,
+            cylinders: self.cylinders[..(self.cylinder_count as usize).min(TURTLE_MAX_CYLINDERS)]
+                .to_vec(),
+            range_min: self.range_min,
+            range_max: self.range_max,
+            angle_min: self.angle_min,
+            angle_increment: self.angle_increment,
+            ranges: self.scan().to_vec(),
+        }
+    }
+    fn from_ros(r: &RosTurtleState) -> Self {
+        let mut s = TurtleState {
+            header: r.header.to_sample(),
+            episode: r.episode,
+            step: r.step,
+            trial: r.trial,
+            outcome: r.outcome,
+            episode_over: r.episode_over,
+            goals: r.goals,
+            stage: r.stage,
+            beam_count: r.ranges.len().min(LIDAR_MAX_BEAMS) as u32,
+            cylinder_count: r.cylinders.len().min(TURTLE_MAX_CYLINDERS) as u32,
+            nearest_index: r.nearest_index,
+            action_count: r.action_count,
+            max_angular_speed: r.max_angular_speed,
+            pose: Pose2 {
+                x: r.pose.x,
+                y: r.pose.y,
+                heading: r.pose.heading,
+            },
+            linear_velocity: r.linear_velocity,
+            angular_velocity: r.angular_velocity,
+            goal: r.goal,
+            goal_heading: r.goal_heading,
+            goal_distance: r.goal_distance,
+            nearest_range: r.nearest_range,
+            reward: r.reward,
+            episode_return: r.episode_return,
+            sim_time: r.sim_time,
+            range_min: r.range_min,
+            range_max: r.range_max,
+            angle_min: r.angle_min,
+            angle_increment: r.angle_increment,
+            ..TurtleState::default()
+        };
+        for (slot, c) in s.cylinders.iter_mut().zip(&r.cylinders) {
+            *slot = *c;
+        }
+        for (slot, v) in s.ranges.iter_mut().zip(&r.ranges) {
+            *slot = *v;
+        }
+        s
+    }
+}
+
+/// A further MCAP channel a stream is also written to, in a standard ROS 2 type that
+/// tools display without reflex's schemas (LaserScan, Odometry).
+pub struct DerivedChannel<T> {
+    /// The channel's topic, without the leading `/`.
+    pub topic: &'static str,
+    /// The ROS 2 type name.
+    pub schema_name: &'static str,
+    /// Its `ros2msg` definition.
+    pub definition: &'static str,
+    /// The sample in that type, CDR-encoded.
+    pub encode: fn(&T) -> Result<Vec<u8>, CdrError>,
+}
+
+macro_rules! std_header_msg {
+    () => {
+        "================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+"
+    };
+}
+
+/// `sensor_msgs/msg/LaserScan`, with its dependencies.
+pub const LASER_SCAN_DEFINITION: &str = concat!(
+    "std_msgs/Header header
+float32 angle_min
+float32 angle_max
+float32 angle_increment
+float32 time_increment
+float32 scan_time
+float32 range_min
+float32 range_max
+float32[] ranges
+float32[] intensities
+",
+    std_header_msg!(),
+    time_msg!()
+);
+
+/// `nav_msgs/msg/Odometry`, with its dependencies.
+pub const ODOMETRY_DEFINITION: &str = concat!(
+    "std_msgs/Header header
+string child_frame_id
+geometry_msgs/PoseWithCovariance pose
+geometry_msgs/TwistWithCovariance twist
+",
+    std_header_msg!(),
+    time_msg!(),
+    "================================================================================
+MSG: geometry_msgs/PoseWithCovariance
+geometry_msgs/Pose pose
+float64[36] covariance
+================================================================================
+MSG: geometry_msgs/Pose
+geometry_msgs/Point position
+geometry_msgs/Quaternion orientation
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+================================================================================
+MSG: geometry_msgs/TwistWithCovariance
+geometry_msgs/Twist twist
+float64[36] covariance
+================================================================================
+MSG: geometry_msgs/Twist
+geometry_msgs/Vector3 linear
+geometry_msgs/Vector3 angular
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"
+);
+
+/// `std_msgs/Header`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosStdHeader {
+    pub stamp: RosTime,
+    pub frame_id: String,
+}
+
+impl RosStdHeader {
+    fn of(h: &SampleHeader, frame: &str) -> Self {
+        Self {
+            stamp: RosHeader::of(h).stamp,
+            frame_id: frame.into(),
+        }
+    }
+}
+
+/// `sensor_msgs/msg/LaserScan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosLaserScan {
+    pub header: RosStdHeader,
+    pub angle_min: f32,
+    pub angle_max: f32,
+    pub angle_increment: f32,
+    pub time_increment: f32,
+    pub scan_time: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub ranges: Vec<f32>,
+    pub intensities: Vec<f32>,
+}
+
+/// A fixed `float64[36]` covariance: serde's arrays stop at 32, and CDR writes a fixed
+/// array as its elements in order, which two consecutive arrays reproduce byte for byte.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosCovariance36 {
+    pub head: [f64; 32],
+    pub tail: [f64; 4],
+}
+
+/// `nav_msgs/msg/Odometry`, flattened to the wire order of its nested messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosOdometry {
+    pub header: RosStdHeader,
+    pub child_frame_id: String,
+    /// pose.pose.position (x, y, z).
+    pub position: [f64; 3],
+    /// pose.pose.orientation (x, y, z, w).
+    pub orientation: [f64; 4],
+    pub pose_covariance: RosCovariance36,
+    /// twist.twist.linear (x, y, z).
+    pub linear: [f64; 3],
+    /// twist.twist.angular (x, y, z).
+    pub angular: [f64; 3],
+    pub twist_covariance: RosCovariance36,
+}
+
+fn encode_cdr<T: Serialize>(schema: &'static str, v: &T) -> Result<Vec<u8>, CdrError> {
+    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).map_err(|e| CdrError {
+        what: "encoding",
+        schema,
+        reason: e.to_string(),
+    })
+}
+
+/// The scan of a `turtlebot/state` sample as a LaserScan in frame `base_scan`.
+pub fn laser_scan(s: &TurtleState) -> RosLaserScan {
+    let n = s.scan().len();
+    RosLaserScan {
+        header: RosStdHeader::of(&s.header, "base_scan"),
+        angle_min: s.angle_min,
+        angle_max: s.angle_min + s.angle_increment * n.saturating_sub(1) as f32,
+        angle_increment: s.angle_increment,
+        time_increment: 0.0,
+        scan_time: 0.2,
+        range_min: s.range_min,
+        range_max: s.range_max,
+        ranges: s.scan().to_vec(),
+        intensities: Vec::new(),
+    }
+}
+
+fn laser_scan_cdr(s: &TurtleState) -> Result<Vec<u8>, CdrError> {
+    encode_cdr("sensor_msgs/msg/LaserScan", &laser_scan(s))
+}
+
+/// The pose and velocities of a `turtlebot/state` sample as Odometry, `odom` →
+/// `base_footprint`. The simulation's pose is exact: zero covariance.
+pub fn odometry(s: &TurtleState) -> RosOdometry {
+    let (sin, cos) = (s.pose.heading / 2.0).sin_cos();
+    let zero = RosCovariance36 {
+        head: [0.0; 32],
+        tail: [0.0; 4],
+    };
+    RosOdometry {
+        header: RosStdHeader::of(&s.header, "odom"),
+        child_frame_id: "base_footprint".into(),
+        position: [s.pose.x, s.pose.y, 0.0],
+        orientation: [0.0, 0.0, sin, cos],
+        pose_covariance: zero,
+        linear: [s.linear_velocity, 0.0, 0.0],
+        angular: [0.0, 0.0, s.angular_velocity],
+        twist_covariance: zero,
+    }
+}
+
+fn odometry_cdr(s: &TurtleState) -> Result<Vec<u8>, CdrError> {
+    encode_cdr("nav_msgs/msg/Odometry", &odometry(s))
+}
+
+/// `reflex_msgs/msg/DqnLearnerStatus`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosDqnLearnerStatus {
+    pub header: RosHeader,
+    pub episodes: u32,
+    pub replay_len: u32,
+    pub updates: u64,
+    pub epsilon: f64,
+    pub loss: f64,
+    pub mean_max_q: f64,
+    pub last_return: f64,
+    pub steps: u32,
+    pub goals: u32,
+}
+
+impl RosMessage for DqnLearnerStatus {
+    const SCHEMA_NAME: &'static str = "reflex_msgs/msg/DqnLearnerStatus";
+    const DEFINITION: &'static str = definition!(
+        "# A DQN learner once per episode.
+uint32 episodes
+uint32 replay_len
+uint64 updates
+float64 epsilon
+# Mean squared TD error over the episode's updates
+float64 loss
+# Mean of max_a Q(s, a) over the episode's states
+float64 mean_max_q
+float64 last_return
+uint32 steps
+uint32 goals
+",
+        time_msg!()
+    );
+    type Ros = RosDqnLearnerStatus;
+    fn recorded(&self) -> RecordedSample {
+        RecordedSample::DqnLearnerStatus(*self)
+    }
+    fn to_ros(&self) -> RosDqnLearnerStatus {
+        RosDqnLearnerStatus {
+            header: RosHeader::of(&self.header),
+            episodes: self.episodes,
+            replay_len: self.replay_len,
+            updates: self.updates,
+            epsilon: self.epsilon,
+            loss: self.loss,
+            mean_max_q: self.mean_max_q,
+            last_return: self.last_return,
+            steps: self.steps,
+            goals: self.goals,
+        }
+    }
+    fn from_ros(r: &RosDqnLearnerStatus) -> Self {
+        DqnLearnerStatus {
+            header: r.header.to_sample(),
+            episodes: r.episodes,
+            replay_len: r.replay_len,
+            updates: r.updates,
+            epsilon: r.epsilon,
+            loss: r.loss,
+            mean_max_q: r.mean_max_q,
+            last_return: r.last_return,
+            steps: r.steps,
+            goals: r.goals,
         }
     }
 }
@@ -816,6 +1252,9 @@ pub enum RecordedSample {
     TrailerState(TrailerState),
     NavState(NavState),
     TdLearnerStatus(TdLearnerStatus),
+    // Boxed: 1.7 KB of scan against the others' few dozen bytes.
+    TurtleState(Box<TurtleState>),
+    DqnLearnerStatus(DqnLearnerStatus),
     SteeringCommand(SteeringCommand),
     ActuatorCommand(ActuatorCommand),
     AppliedActuation(AppliedActuation),
@@ -834,6 +1273,8 @@ impl RecordedSample {
         match self {
             Self::TrailerState(s) => s.header(),
             Self::NavState(s) => s.header(),
+            Self::TurtleState(s) => s.header(),
+            Self::DqnLearnerStatus(s) => s.header(),
             Self::TdLearnerStatus(s) => s.header(),
             Self::SteeringCommand(s) => s.header(),
             Self::ActuatorCommand(s) => s.header(),
@@ -853,6 +1294,12 @@ pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError>
     Ok(match schema_name {
         TrailerState::SCHEMA_NAME => RecordedSample::TrailerState(TrailerState::from_cdr(cdr)?),
         NavState::SCHEMA_NAME => RecordedSample::NavState(NavState::from_cdr(cdr)?),
+        TurtleState::SCHEMA_NAME => {
+            RecordedSample::TurtleState(Box::new(TurtleState::from_cdr(cdr)?))
+        }
+        DqnLearnerStatus::SCHEMA_NAME => {
+            RecordedSample::DqnLearnerStatus(DqnLearnerStatus::from_cdr(cdr)?)
+        }
         TdLearnerStatus::SCHEMA_NAME => {
             RecordedSample::TdLearnerStatus(TdLearnerStatus::from_cdr(cdr)?)
         }
@@ -978,6 +1425,64 @@ mod tests {
             f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()),
             0.75
         );
+    }
+
+    #[test]
+    fn turtle_states_round_trip_and_derive_laser_scan_and_odometry() {
+        let mut s = TurtleState {
+            header: header(),
+            episode: 2,
+            step: 17,
+            stage: 2,
+            beam_count: 24,
+            cylinder_count: 4,
+            action_count: 5,
+            max_angular_speed: 1.5,
+            pose: Pose2 {
+                x: 0.5,
+                y: -0.25,
+                heading: std::f64::consts::FRAC_PI_2,
+            },
+            linear_velocity: 0.15,
+            angular_velocity: -0.75,
+            range_min: 0.12,
+            range_max: 3.5,
+            angle_increment: std::f32::consts::TAU / 24.0,
+            ..TurtleState::default()
+        };
+        for (i, r) in s.ranges[..24].iter_mut().enumerate() {
+            *r = 0.5 + i as f32 * 0.1;
+        }
+        s.cylinders[3] = [0.6, -0.6, 0.15];
+        assert_eq!(TurtleState::from_cdr(&s.to_cdr().unwrap()).unwrap(), s);
+        // LaserScan, decoded with its own layout: header (stamp, frame_id), 7 float32,
+        // then the ranges as a length-prefixed sequence.
+        let bytes = (TurtleState::DERIVED[0].encode)(&s).unwrap();
+        let scan: RosLaserScan = cdr::deserialize(&bytes).unwrap();
+        assert_eq!(scan.header.frame_id, "base_scan");
+        assert_eq!(scan.ranges.len(), 24);
+        assert_eq!(scan.ranges[23], s.ranges[23]);
+        assert!((scan.angle_max - 23.0 * std::f32::consts::TAU / 24.0).abs() < 1e-5);
+        // The string is NUL-terminated and length-prefixed, as ROS 2 CDR writes it.
+        assert_eq!(u32::from_le_bytes(bytes[12..16].try_into().unwrap()), 10);
+        assert_eq!(&bytes[16..26], b"base_scan\0");
+        let odom: RosOdometry =
+            cdr::deserialize(&(TurtleState::DERIVED[1].encode)(&s).unwrap()).unwrap();
+        assert_eq!(odom.position, [0.5, -0.25, 0.0]);
+        // A quarter turn about z: (0, 0, sin π/4, cos π/4).
+        assert!((odom.orientation[2] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+        assert_eq!((odom.linear[0], odom.angular[2]), (0.15, -0.75));
+        assert!(LASER_SCAN_DEFINITION.starts_with("std_msgs/Header header"));
+        assert!(ODOMETRY_DEFINITION.contains("MSG: geometry_msgs/Quaternion"));
+        let d = DqnLearnerStatus {
+            header: header(),
+            episodes: 9,
+            updates: 1234,
+            epsilon: 0.5,
+            loss: 2.5,
+            ..DqnLearnerStatus::default()
+        };
+        assert_eq!(DqnLearnerStatus::from_cdr(&d.to_cdr().unwrap()).unwrap(), d);
     }
 
     #[test]

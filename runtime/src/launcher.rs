@@ -1452,6 +1452,7 @@ fn build_summary(
                 sequence_gaps: s.received.values().map(|r| r.gaps).sum(),
                 scheduling: s.scheduling.clone(),
                 memory_locked: s.memory_locked,
+                peak_rss_kib: s.peak_rss_kib,
             }
         })
         .collect();
@@ -1525,6 +1526,7 @@ fn merge_incarnations(all: Vec<NodeStats>) -> Option<NodeStats> {
         merged.ticks_processed += s.ticks_processed;
         merged.tick_gaps += s.tick_gaps;
         merged.deadline_misses += s.deadline_misses;
+        merged.peak_rss_kib = merged.peak_rss_kib.max(s.peak_rss_kib);
         merged.last_tick = s.last_tick.or(merged.last_tick);
         if s.loop_steps_per_s > 0.0 {
             merged.loop_steps_per_s = s.loop_steps_per_s;

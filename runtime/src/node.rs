@@ -114,6 +114,9 @@ pub struct NodeStats {
     /// Whether its memory was locked into RAM (realtime loop nodes).
     #[serde(default)]
     pub memory_locked: bool,
+    /// The process's peak resident set size (`VmHWM`), KiB, when it wrote its stats.
+    #[serde(default)]
+    pub peak_rss_kib: u64,
 }
 
 impl NodeStats {
@@ -457,8 +460,17 @@ impl NodeContext {
         self.leave_loop();
         let s = &self.status;
         self.stats.record_publisher(s);
+        self.stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
         write_stats_file(&self.run_dir, &self.stats)
     }
+}
+
+/// This process's peak resident set size, KiB (`VmHWM` in `/proc/self/status`); `None`
+/// where the kernel does not say.
+pub fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// The seed of node `node`'s random stream in a graph seeded with `graph_seed`: FNV-1a of

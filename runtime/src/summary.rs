@@ -44,6 +44,9 @@ pub struct NodeRecord {
     /// Whether its memory was locked into RAM.
     #[serde(default)]
     pub memory_locked: bool,
+    /// Peak resident set size over its incarnations, KiB (0 if it wrote no stats).
+    #[serde(default)]
+    pub peak_rss_kib: u64,
 }
 
 /// One topic's traffic.

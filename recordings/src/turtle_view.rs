@@ -1,0 +1,236 @@
+//! The TurtleBot3 worlds in the `.rrd` recording, in metres:
+//! - `turtlebot/arena` (the walls, static, from the graph's `turtlebot-sim` params);
+//! - `turtlebot/cylinders` (where they are now: animated in stages 3–4);
+//! - `turtlebot/robot` (the disc and its heading), `turtlebot/path` (this episode's path),
+//!   `turtlebot/scan` (the LiDAR returns as points, in the world frame), `turtlebot/goal`;
+//! - `turtlebot/signals/{reward,return,epsilon,loss,q}` as scalars;
+//! - `turtlebot/episodes` (a log line per goal attempt).
+
+use reflex_runtime::samples::{DqnLearnerStatus, TurtleState};
+use reflex_sensors::turtlebot::{TurtleConfig, TurtleWorld};
+
+/// The TurtleBot3 burger's footprint radius, m, for drawing.
+const ROBOT_RADIUS: f32 = 0.105;
+
+/// Ticks between redraws of the path so far (each redraw sends the whole path).
+const PATH_EVERY: u32 = 10;
+
+/// The static scene: the walls and the goal radius.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TurtleScene {
+    /// Wall segments, `[ax, ay, bx, by]`, m.
+    pub walls: Vec<[f64; 4]>,
+    /// Goal radius, m.
+    pub goal_m: f64,
+}
+
+impl TurtleScene {
+    /// The scene of a world configuration; `None` if it does not validate.
+    pub fn of(c: &TurtleConfig) -> Option<Self> {
+        let world = TurtleWorld::new(c.clone(), 0).ok()?;
+        Some(Self {
+            walls: world
+                .walls()
+                .iter()
+                .map(|s| [s.a.x, s.a.y, s.b.x, s.b.y])
+                .collect(),
+            goal_m: c.goal_m,
+        })
+    }
+}
+
+/// The TurtleBot3 part of a recording.
+#[derive(Debug)]
+pub struct TurtleView {
+    scene: TurtleScene,
+    scene_logged: bool,
+    episode: u32,
+    goal: Option<[f64; 2]>,
+    path: Vec<[f32; 2]>,
+}
+
+impl TurtleView {
+    /// A view of `scene`.
+    pub fn new(scene: TurtleScene) -> Self {
+        Self {
+            scene,
+            scene_logged: false,
+            episode: 0,
+            goal: None,
+            path: Vec::new(),
+        }
+    }
+
+    /// Logs one `turtlebot/state` sample.
+    pub fn log_state(
+        &mut self,
+        rec: &rerun::RecordingStream,
+        s: &TurtleState,
+    ) -> rerun::RecordingStreamResult<()> {
+        if !self.scene_logged {
+            rec.log_static(
+                "turtlebot/arena",
+                &rerun::LineStrips2D::new(
+                    self.scene
+                        .walls
+                        .iter()
+                        .map(|w| [[w[0] as f32, w[1] as f32], [w[2] as f32, w[3] as f32]]),
+                )
+                .with_colors([rerun::Color::from_rgb(90, 90, 90)]),
+            )?;
+            self.scene_logged = true;
+        }
+        if s.episode != self.episode {
+            self.episode = s.episode;
+            self.path.clear();
+        }
+        let here = [s.pose.x as f32, s.pose.y as f32];
+        self.path.push(here);
+        let cylinders = &s.cylinders[..(s.cylinder_count as usize).min(s.cylinders.len())];
+        if !cylinders.is_empty() {
+            rec.log(
+                "turtlebot/cylinders",
+                &rerun::Points2D::new(cylinders.iter().map(|c| [c[0] as f32, c[1] as f32]))
+                    .with_radii(cylinders.iter().map(|c| c[2] as f32))
+                    .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
+            )?;
+        }
+        if self.goal != Some(s.goal) {
+            self.goal = Some(s.goal);
+            rec.log(
+                "turtlebot/goal",
+                &rerun::Points2D::new([[s.goal[0] as f32, s.goal[1] as f32]])
+                    .with_radii([self.scene.goal_m as f32])
+                    .with_colors([rerun::Color::from_rgb(40, 170, 70)])
+                    .with_labels(["goal"]),
+            )?;
+        }
+        let (sin, cos) = s.pose.heading.sin_cos();
+        rec.log(
+            "turtlebot/robot",
+            &rerun::Points2D::new([here])
+                .with_radii([ROBOT_RADIUS])
+                .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+        )?;
+        rec.log(
+            "turtlebot/robot/heading",
+            &rerun::Arrows2D::from_vectors([[
+                ROBOT_RADIUS * cos as f32,
+                ROBOT_RADIUS * sin as f32,
+            ]])
+            .with_origins([here]),
+        )?;
+        // Returns at the range limit are "nothing there": not drawn.
+        let hits = s
+            .scan()
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| **r < s.range_max);
+        rec.log(
+            "turtlebot/scan",
+            &rerun::Points2D::new(hits.map(|(i, r)| {
+                let a = s.pose.heading
+                    + f64::from(s.angle_min)
+                    + i as f64 * f64::from(s.angle_increment);
+                let r = f64::from(*r);
+                [
+                    (s.pose.x + r * a.cos()) as f32,
+                    (s.pose.y + r * a.sin()) as f32,
+                ]
+            }))
+            .with_radii([0.02])
+            .with_colors([rerun::Color::from_rgb(31, 119, 180)]),
+        )?;
+        if s.outcome != 0 || s.step.is_multiple_of(PATH_EVERY) {
+            rec.log(
+                "turtlebot/path",
+                &rerun::LineStrips2D::new([self.path.clone()])
+                    .with_colors([rerun::Color::from_rgb(0, 0, 0)]),
+            )?;
+        }
+        if s.step > 0 {
+            rec.log("turtlebot/signals/reward", &rerun::Scalars::new([s.reward]))?;
+        }
+        if s.outcome != 0 {
+            let what = match s.outcome {
+                1 => "reached the goal",
+                2 => "collided",
+                _ => "ran out of steps",
+            };
+            rec.log(
+                "turtlebot/episodes",
+                &rerun::TextLog::new(format!(
+                    "episode {} goal attempt {}: {what} at step {}, return so far {:.0}",
+                    s.episode, s.trial, s.step, s.episode_return
+                )),
+            )?;
+        }
+        if s.episode_over != 0 {
+            rec.log(
+                "turtlebot/signals/return",
+                &rerun::Scalars::new([s.episode_return]),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Logs one `learner/dqn` sample.
+    pub fn log_learner(
+        &self,
+        rec: &rerun::RecordingStream,
+        d: &DqnLearnerStatus,
+    ) -> rerun::RecordingStreamResult<()> {
+        rec.log(
+            "turtlebot/signals/epsilon",
+            &rerun::Scalars::new([d.epsilon]),
+        )?;
+        rec.log("turtlebot/signals/loss", &rerun::Scalars::new([d.loss]))?;
+        rec.log("turtlebot/signals/q", &rerun::Scalars::new([d.mean_max_q]))
+    }
+}
+
+/// The layout for TurtleBot3 graphs: the arena on the left, the learning signals on the
+/// right, the episode log under them.
+pub fn blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::components::PanelState;
+    use rerun::blueprint::{
+        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
+        TimePanel, TimeSeriesView, Vertical,
+    };
+    let right = Vertical::new([
+        TimeSeriesView::new("Return per episode")
+            .with_origin("/turtlebot/signals/return")
+            .into(),
+        TimeSeriesView::new("Reward per step")
+            .with_origin("/turtlebot/signals/reward")
+            .into(),
+        TimeSeriesView::new("Exploration ε")
+            .with_origin("/turtlebot/signals/epsilon")
+            .into(),
+        TimeSeriesView::new("Training loss (mean per episode)")
+            .with_origin("/turtlebot/signals/loss")
+            .into(),
+        TimeSeriesView::new("Mean max Q per episode")
+            .with_origin("/turtlebot/signals/q")
+            .into(),
+        TextLogView::new("Goal attempts")
+            .with_origin("/turtlebot/episodes")
+            .into(),
+    ]);
+    Blueprint::new(
+        Horizontal::new([
+            Spatial2DView::new("Arena, cylinders, LiDAR returns, goal and path (m)")
+                .with_origin("/turtlebot")
+                .into(),
+            right.into(),
+        ])
+        .with_column_shares([1.3, 1.0]),
+    )
+    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+    .with_time_panel(
+        TimePanel::new()
+            .with_timeline("tick")
+            .with_play_state(rerun::blueprint::components::PlayState::Following),
+    )
+}
