@@ -178,6 +178,10 @@ pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSampl
             .expect("every channel has a schema");
         assert_eq!(schema.encoding, "ros2msg");
         assert_eq!(m.channel.message_encoding, "cdr");
+        // Standard-type copies (LaserScan, Odometry) are read with `read_channel`.
+        if !schema.name.starts_with("reflex_msgs/") {
+            continue;
+        }
         let sample = ros::decode(&schema.name, &m.data)
             .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
         assert_eq!(
@@ -191,6 +195,20 @@ pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSampl
             .push(sample);
     }
     by_topic
+}
+
+/// Every message of one MCAP channel: its schema name and its CDR bytes.
+pub fn read_channel(path: &Path, topic: &str) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    mcap::MessageStream::new(&bytes)
+        .expect("MCAP header")
+        .map(|m| m.unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| {
+            let schema = m.channel.schema.as_ref().expect("schema");
+            (schema.name.clone(), m.data.to_vec())
+        })
+        .collect()
 }
 
 /// Waits, up to `limit`, until `n` samples of `topic` in domain `dom` satisfy `pred`,

@@ -1,0 +1,203 @@
+//! End to end: the TurtleBot3 graphs (the DQN papers' ROBOTIS worlds) through four
+//! processes, iceoryx2, the supervisor and the bridge, recorded to MCAP (with standard
+//! LaserScan and Odometry channels) and `.rrd`; trained, evaluated frozen, hot-swapped.
+
+mod common;
+
+use std::time::Duration;
+
+use rand::{Rng, SeedableRng};
+use reflex_experiments::turtlebot::{evaluate, graph_supervisor};
+use reflex_recordings::ros::{RecordedSample, RosLaserScan, RosOdometry};
+use reflex_sensors::turtlebot::TurtleConfig;
+use serde_json::Value;
+
+use common::{
+    Running, domain, launch, node, read_channel, read_mcap, reflex, rrd_entities, stderr, summary,
+};
+
+fn json(path: &std::path::Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn stage_1_trains_through_the_graph_beats_random_frozen_and_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    // The graph's defaults, as the README's command runs them.
+    let o = launch(
+        &["turtlebot-stage1", "--learner", "dqn"],
+        &domain("tb1"),
+        &out,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["trials"], 400, "{s}");
+    let ticks = s["ticks"].as_u64().unwrap();
+    for n in ["sim", "learner", "supervisor", "bridge"] {
+        assert_eq!(node(&s, n)["ticks_processed"].as_u64(), Some(ticks), "{n}");
+    }
+    for n in ["recorder", "sim", "learner", "supervisor", "bridge"] {
+        let rss = node(&s, n)["peak_rss_kib"].as_u64().unwrap();
+        assert!(rss > 1000 && rss < 1_000_000, "{n}: {rss} KiB");
+    }
+
+    let mcap = out.join("recording.mcap");
+    let rec = read_mcap(&mcap, true);
+    let states: Vec<_> = rec["/turtlebot/state"]
+        .iter()
+        .map(|m| match m {
+            RecordedSample::TurtleState(t) => **t,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(states.len() as u64, ticks);
+    assert_eq!(rec["/learner/command"].len() as u64, ticks);
+    assert_eq!(rec["/world/trials"].len(), 400);
+    let episodes = states.iter().filter(|t| t.episode_over == 1).count();
+    let dqn: Vec<_> = rec["/learner/dqn"]
+        .iter()
+        .map(|m| match m {
+            RecordedSample::DqnLearnerStatus(d) => *d,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    // One status per finished episode; ε decays by 0.99 per episode from 1.
+    assert_eq!(dqn.len(), episodes);
+    for (i, d) in dqn.iter().enumerate() {
+        assert!((d.epsilon - 0.99f64.powi(i as i32 + 1).max(0.05)).abs() < 1e-9);
+    }
+    assert!(dqn.last().unwrap().updates > 10_000);
+    // The learner's yaw rates reached the wheels through the supervisor and the bridge.
+    for w in states.windows(2) {
+        if w[1].step > 0 {
+            let rate = w[1].angular_velocity;
+            assert!([1.5, 0.75, 0.0, -0.75, -1.5].contains(&rate), "{rate}");
+            assert!(w[1].linear_velocity == 0.15 || w[1].linear_velocity == 0.0);
+        }
+    }
+
+    // The same scans and poses as standard ROS 2 messages, decoded with their own layouts.
+    let scans = read_channel(&mcap, "/turtlebot/scan");
+    let odoms = read_channel(&mcap, "/turtlebot/odom");
+    assert_eq!(scans.len(), states.len());
+    assert_eq!(odoms.len(), states.len());
+    assert_eq!(scans[0].0, "sensor_msgs/msg/LaserScan");
+    assert_eq!(odoms[0].0, "nav_msgs/msg/Odometry");
+    for (i, t) in states.iter().enumerate().step_by(997) {
+        let scan: RosLaserScan = cdr::deserialize(&scans[i].1).unwrap();
+        assert_eq!(scan.ranges, t.scan());
+        assert!(scan.ranges.iter().all(|r| (0.12..=3.5).contains(r)));
+        assert_eq!((scan.range_min, scan.range_max), (0.12, 3.5));
+        let odom: RosOdometry = cdr::deserialize(&odoms[i].1).unwrap();
+        assert_eq!(&odom.position[..2], &[t.pose.x, t.pose.y]);
+        assert_eq!(odom.header.frame_id, "odom");
+    }
+
+    // The proximity rule is on: its interventions are counted and recorded alike.
+    let proximity = s["safety_interventions"]["proximity"].as_u64().unwrap();
+    assert!(proximity > 0);
+    let events = rec.get("/safety/events").map_or(0, |v| v.len() as u64);
+    assert_eq!(proximity, events);
+
+    let ckpt = json(&out.join("checkpoints/learner.json"));
+    assert_eq!(ckpt["learner"], "dqn");
+    assert_eq!(ckpt["state"]["sizes"], serde_json::json!([26, 64, 64, 5]));
+
+    let entities = rrd_entities(&out.join("recording.rrd"));
+    for e in [
+        "/turtlebot/arena",
+        "/turtlebot/robot",
+        "/turtlebot/scan",
+        "/turtlebot/goal",
+        "/turtlebot/path",
+        "/turtlebot/signals/epsilon",
+        "/turtlebot/signals/loss",
+        "/turtlebot/signals/q",
+    ] {
+        assert!(entities.contains_key(e), "{e} missing from {entities:?}");
+    }
+
+    // Frozen, one goal per episode, in the same graph.
+    let eval_out = tmp.path().join("eval");
+    let o = reflex()
+        .args(["eval"])
+        .arg(&out)
+        .args(["--episodes", "50", "--out"])
+        .arg(&eval_out)
+        .args(["--domain", &domain("tb1-eval")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let eval = json(&eval_out.join("eval.json"));
+    assert_eq!(eval["episodes"], 50);
+    let trained = eval["success_rate"].as_f64().unwrap();
+    // A uniformly random policy on the same starts, in-process.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let random = evaluate(
+        &TurtleConfig::default(),
+        &graph_supervisor(Some(0.16)),
+        2,
+        50,
+        |_| Ok(Some(rng.random_range(0..5))),
+    )
+    .unwrap()
+    .success_rate();
+    assert!(
+        trained >= 0.9 && trained >= random + 0.5,
+        "trained {trained}, random {random}"
+    );
+}
+
+#[test]
+fn a_dqn_learner_is_hot_swapped_with_its_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("tbswap");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "turtlebot-stage2",
+            "--learner",
+            "double-dqn",
+            "--trials",
+            "100000",
+            "--duration",
+            "12",
+            "--no-record",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let o = reflex()
+        .args(["swap", "learner", "--domain", &dom])
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("swapped: incarnation 0 -> 1"), "{text}");
+    // --duration 12 ends the run; wait() kills it if it overstays.
+    assert!(run.wait(Duration::from_secs(60)).success());
+    let s = summary(&out);
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps[0]["outcome"], "swapped", "{swaps:?}");
+    // The incoming process took the outgoing one's network and went on learning.
+    let handed = json(&out.join("checkpoints/learner.handover-0.json"));
+    let handed_episodes = handed["trials"].as_u64().unwrap();
+    assert!(handed["state"]["config"]["double"].as_bool().unwrap());
+    let log = std::fs::read_to_string(out.join("logs/learner.1.log")).unwrap();
+    assert!(
+        log.contains(&format!("taking over from"))
+            && log.contains(&format!("after {handed_episodes} episodes")),
+        "{log}"
+    );
+    let last = json(&out.join("checkpoints/learner.json"));
+    assert!(last["trials"].as_u64().unwrap() > handed_episodes);
+    assert!(
+        last["state"]["updates"].as_u64().unwrap() > handed["state"]["updates"].as_u64().unwrap()
+    );
+}
