@@ -260,7 +260,7 @@ struct ExperimentArgs {
 
 #[derive(clap::Args, Clone)]
 struct BenchArgs {
-    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap or all.
+    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap, dqn or all.
     name: String,
     /// A few sizes and iterations (seconds), instead of the full sweep.
     #[arg(long)]
@@ -553,10 +553,12 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
 fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     use reflex_benchmarks::{graph_bench, hop, suite};
     let names: Vec<&str> = match args.name.as_str() {
-        "all" => vec!["hop", "loop", "realtime", "scaling", "recorder", "swap"],
-        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap") => vec![n],
+        "all" => vec![
+            "hop", "loop", "realtime", "scaling", "recorder", "swap", "dqn",
+        ],
+        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap" | "dqn") => vec![n],
         other => bail!(
-            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap or all"
+            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap, dqn or all"
         ),
     };
     reflex_runtime::iceoryx2::prelude::set_log_level(
@@ -639,6 +641,20 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     "loop",
                     serde_json::to_string_pretty(&report)?,
                     &graph_bench::loop_markdown(&report),
+                )?;
+            }
+            "dqn" => {
+                let stage1 = BUILTIN_GRAPHS
+                    .iter()
+                    .find(|(n, _)| *n == "turtlebot-stage1")
+                    .map(|(_, t)| *t)
+                    .context("built-in graph turtlebot-stage1 is missing")?;
+                let report =
+                    reflex_benchmarks::dqn_bench::run(&graph_bench, stage1, args.quick, say)?;
+                write(
+                    "dqn",
+                    serde_json::to_string_pretty(&report)?,
+                    &reflex_benchmarks::dqn_bench::markdown(&report),
                 )?;
             }
             "recorder" => {

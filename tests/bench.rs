@@ -51,7 +51,7 @@ fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
 fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench");
-    for name in ["loop", "realtime", "scaling", "recorder", "swap"] {
+    for name in ["loop", "realtime", "scaling", "recorder", "swap", "dqn"] {
         let o = reflex()
             .args(["bench", name, "--quick", "--out"])
             .arg(&out)
@@ -116,4 +116,18 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         assert!(r["p50_us"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["segment_mib"].as_f64().unwrap() > 0.0, "{r}");
     }
+
+    // DQN, quick: both kernels train, and stage 1 ran through the graph and in-process.
+    let dqn: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("dqn.json")).unwrap()).unwrap();
+    let kernels = dqn["kernels"].as_array().unwrap();
+    assert_eq!(kernels.len(), 2, "{dqn}");
+    for k in kernels {
+        assert!(k["median_updates_per_s"].as_f64().unwrap() > 0.0, "{k}");
+    }
+    let training = dqn["training"].as_array().unwrap();
+    assert_eq!(training[0]["how"], "graph");
+    assert!(training[0]["median_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(dqn["training_steps"].as_u64().unwrap() > 0);
+    assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");
 }

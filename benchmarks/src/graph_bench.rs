@@ -74,8 +74,21 @@ impl GraphBench<'_> {
         record: bool,
         overrides: Overrides,
     ) -> Result<RunSummary, BenchError> {
-        let mut file: GraphFile = toml::from_str(self.trailer_graph)
-            .map_err(|e| BenchError::Argument(format!("trailer graph: {e}")))?;
+        self.run_text(label, self.trailer_graph, placement, record, overrides)
+    }
+
+    /// Runs the graph file `text` as run `label` (its own domain and run directory) with
+    /// the loop nodes placed by `placement`, recorded or not; errors unless it completes.
+    pub fn run_text(
+        &self,
+        label: &str,
+        text: &str,
+        placement: Placement,
+        record: bool,
+        overrides: Overrides,
+    ) -> Result<RunSummary, BenchError> {
+        let mut file: GraphFile = toml::from_str(text)
+            .map_err(|e| BenchError::Argument(format!("graph {label}: {e}")))?;
         for (i, node) in file.nodes.iter_mut().enumerate() {
             node.cpu = placement.cpu(i).map(|c| toml::Spanned::new(0..0, c));
         }
@@ -89,7 +102,7 @@ impl GraphBench<'_> {
             ..overrides
         };
         let graph = graph::parse(
-            "bench:trailer",
+            &format!("bench:{label}"),
             &text,
             &overrides,
             self.roles,
@@ -144,7 +157,8 @@ pub struct LoopReport {
     pub hop_same_core_us: f64,
 }
 
-fn median(v: &[f64]) -> f64 {
+/// The median of `v`.
+pub fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     quantile(&s, 0.5)

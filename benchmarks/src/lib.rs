@@ -7,6 +7,7 @@
 //! lockstep throughput by placement and its realtime jitter and latency. [`fanout`]: how a
 //! tick scales with payload size and subscriber count.
 
+pub mod dqn_bench;
 pub mod fanout;
 pub mod graph_bench;
 pub mod hop;

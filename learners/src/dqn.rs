@@ -342,6 +342,13 @@ impl DqnAgent {
         })
     }
 
+    /// Uses `kernel` for both networks' matrix products (benchmarks compare them).
+    pub fn with_kernel(mut self, kernel: crate::mlp::Gemm) -> Self {
+        self.online = self.online.with_kernel(kernel);
+        self.target = self.target.with_kernel(kernel);
+        self
+    }
+
     /// The checkpointable state.
     pub fn state(&self) -> DqnState {
         DqnState {
