@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use reflex_experiments::turtlebot::{evaluate, frozen, graph_supervisor, train};
+use reflex_experiments::turtlebot::{evaluate, graph_supervisor, train};
 use reflex_learners::dqn_node::DqnNodeConfig;
 use reflex_sensors::turtlebot::TurtleConfig;
 
@@ -40,14 +40,14 @@ fn main() -> Result<(), String> {
         tally,
         dqn.agent().epsilon()
     );
-    let mut f = frozen(&dqn, learner.normalize_inputs);
+    let mut f = dqn.frozen();
     let e = evaluate(&world, &sup, 99, 100, |s| Ok(f.on_state(s)?.action))?;
     println!(
         "eval (supervised): {:.0}% {:?}",
         100.0 * e.success_rate(),
         e
     );
-    let mut f = frozen(&dqn, learner.normalize_inputs);
+    let mut f = dqn.frozen();
     let e = evaluate(&world, &graph_supervisor(None), 99, 100, |s| {
         Ok(f.on_state(s)?.action)
     })?;

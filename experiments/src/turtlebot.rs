@@ -9,7 +9,7 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::PROXIMITY_SECTOR_DEG;
 use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
 use reflex_learners::dqn::DqnAgent;
-use reflex_learners::dqn_node::{DqnNodeConfig, TurtleDqn, command, observation_width};
+use reflex_learners::dqn_node::{DqnNodeConfig, TurtleDqn, command};
 use reflex_runtime::samples::{SteeringCommand, TurtleState};
 use reflex_sensors::turtlebot::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
 
@@ -149,12 +149,12 @@ pub fn train(
     let first = *lp.state();
     let agent = DqnAgent::new(
         learner.agent_config(),
-        observation_width(&first),
+        learner.inputs().width(&first),
         first.action_count as usize,
         seed.wrapping_add(1),
     )
     .map_err(|e| e.to_string())?;
-    let mut dqn = TurtleDqn::new(agent, learner.normalize_inputs, true);
+    let mut dqn = TurtleDqn::new(agent, learner.inputs(), true);
     let tally = lp.run(steps, None, |s| Ok(dqn.on_state(s)?.action))?;
     Ok((dqn, tally))
 }
@@ -174,9 +174,4 @@ pub fn evaluate(
     let max = u64::from(episodes) * (u64::from(world.max_steps) + 2);
     let mut lp = TurtleLoop::new(world, seed, supervisor)?;
     lp.run(max, Some(episodes), choose)
-}
-
-/// A frozen copy of a trained learner, for [`evaluate`].
-pub fn frozen(dqn: &TurtleDqn, normalize: bool) -> TurtleDqn {
-    TurtleDqn::new(dqn.agent().clone(), normalize, false)
 }

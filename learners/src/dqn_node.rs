@@ -82,6 +82,10 @@ pub struct DqnNodeConfig {
     /// Scale the inputs to about [−1, 1] (ranges and distances by the LiDAR's maximum,
     /// bearings by π, the nearest beam's index by the beam count). ROBOTIS fed raw values.
     pub normalize_inputs: bool,
+    /// Append each beam's change since the last step (scaled like the ranges), so the
+    /// network sees which way the cylinders move; off, as ROBOTIS's state. One scan is
+    /// not Markov in stage 3, where the cylinders orbit faster than the robot drives.
+    pub scan_deltas: bool,
     /// Start from this checkpoint instead of fresh weights.
     pub checkpoint: Option<PathBuf>,
     /// `false` freezes the network: greedy actions, no training.
@@ -94,6 +98,7 @@ impl Default for DqnNodeConfig {
             variant: DqnVariant::Dqn,
             dqn: DqnConfig::default(),
             normalize_inputs: true,
+            scan_deltas: false,
             checkpoint: None,
             learning: true,
         }
@@ -106,6 +111,14 @@ impl DqnNodeConfig {
         DqnConfig {
             double: self.dqn.double || self.variant == DqnVariant::DoubleDqn,
             ..self.dqn.clone()
+        }
+    }
+
+    /// How states become network inputs.
+    pub fn inputs(&self) -> Observation {
+        Observation {
+            normalize: self.normalize_inputs,
+            scan_deltas: self.scan_deltas,
         }
     }
 
@@ -147,6 +160,40 @@ pub fn observation_width(s: &TurtleState) -> usize {
     s.scan().len() + 2 + if s.stage >= 2 { 2 } else { 0 }
 }
 
+/// How a learner turns states into network inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Observation {
+    /// See [`DqnNodeConfig::normalize_inputs`].
+    pub normalize: bool,
+    /// See [`DqnNodeConfig::scan_deltas`].
+    pub scan_deltas: bool,
+}
+
+impl Observation {
+    /// The input width for a state.
+    pub fn width(&self, s: &TurtleState) -> usize {
+        observation_width(s) + if self.scan_deltas { s.scan().len() } else { 0 }
+    }
+
+    /// The inputs for `s`, given the previous step's scan (`None` at an episode's start:
+    /// no change).
+    pub fn fill(&self, s: &TurtleState, previous: Option<&[f32]>, out: &mut Vec<f32>) {
+        observation(s, self.normalize, out);
+        if self.scan_deltas {
+            let max = if self.normalize {
+                s.range_max.max(1e-6)
+            } else {
+                1.0
+            };
+            let scan = s.scan();
+            match previous.filter(|p| p.len() == scan.len()) {
+                Some(p) => out.extend(scan.iter().zip(p).map(|(r, q)| (r - q) / max)),
+                None => out.extend(std::iter::repeat_n(0.0, scan.len())),
+            }
+        }
+    }
+}
+
 /// Whether a step's transition ends the value chain: only a collision does (ROBOTIS:
 /// a goal respawns and the step limit is a time-out, both bootstrapped).
 pub fn is_terminal(s: &TurtleState) -> bool {
@@ -181,22 +228,30 @@ pub struct Decision {
 #[derive(Debug, Clone)]
 pub struct TurtleDqn {
     agent: DqnAgent,
-    normalize: bool,
+    inputs: Observation,
     learning: bool,
     pending: Option<(Vec<f32>, usize)>,
     x: Vec<f32>,
+    previous_scan: Vec<f32>,
 }
 
 impl TurtleDqn {
-    /// Drives `agent`; `learning = false` acts greedily and never trains.
-    pub fn new(agent: DqnAgent, normalize: bool, learning: bool) -> Self {
+    /// Drives `agent`, whose input width is `inputs.width`; `learning = false` acts
+    /// greedily and never trains.
+    pub fn new(agent: DqnAgent, inputs: Observation, learning: bool) -> Self {
         Self {
             agent,
-            normalize,
+            inputs,
             learning,
             pending: None,
             x: Vec::new(),
+            previous_scan: Vec::new(),
         }
+    }
+
+    /// A frozen copy (greedy, no training), as `reflex eval` runs it.
+    pub fn frozen(&self) -> Self {
+        Self::new(self.agent.clone(), self.inputs, false)
     }
 
     /// The agent.
@@ -206,16 +261,20 @@ impl TurtleDqn {
 
     /// Handles the state of one tick. Errors if the state does not fit the network.
     pub fn on_state(&mut self, s: &TurtleState) -> Result<Decision, String> {
-        if observation_width(s) != self.agent.inputs() {
+        if self.inputs.width(s) != self.agent.inputs() {
             return Err(format!(
-                "turtlebot/state has {} inputs (beams {}, stage {}), the network takes {}",
-                observation_width(s),
+                "turtlebot/state gives {} inputs (beams {}, stage {}, scan_deltas {}), the network takes {}",
+                self.inputs.width(s),
                 s.beam_count,
                 s.stage,
+                self.inputs.scan_deltas,
                 self.agent.inputs()
             ));
         }
-        observation(s, self.normalize, &mut self.x);
+        let previous = (s.step > 0).then_some(self.previous_scan.as_slice());
+        self.inputs.fill(s, previous, &mut self.x);
+        self.previous_scan.clear();
+        self.previous_scan.extend_from_slice(s.scan());
         if s.step == 0 {
             // A new episode: the last one's final transition went in on its last tick.
             self.pending = None;
@@ -255,6 +314,7 @@ pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
 pub const PARAM_KEYS: &[&str] = &[
     "variant",
     "normalize_inputs",
+    "scan_deltas",
     "checkpoint",
     "learning",
     "double",
@@ -302,7 +362,7 @@ fn source(ctx: &NodeContext, cfg: &DqnNodeConfig) -> Option<(PathBuf, &'static s
 }
 
 fn build(ctx: &NodeContext, cfg: &DqnNodeConfig, first: &TurtleState) -> Result<DqnAgent, String> {
-    let inputs = observation_width(first);
+    let inputs = cfg.inputs().width(first);
     let actions = (first.action_count as usize).max(1);
     match source(ctx, cfg) {
         Some((path, how)) => {
@@ -373,7 +433,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         for s in arrived {
             if learner.is_none() {
                 let agent = build(&ctx, &cfg, &s).map_err(|e| format!("params: {e}"))?;
-                learner = Some(TurtleDqn::new(agent, cfg.normalize_inputs, cfg.learning));
+                learner = Some(TurtleDqn::new(agent, cfg.inputs(), cfg.learning));
             }
             let Some(l) = learner.as_mut() else { continue };
             let decision = l.on_state(&s)?;
@@ -522,6 +582,20 @@ mod tests {
         observation(&s, false, &mut x);
         assert_eq!(x.len(), 28);
         assert_eq!((x[26], x[27]), (0.35, 6.0));
+        // Scan deltas: one more input per beam, zero at an episode's start.
+        let with = Observation {
+            normalize: true,
+            scan_deltas: true,
+        };
+        s.stage = 1;
+        assert_eq!(with.width(&s), 50);
+        with.fill(&s, None, &mut x);
+        assert_eq!(x.len(), 50);
+        assert!(x[26..].iter().all(|d| *d == 0.0));
+        let mut before = vec![3.5f32; 24];
+        before[0] = 1.75;
+        with.fill(&s, Some(&before), &mut x);
+        assert_eq!((x[26], x[27]), (0.5, 0.0));
         assert_eq!(command(&s, 0).steering, 1.5);
         assert_eq!(command(&s, 3).steering, -0.75);
         assert_eq!(command(&s, 2).throttle, 1.0);
