@@ -191,7 +191,7 @@ fn a_dqn_learner_is_hot_swapped_with_its_weights() {
     assert!(handed["state"]["config"]["double"].as_bool().unwrap());
     let log = std::fs::read_to_string(out.join("logs/learner.1.log")).unwrap();
     assert!(
-        log.contains(&format!("taking over from"))
+        log.contains("taking over from")
             && log.contains(&format!("after {handed_episodes} episodes")),
         "{log}"
     );
