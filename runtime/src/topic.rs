@@ -117,6 +117,34 @@ pub fn service_name(domain: &str, topic: &str) -> String {
     format!("reflex/{domain}/{topic}")
 }
 
+/// The topics whose publish-subscribe services exist in `domain` now (created by a running
+/// graph, or left by one that died), relative names, sorted. Nothing is opened or created.
+pub fn existing_topics(domain: &str) -> Result<Vec<String>, TopicError> {
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+    let list_err = |reason: String| TopicError::Io {
+        topic: service_name(domain, "*"),
+        what: "service list",
+        reason,
+    };
+    let config = crate::ipc_config::ipc_config().map_err(|e| list_err(e.to_string()))?;
+    let prefix = service_name(domain, "");
+    let mut found = Vec::new();
+    ipc::Service::list(config, |details| {
+        let s = &details.static_details;
+        if let (Some(rest), MessagingPattern::PublishSubscribe(_)) = (
+            s.name().as_str().strip_prefix(&prefix),
+            s.messaging_pattern(),
+        ) {
+            found.push(rest.to_string());
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| list_err(format!("{e:?}")))?;
+    found.sort();
+    found.dedup();
+    Ok(found)
+}
+
 fn make_service_name(full: &str) -> Result<ServiceName, TopicError> {
     ServiceName::new(full).map_err(|e| TopicError::InvalidName {
         name: full.to_string(),
@@ -325,6 +353,7 @@ pub struct TopicSubscriber<T: Stamped> {
     topic: String,
     relative: &'static str,
     subscriber: Subscriber<ipc::Service, T, ()>,
+    service: PubSubFactory<T>,
     /// `None` for a polled subscriber: publishers then have nobody to notify, so it costs
     /// the control loop nothing.
     listener: Option<Listener<ipc::Service>>,
@@ -392,6 +421,7 @@ impl<T: Stamped> TopicSubscriber<T> {
             topic: full,
             relative: topic.spec.name,
             subscriber,
+            service: pubsub,
             listener: Some(listener),
             expected: core::cell::RefCell::new(Vec::new()),
             counters: core::cell::Cell::new(SubscriberCounters::default()),
@@ -452,6 +482,18 @@ impl<T: Stamped> TopicSubscriber<T> {
             }
         }
         self.counters.set(c);
+    }
+
+    /// Publishers on the topic now (every process's, across the domain).
+    pub fn publisher_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_publishers()
+    }
+
+    /// Subscribers on the topic now, this one included.
+    pub fn subscriber_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Received and lost counts so far.

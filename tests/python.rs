@@ -1,0 +1,367 @@
+//! The Python side: `python/reflex_types` matches the Rust sample types byte for byte, and a
+//! Python process with the official `iceoryx2` package receives a running graph's samples.
+//!
+//! The `iceoryx2` package is installed by this test's own set-up, into a virtual
+//! environment under the target directory (`python/requirements.txt`, pinned to the Rust
+//! side's version), once per target directory.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use reflex_runtime::iceoryx2::prelude::ZeroCopySend;
+use reflex_runtime::samples::*;
+use serde_json::Value;
+
+use common::{Running, domain};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn type_name<T: ZeroCopySend>() -> String {
+    // SAFETY: reading the name is harmless; only a wrong one is unsafe for peers.
+    unsafe { <T as ZeroCopySend>::type_name() }.to_string()
+}
+
+/// `{type_name, size, align, fields: [[name, offset]]}` of a Rust type, as Python's
+/// `reflex_types.layout()` writes it.
+macro_rules! layout {
+    ($t:ty { $($f:ident),* $(,)? }) => {
+        serde_json::json!({
+            "type_name": type_name::<$t>(),
+            "size": core::mem::size_of::<$t>(),
+            "align": core::mem::align_of::<$t>(),
+            "fields": [$([stringify!($f), core::mem::offset_of!($t, $f)]),*],
+        })
+    };
+}
+
+fn rust_layouts() -> Vec<Value> {
+    vec![
+        layout!(SampleHeader {
+            sequence,
+            tick,
+            timestamp_ns,
+            source_node,
+            incarnation
+        }),
+        layout!(Pose2 { x, y, heading }),
+        layout!(TrailerState {
+            header,
+            trial,
+            trial_tick,
+            outcome,
+            trailer_count,
+            goal_angle,
+            hitch_angles,
+            cab,
+            trailers,
+            goal
+        }),
+        layout!(NavState {
+            header,
+            episode,
+            step,
+            outcome,
+            state,
+            applied_action,
+            obstacle_seen,
+            x_mm,
+            y_mm,
+            heading_deg,
+            target,
+            d_tar_mm,
+            theta_tar_deg,
+            d_obs_mm,
+            theta_obs_deg,
+            reward,
+            episode_return
+        }),
+        layout!(TdLearnerStatus {
+            header,
+            episodes,
+            q_entries,
+            epsilon,
+            last_return
+        }),
+        layout!(TurtleState {
+            header,
+            episode,
+            step,
+            trial,
+            outcome,
+            episode_over,
+            goals,
+            stage,
+            beam_count,
+            cylinder_count,
+            nearest_index,
+            action_count,
+            max_angular_speed,
+            pose,
+            linear_velocity,
+            angular_velocity,
+            goal,
+            goal_heading,
+            goal_distance,
+            nearest_range,
+            reward,
+            episode_return,
+            sim_time,
+            cylinders,
+            range_min,
+            range_max,
+            angle_min,
+            angle_increment,
+            ranges
+        }),
+        layout!(DqnLearnerStatus {
+            header,
+            episodes,
+            replay_len,
+            updates,
+            epsilon,
+            loss,
+            mean_max_q,
+            last_return,
+            steps,
+            goals
+        }),
+        layout!(SteeringCommand {
+            header,
+            steering,
+            throttle,
+            incarnation,
+            reserved
+        }),
+        layout!(ActuatorCommand {
+            header,
+            steering,
+            throttle,
+            interventions,
+            reserved
+        }),
+        layout!(AppliedActuation {
+            header,
+            steering,
+            speed
+        }),
+        layout!(TrialResult {
+            header,
+            trial,
+            outcome,
+            ticks,
+            successes
+        }),
+        layout!(NodeStatus {
+            header,
+            node_index,
+            state,
+            ticks_processed
+        }),
+        layout!(GraphControl {
+            header,
+            command,
+            node_index,
+            incarnation,
+            reserved
+        }),
+        layout!(SafetyEvent {
+            header,
+            rule,
+            had_command,
+            before_steering,
+            before_throttle,
+            after_steering,
+            after_throttle
+        }),
+        layout!(EStop {
+            header,
+            engage,
+            reserved,
+            reason
+        }),
+        layout!(LearnerPartition {
+            header,
+            trial,
+            dims,
+            units,
+            learned,
+            min,
+            max,
+            weights
+        }),
+    ]
+}
+
+/// Every topic and the Rust type name of its samples.
+fn rust_topics() -> Vec<(String, String)> {
+    use reflex_runtime::topics::*;
+    macro_rules! t {
+        ($($c:ident: $t:ty),* $(,)?) => { vec![$(($c.spec.name.to_string(), type_name::<$t>())),*] };
+    }
+    t!(
+        GRAPH_CONTROL: GraphControl,
+        GRAPH_STATUS: NodeStatus,
+        WORLD_TRIALS: TrialResult,
+        TRAILER_STATE: TrailerState,
+        NAV_STATE: NavState,
+        LEARNER_TD: TdLearnerStatus,
+        TURTLEBOT_STATE: TurtleState,
+        LEARNER_DQN: DqnLearnerStatus,
+        LEARNER_COMMAND: SteeringCommand,
+        ACTUATOR_COMMAND: ActuatorCommand,
+        ACTUATOR_APPLIED: AppliedActuation,
+        LEARNER_PARTITION: LearnerPartition,
+        SAFETY_EVENTS: SafetyEvent,
+        SAFETY_ESTOP: EStop,
+    )
+}
+
+fn python(exe: &Path, code: &str) -> Value {
+    let o = Command::new(exe)
+        .env("PYTHONPATH", repo().join("python"))
+        .args(["-c", code])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", exe.display()));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn python_types_match_the_rust_layouts_field_for_field() {
+    // Plain ctypes: no package needed.
+    let py = python(
+        Path::new("python3"),
+        "import json, reflex_types as rt; print(json.dumps({'layout': rt.layout(), 'topics': {k: v.type_name() for k, v in rt.TOPICS.items()}}))",
+    );
+    let rust = rust_layouts();
+    let python_layouts = py["layout"].as_array().unwrap();
+    assert_eq!(python_layouts.len(), rust.len());
+    for (p, r) in python_layouts.iter().zip(&rust) {
+        assert_eq!(p, r, "python {p}\nrust   {r}");
+    }
+    let mut topics: Vec<(String, String)> = py["topics"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_string()))
+        .collect();
+    let mut want = rust_topics();
+    topics.sort();
+    want.sort();
+    assert_eq!(topics, want);
+    // Every topic the runtime defines is in the list above.
+    let mut names: Vec<&str> = reflex_runtime::topics::ALL.iter().map(|s| s.name).collect();
+    names.sort_unstable();
+    assert_eq!(
+        names,
+        want.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>()
+    );
+}
+
+/// A Python with the pinned `iceoryx2` package, installed on first use.
+fn python_with_iceoryx2() -> &'static Path {
+    static VENV: OnceLock<PathBuf> = OnceLock::new();
+    VENV.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv-iceoryx2-0.10.0");
+        let py = dir.join("bin/python");
+        let ready = dir.join(".installed");
+        if !ready.is_file() {
+            let run = |c: &mut Command| {
+                let o = c.output().unwrap();
+                assert!(
+                    o.status.success(),
+                    "python set-up failed: {:?}\n{}",
+                    c,
+                    String::from_utf8_lossy(&o.stderr)
+                );
+            };
+            run(Command::new("python3").args(["-m", "venv"]).arg(&dir));
+            run(Command::new(&py)
+                .args(["-m", "pip", "install", "--quiet", "-r"])
+                .arg(repo().join("python/requirements.txt")));
+            std::fs::write(&ready, "").unwrap();
+        }
+        py
+    })
+}
+
+#[test]
+fn a_python_process_receives_live_samples_from_a_running_graph() {
+    let py = python_with_iceoryx2();
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("py");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "200",
+            "--duration",
+            "60",
+            "--no-record",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let o = Command::new(py)
+        .arg(repo().join("python/examples/echo.py"))
+        .args([
+            "--domain",
+            &dom,
+            "--topic",
+            "trailer/state",
+            "--count",
+            "50",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let states: Vec<Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(states.len(), 50);
+    let mut last_tick = None;
+    for s in &states {
+        let h = &s["header"];
+        let tick = h["tick"].as_u64().unwrap();
+        // Live, in order, from the simulation node (index 0), sequence = tick for it.
+        assert!(last_tick.is_none_or(|t| tick > t), "{s}");
+        last_tick = Some(tick);
+        assert_eq!(h["source_node"], 0);
+        assert_eq!(h["sequence"], h["tick"]);
+        assert!(h["timestamp_ns"].as_u64().unwrap() > 0);
+        assert_eq!(s["trailer_count"], 1);
+        assert!(s["trial"].as_u64().unwrap() >= 1);
+        let hitch = s["hitch_angles"][0].as_f64().unwrap();
+        assert!(hitch.abs() < std::f64::consts::PI, "{s}");
+        assert_eq!(s["hitch_angles"][1], 0.0);
+        // The goal is at the origin; the cab somewhere in the 6-ft arena.
+        assert_eq!(s["goal"], serde_json::json!([0.0, 0.0]));
+        assert!(s["cab"]["x"].as_f64().unwrap().abs() < 10.0);
+    }
+    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+
+    // With nothing running, the example says so and exits 2 instead of waiting.
+    let o = Command::new(py)
+        .arg(repo().join("python/examples/echo.py"))
+        .args(["--domain", &domain("py-none"), "--count", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
