@@ -15,6 +15,7 @@ use reflex_runtime::node::{NodeArgs, NodeContext, online_cpus};
 use reflex_runtime::role::RoleSpec;
 
 mod eval;
+mod topic_cmd;
 
 /// Built-in graphs, addressable by name from any directory.
 const BUILTIN_GRAPHS: &[(&str, &str)] = &[
@@ -306,6 +307,9 @@ enum Cmd {
     /// List the processes of a running graph: node, pid, state, restarts, ticks and the
     /// active learner.
     Ps(PsArgs),
+    /// A running graph's streams: `list`, `echo <topic>`, `hz <topic>`.
+    #[command(subcommand)]
+    Topic(topic_cmd::TopicCmd),
     /// Engage (or `--release`) the e-stop of a running graph: the safety supervisor sends
     /// only the safe command until it is released.
     Estop(EStopArgs),
@@ -1022,6 +1026,7 @@ fn main() -> ExitCode {
         Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Swap(args)) => swap(args),
         Some(Cmd::Ps(args)) => ps(args),
+        Some(Cmd::Topic(cmd)) => topic_cmd::run(cmd),
         Some(Cmd::Eval(args)) => eval::run(args, BUILTIN_GRAPHS, ROLES, LEARNER_ROLES),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(
