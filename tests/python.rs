@@ -364,4 +364,131 @@ fn a_python_process_receives_live_samples_from_a_running_graph() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+
+    // iceoryx2's own service listing names reflex's services as documented.
+    let dom = domain("py-list");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "60",
+            "--no-record",
+        ],
+        &dom,
+        &out.with_file_name("list"),
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let listed = python(
+        py,
+        &format!(
+            "import json, os, iceoryx2 as i, reflex_types as rt\n\
+             cfg = i.config.from_file(i.FilePath.new(os.path.abspath(rt.config_path())))\n\
+             print(json.dumps(sorted({{s.name().to_string() for s in i.Service.list(cfg, i.ServiceType.Ipc) if s.name().to_string().startswith('reflex/{dom}/')}})))"
+        ),
+    );
+    for t in [
+        "trailer/state",
+        "learner/command",
+        "actuator/command",
+        "graph/status",
+        "graph/ps",
+    ] {
+        let want = format!("reflex/{dom}/{t}");
+        assert!(
+            listed.as_array().unwrap().iter().any(|n| n == &want),
+            "{want} not in {listed}"
+        );
+    }
+    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+}
+
+#[test]
+fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() {
+    let py = python_with_iceoryx2();
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("pyswap");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "12",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let o = common::reflex()
+        .args([
+            "swap",
+            "learner",
+            "--domain",
+            &dom,
+            "--no-checkpoint",
+            "--exec",
+        ])
+        .arg(py)
+        .arg(repo().join("python/examples/learner.py"))
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("swapped: incarnation 0 -> 1"), "{text}");
+    assert!(run.wait(Duration::from_secs(60)).success());
+
+    let s = common::summary(&out);
+    assert_eq!(s["swaps"][0]["outcome"], "swapped", "{s}");
+    assert_eq!(s["end_reason"], "completed");
+    // After the switch, every approved command is the Python learner's proposal for that
+    // tick (the policy stays inside the supervisor's limits).
+    let rec = common::read_mcap(&out.join("recording.mcap"), true);
+    let python_commands: std::collections::BTreeMap<u64, f64> = rec["/learner/command"]
+        .iter()
+        .filter_map(|m| match m {
+            reflex_recordings::ros::RecordedSample::SteeringCommand(c) if c.incarnation == 1 => {
+                Some((c.header.tick, c.steering))
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(python_commands.len() > 200, "{}", python_commands.len());
+    let switch = s["swaps"][0]["message"]
+        .as_str()
+        .unwrap()
+        .split("from tick ")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap();
+    let mut followed = 0;
+    for m in &rec["/actuator/command"] {
+        let reflex_recordings::ros::RecordedSample::ActuatorCommand(c) = m else {
+            continue;
+        };
+        if c.header.tick >= switch && c.interventions == 0 {
+            assert_eq!(
+                Some(&c.steering),
+                python_commands.get(&c.header.tick),
+                "tick {}",
+                c.header.tick
+            );
+            followed += 1;
+        }
+    }
+    assert!(followed > 200, "{followed}");
+    let log = std::fs::read_to_string(out.join("logs/learner.1.log")).unwrap();
+    assert!(log.contains("learner.py: ready after 10 states"), "{log}");
 }
