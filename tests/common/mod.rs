@@ -137,14 +137,53 @@ impl Running {
                 }
             }
             if Instant::now() > deadline {
+                let stuck = where_blocked(self.child.id());
                 let _ = self.child.kill();
                 panic!(
-                    "launcher still running after {limit:?}; saw:\n{}",
+                    "launcher still running after {limit:?}; saw:\n{}\nwhere each process waits:\n{stuck}",
                     self.seen.join("\n")
                 );
             }
         }
     }
+}
+
+/// The kernel wait channel of every thread of `pid` and of its children, for a test that
+/// gives up on a process: where it was blocked is the first clue.
+pub fn where_blocked(pid: u32) -> String {
+    let mut pids = vec![pid];
+    if let Ok(children) = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")) {
+        pids.extend(
+            children
+                .split_whitespace()
+                .filter_map(|p| p.parse::<u32>().ok()),
+        );
+    }
+    let mut out = String::new();
+    for p in pids {
+        let cmd = std::fs::read_to_string(format!("/proc/{p}/cmdline"))
+            .unwrap_or_default()
+            .replace('\0', " ");
+        out += &format!("pid {p}: {}\n", cmd.chars().take(120).collect::<String>());
+        if let Ok(tasks) = std::fs::read_dir(format!("/proc/{p}/task")) {
+            for t in tasks.flatten() {
+                let dir = t.path();
+                let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+                out += &format!(
+                    "  thread {} {}: wchan {} {}\n",
+                    t.file_name().to_string_lossy(),
+                    read("comm").trim(),
+                    read("wchan").trim(),
+                    read("stat")
+                        .split(") ")
+                        .nth(1)
+                        .and_then(|r| r.split(' ').next())
+                        .unwrap_or("?")
+                );
+            }
+        }
+    }
+    out
 }
 
 pub fn kill(pid: i32, sig: nix::sys::signal::Signal) {
