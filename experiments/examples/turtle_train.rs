@@ -1,6 +1,7 @@
 //! Trains the TurtleBot3 DQN in-process and evaluates it frozen, for tuning:
 //! `cargo run --release -p reflex-experiments --example turtle_train -- <stage> <steps> [key=value ...]`
-//! where each `key=value` is a `dqn-learner` parameter in TOML syntax.
+//! where each `key=value` is a `dqn-learner` parameter in TOML syntax, or with a `world.`
+//! prefix a `turtlebot-sim` one.
 
 use std::time::Instant;
 
@@ -13,6 +14,7 @@ fn main() -> Result<(), String> {
     let stage: u32 = args.first().and_then(|a| a.parse().ok()).unwrap_or(1);
     let steps: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(50_000);
     let mut table = toml::Table::new();
+    let mut world_table = toml::Table::new();
     let mut proximity = Some(0.16);
     for kv in args.iter().skip(2) {
         let (k, v) = kv.split_once('=').ok_or(format!("{kv}: want key=value"))?;
@@ -20,16 +22,21 @@ fn main() -> Result<(), String> {
             proximity = v.parse().ok();
             continue;
         }
+        // `world.<key>` is a turtlebot-sim parameter, anything else a dqn-learner one.
+        let (target, k) = match k.strip_prefix("world.") {
+            Some(w) => (&mut world_table, w),
+            None => (&mut table, k),
+        };
         let t: toml::Table = toml::from_str(&format!("{k} = {v}")).map_err(|e| e.to_string())?;
-        table.extend(t);
+        target.extend(t);
     }
     let learner: DqnNodeConfig = table
         .try_into()
         .map_err(|e: toml::de::Error| e.to_string())?;
-    let world = TurtleConfig {
-        stage,
-        ..TurtleConfig::default()
-    };
+    world_table.insert("stage".into(), toml::Value::Integer(i64::from(stage)));
+    let world: TurtleConfig = world_table
+        .try_into()
+        .map_err(|e: toml::de::Error| e.to_string())?;
     let sup = graph_supervisor(proximity);
     let t0 = Instant::now();
     let (dqn, tally) = train(&world, &learner, &sup, 1, steps)?;

@@ -175,3 +175,21 @@ pub fn evaluate(
     let mut lp = TurtleLoop::new(world, seed, supervisor)?;
     lp.run(max, Some(episodes), choose)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn training_is_deterministic_for_a_seed() {
+        let world = TurtleConfig::default();
+        let learner = DqnNodeConfig::default();
+        let sup = graph_supervisor(Some(0.16));
+        let (a, ta) = train(&world, &learner, &sup, 3, 6000).unwrap();
+        let (b, tb) = train(&world, &learner, &sup, 3, 6000).unwrap();
+        assert_eq!(ta, tb);
+        assert_eq!(a.agent().network().params(), b.agent().network().params());
+        let (c, _) = train(&world, &learner, &sup, 4, 6000).unwrap();
+        assert_ne!(a.agent().network().params(), c.agent().network().params());
+    }
+}

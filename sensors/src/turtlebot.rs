@@ -73,6 +73,18 @@ pub const PLAZA_GOALS: [[f64; 2]; 13] = [
     [-2.0, -0.8],
 ];
 
+/// The per-step reward before the terminal cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TurtleReward {
+    /// ROBOTIS's yaw/distance shaping ([`robotis_reward`]): the spec, and the default.
+    #[default]
+    Robotis,
+    /// Progress: 100 × the metres gained on the goal this step (+3 for a full step
+    /// straight at it), so facing the goal pays nothing unless the robot gets nearer.
+    Progress,
+}
+
 /// Why a world cannot be built.
 #[derive(Debug, thiserror::Error)]
 #[error("turtlebot world: {field} = {value}: {reason}")]
@@ -127,6 +139,8 @@ pub struct TurtleConfig {
     pub collision_reward: Option<f64>,
     /// The goal reward (unset: +200 in stages 1–3, +1000 in stage 4).
     pub goal_reward: Option<f64>,
+    /// The per-step reward: `robotis` (default) or `progress`.
+    pub reward: TurtleReward,
 }
 
 impl Default for TurtleConfig {
@@ -149,6 +163,7 @@ impl Default for TurtleConfig {
             plaza_cylinder_speed: 0.2,
             collision_reward: None,
             goal_reward: None,
+            reward: TurtleReward::Robotis,
         }
     }
 }
@@ -638,6 +653,7 @@ impl TurtleWorld {
             if omega.is_finite() { omega } else { 0.0 },
         );
         let th = self.heading;
+        let before = self.goal_distance();
         let delta = if omega.abs() > 1e-9 {
             let th2 = th + omega * dt;
             DVec2::new(th2.sin() - th.sin(), th.cos() - th2.cos()) * (v / omega)
@@ -655,14 +671,17 @@ impl TurtleWorld {
         let nearest = self.nearest().1;
         let distance = self.goal_distance();
         let turn = (omega / self.config.max_angular_speed).clamp(-1.0, 1.0);
-        let mut reward = robotis_reward(
-            self.goal_heading(),
-            turn,
-            distance,
-            self.goal_start_distance,
-            nearest,
-            self.config.stage,
-        );
+        let mut reward = match self.config.reward {
+            TurtleReward::Robotis => robotis_reward(
+                self.goal_heading(),
+                turn,
+                distance,
+                self.goal_start_distance,
+                nearest,
+                self.config.stage,
+            ),
+            TurtleReward::Progress => 100.0 * (before - distance),
+        };
         let mut outcome = TurtleOutcome::Running;
         if nearest < self.config.collision_m {
             reward = self.config.collision_reward();
@@ -981,6 +1000,22 @@ mod tests {
             robotis_reward(0.0, 0.0, 1.0, 1.0, 0.4, 3),
             robotis_reward(0.0, 0.0, 1.0, 1.0, 0.6, 3)
         );
+    }
+
+    #[test]
+    fn the_progress_reward_pays_for_metres_gained() {
+        let mut w = TurtleWorld::new(
+            TurtleConfig {
+                reward: TurtleReward::Progress,
+                ..quiet(1)
+            },
+            1,
+        )
+        .unwrap();
+        w.set_goal(DVec2::new(1.0, 0.0));
+        // Straight at it: 0.03 m, +3; turning on the spot: 0.
+        assert!((w.step(2).reward - 3.0).abs() < 1e-9);
+        assert!(w.step_velocity(0.0, 1.5).reward.abs() < 1e-12);
     }
 
     #[test]
