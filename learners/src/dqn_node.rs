@@ -21,11 +21,12 @@ use reflex_runtime::checkpoint::{self, CheckpointWriter};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{
-    ControlCommand, DqnLearnerStatus, LifecycleState, SteeringCommand, TrialOutcome, TurtleState,
+    DqnLearnerStatus, LifecycleState, SteeringCommand, TrialOutcome, TurtleState,
 };
 use reflex_runtime::topics;
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
+use crate::swap_role::SwapRole;
 
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
@@ -41,9 +42,6 @@ pub const ROLE: RoleSpec = RoleSpec {
 
 /// Episodes between the checkpoints a running learner writes.
 pub const CHECKPOINT_EVERY_EPISODES: u32 = 25;
-
-/// States an incoming learner answers in shadow mode before it reports ready.
-pub const SHADOW_TICKS: u64 = 10;
 
 /// The DQN variants `--learner` names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -389,8 +387,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
     let mut status = ctx.publisher(&topics::LEARNER_DQN)?;
-    let incoming = ctx.swap_checkpoint.is_some();
-    if !incoming {
+    let mut role = SwapRole::of(&ctx);
+    if !role.incoming() {
         ctx.report_ready()?;
     }
     let ws = waitset()?;
@@ -398,35 +396,21 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let _g2 = ws
         .attach_notification(control.listener())
         .map_err(ipc_err)?;
-    let me = (ctx.index, ctx.incarnation);
-    let mut owns_checkpoint = !incoming;
     let mut checkpoints: CheckpointWriter<DqnState> =
         CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
     let mut learner: Option<TurtleDqn> = None;
-    let mut shadow_answered = 0u64;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     loop {
-        let mut requests: Vec<(u32, u32, u32)> = Vec::new();
-        control.drain(|c| requests.push((c.command, c.node_index, c.incarnation)))?;
-        for (command, node, incarnation) in requests {
-            if node != me.0 {
-                continue;
-            }
-            if command == ControlCommand::Checkpoint as u32 && incarnation == me.1 {
-                let dir = reflex_runtime::swap::handover_dir(&ctx.run_dir, &ctx.domain);
-                let path = reflex_runtime::swap::handover_checkpoint(&dir, ctx.name(), me.1);
-                let Some(l) = &learner else {
-                    return Err("asked for a hand-over checkpoint before the first state".into());
-                };
-                // About 25 k floats of JSON: a few ms, on tmpfs.
-                checkpoint::save(&path, &l.agent().state())?;
-                ctx.report_state(
-                    LifecycleState::CheckpointWritten,
-                    u64::from(l.agent().episodes()),
-                )?;
-            } else if command == ControlCommand::Authorize as u32 {
-                owns_checkpoint = incarnation == me.1;
-            }
+        if let Some(path) = role.read_control(&ctx, &control)? {
+            let Some(l) = &learner else {
+                return Err("asked for a hand-over checkpoint before the first state".into());
+            };
+            // About 25 k floats of JSON: a few ms, on tmpfs.
+            checkpoint::save(&path, &l.agent().state())?;
+            ctx.report_state(
+                LifecycleState::CheckpointWritten,
+                u64::from(l.agent().episodes()),
+            )?;
         }
         let mut arrived: Vec<TurtleState> = Vec::new();
         states.drain(|s| arrived.push(*s))?;
@@ -454,7 +438,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                         ..DqnLearnerStatus::default()
                     },
                 )?;
-                if owns_checkpoint && a.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
+                if role.owns_checkpoint() && a.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES)
+                {
                     checkpoints.submit(a.state())?;
                 }
             }
@@ -464,18 +449,15 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             if let Err(e) = commands.publish(
                 s.header.tick,
                 SteeringCommand {
-                    incarnation: me.1,
+                    incarnation: role.incarnation(),
                     ..c
                 },
             ) {
                 error = Some(e.into());
             }
             ctx.tick(s.header.tick);
-            if incoming && shadow_answered < SHADOW_TICKS {
-                shadow_answered += 1;
-                if shadow_answered == SHADOW_TICKS {
-                    ctx.report_ready()?;
-                }
+            if role.answered() {
+                ctx.report_ready()?;
             }
         }
         if error.is_some() {
@@ -491,7 +473,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
     }
     ctx.leave_loop();
-    let saved = match (&learner, owns_checkpoint && cfg.learning) {
+    let saved = match (&learner, role.owns_checkpoint() && cfg.learning) {
         (Some(l), true) => checkpoints.finish(&l.agent().state()),
         _ => {
             checkpoints.abandon();

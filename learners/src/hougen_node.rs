@@ -19,12 +19,13 @@ use reflex_runtime::checkpoint::{self, CheckpointWriter};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{
-    ControlCommand, LearnerPartition, LifecycleState, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS,
-    SteeringCommand, TrailerState, TrialOutcome,
+    LearnerPartition, LifecycleState, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, SteeringCommand,
+    TrailerState, TrialOutcome,
 };
 use reflex_runtime::topics;
 
 use crate::hougen::{HougenConfig, HougenLearner, TrailerLearner};
+use crate::swap_role::SwapRole;
 
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
@@ -102,8 +103,7 @@ fn validate_params(params: &toml::Table) -> Result<(), String> {
     Ok(())
 }
 
-/// States an incoming learner must answer in shadow mode before it reports ready.
-pub const SHADOW_TICKS: u64 = 10;
+pub use crate::swap_role::SHADOW_TICKS;
 
 fn build_learner(ctx: &NodeContext) -> Result<HougenLearner, String> {
     if let Some(path) = ctx
@@ -184,8 +184,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let mut partitions = ctx.publisher(&topics::LEARNER_PARTITION)?;
     // The incoming side of a hot-swap shadows: it answers every tick (the supervisor
     // ignores it until it is authorized) and reports ready once it keeps up.
-    let incoming = ctx.swap_checkpoint.is_some();
-    if !incoming {
+    let mut role = SwapRole::of(&ctx);
+    if !role.incoming() {
         partitions.publish(0, partition_sample(&learner))?;
         ctx.report_ready()?;
     }
@@ -198,59 +198,29 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     let mut checked_inputs = false;
     let mut checkpoints = CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
-    let me = (ctx.index, ctx.incarnation);
-    // Whether this process's checkpoints are the node's: not while shadowing, never again
-    // once another incarnation has taken over.
-    let mut owns_checkpoint = !incoming;
-    let mut superseded = false;
-    let mut shadow_answered = 0u64;
     let mut handover: Option<std::thread::JoinHandle<Result<u32, String>>> = None;
     loop {
-        let mut requests: Vec<(u32, u32, u32)> = Vec::new();
-        control.drain(|c| requests.push((c.command, c.node_index, c.incarnation)))?;
-        for (command, node, incarnation) in requests {
-            if node != me.0 {
-                continue;
-            }
-            if command == ControlCommand::Checkpoint as u32 && incarnation == me.1 {
-                // Written off the loop; reported when done (below).
-                let path = reflex_runtime::swap::handover_checkpoint(
-                    &reflex_runtime::swap::handover_dir(&ctx.run_dir, &ctx.domain),
-                    ctx.name(),
-                    me.1,
-                );
-                let state = learner.clone();
-                let asked = std::time::Instant::now();
+        if let Some(path) = role.read_control(&ctx, &control)? {
+            // Written off the loop; reported when done (below).
+            let state = learner.clone();
+            let asked = std::time::Instant::now();
+            eprintln!(
+                "{}: hand-over checkpoint requested at tick {}",
+                ctx.name(),
+                ctx.last_tick().unwrap_or(0)
+            );
+            handover = Some(std::thread::spawn(move || {
+                reflex_runtime::realtime::set_normal_for_this_thread();
+                let saved = checkpoint::save(&path, &state)
+                    .map(|()| state.trial().saturating_sub(1))
+                    .map_err(|e| e.to_string());
                 eprintln!(
-                    "{}: hand-over checkpoint requested at tick {}",
-                    ctx.name(),
-                    ctx.last_tick().unwrap_or(0)
+                    "hand-over checkpoint {} written in {:.1} ms",
+                    path.display(),
+                    asked.elapsed().as_secs_f64() * 1e3
                 );
-                handover = Some(std::thread::spawn(move || {
-                    reflex_runtime::realtime::set_normal_for_this_thread();
-                    let saved = checkpoint::save(&path, &state)
-                        .map(|()| state.trial().saturating_sub(1))
-                        .map_err(|e| e.to_string());
-                    eprintln!(
-                        "hand-over checkpoint {} written in {:.1} ms",
-                        path.display(),
-                        asked.elapsed().as_secs_f64() * 1e3
-                    );
-                    saved
-                }));
-            } else if command == ControlCommand::Authorize as u32 {
-                if incarnation == me.1 {
-                    owns_checkpoint = true;
-                } else if !superseded {
-                    superseded = true;
-                    owns_checkpoint = false;
-                    eprintln!(
-                        "{}: incarnation {} hands over to incarnation {incarnation}",
-                        ctx.name(),
-                        me.1
-                    );
-                }
-            }
+                saved
+            }));
         }
         if handover.as_ref().is_some_and(|h| h.is_finished()) {
             if let Some(h) = handover.take() {
@@ -298,7 +268,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 }
                 let learned = learner.trial() - 1;
                 if learner.config().learning
-                    && owns_checkpoint
+                    && role.owns_checkpoint()
                     && learned > 0
                     && learned % CHECKPOINT_EVERY_TRIALS == 0
                 {
@@ -317,19 +287,16 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 }
             };
             let command = SteeringCommand {
-                incarnation: me.1,
+                incarnation: role.incarnation(),
                 ..command
             };
             if let Err(e) = commands.publish(s.header.tick, command) {
                 error = Some(e.into());
             }
             ctx.tick(s.header.tick);
-            if incoming && shadow_answered < SHADOW_TICKS {
-                shadow_answered += 1;
-                if shadow_answered == SHADOW_TICKS {
-                    partitions.publish(s.header.tick, partition_sample(&learner))?;
-                    ctx.report_ready()?;
-                }
+            if role.answered() {
+                partitions.publish(s.header.tick, partition_sample(&learner))?;
+                ctx.report_ready()?;
             }
         }
         if error.is_some() {
@@ -349,7 +316,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     ctx.stats
         .counters
         .insert("checkpoints_superseded".into(), checkpoints.superseded());
-    let saved = if owns_checkpoint {
+    let saved = if role.owns_checkpoint() {
         checkpoints.finish(&learner)
     } else {
         checkpoints.abandon();

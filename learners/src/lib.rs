@@ -22,6 +22,7 @@ pub mod output;
 pub mod partition;
 pub mod replay;
 pub mod som;
+pub mod swap_role;
 pub mod td_lambda;
 pub mod td_node;
 

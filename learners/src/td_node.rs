@@ -19,10 +19,11 @@ use reflex_runtime::checkpoint::{self, CheckpointWriter};
 use reflex_runtime::node::{NodeContext, ipc_err, waitset};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
 use reflex_runtime::samples::{
-    ControlCommand, LifecycleState, NavState, SteeringCommand, TdLearnerStatus, TrialOutcome,
+    LifecycleState, NavState, SteeringCommand, TdLearnerStatus, TrialOutcome,
 };
 use reflex_runtime::topics;
 
+use crate::swap_role::SwapRole;
 use crate::td_lambda::{
     Exploration, TdAlgorithm, TdControlConfig, TdControlLearner, TdControlState, TraceMode,
 };
@@ -41,9 +42,6 @@ pub const ROLE: RoleSpec = RoleSpec {
 
 /// Episodes between the checkpoints a running learner writes.
 pub const CHECKPOINT_EVERY_EPISODES: u32 = 25;
-
-/// States an incoming learner answers in shadow mode before it reports ready.
-pub const SHADOW_TICKS: u64 = 10;
 
 /// The node's parameters. Defaults: the navigation paper's Table 3 (α 0.1, γ 0.7,
 /// ε 0.15, λ 0.8), Sarsa(λ), replacing traces.
@@ -208,8 +206,8 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
     let mut status = ctx.publisher(&topics::LEARNER_TD)?;
-    let incoming = ctx.swap_checkpoint.is_some();
-    if !incoming {
+    let mut role = SwapRole::of(&ctx);
+    if !role.incoming() {
         ctx.report_ready()?;
     }
     let ws = waitset()?;
@@ -217,31 +215,17 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     let _g2 = ws
         .attach_notification(control.listener())
         .map_err(ipc_err)?;
-    let me = (ctx.index, ctx.incarnation);
-    let mut owns_checkpoint = !incoming;
     let mut checkpoints = CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
-    let mut shadow_answered = 0u64;
     let mut in_episode = false;
     let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
     loop {
-        let mut requests: Vec<(u32, u32, u32)> = Vec::new();
-        control.drain(|c| requests.push((c.command, c.node_index, c.incarnation)))?;
-        for (command, node, incarnation) in requests {
-            if node != me.0 {
-                continue;
-            }
-            if command == ControlCommand::Checkpoint as u32 && incarnation == me.1 {
-                // A 81×3 table: small enough to write in the loop.
-                let dir = reflex_runtime::swap::handover_dir(&ctx.run_dir, &ctx.domain);
-                let path = reflex_runtime::swap::handover_checkpoint(&dir, ctx.name(), me.1);
-                checkpoint::save(&path, &learner.state())?;
-                ctx.report_state(
-                    LifecycleState::CheckpointWritten,
-                    u64::from(learner.episodes()),
-                )?;
-            } else if command == ControlCommand::Authorize as u32 {
-                owns_checkpoint = incarnation == me.1;
-            }
+        if let Some(path) = role.read_control(&ctx, &control)? {
+            // A 81×3 table: small enough to write in the loop.
+            checkpoint::save(&path, &learner.state())?;
+            ctx.report_state(
+                LifecycleState::CheckpointWritten,
+                u64::from(learner.episodes()),
+            )?;
         }
         let mut pending: Vec<NavState> = Vec::new();
         states.drain(|s| pending.push(*s))?;
@@ -274,7 +258,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                         ..TdLearnerStatus::default()
                     },
                 )?;
-                if owns_checkpoint && learner.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
+                if role.owns_checkpoint()
+                    && learner.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES)
+                {
                     checkpoints.submit(learner.state())?;
                 }
             }
@@ -282,18 +268,15 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             if let Err(e) = commands.publish(
                 s.header.tick,
                 SteeringCommand {
-                    incarnation: me.1,
+                    incarnation: role.incarnation(),
                     ..c
                 },
             ) {
                 error = Some(e.into());
             }
             ctx.tick(s.header.tick);
-            if incoming && shadow_answered < SHADOW_TICKS {
-                shadow_answered += 1;
-                if shadow_answered == SHADOW_TICKS {
-                    ctx.report_ready()?;
-                }
+            if role.answered() {
+                ctx.report_ready()?;
             }
         }
         if error.is_some() {
@@ -309,7 +292,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
         }
     }
     ctx.leave_loop();
-    let saved = if owns_checkpoint && cfg.learning {
+    let saved = if role.owns_checkpoint() && cfg.learning {
         checkpoints.finish(&learner.state())
     } else {
         checkpoints.abandon();
