@@ -804,6 +804,12 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             args.domain
         );
     }
+    for name in &summary.other_definitions {
+        eprintln!(
+            "reflex replay: warning: {} was recorded with another definition of {name}; decoded with this version's",
+            file.display()
+        );
+    }
     if summary.truncated {
         eprintln!(
             "reflex replay: {} ends early (a killed recorder); replayed what was readable",

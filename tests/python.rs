@@ -50,6 +50,7 @@ fn rust_layouts() -> Vec<Value> {
             incarnation
         }),
         layout!(Pose2 { x, y, heading }),
+        layout!(Cylinder { x, y, radius }),
         layout!(TrailerState {
             header,
             trial,
@@ -134,9 +135,7 @@ fn rust_layouts() -> Vec<Value> {
         layout!(SteeringCommand {
             header,
             steering,
-            throttle,
-            incarnation,
-            reserved
+            throttle
         }),
         layout!(ActuatorCommand {
             header,
@@ -166,8 +165,8 @@ fn rust_layouts() -> Vec<Value> {
         layout!(GraphControl {
             header,
             command,
-            node_index,
-            incarnation,
+            target_node,
+            target_incarnation,
             reserved
         }),
         layout!(SafetyEvent {
@@ -267,28 +266,7 @@ fn python_types_match_the_rust_layouts_field_for_field() {
 /// A Python with the pinned `iceoryx2` package, installed on first use.
 fn python_with_iceoryx2() -> &'static Path {
     static VENV: OnceLock<PathBuf> = OnceLock::new();
-    VENV.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-venv-iceoryx2-0.10.0");
-        let py = dir.join("bin/python");
-        let ready = dir.join(".installed");
-        if !ready.is_file() {
-            let run = |c: &mut Command| {
-                let o = c.output().unwrap();
-                assert!(
-                    o.status.success(),
-                    "python set-up failed: {:?}\n{}",
-                    c,
-                    String::from_utf8_lossy(&o.stderr)
-                );
-            };
-            run(Command::new("python3").args(["-m", "venv"]).arg(&dir));
-            run(Command::new(&py)
-                .args(["-m", "pip", "install", "--quiet", "-r"])
-                .arg(repo().join("python/requirements.txt")));
-            std::fs::write(&ready, "").unwrap();
-        }
-        py
-    })
+    VENV.get_or_init(|| common::python_venv("requirements.txt"))
 }
 
 #[test]
@@ -458,7 +436,9 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
     let python_commands: std::collections::BTreeMap<u64, f64> = rec["/learner/command"]
         .iter()
         .filter_map(|m| match m {
-            reflex_recordings::ros::RecordedSample::SteeringCommand(c) if c.incarnation == 1 => {
+            reflex_recordings::ros::RecordedSample::SteeringCommand(c)
+                if c.header.incarnation == 1 =>
+            {
                 Some((c.header.tick, c.steering))
             }
             _ => None,

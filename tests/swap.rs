@@ -146,10 +146,10 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
         let RecordedSample::SteeringCommand(c) = m else {
             panic!("{m:?}")
         };
-        by_incarnation[c.incarnation as usize] += 1;
+        by_incarnation[c.header.incarnation as usize] += 1;
         // Each incarnation answers only while it runs: 0 until it is stopped after the
         // first switch, 1 from its shadow start, 2 likewise.
-        if c.incarnation == 0 {
+        if c.header.incarnation == 0 {
             assert!(c.header.tick < second, "{c:?}");
         }
     }
@@ -229,7 +229,7 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
     let rec = read_mcap(&out.join("recording.mcap"), true);
     assert!(
         rec["/learner/command"].iter().all(|m| match m {
-            RecordedSample::SteeringCommand(c) => c.incarnation != 1,
+            RecordedSample::SteeringCommand(c) => c.header.incarnation != 1,
             _ => false,
         }),
         "the failed incarnation 1 published commands"

@@ -261,7 +261,7 @@ fn run_for<S: SupervisedState>(mut ctx: NodeContext) -> RoleResult {
         states.drain(|s| new_states.push(*s))?;
         control.drain(|c| {
             if c.command == ControlCommand::Authorize as u32 {
-                authority_changed = Some((c.node_index, c.incarnation));
+                authority_changed = Some((c.target_node, c.target_incarnation));
             }
             if c.command == ControlCommand::Stop as u32 {
                 stopping = true;
@@ -289,7 +289,7 @@ fn run_for<S: SupervisedState>(mut ctx: NodeContext) -> RoleResult {
             }
         }
         proposals.drain(|c| {
-            let from = |x: &SteeringCommand| (x.header.source_node, x.incarnation);
+            let from = |x: &SteeringCommand| (x.header.source_node, x.header.incarnation);
             match newest.iter_mut().find(|n| from(n) == from(c)) {
                 Some(n) if c.header.tick >= n.header.tick => *n = *c,
                 Some(_) => {}
@@ -303,7 +303,7 @@ fn run_for<S: SupervisedState>(mut ctx: NodeContext) -> RoleResult {
         }
         let latest: Option<SteeringCommand> = newest
             .iter()
-            .filter(|c| authority.is_none_or(|a| (c.header.source_node, c.incarnation) == a))
+            .filter(|c| authority.is_none_or(|a| (c.header.source_node, c.header.incarnation) == a))
             .max_by_key(|c| c.header.tick)
             .copied();
         for state in new_states {

@@ -446,13 +446,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             let c = decision
                 .action
                 .map_or_else(SteeringCommand::default, |act| command(&s, act));
-            if let Err(e) = commands.publish(
-                s.header.tick,
-                SteeringCommand {
-                    incarnation: role.incarnation(),
-                    ..c
-                },
-            ) {
+            if let Err(e) = commands.publish(s.header.tick, c) {
                 error = Some(e.into());
             }
             ctx.tick(s.header.tick);

@@ -286,10 +286,6 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                     ..SteeringCommand::default()
                 }
             };
-            let command = SteeringCommand {
-                incarnation: role.incarnation(),
-                ..command
-            };
             if let Err(e) = commands.publish(s.header.tick, command) {
                 error = Some(e.into());
             }

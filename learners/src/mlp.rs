@@ -443,14 +443,14 @@ mod tests {
             net.backward(&mut acts, &d_out, &mut grad);
             let h = 1e-3f32;
             let mut worst = 0.0f64;
-            for i in 0..net.params().len() {
+            for (i, &g) in grad.iter().enumerate() {
                 let mut plus = net.clone();
                 plus.params_mut()[i] += h;
                 let mut minus = net.clone();
                 minus.params_mut()[i] -= h;
                 let numeric = (loss(&plus, &x, &t, batch) - loss(&minus, &x, &t, batch))
                     / (2.0 * f64::from(h));
-                let analytic = f64::from(grad[i]);
+                let analytic = f64::from(g);
                 let err = (numeric - analytic).abs() / (1e-3 + numeric.abs() + analytic.abs());
                 worst = worst.max(err);
             }

@@ -67,8 +67,10 @@ impl SwapRole {
         let mut requests: Vec<GraphControl> = Vec::new();
         control.drain(|c| requests.push(*c))?;
         let mut checkpoint = None;
-        for c in requests.into_iter().filter(|c| c.node_index == self.node) {
-            if c.command == ControlCommand::Checkpoint as u32 && c.incarnation == self.incarnation {
+        for c in requests.into_iter().filter(|c| c.target_node == self.node) {
+            if c.command == ControlCommand::Checkpoint as u32
+                && c.target_incarnation == self.incarnation
+            {
                 let dir = reflex_runtime::swap::handover_dir(&ctx.run_dir, &ctx.domain);
                 checkpoint = Some(reflex_runtime::swap::handover_checkpoint(
                     &dir,
@@ -76,7 +78,7 @@ impl SwapRole {
                     self.incarnation,
                 ));
             } else if c.command == ControlCommand::Authorize as u32 {
-                if c.incarnation == self.incarnation {
+                if c.target_incarnation == self.incarnation {
                     self.owns_checkpoint = true;
                 } else if !self.superseded {
                     self.superseded = true;
@@ -85,7 +87,7 @@ impl SwapRole {
                         "{}: incarnation {} hands over to incarnation {}",
                         ctx.name(),
                         self.incarnation,
-                        c.incarnation
+                        c.target_incarnation
                     );
                 }
             }

@@ -588,8 +588,10 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let mut c = TdControlConfig::default();
-        c.gamma = 1.5;
+        let mut c = TdControlConfig {
+            gamma: 1.5,
+            ..TdControlConfig::default()
+        };
         assert!(c.validate().unwrap_err().contains("gamma"));
         c.gamma = 0.5;
         c.alpha = 0.0;

@@ -265,13 +265,7 @@ fn run(mut ctx: NodeContext) -> RoleResult {
                 }
             }
             let c = action.map_or_else(SteeringCommand::default, |a| command(a, cfg.turn_deg));
-            if let Err(e) = commands.publish(
-                s.header.tick,
-                SteeringCommand {
-                    incarnation: role.incarnation(),
-                    ..c
-                },
-            ) {
+            if let Err(e) = commands.publish(s.header.tick, c) {
                 error = Some(e.into());
             }
             ctx.tick(s.header.tick);

@@ -8,8 +8,8 @@ learner protocol over the official iceoryx2 package.
 
 The protocol (README, "External learners"):
 - read ``trailer/state``; answer each state with a ``learner/command`` for the same tick,
-  with ``incarnation`` from ``REFLEX_INCARNATION`` and the header's ``source_node`` from
-  ``REFLEX_NODE_INDEX``, and notify the topic's event service so the supervisor wakes;
+  with the header's ``incarnation`` from ``REFLEX_INCARNATION`` and its ``source_node``
+  from ``REFLEX_NODE_INDEX``, and notify the topic's event service so the supervisor wakes;
 - once it keeps up (10 states answered, the shadow phase of a swap) publish ``Ready``
   (state 1) on ``graph/status``;
 - stop on SIGTERM.
@@ -90,7 +90,7 @@ def main():
         state = sample.payload().contents
         steering, throttle = policy(state)
         cmd = rt.SteeringCommand()
-        cmd.steering, cmd.throttle, cmd.incarnation = steering, throttle, incarnation
+        cmd.steering, cmd.throttle = steering, throttle
         commands.send(cmd, state.header.tick, node_index, incarnation)
         answered += 1
         if answered == SHADOW_STATES:

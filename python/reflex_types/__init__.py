@@ -65,6 +65,7 @@ SampleHeader = _sample(
     [("sequence", u64), ("tick", u64), ("timestamp_ns", u64), ("source_node", u32), ("incarnation", u32)],
 )
 Pose2 = _sample("reflex::Pose2", [("x", f64), ("y", f64), ("heading", f64)])
+Cylinder = _sample("reflex::Cylinder", [("x", f64), ("y", f64), ("radius", f64)])
 
 TrailerState = _sample(
     "reflex::TrailerState",
@@ -113,7 +114,7 @@ TurtleState = _sample(
     ]
     + [("max_angular_speed", f32), ("pose", Pose2), ("linear_velocity", f64), ("angular_velocity", f64), ("goal", f64 * 2)]
     + [(n, f64) for n in ("goal_heading", "goal_distance", "nearest_range", "reward", "episode_return", "sim_time")]
-    + [("cylinders", (f64 * 3) * TURTLE_MAX_CYLINDERS)]
+    + [("cylinders", Cylinder * TURTLE_MAX_CYLINDERS)]
     + [(n, f32) for n in ("range_min", "range_max", "angle_min", "angle_increment")]
     + [("ranges", f32 * LIDAR_MAX_BEAMS)],
 )
@@ -125,7 +126,7 @@ DqnLearnerStatus = _sample(
 )
 SteeringCommand = _sample(
     "reflex::SteeringCommand",
-    [("header", SampleHeader), ("steering", f64), ("throttle", f64), ("incarnation", u32), ("reserved", u32)],
+    [("header", SampleHeader), ("steering", f64), ("throttle", f64)],
 )
 ActuatorCommand = _sample(
     "reflex::ActuatorCommand",
@@ -144,7 +145,7 @@ NodeStatus = _sample(
 )
 GraphControl = _sample(
     "reflex::GraphControl",
-    [("header", SampleHeader), ("command", u32), ("node_index", u32), ("incarnation", u32), ("reserved", u32)],
+    [("header", SampleHeader), ("command", u32), ("target_node", u32), ("target_incarnation", u32), ("reserved", u32)],
 )
 SafetyEvent = _sample(
     "reflex::SafetyEvent",
@@ -172,6 +173,7 @@ LearnerPartition = _sample(
 SAMPLE_TYPES = [
     SampleHeader,
     Pose2,
+    Cylinder,
     TrailerState,
     NavState,
     TdLearnerStatus,

@@ -53,6 +53,8 @@ pub struct ReplaySummary {
     /// Whether the file ended early (a recorder that was killed); what was readable was
     /// replayed.
     pub truncated: bool,
+    /// Schemas recorded with another version's definition (see [`Recording`]).
+    pub other_definitions: Vec<String>,
 }
 
 /// Why a replay failed.
@@ -183,6 +185,14 @@ pub struct Recording {
     pub messages: Vec<(String, RecordedSample)>,
     /// Whether the file ended early (a recorder that was killed); what was readable is here.
     pub truncated: bool,
+    /// Schemas whose recorded definition is not this reflex's (a recording made by another
+    /// version): their messages were decoded with this version's layout.
+    pub other_definitions: Vec<String>,
+}
+
+/// The current definition of a reflex schema, if `name` is one.
+fn current_definition(name: &str) -> Option<&'static str> {
+    ros::definitions().find(|(n, _)| *n == name).map(|(_, d)| d)
 }
 
 /// Reads and decodes every message of an MCAP recording, tolerating a file cut short.
@@ -197,6 +207,7 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
             .map_err(|e| read_err(format!("not an MCAP file ({e})")))?;
     let mut messages: Vec<(String, RecordedSample)> = Vec::new();
     let mut truncated = false;
+    let mut other_definitions: Vec<String> = Vec::new();
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -214,6 +225,11 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
         if !schema.name.starts_with("reflex_msgs/") {
             continue;
         }
+        if current_definition(&schema.name).is_some_and(|d| d.as_bytes() != &schema.data[..])
+            && !other_definitions.contains(&schema.name)
+        {
+            other_definitions.push(schema.name.clone());
+        }
         let sample = ros::decode(&schema.name, &m.data)
             .map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
         let topic = m.channel.topic.trim_start_matches('/').to_string();
@@ -225,6 +241,7 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     Ok(Recording {
         messages,
         truncated,
+        other_definitions,
     })
 }
 
@@ -233,6 +250,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     let Recording {
         messages,
         truncated,
+        other_definitions,
     } = read_recording(file)?;
 
     let available: BTreeSet<String> = messages.iter().map(|(t, _)| t.clone()).collect();
@@ -322,5 +340,48 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         topics: wanted.into_iter().collect(),
         unsubscribed,
         truncated,
+        other_definitions,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap_file::McapRecording;
+    use crate::ros::RosMessage;
+    use reflex_runtime::samples::TrailerState;
+
+    fn one_state(path: &Path, definition: &str) {
+        let mut f = McapRecording::create(path).unwrap();
+        let ch = f
+            .add_topic("/trailer/state", TrailerState::SCHEMA_NAME, definition)
+            .unwrap();
+        let s = TrailerState {
+            trial: 4,
+            ..TrailerState::default()
+        };
+        f.write(ch, 0, 1, &s.to_cdr().unwrap()).unwrap();
+        f.finish().unwrap();
+    }
+
+    #[test]
+    fn a_recording_made_with_another_definition_is_named() {
+        let dir = tempfile_dir();
+        let current = dir.join("current.mcap");
+        one_state(&current, TrailerState::DEFINITION);
+        let r = read_recording(&current).unwrap();
+        assert!(r.other_definitions.is_empty());
+        let old = dir.join("old.mcap");
+        one_state(&old, "uint32 trial\n");
+        let r = read_recording(&old).unwrap();
+        assert_eq!(r.other_definitions, ["reflex_msgs/msg/TrailerState"]);
+        assert!(matches!(&r.messages[0].1, RecordedSample::TrailerState(s) if s.trial == 4));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    fn tempfile_dir() -> PathBuf {
+        let d = std::env::temp_dir().join(format!("reflex-replay-test-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
 }

@@ -10,10 +10,10 @@
 use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, DqnLearnerStatus, EStop, GraphControl, LIDAR_MAX_BEAMS,
-    LearnerPartition, NavState, NodeStatus, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, Pose2,
-    SafetyEvent, SampleHeader, Stamped, SteeringCommand, TURTLE_MAX_CYLINDERS, TdLearnerStatus,
-    TrailerState, TrialResult, TurtleState,
+    ActuatorCommand, AppliedActuation, Cylinder, DqnLearnerStatus, EStop, GraphControl,
+    LIDAR_MAX_BEAMS, LearnerPartition, NavState, NodeStatus, PARTITION_MAX_DIMS,
+    PARTITION_MAX_UNITS, Pose2, SafetyEvent, SampleHeader, Stamped, SteeringCommand,
+    TURTLE_MAX_CYLINDERS, TdLearnerStatus, TrailerState, TrialResult, TurtleState,
 };
 
 /// Why a message could not be encoded or decoded.
@@ -138,7 +138,11 @@ impl RosHeader {
 
 macro_rules! header_fields {
     () => {
-        "builtin_interfaces/Time stamp
+        "# The sample header every reflex message starts with.
+# stamp: CLOCK_MONOTONIC time at publication. sequence: the publisher's sample number.
+# tick: the control tick. source_node: the publishing node's index in the graph file.
+# incarnation: the publishing process's incarnation (0, then +1 per restart or hot-swap).
+builtin_interfaces/Time stamp
 uint64 sequence
 uint64 tick
 uint32 source_node
@@ -147,9 +151,20 @@ uint32 incarnation
     };
 }
 
+/// A message definition: the header as a nested `reflex_msgs/SampleHeader` (so no field of
+/// the body can clash with one of the header's), the body, then the dependencies.
 macro_rules! definition {
     ($body:expr $(, $dep:expr)*) => {
-        concat!(header_fields!(), $body $(, $dep)*)
+        concat!(
+            "reflex_msgs/SampleHeader header\n",
+            $body,
+            "================================================================================
+MSG: reflex_msgs/SampleHeader
+",
+            header_fields!(),
+            time_msg!()
+            $(, $dep)*
+        )
     };
 }
 
@@ -216,7 +231,6 @@ reflex_msgs/Pose2 cab
 reflex_msgs/Pose2[2] trailers
 float64[2] goal
 ",
-        time_msg!(),
         pose_msg!()
     );
     type Ros = RosTrailerState;
@@ -300,8 +314,7 @@ float64 d_obs_mm
 float64 theta_obs_deg
 float64 reward
 float64 episode_return
-",
-        time_msg!()
+"
     );
     type Ros = RosNavState;
     fn recorded(&self) -> RecordedSample {
@@ -351,6 +364,15 @@ float64 episode_return
     }
 }
 
+/// `reflex_msgs/Cylinder`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosCylinder {
+    pub x: f64,
+    pub y: f64,
+    pub radius: f64,
+}
+
 /// `reflex_msgs/msg/TurtleState`: the whole sample, lossless (replay reads it back). The
 /// recorder also writes each one as `sensor_msgs/msg/LaserScan` on `/turtlebot/scan` and
 /// `nav_msgs/msg/Odometry` on `/turtlebot/odom` ([`TurtleState::DERIVED`]).
@@ -378,7 +400,7 @@ pub struct RosTurtleState {
     pub reward: f64,
     pub episode_return: f64,
     pub sim_time: f64,
-    pub cylinders: Vec<[f64; 3]>,
+    pub cylinders: Vec<RosCylinder>,
     pub range_min: f32,
     pub range_max: f32,
     pub angle_min: f32,
@@ -413,16 +435,23 @@ float64 nearest_range
 float64 reward
 float64 episode_return
 float64 sim_time
-# [x, y, radius] per cylinder
-float64[3][] cylinders
+# The cylinders where they are now
+reflex_msgs/Cylinder[<=4] cylinders
 float32 range_min
 float32 range_max
 float32 angle_min
 float32 angle_increment
-float32[] ranges
+# The scan, m: beam i points angle_min + i * angle_increment from the heading
+float32[<=360] ranges
 ",
-        time_msg!(),
-        pose_msg!()
+        pose_msg!(),
+        "================================================================================
+MSG: reflex_msgs/Cylinder
+# A cylinder obstacle: centre and radius, m.
+float64 x
+float64 y
+float64 radius
+"
     );
     const DERIVED: &'static [DerivedChannel<Self>] = &[
         DerivedChannel {
@@ -466,7 +495,13 @@ float32[] ranges
             episode_return: self.episode_return,
             sim_time: self.sim_time,
             cylinders: self.cylinders[..(self.cylinder_count as usize).min(TURTLE_MAX_CYLINDERS)]
-                .to_vec(),
+                .iter()
+                .map(|c| RosCylinder {
+                    x: c.x,
+                    y: c.y,
+                    radius: c.radius,
+                })
+                .collect(),
             range_min: self.range_min,
             range_max: self.range_max,
             angle_min: self.angle_min,
@@ -510,7 +545,11 @@ float32[] ranges
             ..TurtleState::default()
         };
         for (slot, c) in s.cylinders.iter_mut().zip(&r.cylinders) {
-            *slot = *c;
+            *slot = Cylinder {
+                x: c.x,
+                y: c.y,
+                radius: c.radius,
+            };
         }
         for (slot, v) in s.ranges.iter_mut().zip(&r.ranges) {
             *slot = *v;
@@ -747,8 +786,7 @@ float64 mean_max_q
 float64 last_return
 uint32 steps
 uint32 goals
-",
-        time_msg!()
+"
     );
     type Ros = RosDqnLearnerStatus;
     fn recorded(&self) -> RecordedSample {
@@ -803,8 +841,7 @@ uint32 episodes
 uint32 q_entries
 float64 epsilon
 float64 last_return
-",
-        time_msg!()
+"
     );
     type Ros = RosTdLearnerStatus;
     fn recorded(&self) -> RecordedSample {
@@ -837,19 +874,16 @@ pub struct RosSteeringCommand {
     pub header: RosHeader,
     pub steering: f64,
     pub throttle: f64,
-    pub incarnation: u32,
 }
 
 impl RosMessage for SteeringCommand {
     const SCHEMA_NAME: &'static str = "reflex_msgs/msg/SteeringCommand";
     const DEFINITION: &'static str = definition!(
         "# The learner's proposal. Steering in radians, positive left; throttle in [-1, 1].
-# incarnation: the publishing learner process's incarnation (two publish during a hot-swap).
+# header.incarnation tells the processes of one learner node apart during a hot-swap.
 float64 steering
 float64 throttle
-uint32 incarnation
-",
-        time_msg!()
+"
     );
     type Ros = RosSteeringCommand;
     fn recorded(&self) -> RecordedSample {
@@ -860,7 +894,6 @@ uint32 incarnation
             header: RosHeader::of(&self.header),
             steering: self.steering,
             throttle: self.throttle,
-            incarnation: self.incarnation,
         }
     }
     fn from_ros(r: &RosSteeringCommand) -> Self {
@@ -868,8 +901,6 @@ uint32 incarnation
             header: r.header.to_sample(),
             steering: r.steering,
             throttle: r.throttle,
-            incarnation: r.incarnation,
-            reserved: 0,
         }
     }
 }
@@ -892,8 +923,7 @@ float64 steering
 float64 throttle
 # Bits: 1 clamped, 2 stale or missing command, 4 non-finite command.
 uint32 interventions
-",
-        time_msg!()
+"
     );
     type Ros = RosActuatorCommand;
     fn recorded(&self) -> RecordedSample {
@@ -933,8 +963,7 @@ impl RosMessage for AppliedActuation {
         "# What the actuators did: wheel angle in radians, signed speed in m/s.
 float64 steering
 float64 speed
-",
-        time_msg!()
+"
     );
     type Ros = RosAppliedActuation;
     fn recorded(&self) -> RecordedSample {
@@ -975,8 +1004,7 @@ uint32 trial
 uint32 outcome
 uint32 ticks
 uint32 successes
-",
-        time_msg!()
+"
     );
     type Ros = RosTrialResult;
     fn recorded(&self) -> RecordedSample {
@@ -1019,8 +1047,7 @@ impl RosMessage for NodeStatus {
 uint32 node_index
 uint32 state
 uint64 ticks_processed
-",
-        time_msg!()
+"
     );
     type Ros = RosNodeStatus;
     fn recorded(&self) -> RecordedSample {
@@ -1050,20 +1077,20 @@ uint64 ticks_processed
 pub struct RosGraphControl {
     pub header: RosHeader,
     pub command: u32,
-    pub node_index: u32,
-    pub incarnation: u32,
+    pub target_node: u32,
+    pub target_incarnation: u32,
 }
 
 impl RosMessage for GraphControl {
     const SCHEMA_NAME: &'static str = "reflex_msgs/msg/GraphControl";
     const DEFINITION: &'static str = definition!(
-        "# The launcher's command to the graph. 1: start; 2: checkpoint (node_index,
-# incarnation); 3: authorize learner incarnation of node node_index.
+        "# The launcher's command to the graph. 1: start; 2: checkpoint (target_node,
+# target_incarnation); 3: authorize learner incarnation target_incarnation of node
+# target_node; 4: stop.
 uint32 command
-uint32 node_index
-uint32 incarnation
-",
-        time_msg!()
+uint32 target_node
+uint32 target_incarnation
+"
     );
     type Ros = RosGraphControl;
     fn recorded(&self) -> RecordedSample {
@@ -1073,16 +1100,16 @@ uint32 incarnation
         RosGraphControl {
             header: RosHeader::of(&self.header),
             command: self.command,
-            node_index: self.node_index,
-            incarnation: self.incarnation,
+            target_node: self.target_node,
+            target_incarnation: self.target_incarnation,
         }
     }
     fn from_ros(r: &RosGraphControl) -> Self {
         GraphControl {
             header: r.header.to_sample(),
             command: r.command,
-            node_index: r.node_index,
-            incarnation: r.incarnation,
+            target_node: r.target_node,
+            target_incarnation: r.target_incarnation,
             reserved: 0,
         }
     }
@@ -1117,8 +1144,7 @@ uint32 learned
 float64[3] min
 float64[3] max
 float64[96] weights
-",
-        time_msg!()
+"
     );
     type Ros = RosLearnerPartition;
     fn recorded(&self) -> RecordedSample {
@@ -1175,8 +1201,7 @@ float64 before_steering
 float64 before_throttle
 float64 after_steering
 float64 after_throttle
-",
-        time_msg!()
+"
     );
     type Ros = RosSafetyEvent;
     fn recorded(&self) -> RecordedSample {
@@ -1221,8 +1246,7 @@ impl RosMessage for EStop {
         "# An operator's e-stop. engage: 1 engage (latches), 0 release. reason: UTF-8, NUL-padded.
 uint32 engage
 uint8[32] reason
-",
-        time_msg!()
+"
     );
     type Ros = RosEStop;
     fn recorded(&self) -> RecordedSample {
@@ -1289,6 +1313,27 @@ impl RecordedSample {
     }
 }
 
+/// Every reflex schema's name and its current `ros2msg` definition.
+pub fn definitions() -> impl Iterator<Item = (&'static str, &'static str)> {
+    [
+        (TrailerState::SCHEMA_NAME, TrailerState::DEFINITION),
+        (NavState::SCHEMA_NAME, NavState::DEFINITION),
+        (TurtleState::SCHEMA_NAME, TurtleState::DEFINITION),
+        (DqnLearnerStatus::SCHEMA_NAME, DqnLearnerStatus::DEFINITION),
+        (TdLearnerStatus::SCHEMA_NAME, TdLearnerStatus::DEFINITION),
+        (SteeringCommand::SCHEMA_NAME, SteeringCommand::DEFINITION),
+        (ActuatorCommand::SCHEMA_NAME, ActuatorCommand::DEFINITION),
+        (AppliedActuation::SCHEMA_NAME, AppliedActuation::DEFINITION),
+        (TrialResult::SCHEMA_NAME, TrialResult::DEFINITION),
+        (NodeStatus::SCHEMA_NAME, NodeStatus::DEFINITION),
+        (GraphControl::SCHEMA_NAME, GraphControl::DEFINITION),
+        (SafetyEvent::SCHEMA_NAME, SafetyEvent::DEFINITION),
+        (EStop::SCHEMA_NAME, EStop::DEFINITION),
+        (LearnerPartition::SCHEMA_NAME, LearnerPartition::DEFINITION),
+    ]
+    .into_iter()
+}
+
 /// Decodes a CDR message of the ROS 2 type `schema_name`.
 pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError> {
     Ok(match schema_name {
@@ -1328,6 +1373,273 @@ pub fn decode(schema_name: &str, cdr: &[u8]) -> Result<RecordedSample, CdrError>
             });
         }
     })
+}
+
+/// One example of every message kind reflex records, with every field set to a
+/// non-default value, written to an MCAP file at `path` under the topics they are
+/// recorded on (derived channels included): what format checks against other readers
+/// decode. Returns, per reflex topic, the message as its ROS 2 fields in JSON.
+pub fn write_every_message_kind(
+    path: &std::path::Path,
+) -> Result<std::collections::BTreeMap<String, serde_json::Value>, Box<dyn std::error::Error>> {
+    use reflex_runtime::topics;
+    let mut every = EveryKind {
+        file: crate::mcap_file::McapRecording::create(path)?,
+        expected: std::collections::BTreeMap::new(),
+        header: SampleHeader {
+            sequence: 41,
+            tick: 7,
+            timestamp_ns: 3_500_000_123,
+            source_node: 3,
+            incarnation: 2,
+        },
+    };
+    macro_rules! record {
+        ($topic:expr, $sample:expr) => {
+            every.record(&$topic, $sample)?
+        };
+    }
+    let pose = |k: f64| Pose2 {
+        x: 1.5 * k,
+        y: -2.25 * k,
+        heading: 0.125 * k,
+    };
+    record!(
+        topics::TRAILER_STATE,
+        TrailerState {
+            trial: 3,
+            trial_tick: 9,
+            outcome: 1,
+            trailer_count: 2,
+            goal_angle: 0.25,
+            hitch_angles: [0.1, -0.2],
+            cab: pose(1.0),
+            trailers: [pose(2.0), pose(3.0)],
+            goal: [0.5, -0.5],
+            ..TrailerState::default()
+        }
+    );
+    record!(
+        topics::NAV_STATE,
+        NavState {
+            episode: 4,
+            step: 11,
+            outcome: 2,
+            state: 80,
+            applied_action: 1,
+            obstacle_seen: 1,
+            x_mm: 100.5,
+            y_mm: -200.25,
+            heading_deg: 33.0,
+            target: [1000.0, 2000.0],
+            d_tar_mm: 1500.0,
+            theta_tar_deg: -12.5,
+            d_obs_mm: 250.0,
+            theta_obs_deg: 7.5,
+            reward: -1.0,
+            episode_return: -42.0,
+            ..NavState::default()
+        }
+    );
+    record!(
+        topics::LEARNER_TD,
+        TdLearnerStatus {
+            episodes: 12,
+            q_entries: 300,
+            epsilon: 0.1,
+            last_return: 55.5,
+            ..TdLearnerStatus::default()
+        }
+    );
+    let mut turtle = TurtleState {
+        episode: 2,
+        step: 17,
+        trial: 5,
+        outcome: 3,
+        episode_over: 1,
+        goals: 2,
+        stage: 3,
+        beam_count: 24,
+        cylinder_count: 2,
+        nearest_index: 5,
+        action_count: 5,
+        max_angular_speed: 1.5,
+        pose: pose(0.5),
+        linear_velocity: 0.15,
+        angular_velocity: -0.75,
+        goal: [0.6, -0.6],
+        goal_heading: 0.3,
+        goal_distance: 1.2,
+        nearest_range: 0.5,
+        reward: 2.5,
+        episode_return: 10.0,
+        sim_time: 3.4,
+        range_min: 0.12,
+        range_max: 3.5,
+        angle_min: 0.0,
+        angle_increment: std::f32::consts::TAU / 24.0,
+        ..TurtleState::default()
+    };
+    for (i, r) in turtle.ranges[..24].iter_mut().enumerate() {
+        *r = 0.5 + i as f32 * 0.125;
+    }
+    turtle.cylinders[0] = Cylinder {
+        x: 0.6,
+        y: -0.6,
+        radius: 0.15,
+    };
+    turtle.cylinders[1] = Cylinder {
+        x: -0.6,
+        y: 0.6,
+        radius: 0.12,
+    };
+    record!(topics::TURTLEBOT_STATE, turtle);
+    record!(
+        topics::LEARNER_DQN,
+        DqnLearnerStatus {
+            episodes: 9,
+            replay_len: 1000,
+            updates: 1234,
+            epsilon: 0.5,
+            loss: 2.5,
+            mean_max_q: 3.25,
+            last_return: -20.0,
+            steps: 99,
+            goals: 1,
+            ..DqnLearnerStatus::default()
+        }
+    );
+    record!(
+        topics::LEARNER_COMMAND,
+        SteeringCommand {
+            steering: -0.5,
+            throttle: -1.0,
+            ..SteeringCommand::default()
+        }
+    );
+    record!(
+        topics::ACTUATOR_COMMAND,
+        ActuatorCommand {
+            steering: 0.25,
+            throttle: -0.75,
+            interventions: 3,
+            ..ActuatorCommand::default()
+        }
+    );
+    record!(
+        topics::ACTUATOR_APPLIED,
+        AppliedActuation {
+            steering: 0.2,
+            speed: -0.5,
+            ..AppliedActuation::default()
+        }
+    );
+    record!(
+        topics::WORLD_TRIALS,
+        TrialResult {
+            trial: 8,
+            outcome: 1,
+            ticks: 321,
+            successes: 6,
+            ..TrialResult::default()
+        }
+    );
+    record!(
+        topics::GRAPH_STATUS,
+        NodeStatus {
+            node_index: 2,
+            state: 5,
+            ticks_processed: 10_000,
+            ..NodeStatus::default()
+        }
+    );
+    record!(
+        topics::GRAPH_CONTROL,
+        GraphControl {
+            command: 3,
+            target_node: 1,
+            target_incarnation: 2,
+            ..GraphControl::default()
+        }
+    );
+    let mut partition = LearnerPartition {
+        trial: 12,
+        dims: 2,
+        units: [8, 8, 0],
+        learned: 1,
+        min: [-1.5, -1.5, 0.0],
+        max: [1.5, 1.5, 0.0],
+        ..LearnerPartition::default()
+    };
+    partition.weights[1][7] = 0.75;
+    partition.weights[0][0] = -0.75;
+    record!(topics::LEARNER_PARTITION, partition);
+    record!(
+        topics::SAFETY_EVENTS,
+        SafetyEvent {
+            rule: 4,
+            had_command: 1,
+            before_steering: 2.0,
+            before_throttle: -3.0,
+            after_steering: 0.5,
+            after_throttle: -1.0,
+            ..SafetyEvent::default()
+        }
+    );
+    let mut estop = EStop {
+        engage: 1,
+        ..EStop::default()
+    };
+    estop.set_reason("bench test");
+    record!(topics::SAFETY_ESTOP, estop);
+    every.file.finish()?;
+    Ok(every.expected)
+}
+
+/// The file [`write_every_message_kind`] writes, and what it expects back.
+struct EveryKind {
+    file: crate::mcap_file::McapRecording,
+    expected: std::collections::BTreeMap<String, serde_json::Value>,
+    header: SampleHeader,
+}
+
+impl EveryKind {
+    fn put(
+        &mut self,
+        topic: &str,
+        schema: &str,
+        definition: &str,
+        cdr: &[u8],
+    ) -> Result<(), crate::mcap_file::McapError> {
+        let channel = self
+            .file
+            .add_topic(&format!("/{topic}"), schema, definition)?;
+        self.file
+            .write(channel, self.header.sequence, self.header.timestamp_ns, cdr)
+    }
+
+    fn record<T: RosMessage>(
+        &mut self,
+        topic: &reflex_runtime::topic::Topic<T>,
+        mut sample: T,
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        *sample.header_mut() = self.header;
+        self.put(
+            topic.name(),
+            T::SCHEMA_NAME,
+            T::DEFINITION,
+            &sample.to_cdr()?,
+        )?;
+        self.expected.insert(
+            format!("/{}", topic.name()),
+            serde_json::to_value(sample.to_ros())?,
+        );
+        for d in T::DERIVED {
+            self.put(d.topic, d.schema_name, d.definition, &(d.encode)(&sample)?)?;
+        }
+        self.header.sequence += 1;
+        Ok(())
+    }
 }
 
 /// The header fields every definition starts with (for documentation and tests).
@@ -1371,7 +1683,6 @@ mod tests {
                 },
             ],
             goal: [0.0, 0.0],
-            ..TrailerState::default()
         };
         let bytes = s.to_cdr().unwrap();
         // Encapsulation header: CDR little-endian.
@@ -1453,7 +1764,11 @@ mod tests {
         for (i, r) in s.ranges[..24].iter_mut().enumerate() {
             *r = 0.5 + i as f32 * 0.1;
         }
-        s.cylinders[3] = [0.6, -0.6, 0.15];
+        s.cylinders[3] = Cylinder {
+            x: 0.6,
+            y: -0.6,
+            radius: 0.15,
+        };
         assert_eq!(TurtleState::from_cdr(&s.to_cdr().unwrap()).unwrap(), s);
         // LaserScan, decoded with its own layout: header (stamp, frame_id), 7 float32,
         // then the ranges as a length-prefixed sequence.
@@ -1500,7 +1815,8 @@ mod tests {
             500_000_123
         );
         assert_eq!(u64::from_le_bytes(b[12..20].try_into().unwrap()), 41);
-        assert!(GraphControl::DEFINITION.starts_with(SAMPLE_HEADER_FIELDS));
+        assert!(GraphControl::DEFINITION.starts_with("reflex_msgs/SampleHeader header\n"));
+        assert!(GraphControl::DEFINITION.contains(SAMPLE_HEADER_FIELDS));
         assert!(TrailerState::DEFINITION.contains("MSG: reflex_msgs/Pose2"));
     }
 }

@@ -90,8 +90,8 @@ impl TurtleView {
         if !cylinders.is_empty() {
             rec.log(
                 "turtlebot/cylinders",
-                &rerun::Points2D::new(cylinders.iter().map(|c| [c[0] as f32, c[1] as f32]))
-                    .with_radii(cylinders.iter().map(|c| c[2] as f32))
+                &rerun::Points2D::new(cylinders.iter().map(|c| [c.x as f32, c.y as f32]))
+                    .with_radii(cylinders.iter().map(|c| c.radius as f32))
                     .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
             )?;
         }

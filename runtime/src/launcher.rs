@@ -766,8 +766,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
                                     0,
                                     GraphControl {
                                         command: ControlCommand::Checkpoint as u32,
-                                        node_index: a.node as u32,
-                                        incarnation: a.from,
+                                        target_node: a.node as u32,
+                                        target_incarnation: a.from,
                                         ..GraphControl::default()
                                     },
                                 );
@@ -1097,8 +1097,8 @@ fn swap_record(node: &str, a: &ActiveSwap, result: &SwapResult) -> SwapRecord {
 fn authorize(node: usize, incarnation: u32) -> GraphControl {
     GraphControl {
         command: ControlCommand::Authorize as u32,
-        node_index: node as u32,
-        incarnation,
+        target_node: node as u32,
+        target_incarnation: incarnation,
         ..GraphControl::default()
     }
 }

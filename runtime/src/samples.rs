@@ -195,6 +195,19 @@ pub const LIDAR_MAX_BEAMS: usize = 360;
 /// Most cylinders a [`TurtleState`] carries.
 pub const TURTLE_MAX_CYLINDERS: usize = 4;
 
+/// A cylinder obstacle on the floor: centre and radius, m.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("reflex::Cylinder")]
+pub struct Cylinder {
+    /// Centre x, m.
+    pub x: f64,
+    /// Centre y, m.
+    pub y: f64,
+    /// Radius, m.
+    pub radius: f64,
+}
+
 /// The TurtleBot3 world's state at one tick (stream `turtlebot/state`): the robot's
 /// odometry, its LiDAR scan, the goal, the cylinders where they are now, and what the
 /// last action earned. One tick is one 0.2 s agent step. Units: metres, radians, seconds.
@@ -253,8 +266,8 @@ pub struct TurtleState {
     pub episode_return: f64,
     /// Simulated time since the episode started, s.
     pub sim_time: f64,
-    /// Cylinders now: `[x, y, radius]`, m; entries past `cylinder_count` are zero.
-    pub cylinders: [[f64; 3]; TURTLE_MAX_CYLINDERS],
+    /// Cylinders now; entries past `cylinder_count` are zero.
+    pub cylinders: [Cylinder; TURTLE_MAX_CYLINDERS],
     /// Shortest range the LiDAR reports, m.
     pub range_min: f32,
     /// Longest range the LiDAR reports (no return reads as this), m.
@@ -293,7 +306,7 @@ impl Default for TurtleState {
             reward: 0.0,
             episode_return: 0.0,
             sim_time: 0.0,
-            cylinders: [[0.0; 3]; TURTLE_MAX_CYLINDERS],
+            cylinders: [Cylinder::default(); TURTLE_MAX_CYLINDERS],
             range_min: 0.0,
             range_max: 0.0,
             angle_min: 0.0,
@@ -374,12 +387,6 @@ pub struct SteeringCommand {
     pub steering: f64,
     /// Normalized drive, -1 (full reverse) to +1 (full forward).
     pub throttle: f64,
-    /// The publishing learner process's incarnation (`REFLEX_INCARNATION`): during a
-    /// hot-swap two processes of one learner node publish, and the supervisor takes
-    /// commands only from the one it has authorized.
-    pub incarnation: u32,
-    /// Reserved; always 0.
-    pub reserved: u32,
 }
 
 /// The command approved by the safety supervisor (stream `actuator/command`).
@@ -491,9 +498,9 @@ pub struct GraphControl {
     /// A [`ControlCommand`] code.
     pub command: u32,
     /// The node the command is about (`Checkpoint`, `Authorize`).
-    pub node_index: u32,
-    /// The incarnation the command is about.
-    pub incarnation: u32,
+    pub target_node: u32,
+    /// The incarnation of that node the command is about.
+    pub target_incarnation: u32,
     /// Reserved; always 0.
     pub reserved: u32,
 }
@@ -689,7 +696,7 @@ mod tests {
         // These sizes are part of the cross-language contract; a change here is breaking.
         assert_eq!(size_of::<SampleHeader>(), 32);
         assert_eq!(size_of::<TrailerState>(), 32 + 16 + 8 + 16 + 24 + 48 + 16);
-        assert_eq!(size_of::<SteeringCommand>(), 56);
+        assert_eq!(size_of::<SteeringCommand>(), 48);
         assert_eq!(size_of::<ActuatorCommand>(), 56);
         assert_eq!(size_of::<AppliedActuation>(), 48);
         assert_eq!(size_of::<TrialResult>(), 48);

@@ -765,8 +765,13 @@ mod tests {
 
     #[test]
     fn only_obstacles_within_the_cone_count() {
-        let mut c = NavConfig::default();
-        c.obstacles = ObstacleLayout::Fixed(vec![[1000.0, 1800.0, 100.0], [1600.0, 1000.0, 100.0]]);
+        let c = NavConfig {
+            obstacles: ObstacleLayout::Fixed(vec![
+                [1000.0, 1800.0, 100.0],
+                [1600.0, 1000.0, 100.0],
+            ]),
+            ..NavConfig::default()
+        };
         let w = quiet(c);
         let o = w.observe();
         // The one at 90° left is ignored; the one straight ahead, 600 − 285 mm away, counts.
@@ -777,8 +782,10 @@ mod tests {
 
     #[test]
     fn collisions_and_the_goal_end_the_episode_with_the_papers_rewards() {
-        let mut c = NavConfig::default();
-        c.obstacles = ObstacleLayout::Fixed(vec![[1400.0, 1000.0, 100.0]]);
+        let c = NavConfig {
+            obstacles: ObstacleLayout::Fixed(vec![[1400.0, 1000.0, 100.0]]),
+            ..NavConfig::default()
+        };
         let mut w = quiet(c);
         let mut last = w.step(NavAction::Forward);
         while !last.outcome.is_over() {

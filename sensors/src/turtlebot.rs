@@ -24,7 +24,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{
-    LIDAR_MAX_BEAMS, Pose2, TURTLE_MAX_CYLINDERS, TrialOutcome, TurtleState,
+    Cylinder, LIDAR_MAX_BEAMS, Pose2, TURTLE_MAX_CYLINDERS, TrialOutcome, TurtleState,
 };
 
 use crate::lidar::{Circle, Scene, Segment};
@@ -821,9 +821,13 @@ impl TurtleWorld {
         s.goal_distance = self.goal_distance();
         s.sim_time = self.time;
         s.cylinder_count = self.scene.circles.len().min(TURTLE_MAX_CYLINDERS) as u32;
-        s.cylinders = [[0.0; 3]; TURTLE_MAX_CYLINDERS];
+        s.cylinders = [Cylinder::default(); TURTLE_MAX_CYLINDERS];
         for (slot, c) in s.cylinders.iter_mut().zip(&self.scene.circles) {
-            *slot = [c.centre.x, c.centre.y, c.radius];
+            *slot = Cylinder {
+                x: c.centre.x,
+                y: c.centre.y,
+                radius: c.radius,
+            };
         }
         s.range_min = self.config.range_min_m as f32;
         s.range_max = self.config.range_max_m as f32;
@@ -966,7 +970,7 @@ mod tests {
             let x: f64 = 0.25 + (0.5 * angle).rem_euclid(TAU) / PI;
             1.0 - 4.0 * (0.5 - x.fract()).abs()
         };
-        for heading in [-3.1, -2.0, -0.7, -0.1, 0.0, 0.3, 1.2, 2.5, 3.14] {
+        for heading in [-3.1, -2.0, -0.7, -0.1, 0.0, 0.3, 1.2, 2.5, 3.13] {
             for i in 0..5 {
                 let turn = 1.0 - i as f64 / 2.0;
                 assert!((yaw_term(heading, turn) - robotis(heading, i)).abs() < 1e-12);

@@ -9,6 +9,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 use reflex_recordings::ros::{self, RecordedSample};
 use serde_json::Value;
@@ -306,4 +307,60 @@ pub fn rrd_entities(path: &Path) -> BTreeMap<String, usize> {
         }
     }
     entities
+}
+
+/// A Python virtual environment with the packages of `requirements` (a file under
+/// `python/`) installed, made on first use under the target directory and kept there:
+/// the suite installs what it needs itself. Returns its `python`.
+pub fn python_venv(requirements: &str) -> PathBuf {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let file = repo.join("python").join(requirements);
+    let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    // Keyed by the requirements' content, so a changed pin makes a new environment.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    let stem = requirements.trim_end_matches(".txt");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("python-venv-{stem}-{h:016x}"));
+    let py = dir.join("bin/python");
+    let ready = dir.join(".installed");
+    if ready.is_file() {
+        return py;
+    }
+    // Test binaries run one after another, but tests within one run in parallel: a lock
+    // file keeps two from installing into the same directory at once.
+    std::fs::create_dir_all(dir.parent().unwrap()).unwrap();
+    let lock = std::fs::File::create(dir.with_extension("lock")).unwrap();
+    nix::fcntl::Flock::lock(lock, nix::fcntl::FlockArg::LockExclusive)
+        .map(|guard| {
+            if !ready.is_file() {
+                let run = |c: &mut Command| {
+                    let o = c.output().unwrap();
+                    assert!(
+                        o.status.success(),
+                        "python set-up failed: {:?}\n{}",
+                        c,
+                        String::from_utf8_lossy(&o.stderr)
+                    );
+                };
+                let _ = std::fs::remove_dir_all(&dir);
+                run(Command::new("python3").args(["-m", "venv"]).arg(&dir));
+                run(Command::new(&py)
+                    .args([
+                        "-m",
+                        "pip",
+                        "install",
+                        "--quiet",
+                        "--disable-pip-version-check",
+                        "-r",
+                    ])
+                    .arg(&file));
+                std::fs::write(&ready, "").unwrap();
+            }
+            drop(guard);
+        })
+        .map_err(|(_, e)| e)
+        .expect("lock the venv directory");
+    py
 }
