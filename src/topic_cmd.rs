@@ -9,12 +9,11 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::bail;
-use reflex_recordings::ros::RosMessage;
 use reflex_runtime::iceoryx2::prelude::*;
 use reflex_runtime::iceoryx2::waitset::WaitSetRunResult;
 use reflex_runtime::node::create_ipc_node;
-use reflex_runtime::samples::Stamped;
-use reflex_runtime::topic::{RECORDER_BUFFER, Topic, TopicSubscriber};
+use reflex_runtime::raw_topic::{RawSubscriber, read_header};
+use reflex_runtime::topic::{RECORDER_BUFFER, TopicEntry};
 use reflex_runtime::topics;
 use serde::Serialize;
 
@@ -82,41 +81,15 @@ pub struct HzArgs {
     json: bool,
 }
 
-/// Something done with one topic, whatever its sample type.
-trait TopicVisitor {
-    type Out;
-    fn visit<T: RosMessage>(self, topic: &Topic<T>) -> Self::Out;
-}
-
-/// Calls `v` with the typed topic named `name`; `None` for a name reflex does not define.
-fn with_topic<V: TopicVisitor>(name: &str, v: V) -> Option<V::Out> {
-    macro_rules! dispatch {
-        ($($c:ident),* $(,)?) => {
-            $(if name == topics::$c.spec.name { return Some(v.visit(&topics::$c)); })*
-        };
-    }
-    dispatch!(
-        GRAPH_CONTROL,
-        GRAPH_STATUS,
-        WORLD_TRIALS,
-        TRAILER_STATE,
-        NAV_STATE,
-        LEARNER_TD,
-        TURTLEBOT_STATE,
-        LEARNER_DQN,
-        LEARNER_COMMAND,
-        ACTUATOR_COMMAND,
-        ACTUATOR_APPLIED,
-        LEARNER_PARTITION,
-        SAFETY_EVENTS,
-        SAFETY_ESTOP,
-    );
-    None
+/// The catalogue entry of `name` (the error lists the known topics).
+fn entry(name: &str) -> anyhow::Result<&'static TopicEntry> {
+    known(name)?;
+    topics::entry(name).ok_or_else(|| anyhow::anyhow!("unknown topic {name:?}"))
 }
 
 fn known(name: &str) -> anyhow::Result<()> {
     if topics::spec(name).is_none() {
-        let all: Vec<&str> = topics::ALL.iter().map(|s| s.name).collect();
+        let all: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
         bail!(
             "unknown topic {name:?}; reflex's topics are {}",
             all.join(", ")
@@ -131,33 +104,22 @@ fn require_graph(domain: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn type_name_of<T: ZeroCopySend>() -> String {
-    // SAFETY: reading the name is harmless; only a wrong one is unsafe for peers.
-    unsafe { <T as ZeroCopySend>::type_name() }.to_string()
-}
-
 /// A subscriber counting samples, for `list`.
-trait Counting {
-    fn poll(&mut self) -> anyhow::Result<()>;
-    fn row(&self, window: f64) -> TopicRow;
-}
-
-struct Counter<T: Stamped> {
-    subscriber: TopicSubscriber<T>,
-    name: &'static str,
-    type_name: String,
+struct Counter {
+    subscriber: RawSubscriber,
     samples: u64,
     first_ns: Option<u64>,
     last_ns: u64,
 }
 
-impl<T: Stamped> Counting for Counter<T> {
+impl Counter {
     fn poll(&mut self) -> anyhow::Result<()> {
         let (mut n, mut first, mut last) = (0u64, None, 0u64);
-        self.subscriber.drain(|s| {
+        self.subscriber.drain(|b| {
+            let ns = read_header(b).unwrap_or_default().timestamp_ns;
             n += 1;
-            first.get_or_insert(s.header().timestamp_ns);
-            last = s.header().timestamp_ns;
+            first.get_or_insert(ns);
+            last = ns;
         })?;
         self.samples += n;
         if n > 0 {
@@ -177,8 +139,8 @@ impl<T: Stamped> Counting for Counter<T> {
             _ => self.samples as f64 / window,
         };
         TopicRow {
-            name: self.name.to_string(),
-            type_name: self.type_name.clone(),
+            name: self.subscriber.topic().to_string(),
+            type_name: self.subscriber.message_type().type_name.clone(),
             publishers: self.subscriber.publisher_count(),
             // Not counting this tool's own subscriber.
             subscribers: self.subscriber.subscriber_count().saturating_sub(1),
@@ -199,27 +161,6 @@ struct TopicRow {
     rate_hz: f64,
 }
 
-struct OpenCounter<'a> {
-    node: &'a Node<ipc::Service>,
-    domain: &'a str,
-}
-
-impl TopicVisitor for OpenCounter<'_> {
-    type Out = anyhow::Result<Box<dyn Counting>>;
-    fn visit<T: RosMessage>(self, topic: &Topic<T>) -> Self::Out {
-        let subscriber =
-            TopicSubscriber::open_polled(self.node, self.domain, topic, RECORDER_BUFFER)?;
-        Ok(Box::new(Counter {
-            subscriber,
-            name: topic.spec.name,
-            type_name: type_name_of::<T>(),
-            samples: 0,
-            first_ns: None,
-            last_ns: 0,
-        }))
-    }
-}
-
 fn list(a: ListArgs) -> anyhow::Result<ExitCode> {
     if !(a.window.is_finite() && a.window > 0.0) {
         bail!(
@@ -231,14 +172,13 @@ fn list(a: ListArgs) -> anyhow::Result<ExitCode> {
     let node = create_ipc_node(&format!("{}/topic-list", a.domain))?;
     let mut counters = Vec::new();
     for name in reflex_runtime::topic::existing_topics(&a.domain)? {
-        if let Some(c) = with_topic(
-            &name,
-            OpenCounter {
-                node: &node,
-                domain: &a.domain,
-            },
-        ) {
-            counters.push(c?);
+        if let Some(e) = topics::entry(&name) {
+            counters.push(Counter {
+                subscriber: RawSubscriber::open(&node, &a.domain, e, RECORDER_BUFFER, true)?,
+                samples: 0,
+                first_ns: None,
+                last_ns: 0,
+            });
         }
     }
     // Polled at 200 Hz: the 1024-deep buffers hold 5 ms of any reflex stream.
@@ -285,66 +225,68 @@ fn wait(
     }
 }
 
-struct Echo<'a> {
-    node: &'a Node<ipc::Service>,
-    args: &'a EchoArgs,
+/// A subscriber woken by its publishers, and the wait set it is attached to.
+fn listening(
+    node: &Node<ipc::Service>,
+    domain: &str,
+    e: &TopicEntry,
+) -> anyhow::Result<(RawSubscriber, WaitSet<ipc::Service>)> {
+    let sub = RawSubscriber::open(node, domain, e, e.spec.subscriber_buffer.max(64), false)?;
+    let ws = reflex_runtime::node::waitset()?;
+    Ok((sub, ws))
 }
 
-impl TopicVisitor for Echo<'_> {
-    type Out = anyhow::Result<ExitCode>;
-    fn visit<T: RosMessage>(self, topic: &Topic<T>) -> Self::Out {
-        let a = self.args;
-        let sub = TopicSubscriber::open(self.node, &a.domain, topic)?;
-        let ws = reflex_runtime::node::waitset()?;
-        let _guard = ws
-            .attach_notification(sub.listener())
-            .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
-        let timeout = a.timeout.map(Duration::from_secs_f64);
-        let mut printed = 0u64;
-        let mut last = Instant::now();
-        loop {
-            let mut failed = None;
-            sub.drain(|s| {
-                if a.count.is_some_and(|c| printed >= c) {
-                    return;
-                }
-                let ros = s.to_ros();
-                let text = if a.json {
-                    serde_json::to_string(&ros)
-                } else {
-                    serde_json::to_string_pretty(&ros).map(|t| format!("{t}\n---"))
-                };
-                match text {
-                    Ok(t) => println!("{t}"),
-                    Err(e) => failed = Some(e),
-                }
-                printed += 1;
-                last = Instant::now();
-            })?;
-            if let Some(e) = failed {
-                bail!("cannot encode a {} sample: {e}", topic.spec.name);
-            }
+fn echo(node: &Node<ipc::Service>, a: &EchoArgs, e: &TopicEntry) -> anyhow::Result<ExitCode> {
+    let (sub, ws) = listening(node, &a.domain, e)?;
+    let _guard = ws
+        .attach_notification(sub.listener().expect("a listening subscriber"))
+        .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
+    let ty = e.message_type();
+    let timeout = a.timeout.map(Duration::from_secs_f64);
+    let mut printed = 0u64;
+    let mut last = Instant::now();
+    loop {
+        let mut failed = None;
+        sub.drain(|b| {
             if a.count.is_some_and(|c| printed >= c) {
-                return Ok(ExitCode::SUCCESS);
+                return;
             }
-            let left = match timeout {
-                Some(t) => {
-                    let left = t.saturating_sub(last.elapsed());
-                    if left.is_zero() {
-                        eprintln!(
-                            "reflex topic echo: no sample on {} for {:.1} s",
-                            topic.spec.name,
-                            t.as_secs_f64()
-                        );
-                        return Ok(ExitCode::from(3));
-                    }
-                    left
-                }
-                None => Duration::from_secs(1),
+            let value = reflex_runtime::message::json::to_json(ty, b);
+            let text = if a.json {
+                serde_json::to_string(&value)
+            } else {
+                serde_json::to_string_pretty(&value).map(|t| format!("{t}\n---"))
             };
-            if !wait(&ws, self.node, left)? {
-                return Ok(ExitCode::SUCCESS);
+            match text {
+                Ok(t) => println!("{t}"),
+                Err(e) => failed = Some(e),
             }
+            printed += 1;
+            last = Instant::now();
+        })?;
+        if let Some(err) = failed {
+            bail!("cannot encode a {} sample: {err}", e.spec.name);
+        }
+        if a.count.is_some_and(|c| printed >= c) {
+            return Ok(ExitCode::SUCCESS);
+        }
+        let left = match timeout {
+            Some(t) => {
+                let left = t.saturating_sub(last.elapsed());
+                if left.is_zero() {
+                    eprintln!(
+                        "reflex topic echo: no sample on {} for {:.1} s",
+                        e.spec.name,
+                        t.as_secs_f64()
+                    );
+                    return Ok(ExitCode::from(3));
+                }
+                left
+            }
+            None => Duration::from_secs(1),
+        };
+        if !wait(&ws, node, left)? {
+            return Ok(ExitCode::SUCCESS);
         }
     }
 }
@@ -386,62 +328,53 @@ pub fn interval_stats(timestamps_ns: &[u64]) -> Option<IntervalStats> {
     })
 }
 
-struct Hz<'a> {
-    node: &'a Node<ipc::Service>,
-    args: &'a HzArgs,
-}
-
-impl TopicVisitor for Hz<'_> {
-    type Out = anyhow::Result<ExitCode>;
-    fn visit<T: RosMessage>(self, topic: &Topic<T>) -> Self::Out {
-        let a = self.args;
-        let sub = TopicSubscriber::open(self.node, &a.domain, topic)?;
-        let ws = reflex_runtime::node::waitset()?;
-        let _guard = ws
-            .attach_notification(sub.listener())
-            .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
-        let end = a
-            .duration
-            .map(|d| Instant::now() + Duration::from_secs_f64(d));
-        let mut stamps: std::collections::VecDeque<u64> = Default::default();
-        let mut next_report = Instant::now() + Duration::from_secs(1);
-        loop {
-            sub.drain(|s| {
-                stamps.push_back(s.header().timestamp_ns);
-                while stamps.len() > a.window + 1 {
-                    stamps.pop_front();
+fn hz(node: &Node<ipc::Service>, a: &HzArgs, e: &TopicEntry) -> anyhow::Result<ExitCode> {
+    let (sub, ws) = listening(node, &a.domain, e)?;
+    let _guard = ws
+        .attach_notification(sub.listener().expect("a listening subscriber"))
+        .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
+    let name = e.spec.name;
+    let end = a
+        .duration
+        .map(|d| Instant::now() + Duration::from_secs_f64(d));
+    let mut stamps: std::collections::VecDeque<u64> = Default::default();
+    let mut next_report = Instant::now() + Duration::from_secs(1);
+    loop {
+        sub.drain(|b| {
+            stamps.push_back(read_header(b).unwrap_or_default().timestamp_ns);
+            while stamps.len() > a.window + 1 {
+                stamps.pop_front();
+            }
+        })?;
+        let now = Instant::now();
+        let done = end.is_some_and(|e| now >= e);
+        if now >= next_report || done {
+            next_report = now + Duration::from_secs(1);
+            let v: Vec<u64> = stamps.iter().copied().collect();
+            let lost = sub.counters().gaps;
+            match interval_stats(&v) {
+                Some(s) if a.json => {
+                    println!(
+                        "{}",
+                        serde_json::json!({"topic": name, "stats": s, "lost": lost})
+                    )
                 }
-            })?;
-            let now = Instant::now();
-            let done = end.is_some_and(|e| now >= e);
-            if now >= next_report || done {
-                next_report = now + Duration::from_secs(1);
-                let v: Vec<u64> = stamps.iter().copied().collect();
-                let lost = sub.counters().gaps;
-                match interval_stats(&v) {
-                    Some(s) if a.json => {
-                        println!(
-                            "{}",
-                            serde_json::json!({"topic": topic.spec.name, "stats": s, "lost": lost})
-                        )
-                    }
-                    Some(s) => println!(
-                        "{}: average rate {:.3} Hz\n  min {:.6} s, max {:.6} s, std dev {:.6} s, window {}, lost {lost}",
-                        topic.spec.name, s.rate_hz, s.min_s, s.max_s, s.std_dev_s, s.window
-                    ),
-                    None => eprintln!("{}: no new samples", topic.spec.name),
-                }
+                Some(s) => println!(
+                    "{name}: average rate {:.3} Hz\n  min {:.6} s, max {:.6} s, std dev {:.6} s, window {}, lost {lost}",
+                    s.rate_hz, s.min_s, s.max_s, s.std_dev_s, s.window
+                ),
+                None => eprintln!("{name}: no new samples"),
             }
-            if done {
-                return Ok(ExitCode::SUCCESS);
-            }
-            let limit = next_report.saturating_duration_since(Instant::now());
-            let limit = end.map_or(limit, |e| {
-                limit.min(e.saturating_duration_since(Instant::now()))
-            });
-            if !wait(&ws, self.node, limit)? {
-                return Ok(ExitCode::SUCCESS);
-            }
+        }
+        if done {
+            return Ok(ExitCode::SUCCESS);
+        }
+        let limit = next_report.saturating_duration_since(Instant::now());
+        let limit = end.map_or(limit, |e| {
+            limit.min(e.saturating_duration_since(Instant::now()))
+        });
+        if !wait(&ws, node, limit)? {
+            return Ok(ExitCode::SUCCESS);
         }
     }
 }
@@ -454,7 +387,7 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
     match cmd {
         TopicCmd::List(a) => list(a),
         TopicCmd::Echo(a) => {
-            known(&a.topic)?;
+            let e = entry(&a.topic)?;
             if let Some(t) = a.timeout {
                 if !(t.is_finite() && t > 0.0) {
                     bail!("--timeout {t}: must be a positive number of seconds");
@@ -462,17 +395,10 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
             }
             require_graph(&a.domain)?;
             let node = create_ipc_node(&format!("{}/topic-echo", a.domain))?;
-            with_topic(
-                &a.topic.clone(),
-                Echo {
-                    node: &node,
-                    args: &a,
-                },
-            )
-            .unwrap_or_else(|| bail!("unknown topic {:?}", a.topic))
+            echo(&node, &a, e)
         }
         TopicCmd::Hz(a) => {
-            known(&a.topic)?;
+            let e = entry(&a.topic)?;
             if a.window < 1 {
                 bail!("--window must be at least 1");
             }
@@ -483,14 +409,7 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
             }
             require_graph(&a.domain)?;
             let node = create_ipc_node(&format!("{}/topic-hz", a.domain))?;
-            with_topic(
-                &a.topic.clone(),
-                Hz {
-                    node: &node,
-                    args: &a,
-                },
-            )
-            .unwrap_or_else(|| bail!("unknown topic {:?}", a.topic))
+            hz(&node, &a, e)
         }
     }
 }
@@ -498,22 +417,6 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    struct Name;
-    impl TopicVisitor for Name {
-        type Out = &'static str;
-        fn visit<T: RosMessage>(self, topic: &Topic<T>) -> &'static str {
-            topic.spec.name
-        }
-    }
-
-    #[test]
-    fn every_topic_dispatches_to_its_own_type() {
-        for spec in topics::ALL {
-            assert_eq!(with_topic(spec.name, Name), Some(spec.name));
-        }
-        assert_eq!(with_topic("no/such", Name), None);
-    }
 
     #[test]
     fn interval_statistics_by_hand() {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use reflex_recordings::ros::RecordedSample;
+use reflex_runtime::samples::{NavState, SteeringCommand, TdLearnerStatus};
 use serde_json::Value;
 
 use common::{domain, launch, node, read_mcap, reflex, rrd_entities, stderr, summary};
@@ -36,19 +36,14 @@ fn the_nav_graph_learns_through_the_processes_and_is_recorded() {
     // The world saw the actions the learner chose, through the supervisor and the bridge:
     // each applied action is the one proposed for the tick before, unless the supervisor
     // stepped in (proximity) and the robot was held.
-    let proposals: std::collections::BTreeMap<u64, (f64, f64)> = rec["/learner/command"]
-        .iter()
-        .map(|m| match m {
-            RecordedSample::SteeringCommand(c) => (c.header.tick, (c.steering, c.throttle)),
-            other => panic!("{other:?}"),
-        })
-        .collect();
+    let proposals: std::collections::BTreeMap<u64, (f64, f64)> =
+        common::all::<SteeringCommand>(&rec["/learner/command"])
+            .iter()
+            .map(|c| (c.header.tick, (c.steering, c.throttle)))
+            .collect();
     let mut checked = 0;
     let mut episodes = std::collections::BTreeSet::new();
-    for m in &rec["/nav/state"] {
-        let RecordedSample::NavState(st) = m else {
-            panic!("{m:?}")
-        };
+    for st in common::all::<NavState>(&rec["/nav/state"]) {
         assert!(st.state < 81);
         episodes.insert(st.episode);
         if st.step == 0 || st.applied_action == 3 {
@@ -67,12 +62,9 @@ fn the_nav_graph_learns_through_the_processes_and_is_recorded() {
     }
     assert!(checked as u64 > ticks / 2, "{checked} of {ticks}");
     assert_eq!(episodes.len(), 40);
-    let epsilon: Vec<f64> = rec["/learner/td"]
+    let epsilon: Vec<f64> = common::all::<TdLearnerStatus>(&rec["/learner/td"])
         .iter()
-        .map(|m| match m {
-            RecordedSample::TdLearnerStatus(t) => t.epsilon,
-            other => panic!("{other:?}"),
-        })
+        .map(|t| t.epsilon)
         .collect();
     // ε decays by 0.99 per episode from Table 3's 0.15.
     assert!((epsilon[0] - 0.15 * 0.99).abs() < 1e-12, "{epsilon:?}");

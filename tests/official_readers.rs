@@ -119,14 +119,23 @@ fn every_schema_and_message_reflex_writes_reads_with_the_official_ros2_parser() 
     }
     // The standard-type copies of a TurtleBot3 state, as ROS 2 tools see them.
     let scan = &channels["/turtlebot/scan"]["first"];
-    assert_eq!(scan["ranges"].as_array().unwrap().len(), 24, "{scan}");
+    assert_eq!(scan["ranges"].as_array().unwrap().len(), 2, "{scan}");
     assert_eq!(scan["header"]["frame_id"], "base_scan");
     let odom = &channels["/turtlebot/odom"]["first"];
-    assert_eq!(odom["pose"]["pose"]["position"]["x"], 0.75, "{odom}");
-    assert_eq!(odom["twist"]["twist"]["angular"]["z"], -0.75, "{odom}");
+    let turtle = &channels["/turtlebot/state"]["first"];
+    assert_eq!(
+        odom["pose"]["pose"]["position"]["x"], turtle["pose"]["x"],
+        "{odom}"
+    );
+    assert_eq!(
+        odom["twist"]["twist"]["angular"]["z"], turtle["angular_velocity"],
+        "{odom}"
+    );
     // The header is a nested message: no field of a body can clash with it.
-    let state = &channels["/learner/command"]["first"];
-    assert_eq!(state["header"]["incarnation"], 2, "{state}");
+    let command = &channels["/learner/command"]["first"];
+    assert!(command["header"]["incarnation"].is_u64(), "{command}");
+    assert!(command["header"]["stamp"]["sec"].is_u64(), "{command}");
+    assert!(command.get("incarnation").is_none(), "{command}");
 }
 
 /// Runs `graph` briefly in its own domain into `dir/<graph>`; extra arguments after it.

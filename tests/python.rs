@@ -12,7 +12,6 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use reflex_runtime::iceoryx2::prelude::ZeroCopySend;
 use reflex_runtime::samples::*;
 use serde_json::Value;
 
@@ -22,203 +21,33 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn type_name<T: ZeroCopySend>() -> String {
-    // SAFETY: reading the name is harmless; only a wrong one is unsafe for peers.
-    unsafe { <T as ZeroCopySend>::type_name() }.to_string()
-}
-
-/// `{type_name, size, align, fields: [[name, offset]]}` of a Rust type, as Python's
-/// `reflex_types.layout()` writes it.
-macro_rules! layout {
-    ($t:ty { $($f:ident),* $(,)? }) => {
-        serde_json::json!({
-            "type_name": type_name::<$t>(),
-            "size": core::mem::size_of::<$t>(),
-            "align": core::mem::align_of::<$t>(),
-            "fields": [$([stringify!($f), core::mem::offset_of!($t, $f)]),*],
-        })
-    };
-}
-
-fn rust_layouts() -> Vec<Value> {
-    vec![
-        layout!(SampleHeader {
-            sequence,
-            tick,
-            timestamp_ns,
-            source_node,
-            incarnation
-        }),
-        layout!(Pose2 { x, y, heading }),
-        layout!(Cylinder { x, y, radius }),
-        layout!(TrailerState {
-            header,
-            trial,
-            trial_tick,
-            outcome,
-            trailer_count,
-            goal_angle,
-            hitch_angles,
-            cab,
-            trailers,
-            goal
-        }),
-        layout!(NavState {
-            header,
-            episode,
-            step,
-            outcome,
-            state,
-            applied_action,
-            obstacle_seen,
-            x_mm,
-            y_mm,
-            heading_deg,
-            target,
-            d_tar_mm,
-            theta_tar_deg,
-            d_obs_mm,
-            theta_obs_deg,
-            reward,
-            episode_return
-        }),
-        layout!(TdLearnerStatus {
-            header,
-            episodes,
-            q_entries,
-            epsilon,
-            last_return
-        }),
-        layout!(TurtleState {
-            header,
-            episode,
-            step,
-            trial,
-            outcome,
-            episode_over,
-            goals,
-            stage,
-            beam_count,
-            cylinder_count,
-            nearest_index,
-            action_count,
-            max_angular_speed,
-            pose,
-            linear_velocity,
-            angular_velocity,
-            goal,
-            goal_heading,
-            goal_distance,
-            nearest_range,
-            reward,
-            episode_return,
-            sim_time,
-            cylinders,
-            range_min,
-            range_max,
-            angle_min,
-            angle_increment,
-            ranges
-        }),
-        layout!(DqnLearnerStatus {
-            header,
-            episodes,
-            replay_len,
-            updates,
-            epsilon,
-            loss,
-            mean_max_q,
-            last_return,
-            steps,
-            goals
-        }),
-        layout!(SteeringCommand {
-            header,
-            steering,
-            throttle
-        }),
-        layout!(ActuatorCommand {
-            header,
-            steering,
-            throttle,
-            interventions,
-            reserved
-        }),
-        layout!(AppliedActuation {
-            header,
-            steering,
-            speed
-        }),
-        layout!(TrialResult {
-            header,
-            trial,
-            outcome,
-            ticks,
-            successes
-        }),
-        layout!(NodeStatus {
-            header,
-            node_index,
-            state,
-            ticks_processed
-        }),
-        layout!(GraphControl {
-            header,
-            command,
-            target_node,
-            target_incarnation,
-            reserved
-        }),
-        layout!(SafetyEvent {
-            header,
-            rule,
-            had_command,
-            before_steering,
-            before_throttle,
-            after_steering,
-            after_throttle
-        }),
-        layout!(EStop {
-            header,
-            engage,
-            reserved,
-            reason
-        }),
-        layout!(LearnerPartition {
-            header,
-            trial,
-            dims,
-            units,
-            learned,
-            min,
-            max,
-            weights
-        }),
-    ]
+/// `{type_name, size, align, fields: [[name, offset]]}` of every message type and every
+/// struct it nests, as the Rust declarations have them (offsets are the derive's
+/// `offset_of!`), keyed by type name; Python's `reflex_types.layout()` writes the same.
+fn rust_layouts() -> std::collections::BTreeMap<String, Value> {
+    let mut out = std::collections::BTreeMap::new();
+    for t in reflex_runtime::topics::message_types() {
+        for ty in t.nested().into_iter().chain([t]) {
+            let fields: Vec<Value> = ty
+                .fields
+                .iter()
+                .map(|f| serde_json::json!([f.name, f.offset]))
+                .collect();
+            out.insert(
+                ty.type_name.clone(),
+                serde_json::json!({"type_name": ty.type_name, "size": ty.size, "align": ty.align, "fields": fields}),
+            );
+        }
+    }
+    out
 }
 
 /// Every topic and the Rust type name of its samples.
 fn rust_topics() -> Vec<(String, String)> {
-    use reflex_runtime::topics::*;
-    macro_rules! t {
-        ($($c:ident: $t:ty),* $(,)?) => { vec![$(($c.spec.name.to_string(), type_name::<$t>())),*] };
-    }
-    t!(
-        GRAPH_CONTROL: GraphControl,
-        GRAPH_STATUS: NodeStatus,
-        WORLD_TRIALS: TrialResult,
-        TRAILER_STATE: TrailerState,
-        NAV_STATE: NavState,
-        LEARNER_TD: TdLearnerStatus,
-        TURTLEBOT_STATE: TurtleState,
-        LEARNER_DQN: DqnLearnerStatus,
-        LEARNER_COMMAND: SteeringCommand,
-        ACTUATOR_COMMAND: ActuatorCommand,
-        ACTUATOR_APPLIED: AppliedActuation,
-        LEARNER_PARTITION: LearnerPartition,
-        SAFETY_EVENTS: SafetyEvent,
-        SAFETY_ESTOP: EStop,
-    )
+    reflex_runtime::topics::ALL
+        .iter()
+        .map(|e| (e.spec.name.to_string(), e.message_type().type_name.clone()))
+        .collect()
 }
 
 fn python(exe: &Path, code: &str) -> Value {
@@ -239,9 +68,18 @@ fn python_types_match_the_rust_layouts_field_for_field() {
         "import json, reflex_types as rt; print(json.dumps({'layout': rt.layout(), 'topics': {k: v.type_name() for k, v in rt.TOPICS.items()}}))",
     );
     let rust = rust_layouts();
-    let python_layouts = py["layout"].as_array().unwrap();
-    assert_eq!(python_layouts.len(), rust.len());
-    for (p, r) in python_layouts.iter().zip(&rust) {
+    let python_layouts: std::collections::BTreeMap<String, Value> = py["layout"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["type_name"].as_str().unwrap().to_string(), l.clone()))
+        .collect();
+    assert_eq!(
+        python_layouts.keys().collect::<Vec<_>>(),
+        rust.keys().collect::<Vec<_>>()
+    );
+    for (name, r) in &rust {
+        let p = &python_layouts[name];
         assert_eq!(p, r, "python {p}\nrust   {r}");
     }
     let mut topics: Vec<(String, String)> = py["topics"]
@@ -254,12 +92,20 @@ fn python_types_match_the_rust_layouts_field_for_field() {
     topics.sort();
     want.sort();
     assert_eq!(topics, want);
-    // Every topic the runtime defines is in the list above.
-    let mut names: Vec<&str> = reflex_runtime::topics::ALL.iter().map(|s| s.name).collect();
-    names.sort_unstable();
-    assert_eq!(
-        names,
-        want.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>()
+}
+
+#[test]
+fn the_committed_python_types_are_what_reflex_types_generates() {
+    let o = common::reflex()
+        .args(["types", "--python"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let committed =
+        std::fs::read_to_string(repo().join("python/reflex_types/messages.py")).unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stdout) == committed,
+        "python/reflex_types/messages.py is out of date: regenerate it with\n  reflex types --python --out python/reflex_types/messages.py"
     );
 }
 
@@ -435,14 +281,9 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
     let rec = common::read_mcap(&out.join("recording.mcap"), true);
     let python_commands: std::collections::BTreeMap<u64, f64> = rec["/learner/command"]
         .iter()
-        .filter_map(|m| match m {
-            reflex_recordings::ros::RecordedSample::SteeringCommand(c)
-                if c.header.incarnation == 1 =>
-            {
-                Some((c.header.tick, c.steering))
-            }
-            _ => None,
-        })
+        .filter_map(|m| m.get::<SteeringCommand>())
+        .filter(|c| c.header.incarnation == 1)
+        .map(|c| (c.header.tick, c.steering))
         .collect();
     assert!(python_commands.len() > 200, "{}", python_commands.len());
     let switch = s["swaps"][0]["message"]
@@ -455,7 +296,7 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
         .unwrap();
     let mut followed = 0;
     for m in &rec["/actuator/command"] {
-        let reflex_recordings::ros::RecordedSample::ActuatorCommand(c) = m else {
+        let Some(c) = m.get::<ActuatorCommand>() else {
             continue;
         };
         if c.header.tick >= switch && c.interventions == 0 {

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use reflex_recordings::ros::RecordedSample;
+use reflex_recordings::ros::Decoded;
+use reflex_runtime::samples::TrialResult;
 
 mod common;
 use common::{read_mcap, rrd_entities};
@@ -79,12 +80,9 @@ fn a_lockstep_run_records_every_sample_of_every_topic() {
     }
     // The learner's partition: once at the start, then after every trial.
     assert_eq!(recorded["/learner/partition"].len(), 41);
-    let trials: Vec<_> = recorded["/world/trials"]
+    let trials: Vec<_> = common::all::<TrialResult>(&recorded["/world/trials"])
         .iter()
-        .map(|t| match t {
-            RecordedSample::TrialResult(r) => (r.trial, r.outcome),
-            other => panic!("{other:?}"),
-        })
+        .map(|r| (r.trial, r.outcome))
         .collect();
     assert_eq!(trials.len(), 40);
     let outcomes = s["trial_outcomes"].as_array().unwrap();
@@ -151,6 +149,22 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
     assert_eq!(entities["/trials/outcome"], 20);
     // The learner's partition at the start and after every trial.
     assert_eq!(entities["/learner/partition/cells"], 21);
+    // Every stream's scalar fields as plots under its topic, whatever its type: one row
+    // per sample, and the static row naming the series.
+    let summary =
+        serde_json::from_str::<Value>(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+            .unwrap();
+    for t in summary["topics"].as_array().unwrap() {
+        let name = t["name"].as_str().unwrap();
+        let published = t["published"].as_u64().unwrap() as usize;
+        if published > 0 {
+            assert_eq!(
+                entities.get(&format!("/{name}")),
+                Some(&(published + 1)),
+                "{name}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -295,7 +309,7 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     assert_eq!(got.values().map(Vec::len).sum::<usize>(), total);
     // Per publisher, in order: several publishers on one topic (graph/status) interleave
     // by time on replay, by drain order in the original recording.
-    let by_publisher = |m: &BTreeMap<String, Vec<RecordedSample>>| {
+    let by_publisher = |m: &BTreeMap<String, Vec<Decoded>>| {
         let mut m = m.clone();
         for v in m.values_mut() {
             v.sort_by_key(|s| (s.header().source_node, s.header().sequence));

@@ -7,8 +7,9 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use reflex_recordings::ros::RecordedSample;
-use reflex_runtime::samples::{SafetyRule, TrailerState};
+use reflex_runtime::samples::{
+    ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule, TrailerState,
+};
 use reflex_runtime::topic::{TopicError, TopicPublisher};
 use reflex_runtime::topics;
 
@@ -79,7 +80,7 @@ fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
     let commands = &rec["/actuator/command"];
     assert_eq!(commands.len() as u64, ticks, "one command per tick");
     for m in commands {
-        let RecordedSample::ActuatorCommand(c) = m else {
+        let Some(c) = m.get::<ActuatorCommand>() else {
             panic!("{m:?}")
         };
         assert!(
@@ -93,7 +94,7 @@ fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
     assert_eq!(events.len() as u64, total);
     let mut nan_seen = 0;
     for m in events {
-        let RecordedSample::SafetyEvent(e) = m else {
+        let Some(e) = m.get::<SafetyEvent>() else {
             panic!("{m:?}")
         };
         let rule = SafetyRule::from_code(e.rule).expect("a known rule");
@@ -253,7 +254,7 @@ fn the_estop_latches_until_released() {
     let mut during = 0;
     let mut moving_after = 0;
     for m in &rec["/actuator/command"] {
-        let RecordedSample::ActuatorCommand(c) = m else {
+        let Some(c) = m.get::<ActuatorCommand>() else {
             panic!("{m:?}")
         };
         let t = c.header.timestamp_ns;
@@ -330,44 +331,32 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
     let rec = read_mcap(&out.join("recording.mcap"), true);
     let watchdog: Vec<u64> = rec["/safety/events"]
         .iter()
-        .filter_map(|m| match m {
-            RecordedSample::SafetyEvent(e) if e.rule == SafetyRule::Watchdog.code() => {
-                Some(e.header.tick)
-            }
-            _ => None,
-        })
+        .filter_map(|m| m.get::<SafetyEvent>())
+        .filter(|e| e.rule == SafetyRule::Watchdog.code())
+        .map(|e| e.header.tick)
         .collect();
     assert_eq!(watchdog.len() as u64, trips);
     // While the watchdog held the output, the bridge applied neutral, and the rig stood
     // still: no state changed position between the first and the last trip.
     let neutral: Vec<_> = rec["/actuator/applied"]
         .iter()
-        .filter_map(|m| match m {
-            RecordedSample::AppliedActuation(a) if watchdog.contains(&a.header.tick) => Some(*a),
-            _ => None,
-        })
+        .filter_map(|m| m.get::<AppliedActuation>())
+        .filter(|a| watchdog.contains(&a.header.tick))
         .collect();
     assert!(!neutral.is_empty());
     assert!(neutral.iter().all(|a| a.speed == 0.0 && a.steering == 0.0));
     // From one period after the first trip to the last one, the rig did not move.
     let trip_times: Vec<u64> = rec["/safety/events"]
         .iter()
-        .filter_map(|m| match m {
-            RecordedSample::SafetyEvent(e) if e.rule == SafetyRule::Watchdog.code() => {
-                Some(e.header.timestamp_ns)
-            }
-            _ => None,
-        })
+        .filter_map(|m| m.get::<SafetyEvent>())
+        .filter(|e| e.rule == SafetyRule::Watchdog.code())
+        .map(|e| e.header.timestamp_ns)
         .collect();
     let (from, to) = (trip_times[0] + 20_000_000, *trip_times.last().unwrap());
     let states: Vec<TrailerState> = rec["/trailer/state"]
         .iter()
-        .filter_map(|m| match m {
-            RecordedSample::TrailerState(s) if (from..=to).contains(&s.header.timestamp_ns) => {
-                Some(*s)
-            }
-            _ => None,
-        })
+        .filter_map(|m| m.get::<TrailerState>())
+        .filter(|s| (from..=to).contains(&s.header.timestamp_ns))
         .collect();
     assert!(
         states.len() > 2,

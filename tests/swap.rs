@@ -6,7 +6,7 @@ mod common;
 
 use std::time::Duration;
 
-use reflex_recordings::ros::RecordedSample;
+use reflex_runtime::samples::SteeringCommand;
 use serde_json::Value;
 
 use common::{Running, domain, kill, read_mcap, reflex, summary};
@@ -143,7 +143,7 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     let (first, second) = (switch_tick(&swaps[0]), switch_tick(&swaps[1]));
     let mut by_incarnation = [0u64; 3];
     for m in &rec["/learner/command"] {
-        let RecordedSample::SteeringCommand(c) = m else {
+        let Some(c) = m.get::<SteeringCommand>() else {
             panic!("{m:?}")
         };
         by_incarnation[c.header.incarnation as usize] += 1;
@@ -228,10 +228,9 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
     // incarnation 0 until the good swap.
     let rec = read_mcap(&out.join("recording.mcap"), true);
     assert!(
-        rec["/learner/command"].iter().all(|m| match m {
-            RecordedSample::SteeringCommand(c) => c.header.incarnation != 1,
-            _ => false,
-        }),
+        rec["/learner/command"].iter().all(|m| m
+            .get::<SteeringCommand>()
+            .is_some_and(|c| c.header.incarnation != 1)),
         "the failed incarnation 1 published commands"
     );
 }

@@ -8,7 +8,8 @@ use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
 use reflex_experiments::turtlebot::{evaluate, graph_supervisor};
-use reflex_recordings::ros::{RecordedSample, RosLaserScan, RosOdometry};
+use reflex_recordings::standard::{RosLaserScan, RosOdometry};
+use reflex_runtime::samples::{DqnLearnerStatus, TurtleState};
 use reflex_sensors::turtlebot::TurtleConfig;
 use serde_json::Value;
 
@@ -44,24 +45,12 @@ fn stage_1_trains_through_the_graph_beats_random_frozen_and_is_recorded() {
 
     let mcap = out.join("recording.mcap");
     let rec = read_mcap(&mcap, true);
-    let states: Vec<_> = rec["/turtlebot/state"]
-        .iter()
-        .map(|m| match m {
-            RecordedSample::TurtleState(t) => **t,
-            other => panic!("{other:?}"),
-        })
-        .collect();
+    let states: Vec<TurtleState> = common::all(&rec["/turtlebot/state"]);
     assert_eq!(states.len() as u64, ticks);
     assert_eq!(rec["/learner/command"].len() as u64, ticks);
     assert_eq!(rec["/world/trials"].len(), 400);
     let episodes = states.iter().filter(|t| t.episode_over == 1).count();
-    let dqn: Vec<_> = rec["/learner/dqn"]
-        .iter()
-        .map(|m| match m {
-            RecordedSample::DqnLearnerStatus(d) => *d,
-            other => panic!("{other:?}"),
-        })
-        .collect();
+    let dqn: Vec<DqnLearnerStatus> = common::all(&rec["/learner/dqn"]);
     // One status per finished episode; ε decays by 0.99 per episode from 1.
     assert_eq!(dqn.len(), episodes);
     for (i, d) in dqn.iter().enumerate() {

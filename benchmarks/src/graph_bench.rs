@@ -350,22 +350,18 @@ pub struct RealtimeResult {
 
 /// Reads the run's MCAP: tick period jitter and sensor→actuator latency.
 fn timing_from_recording(mcap: &Path, rate_hz: f64) -> Result<(Spread, Spread), BenchError> {
-    use reflex_recordings::ros::RecordedSample;
+    use reflex_runtime::samples::{AppliedActuation, TrailerState};
     let rec = reflex_recordings::replay::read_recording(mcap)
         .map_err(|e| BenchError::Argument(e.to_string()))?;
     let mut state_ns = std::collections::BTreeMap::new();
     let mut applied_ns = std::collections::BTreeMap::new();
-    for (topic, m) in &rec.messages {
-        match (topic.as_str(), m) {
-            ("trailer/state", RecordedSample::TrailerState(s)) => {
-                state_ns.insert(s.header.tick, s.header.timestamp_ns);
-            }
-            ("actuator/applied", RecordedSample::AppliedActuation(a)) => {
-                applied_ns
-                    .entry(a.header.tick)
-                    .or_insert(a.header.timestamp_ns);
-            }
-            _ => {}
+    for m in &rec.messages {
+        if let Some(s) = m.get::<TrailerState>() {
+            state_ns.insert(s.header.tick, s.header.timestamp_ns);
+        } else if let Some(a) = m.get::<AppliedActuation>() {
+            applied_ns
+                .entry(a.header.tick)
+                .or_insert(a.header.timestamp_ns);
         }
     }
     let period_ns = 1e9 / rate_hz;

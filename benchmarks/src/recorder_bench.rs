@@ -65,6 +65,7 @@ pub fn run(dir: &std::path::Path, mib: f64) -> Result<Vec<RecorderResult>, Bench
                 "bench/payload",
                 "reflex_msgs/msg/BenchPayload",
                 "uint8[] data\n",
+                &Default::default(),
             )
             .map_err(|e| BenchError::Argument(e.to_string()))?;
         // Consecutive messages are consecutive slices of a 16 MiB random pool: nothing

@@ -9,11 +9,13 @@
 
 pub mod mcap_file;
 pub mod nav_view;
+pub mod plots;
 pub mod recorder_node;
 pub mod replay;
 pub mod replay_node;
 pub mod rerun_view;
 pub mod ros;
+pub mod standard;
 pub mod turtle_view;
 
 pub use recorder_node::ROLE as RECORDER_ROLE;

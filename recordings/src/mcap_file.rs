@@ -78,13 +78,14 @@ impl McapRecording {
         topic: &str,
         schema_name: &str,
         definition: &str,
+        metadata: &BTreeMap<String, String>,
     ) -> Result<u16, McapError> {
         let schema = self
             .writer
             .add_schema(schema_name, "ros2msg", definition.as_bytes())
             .map_err(|e| self.err(e))?;
         self.writer
-            .add_channel(schema, topic, "cdr", &BTreeMap::new())
+            .add_channel(schema, topic, "cdr", metadata)
             .map_err(|e| self.err(e))
     }
 

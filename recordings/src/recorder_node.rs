@@ -2,7 +2,8 @@
 //! `recording.rrd` into the run directory.
 //!
 //! The control loop never waits on the recorder, nor pays for it:
-//! - its subscribers have no event listeners ([`TopicSubscriber::open_polled`]), so no
+//! - it records every topic whatever its type, from the type's description; its
+//!   subscribers have no event listeners ([`RawSubscriber`], polled), so no
 //!   publisher sends it a wake-up; a timer at [`POLL_HZ`] drains them instead, and their
 //!   [`RECORDER_BUFFER`]-deep queues hold far more than one poll period of samples;
 //! - the main thread only drains and encodes to CDR; a writer thread, fed through an
@@ -11,19 +12,23 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use iceoryx2::prelude::*;
 use serde::Deserialize;
 
 use reflex_runtime::clock::TickTimer;
+use reflex_runtime::message::{MessageType, cdr};
 use reflex_runtime::node::{NodeContext, NodeStats, ipc_err, waitset};
+use reflex_runtime::raw_topic::{RawSubscriber, read_header};
 use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::topic::{RECORDER_BUFFER, Topic, TopicSubscriber};
+use reflex_runtime::topic::{RECORDER_BUFFER, TopicEntry};
 use reflex_runtime::topics;
 
 use crate::mcap_file::{McapError, McapRecording};
 use crate::rerun_view::{RerunView, RigGeometry};
-use crate::ros::{RecordedSample, RosMessage};
+use crate::ros::Decoded;
+use crate::standard::DerivedChannel;
 
 /// The role as graph files name it.
 pub const ROLE: RoleSpec = RoleSpec {
@@ -106,94 +111,90 @@ struct Encoded {
     sequence: u64,
     log_time: u64,
     cdr: Vec<u8>,
-    /// For the Rerun view; `None` for a derived channel's copy of a sample.
-    sample: Option<RecordedSample>,
+    /// For the Rerun view; `None` for a standard-type copy of a sample.
+    sample: Option<Decoded>,
 }
 
-/// A subscribed topic of any sample type.
-trait RecordedTopic {
-    /// Drains pending samples into `out`; returns how many.
-    fn drain(
-        &self,
-        out: &crossbeam_channel::Sender<Encoded>,
-    ) -> Result<usize, Box<dyn std::error::Error + Send + Sync>>;
-    fn record_stats(&self, stats: &mut NodeStats);
-}
-
-struct Recorded<T: RosMessage> {
-    subscriber: TopicSubscriber<T>,
+/// A subscribed topic, whatever its sample type: encoded from its description.
+struct RecordedTopic {
+    subscriber: RawSubscriber,
+    ty: Arc<MessageType>,
     channel: u16,
-    /// The MCAP channel of each of `T::DERIVED`, in order.
-    derived: Vec<u16>,
+    /// The standard-type copies of each sample, with their MCAP channels.
+    derived: Vec<(DerivedChannel, u16)>,
 }
 
-impl<T: RosMessage> RecordedTopic for Recorded<T> {
-    fn drain(
-        &self,
-        out: &crossbeam_channel::Sender<Encoded>,
-    ) -> Result<usize, Box<dyn std::error::Error + Send + Sync>> {
-        let mut failure = None;
-        let n = self.subscriber.drain(|s| {
-            let h = s.header();
-            match s.to_cdr() {
+type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+impl RecordedTopic {
+    fn open(
+        ctx: &NodeContext,
+        mcap: &mut McapRecording,
+        entry: &TopicEntry,
+    ) -> Result<Self, BoxError> {
+        let subscriber = RawSubscriber::open(&ctx.ipc, &ctx.domain, entry, RECORDER_BUFFER, true)?;
+        let ty = entry.message_type();
+        let channel = crate::ros::add_channel(mcap, entry.spec.name, ty)?;
+        let mut derived = Vec::new();
+        for d in crate::standard::derived_channels(ty) {
+            let ch = mcap.add_topic(
+                &format!("/{}", d.topic),
+                d.schema_name,
+                d.definition,
+                &BTreeMap::new(),
+            )?;
+            derived.push((*d, ch));
+        }
+        Ok(Self {
+            subscriber,
+            ty: Arc::new(ty.clone()),
+            channel,
+            derived,
+        })
+    }
+
+    /// Drains pending samples into `out`; returns how many.
+    fn drain(&self, out: &crossbeam_channel::Sender<Encoded>) -> Result<usize, BoxError> {
+        let mut failure: Option<BoxError> = None;
+        let n = self.subscriber.drain(|bytes| {
+            let h = read_header(bytes).unwrap_or_default();
+            let mut send = |channel: u16,
+                            cdr: Result<Vec<u8>, cdr::CdrError>,
+                            sample: Option<Decoded>| match cdr {
+                // The writer only goes away on error; that error is reported there.
                 Ok(cdr) => {
-                    // The writer only goes away on error; that error is reported there.
                     let _ = out.send(Encoded {
-                        channel: self.channel,
+                        channel,
                         sequence: h.sequence,
                         log_time: h.timestamp_ns,
                         cdr,
-                        sample: Some(s.recorded()),
+                        sample,
                     });
                 }
-                Err(e) => failure = Some(e),
-            }
-            for (d, &channel) in T::DERIVED.iter().zip(&self.derived) {
-                match (d.encode)(s) {
-                    Ok(cdr) => {
-                        let _ = out.send(Encoded {
-                            channel,
-                            sequence: h.sequence,
-                            log_time: h.timestamp_ns,
-                            cdr,
-                            sample: None,
-                        });
-                    }
-                    Err(e) => failure = Some(e),
-                }
+                Err(e) => failure = Some(e.into()),
+            };
+            let decoded = Decoded::new(self.subscriber.topic(), self.ty.clone(), bytes.to_vec());
+            send(self.channel, cdr::encode(&self.ty, bytes), Some(decoded));
+            for (d, channel) in &self.derived {
+                send(*channel, (d.encode)(bytes), None);
             }
         })?;
         match failure {
-            Some(e) => Err(e.into()),
+            Some(e) => Err(e),
             None => Ok(n),
         }
     }
 
     fn record_stats(&self, stats: &mut NodeStats) {
-        stats.record_subscriber(&self.subscriber);
+        let c = self.subscriber.counters();
+        stats.received.insert(
+            self.subscriber.topic().to_string(),
+            reflex_runtime::node::ReceivedStats {
+                received: c.received,
+                gaps: c.gaps,
+            },
+        );
     }
-}
-
-fn subscribe<T: RosMessage>(
-    ctx: &NodeContext,
-    mcap: &mut McapRecording,
-    topic: &Topic<T>,
-) -> Result<Box<dyn RecordedTopic>, Box<dyn std::error::Error + Send + Sync>> {
-    let subscriber = TopicSubscriber::open_polled(&ctx.ipc, &ctx.domain, topic, RECORDER_BUFFER)?;
-    let channel = mcap.add_topic(
-        &format!("/{}", topic.spec.name),
-        T::SCHEMA_NAME,
-        T::DEFINITION,
-    )?;
-    let mut derived = Vec::new();
-    for d in T::DERIVED {
-        derived.push(mcap.add_topic(&format!("/{}", d.topic), d.schema_name, d.definition)?);
-    }
-    Ok(Box::new(Recorded {
-        subscriber,
-        channel,
-        derived,
-    }))
 }
 
 /// The code revision the recording was made with (from the build).
@@ -230,22 +231,10 @@ fn run(mut ctx: NodeContext) -> RoleResult {
     }
     mcap.metadata("run", run_params)?;
 
-    let recorded: Vec<Box<dyn RecordedTopic>> = vec![
-        subscribe(&ctx, &mut mcap, &topics::GRAPH_CONTROL)?,
-        subscribe(&ctx, &mut mcap, &topics::GRAPH_STATUS)?,
-        subscribe(&ctx, &mut mcap, &topics::WORLD_TRIALS)?,
-        subscribe(&ctx, &mut mcap, &topics::TRAILER_STATE)?,
-        subscribe(&ctx, &mut mcap, &topics::NAV_STATE)?,
-        subscribe(&ctx, &mut mcap, &topics::LEARNER_TD)?,
-        subscribe(&ctx, &mut mcap, &topics::TURTLEBOT_STATE)?,
-        subscribe(&ctx, &mut mcap, &topics::LEARNER_DQN)?,
-        subscribe(&ctx, &mut mcap, &topics::LEARNER_COMMAND)?,
-        subscribe(&ctx, &mut mcap, &topics::ACTUATOR_COMMAND)?,
-        subscribe(&ctx, &mut mcap, &topics::ACTUATOR_APPLIED)?,
-        subscribe(&ctx, &mut mcap, &topics::LEARNER_PARTITION)?,
-        subscribe(&ctx, &mut mcap, &topics::SAFETY_EVENTS)?,
-        subscribe(&ctx, &mut mcap, &topics::SAFETY_ESTOP)?,
-    ];
+    let recorded: Vec<RecordedTopic> = topics::ALL
+        .iter()
+        .map(|entry| RecordedTopic::open(&ctx, &mut mcap, entry))
+        .collect::<Result<_, _>>()?;
 
     let mut rerun = RerunView::create_for(
         &ctx.run_dir.join(RRD_FILE),

@@ -6,16 +6,27 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use reflex_runtime::message::{MessageType, cdr};
 use reflex_runtime::node::create_ipc_node;
-use reflex_runtime::samples::Stamped;
-use reflex_runtime::topic::{Topic, TopicPublisher};
+use reflex_runtime::raw_topic::RawPublisher;
+use reflex_runtime::topic::TopicSpec;
 use reflex_runtime::topics;
 
 use crate::recorder_node::MCAP_FILE;
-use crate::ros::{self, RecordedSample};
+use crate::ros::{self, Decoded};
 
-/// Source index replay publishers claim; the original source node stays in each header.
-const REPLAY_SOURCE: u32 = 1 << 20;
+/// The limits a replayed topic is opened with: the built-in topic's, or for a topic this
+/// build does not define, a lossy control stream's.
+fn replay_spec(topic: &str) -> TopicSpec {
+    topics::spec(topic).copied().unwrap_or(TopicSpec {
+        // Leaked once per replayed topic, for the life of the replay process.
+        name: Box::leak(topic.to_string().into_boxed_str()),
+        ..topics::TRAILER_STATE.spec
+    })
+}
 
 /// How to pace a replay.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,92 +108,11 @@ pub fn recording_path(target: &Path) -> PathBuf {
     }
 }
 
-struct Publishers {
-    domain: String,
-    state: Option<TopicPublisher<reflex_runtime::samples::TrailerState>>,
-    learner: Option<TopicPublisher<reflex_runtime::samples::SteeringCommand>>,
-    command: Option<TopicPublisher<reflex_runtime::samples::ActuatorCommand>>,
-    applied: Option<TopicPublisher<reflex_runtime::samples::AppliedActuation>>,
-    trials: Option<TopicPublisher<reflex_runtime::samples::TrialResult>>,
-    status: Option<TopicPublisher<reflex_runtime::samples::NodeStatus>>,
-    control: Option<TopicPublisher<reflex_runtime::samples::GraphControl>>,
-    partition: Option<TopicPublisher<reflex_runtime::samples::LearnerPartition>>,
-    safety: Option<TopicPublisher<reflex_runtime::samples::SafetyEvent>>,
-    estop: Option<TopicPublisher<reflex_runtime::samples::EStop>>,
-    // Last: dropped after the ports it made.
-    ipc: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
-}
-
-fn open<T: Stamped>(
-    p: &Publishers,
-    wanted: &BTreeSet<String>,
-    topic: &Topic<T>,
-) -> Result<Option<TopicPublisher<T>>, ReplayError> {
-    if !wanted.contains(topic.spec.name) {
-        return Ok(None);
-    }
-    TopicPublisher::open(&p.ipc, &p.domain, topic, REPLAY_SOURCE)
-        .map(Some)
-        .map_err(|e| ReplayError::Publish {
-            domain: p.domain.clone(),
-            reason: e.to_string(),
-        })
-}
-
-impl Publishers {
-    fn subscribers(&self) -> Vec<(&'static str, usize)> {
-        let mut v = Vec::new();
-        macro_rules! count {
-            ($($f:ident),*) => {$(
-                if let Some(p) = &self.$f {
-                    v.push((p.topic(), p.subscribers()));
-                }
-            )*};
-        }
-        count!(
-            state, learner, command, applied, trials, status, control, partition, safety, estop
-        );
-        v
-    }
-
-    fn publish(&mut self, sample: RecordedSample) -> Result<bool, String> {
-        let sent = match sample {
-            RecordedSample::TrailerState(s) => self.state.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::SteeringCommand(s) => {
-                self.learner.as_mut().map(|p| p.publish_recorded(s))
-            }
-            RecordedSample::ActuatorCommand(s) => {
-                self.command.as_mut().map(|p| p.publish_recorded(s))
-            }
-            RecordedSample::AppliedActuation(s) => {
-                self.applied.as_mut().map(|p| p.publish_recorded(s))
-            }
-            RecordedSample::TrialResult(s) => self.trials.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::NodeStatus(s) => self.status.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::GraphControl(s) => self.control.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::SafetyEvent(s) => self.safety.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::EStop(s) => self.estop.as_mut().map(|p| p.publish_recorded(s)),
-            RecordedSample::LearnerPartition(s) => {
-                self.partition.as_mut().map(|p| p.publish_recorded(*s))
-            }
-            // Replay feeds trailer graphs; navigation and TurtleBot3 streams are not replayed.
-            RecordedSample::NavState(_)
-            | RecordedSample::TdLearnerStatus(_)
-            | RecordedSample::TurtleState(_)
-            | RecordedSample::DqnLearnerStatus(_) => None,
-        };
-        match sent {
-            None => Ok(false),
-            Some(r) => r.map(|_| true).map_err(|e| e.to_string()),
-        }
-    }
-}
-
 /// A recording's messages, decoded, in sample-time order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recording {
-    /// `(topic, sample)` pairs, topics relative (`trailer/state`).
-    pub messages: Vec<(String, RecordedSample)>,
+    /// The messages, each with its topic (relative: `trailer/state`) and type.
+    pub messages: Vec<Decoded>,
     /// Whether the file ended early (a recorder that was killed); what was readable is here.
     pub truncated: bool,
     /// Schemas whose recorded definition is not this reflex's (a recording made by another
@@ -190,9 +120,9 @@ pub struct Recording {
     pub other_definitions: Vec<String>,
 }
 
-/// The current definition of a reflex schema, if `name` is one.
-fn current_definition(name: &str) -> Option<&'static str> {
-    ros::definitions().find(|(n, _)| *n == name).map(|(_, d)| d)
+/// Whether a channel of a built-in type was recorded with another layout of it.
+fn other_layout(schema_name: &str, recorded: &MessageType) -> bool {
+    ros::known_type(schema_name).is_some_and(|t| t.layout_hash() != recorded.layout_hash())
 }
 
 /// Reads and decodes every message of an MCAP recording, tolerating a file cut short.
@@ -205,9 +135,10 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     let stream =
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map_err(|e| read_err(format!("not an MCAP file ({e})")))?;
-    let mut messages: Vec<(String, RecordedSample)> = Vec::new();
+    let mut messages: Vec<Decoded> = Vec::new();
     let mut truncated = false;
     let mut other_definitions: Vec<String> = Vec::new();
+    let mut types: BTreeMap<u16, Arc<MessageType>> = BTreeMap::new();
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -221,23 +152,32 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
             continue;
         };
         // Standard-type copies of a stream (LaserScan, Odometry of `turtlebot/state`) are
-        // for other tools; the lossless reflex_msgs channel is the one read back.
-        if !schema.name.starts_with("reflex_msgs/") {
+        // for other tools; the lossless reflex channel is the one read back.
+        if !m.channel.metadata.contains_key(ros::MESSAGE_TYPE_KEY)
+            && ros::known_type(&schema.name).is_none()
+        {
             continue;
         }
-        if current_definition(&schema.name).is_some_and(|d| d.as_bytes() != &schema.data[..])
-            && !other_definitions.contains(&schema.name)
-        {
-            other_definitions.push(schema.name.clone());
-        }
-        let sample = ros::decode(&schema.name, &m.data)
-            .map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
+        let ty = match types.get(&m.channel.id) {
+            Some(t) => t.clone(),
+            None => {
+                let t = ros::channel_type(&schema.name, &m.channel.metadata)
+                    .map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
+                if other_layout(&schema.name, &t) && !other_definitions.contains(&schema.name) {
+                    other_definitions.push(schema.name.clone());
+                }
+                types.insert(m.channel.id, t.clone());
+                t
+            }
+        };
+        let bytes =
+            cdr::decode(&ty, &m.data).map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
         let topic = m.channel.topic.trim_start_matches('/').to_string();
-        messages.push((topic, sample));
+        messages.push(Decoded::new(topic, ty, bytes));
     }
     // The recorder writes topic by topic each poll; replay in sample-time order. The sort
     // is stable, so each topic keeps its recorded order.
-    messages.sort_by_key(|(_, s)| s.header().timestamp_ns);
+    messages.sort_by_key(|d| d.header().timestamp_ns);
     Ok(Recording {
         messages,
         truncated,
@@ -253,7 +193,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         other_definitions,
     } = read_recording(file)?;
 
-    let available: BTreeSet<String> = messages.iter().map(|(t, _)| t.clone()).collect();
+    let available: BTreeSet<String> = messages.iter().map(|d| d.topic.clone()).collect();
     let wanted: BTreeSet<String> = if options.topics.is_empty() {
         available.clone()
     } else {
@@ -277,39 +217,24 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     };
     let ipc = create_ipc_node(&format!("{}/replay", options.domain))
         .map_err(|e| publish_err(e.to_string()))?;
-    let mut p = Publishers {
-        domain: options.domain.clone(),
-        state: None,
-        learner: None,
-        command: None,
-        applied: None,
-        trials: None,
-        status: None,
-        control: None,
-        partition: None,
-        safety: None,
-        estop: None,
-        ipc,
-    };
-    p.state = open(&p, &wanted, &topics::TRAILER_STATE)?;
-    p.learner = open(&p, &wanted, &topics::LEARNER_COMMAND)?;
-    p.command = open(&p, &wanted, &topics::ACTUATOR_COMMAND)?;
-    p.applied = open(&p, &wanted, &topics::ACTUATOR_APPLIED)?;
-    p.trials = open(&p, &wanted, &topics::WORLD_TRIALS)?;
-    p.status = open(&p, &wanted, &topics::GRAPH_STATUS)?;
-    p.control = open(&p, &wanted, &topics::GRAPH_CONTROL)?;
-    p.partition = open(&p, &wanted, &topics::LEARNER_PARTITION)?;
-    p.safety = open(&p, &wanted, &topics::SAFETY_EVENTS)?;
-    p.estop = open(&p, &wanted, &topics::SAFETY_ESTOP)?;
+    let mut publishers: BTreeMap<String, RawPublisher> = BTreeMap::new();
+    for d in &messages {
+        if !wanted.contains(&d.topic) || publishers.contains_key(&d.topic) {
+            continue;
+        }
+        let spec = replay_spec(&d.topic);
+        let p = RawPublisher::open(&ipc, &options.domain, &spec, d.message_type())
+            .map_err(|e| publish_err(e.to_string()))?;
+        publishers.insert(d.topic.clone(), p);
+    }
 
     // Bounded wait for the consumers: a sample published before anyone subscribes is gone.
     let deadline = Instant::now() + options.wait_for_subscribers;
     let unsubscribed = loop {
-        let missing: Vec<String> = p
-            .subscribers()
-            .into_iter()
-            .filter(|(_, n)| *n == 0)
-            .map(|(t, _)| t.to_string())
+        let missing: Vec<String> = publishers
+            .values()
+            .filter(|p| p.subscribers() == 0)
+            .map(|p| p.topic().to_string())
             .collect();
         if missing.is_empty() || Instant::now() >= deadline {
             break missing;
@@ -318,11 +243,14 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     };
 
     let started = Instant::now();
-    let first = messages.first().map_or(0, |(_, s)| s.header().timestamp_ns);
+    let first = messages.first().map_or(0, |d| d.header().timestamp_ns);
     let mut published = 0;
-    for (_, sample) in messages {
+    for d in messages {
+        let Some(p) = publishers.get_mut(&d.topic) else {
+            continue;
+        };
         if let Pace::Speed(speed) = options.pace {
-            let offset = sample.header().timestamp_ns.saturating_sub(first) as f64 / speed;
+            let offset = d.header().timestamp_ns.saturating_sub(first) as f64 / speed;
             let due = started + Duration::from_secs_f64(offset * 1e-9);
             let now = Instant::now();
             if due > now {
@@ -330,9 +258,9 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
                 std::thread::sleep(due - now);
             }
         }
-        if p.publish(sample).map_err(publish_err)? {
-            published += 1;
-        }
+        p.publish(d.bytes())
+            .map_err(|e| publish_err(e.to_string()))?;
+        published += 1;
     }
     Ok(ReplaySummary {
         file: file.to_path_buf(),
@@ -348,34 +276,42 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
 mod tests {
     use super::*;
     use crate::mcap_file::McapRecording;
-    use crate::ros::RosMessage;
+    use reflex_runtime::message::Described;
     use reflex_runtime::samples::TrailerState;
 
-    fn one_state(path: &Path, definition: &str) {
+    fn one_state(path: &Path, ty: &MessageType) {
         let mut f = McapRecording::create(path).unwrap();
-        let ch = f
-            .add_topic("/trailer/state", TrailerState::SCHEMA_NAME, definition)
-            .unwrap();
+        let ch = ros::add_channel(&mut f, "trailer/state", ty).unwrap();
         let s = TrailerState {
             trial: 4,
             ..TrailerState::default()
         };
-        f.write(ch, 0, 1, &s.to_cdr().unwrap()).unwrap();
+        // SAFETY: a derived message is plain bytes.
+        let bytes = unsafe {
+            core::slice::from_raw_parts((&s as *const TrailerState).cast::<u8>(), ty.size)
+        };
+        f.write(ch, 0, 1, &cdr::encode(ty, bytes).unwrap()).unwrap();
         f.finish().unwrap();
     }
 
     #[test]
-    fn a_recording_made_with_another_definition_is_named() {
+    fn a_recording_made_with_another_layout_is_named_and_read_by_its_own() {
         let dir = tempfile_dir();
         let current = dir.join("current.mcap");
-        one_state(&current, TrailerState::DEFINITION);
+        one_state(&current, TrailerState::message_type());
         let r = read_recording(&current).unwrap();
         assert!(r.other_definitions.is_empty());
+        assert_eq!(r.messages[0].get::<TrailerState>().unwrap().trial, 4);
+        // Same bytes, a field renamed: another layout of the type, read by its own
+        // description.
+        let mut renamed = TrailerState::message_type().clone();
+        renamed.fields[1].name = "attempt".into();
+        renamed.fields[1].ros_name = "attempt".into();
         let old = dir.join("old.mcap");
-        one_state(&old, "uint32 trial\n");
+        one_state(&old, &renamed);
         let r = read_recording(&old).unwrap();
         assert_eq!(r.other_definitions, ["reflex_msgs/msg/TrailerState"]);
-        assert!(matches!(&r.messages[0].1, RecordedSample::TrailerState(s) if s.trial == 4));
+        assert_eq!(r.messages[0].json()["attempt"], 4);
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -24,7 +24,6 @@ use reflex_runtime::topic::{TopicPublisher, TopicSubscriber};
 use reflex_runtime::topics;
 
 use crate::replay::{read_recording, recording_path};
-use crate::ros::RecordedSample;
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
@@ -69,15 +68,15 @@ fn load(config: &ReplayConfig) -> Result<Vec<RecordedTick>, String> {
     let path = recording_path(config.recording()?);
     let recording = read_recording(&path).map_err(|e| format!("recording: {e}"))?;
     let mut ticks: Vec<RecordedTick> = Vec::new();
-    for (_, sample) in recording.messages {
-        match sample {
-            RecordedSample::TrailerState(state) => ticks.push(RecordedTick { state, trial: None }),
+    for d in recording.messages {
+        if let Some(state) = d.get::<TrailerState>() {
+            ticks.push(RecordedTick { state, trial: None });
+        } else if let Some(t) = d.get::<TrialResult>() {
             // A trial result is published on its last tick, after that tick's state.
-            RecordedSample::TrialResult(t) => match ticks.last_mut() {
+            match ticks.last_mut() {
                 Some(last) if last.state.header.tick == t.header.tick => last.trial = Some(t),
                 _ => {}
-            },
-            _ => {}
+            }
         }
     }
     if ticks.is_empty() {

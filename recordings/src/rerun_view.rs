@@ -21,12 +21,14 @@
 use std::path::Path;
 
 use reflex_runtime::samples::{
-    ActuatorCommand, EStop, EStopCommand, LearnerPartition, SafetyEvent, SafetyRule, TrailerState,
-    TrialOutcome,
+    ActuatorCommand, AppliedActuation, DqnLearnerStatus, EStop, EStopCommand, GraphControl,
+    LearnerPartition, NavState, NodeStatus, SafetyEvent, SafetyRule, SteeringCommand,
+    TdLearnerStatus, TrailerState, TrialOutcome, TrialResult, TurtleState,
 };
 use reflex_sensors::TrailerConfig;
 
-use crate::ros::RecordedSample;
+use crate::plots::StreamPlots;
+use crate::ros::Decoded;
 
 /// The Rerun SDK version the files are written with; the viewer of the same minor version
 /// opens them.
@@ -127,6 +129,7 @@ pub struct RerunView {
     partition_seen: bool,
     nav: Option<crate::nav_view::NavView>,
     turtle: Option<crate::turtle_view::TurtleView>,
+    plots: StreamPlots,
 }
 
 impl core::fmt::Debug for RerunView {
@@ -196,6 +199,7 @@ impl RerunView {
             partition_seen: false,
             nav: nav.map(crate::nav_view::NavView::new),
             turtle: turtle.map(crate::turtle_view::TurtleView::new),
+            plots: StreamPlots::default(),
         })
     }
 
@@ -222,71 +226,43 @@ impl RerunView {
     }
 
     /// Logs one recorded sample.
-    pub fn log(&mut self, sample: &RecordedSample) -> Result<(), RerunError> {
-        let h = *sample.header();
+    pub fn log(&mut self, d: &Decoded) -> Result<(), RerunError> {
+        let h = d.header();
         self.set_time(h.tick, h.timestamp_ns);
-        match sample {
-            RecordedSample::TrailerState(s) => self.log_state(s)?,
-            RecordedSample::NavState(s) => {
-                if let Some(nav) = self.nav.as_mut() {
-                    nav.log_state(&self.rec, s).map_err(|e| RerunError {
-                        path: self.path.clone(),
-                        reason: e.to_string(),
-                    })?;
-                }
+        if let Some(s) = d.get::<TrailerState>() {
+            self.log_state(&s)?;
+        } else if let Some(s) = d.get::<NavState>() {
+            if let Some(nav) = self.nav.as_mut() {
+                nav.log_state(&self.rec, &s).map_err(|e| RerunError {
+                    path: self.path.clone(),
+                    reason: e.to_string(),
+                })?;
             }
-            RecordedSample::TurtleState(s) => {
-                if let Some(t) = self.turtle.as_mut() {
-                    t.log_state(&self.rec, s).map_err(|e| RerunError {
-                        path: self.path.clone(),
-                        reason: e.to_string(),
-                    })?;
-                }
+        } else if let Some(s) = d.get::<TurtleState>() {
+            if let Some(t) = self.turtle.as_mut() {
+                t.log_state(&self.rec, &s).map_err(|e| RerunError {
+                    path: self.path.clone(),
+                    reason: e.to_string(),
+                })?;
             }
-            RecordedSample::DqnLearnerStatus(d) => {
-                if let Some(t) = self.turtle.as_ref() {
-                    t.log_learner(&self.rec, d).map_err(|e| self.err(e))?;
-                }
+        } else if let Some(s) = d.get::<DqnLearnerStatus>() {
+            if let Some(t) = self.turtle.as_ref() {
+                t.log_learner(&self.rec, &s).map_err(|e| self.err(e))?;
             }
-            RecordedSample::TdLearnerStatus(t) => {
-                if let Some(nav) = self.nav.as_ref() {
-                    nav.log_learner(&self.rec, t).map_err(|e| self.err(e))?;
-                }
+        } else if let Some(s) = d.get::<TdLearnerStatus>() {
+            if let Some(nav) = self.nav.as_ref() {
+                nav.log_learner(&self.rec, &s).map_err(|e| self.err(e))?;
             }
-            RecordedSample::SteeringCommand(c) => {
-                self.scalar("signals/steering_deg/learner", deg(c.steering))?
-            }
-            RecordedSample::ActuatorCommand(c) => self.log_command(c)?,
-            RecordedSample::AppliedActuation(a) => self.scalar("signals/speed_mps", a.speed)?,
-            RecordedSample::TrialResult(t) => {
-                let outcome = TrialOutcome::from_code(t.outcome).unwrap_or(TrialOutcome::Failure);
-                let success = outcome == TrialOutcome::Success;
-                self.scalar("trials/outcome", if success { 1.0 } else { 0.0 })?;
-                self.scalar(
-                    "trials/success_rate",
-                    t.successes as f64 / t.trial.max(1) as f64,
-                )?;
-                let level = if success {
-                    rerun::TextLogLevel::INFO
-                } else {
-                    rerun::TextLogLevel::WARN
-                };
-                self.rec
-                    .log(
-                        "trials/log",
-                        &rerun::TextLog::new(format!(
-                            "trial {}: {} after {} ticks ({} successes so far)",
-                            t.trial,
-                            outcome.as_str(),
-                            t.ticks,
-                            t.successes
-                        ))
-                        .with_level(level),
-                    )
-                    .map_err(|e| self.err(e))?;
-            }
-            RecordedSample::NodeStatus(n) => self
-                .rec
+        } else if let Some(c) = d.get::<SteeringCommand>() {
+            self.scalar("signals/steering_deg/learner", deg(c.steering))?
+        } else if let Some(c) = d.get::<ActuatorCommand>() {
+            self.log_command(&c)?
+        } else if let Some(a) = d.get::<AppliedActuation>() {
+            self.scalar("signals/speed_mps", a.speed)?
+        } else if let Some(t) = d.get::<TrialResult>() {
+            self.log_trial(&t)?
+        } else if let Some(n) = d.get::<NodeStatus>() {
+            self.rec
                 .log(
                     "graph/events",
                     &rerun::TextLog::new(format!(
@@ -294,19 +270,51 @@ impl RerunView {
                         n.node_index, n.state, n.ticks_processed
                     )),
                 )
-                .map_err(|e| self.err(e))?,
-            RecordedSample::LearnerPartition(p) => self.log_partition(p)?,
-            RecordedSample::SafetyEvent(e) => self.log_safety_event(e)?,
-            RecordedSample::EStop(e) => self.log_estop(e)?,
-            RecordedSample::GraphControl(c) => self
-                .rec
+                .map_err(|e| self.err(e))?
+        } else if let Some(p) = d.get::<LearnerPartition>() {
+            self.log_partition(&p)?
+        } else if let Some(e) = d.get::<SafetyEvent>() {
+            self.log_safety_event(&e)?
+        } else if let Some(e) = d.get::<EStop>() {
+            self.log_estop(&e)?
+        } else if let Some(c) = d.get::<GraphControl>() {
+            self.rec
                 .log(
                     "graph/events",
                     &rerun::TextLog::new(format!("launcher command {}", c.command)),
                 )
-                .map_err(|e| self.err(e))?,
+                .map_err(|e| self.err(e))?
         }
+        self.plots.add(&self.rec, d).map_err(|e| self.err(e))?;
         Ok(())
+    }
+
+    fn log_trial(&mut self, t: &TrialResult) -> Result<(), RerunError> {
+        let outcome = TrialOutcome::from_code(t.outcome).unwrap_or(TrialOutcome::Failure);
+        let success = outcome == TrialOutcome::Success;
+        self.scalar("trials/outcome", if success { 1.0 } else { 0.0 })?;
+        self.scalar(
+            "trials/success_rate",
+            t.successes as f64 / t.trial.max(1) as f64,
+        )?;
+        let level = if success {
+            rerun::TextLogLevel::INFO
+        } else {
+            rerun::TextLogLevel::WARN
+        };
+        self.rec
+            .log(
+                "trials/log",
+                &rerun::TextLog::new(format!(
+                    "trial {}: {} after {} ticks ({} successes so far)",
+                    t.trial,
+                    outcome.as_str(),
+                    t.ticks,
+                    t.successes
+                ))
+                .with_level(level),
+            )
+            .map_err(|e| self.err(e))
     }
 
     fn log_state(&mut self, s: &TrailerState) -> Result<(), RerunError> {
@@ -507,7 +515,8 @@ impl RerunView {
     }
 
     /// Flushes everything to the file.
-    pub fn finish(self) -> Result<(), RerunError> {
+    pub fn finish(mut self) -> Result<(), RerunError> {
+        self.plots.flush(&self.rec).map_err(|e| self.err(e))?;
         self.rec.flush_blocking().map_err(|e| self.err(e))
     }
 }

@@ -805,7 +805,7 @@ pub fn parse(
 }
 
 fn unknown_topic(t: &str) -> String {
-    let names: Vec<&str> = topics::ALL.iter().map(|s| s.name).collect();
+    let names: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
     format!("unknown topic {t:?}; known topics: {}", names.join(", "))
 }
 

@@ -11,6 +11,7 @@ pub mod ipc_config;
 pub mod launcher;
 pub mod node;
 pub mod ps;
+pub mod raw_topic;
 pub mod realtime;
 pub mod role;
 pub mod samples;
@@ -20,3 +21,5 @@ pub mod topic;
 pub mod topics;
 
 pub use iceoryx2;
+pub use reflex_message as message;
+pub use reflex_message::Message;

@@ -1,50 +1,17 @@
-//! Sample types: one `#[repr(C)]`, fixed-size, [`ZeroCopySend`] type per stream.
+//! Sample types: one `#[repr(C)]`, fixed-size `#[derive(Message)]` type per stream.
 //!
 //! Every sample starts with a [`SampleHeader`]. The `type_name`s are part of the wire
 //! contract: other languages (the Python taps, `iox2`) match streams by these names and by
 //! the field layout, so renaming a type or reordering its fields is a breaking change.
 
-use iceoryx2::prelude::ZeroCopySend;
+use reflex_message::Message;
 
-/// Header carried by every sample of every stream.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("reflex::SampleHeader")]
-pub struct SampleHeader {
-    /// Per-publisher sequence number, starting at 0 and increasing by one per sample.
-    pub sequence: u64,
-    /// Control tick the sample belongs to.
-    pub tick: u64,
-    /// `CLOCK_MONOTONIC` time at publication, in nanoseconds (comparable across processes).
-    pub timestamp_ns: u64,
-    /// Index of the publishing node in the graph file (`u32::MAX` for the launcher).
-    pub source_node: u32,
-    /// The publishing process's incarnation: 0, then one more per restart or hot-swap of
-    /// its node. With `source_node` it names the publisher, whose `sequence` it numbers.
-    pub incarnation: u32,
-}
-
-/// Access to the common header of a sample type.
-pub trait Stamped: Copy + core::fmt::Debug + ZeroCopySend + 'static {
-    /// The sample's header.
-    fn header(&self) -> &SampleHeader;
-    /// The sample's header, mutable (the publisher fills it in).
-    fn header_mut(&mut self) -> &mut SampleHeader;
-}
-
-macro_rules! stamped {
-    ($($t:ty),* $(,)?) => {$(
-        impl Stamped for $t {
-            fn header(&self) -> &SampleHeader { &self.header }
-            fn header_mut(&mut self) -> &mut SampleHeader { &mut self.header }
-        }
-    )*};
-}
+pub use reflex_message::{SampleHeader, Stamped};
 
 /// A planar pose: position in metres, heading in radians (counter-clockwise from +x).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::Pose2")]
+#[message(type_name = "reflex::Pose2")]
 pub struct Pose2 {
     /// x position, m.
     pub x: f64,
@@ -103,9 +70,9 @@ impl TrialOutcome {
 }
 
 /// The trailer simulation's state at one tick (stream `trailer/state`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::TrailerState")]
+#[message(type_name = "reflex::TrailerState")]
 pub struct TrailerState {
     /// Common header.
     pub header: SampleHeader,
@@ -132,9 +99,9 @@ pub struct TrailerState {
 /// The navigation world's state at one tick (stream `nav/state`): the robot, the target,
 /// the nearest obstacle in the sensing cone, the paper's discrete state, and what the last
 /// action earned. Units: mm and degrees, as in the navigation paper.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::NavState")]
+#[message(type_name = "reflex::NavState")]
 pub struct NavState {
     /// Common header.
     pub header: SampleHeader,
@@ -174,9 +141,9 @@ pub struct NavState {
 }
 
 /// A tabular learner's progress, once per episode (stream `learner/td`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::TdLearnerStatus")]
+#[message(type_name = "reflex::TdLearnerStatus")]
 pub struct TdLearnerStatus {
     /// Common header.
     pub header: SampleHeader,
@@ -196,9 +163,9 @@ pub const LIDAR_MAX_BEAMS: usize = 360;
 pub const TURTLE_MAX_CYLINDERS: usize = 4;
 
 /// A cylinder obstacle on the floor: centre and radius, m.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::Cylinder")]
+#[message(type_name = "reflex::Cylinder")]
 pub struct Cylinder {
     /// Centre x, m.
     pub x: f64,
@@ -215,9 +182,9 @@ pub struct Cylinder {
 /// A *trial* is one goal attempt. In training an episode holds several (the goal respawns
 /// when reached, as in the ROBOTIS setup) and ends on a collision or the step limit; with
 /// `goals_per_episode = 1` (how `reflex eval` runs) every episode is one trial.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::TurtleState")]
+#[message(type_name = "reflex::TurtleState")]
 pub struct TurtleState {
     /// Common header.
     pub header: SampleHeader,
@@ -267,6 +234,7 @@ pub struct TurtleState {
     /// Simulated time since the episode started, s.
     pub sim_time: f64,
     /// Cylinders now; entries past `cylinder_count` are zero.
+    #[message(len = "cylinder_count")]
     pub cylinders: [Cylinder; TURTLE_MAX_CYLINDERS],
     /// Shortest range the LiDAR reports, m.
     pub range_min: f32,
@@ -276,7 +244,9 @@ pub struct TurtleState {
     pub angle_min: f32,
     /// Angle between consecutive beams, rad, counter-clockwise.
     pub angle_increment: f32,
-    /// The scan, m; entries past `beam_count` are zero.
+    /// The scan, m: beam i points `angle_min + i * angle_increment` from the heading;
+    /// entries past `beam_count` are zero.
+    #[message(len = "beam_count")]
     pub ranges: [f32; LIDAR_MAX_BEAMS],
 }
 
@@ -350,9 +320,9 @@ impl TurtleState {
 }
 
 /// A DQN learner's progress, once per episode (stream `learner/dqn`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::DqnLearnerStatus")]
+#[message(type_name = "reflex::DqnLearnerStatus")]
 pub struct DqnLearnerStatus {
     /// Common header.
     pub header: SampleHeader,
@@ -377,9 +347,9 @@ pub struct DqnLearnerStatus {
 }
 
 /// The learner's proposed command for one tick (stream `learner/command`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::SteeringCommand")]
+#[message(type_name = "reflex::SteeringCommand")]
 pub struct SteeringCommand {
     /// Common header; `tick` is the state tick this command answers.
     pub header: SampleHeader,
@@ -390,9 +360,9 @@ pub struct SteeringCommand {
 }
 
 /// The command approved by the safety supervisor (stream `actuator/command`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::ActuatorCommand")]
+#[message(type_name = "reflex::ActuatorCommand")]
 pub struct ActuatorCommand {
     /// Common header; `tick` is the state tick this command answers.
     pub header: SampleHeader,
@@ -407,9 +377,9 @@ pub struct ActuatorCommand {
 }
 
 /// What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::AppliedActuation")]
+#[message(type_name = "reflex::AppliedActuation")]
 pub struct AppliedActuation {
     /// Common header; `tick` is the state tick this actuation answers.
     pub header: SampleHeader,
@@ -420,9 +390,9 @@ pub struct AppliedActuation {
 }
 
 /// One finished trial (stream `world/trials`), published by the world simulation.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::TrialResult")]
+#[message(type_name = "reflex::TrialResult")]
 pub struct TrialResult {
     /// Common header; `tick` is the trial's last tick.
     pub header: SampleHeader,
@@ -455,9 +425,9 @@ pub enum LifecycleState {
 }
 
 /// A node's lifecycle report to the launcher (stream `graph/status`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::NodeStatus")]
+#[message(type_name = "reflex::NodeStatus")]
 pub struct NodeStatus {
     /// Common header.
     pub header: SampleHeader,
@@ -489,9 +459,9 @@ pub enum ControlCommand {
 }
 
 /// The launcher's commands to the graph (stream `graph/control`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::GraphControl")]
+#[message(type_name = "reflex::GraphControl")]
 pub struct GraphControl {
     /// Common header.
     pub header: SampleHeader,
@@ -574,9 +544,9 @@ impl SafetyRule {
 /// One intervention of the safety layer (stream `safety/events`): which rule changed which
 /// command at which tick. Published by the safety supervisor, and by the actuator bridge
 /// when its watchdog fires.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::SafetyEvent")]
+#[message(type_name = "reflex::SafetyEvent")]
 pub struct SafetyEvent {
     /// Common header; `tick` is the tick of the command that was changed.
     pub header: SampleHeader,
@@ -607,9 +577,9 @@ pub enum EStopCommand {
 /// An operator's e-stop (stream `safety/estop`). Engaging latches: the supervisor sends only
 /// the safe command until a release arrives. The topic keeps the last message for late
 /// subscribers, so a restarted supervisor comes back latched.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::EStop")]
+#[message(type_name = "reflex::EStop")]
 pub struct EStop {
     /// Common header.
     pub header: SampleHeader,
@@ -647,9 +617,9 @@ pub const PARTITION_MAX_UNITS: usize = 32;
 /// A learner's input partition (stream `learner/partition`): for each input dimension, the
 /// weights of its units, whose nearest-unit regions are the cells. Published when the
 /// learner starts and after every trial, so a viewer can watch the partition organize.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
-#[type_name("reflex::LearnerPartition")]
+#[message(type_name = "reflex::LearnerPartition")]
 pub struct LearnerPartition {
     /// Common header; `tick` is the tick it was taken after.
     pub header: SampleHeader,
@@ -669,27 +639,11 @@ pub struct LearnerPartition {
     pub weights: [[f64; PARTITION_MAX_UNITS]; PARTITION_MAX_DIMS],
 }
 
-stamped!(
-    TurtleState,
-    DqnLearnerStatus,
-    NavState,
-    TdLearnerStatus,
-    SafetyEvent,
-    EStop,
-    LearnerPartition,
-    TrailerState,
-    SteeringCommand,
-    ActuatorCommand,
-    AppliedActuation,
-    TrialResult,
-    NodeStatus,
-    GraphControl
-);
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use core::mem::{align_of, size_of};
+    use reflex_message::ZeroCopySend;
 
     #[test]
     fn layouts_are_fixed_and_padding_free() {

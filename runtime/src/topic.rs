@@ -112,6 +112,32 @@ impl<T> Topic<T> {
     }
 }
 
+/// A topic with its sample type known only by description: what the recorder, replay and
+/// `reflex topic` work with, whatever the type.
+#[derive(Debug, Clone, Copy)]
+pub struct TopicEntry {
+    /// The topic's shape and limits.
+    pub spec: TopicSpec,
+    message: fn() -> &'static reflex_message::MessageType,
+}
+
+impl TopicEntry {
+    /// The description of the topic's sample type.
+    pub fn message_type(&self) -> &'static reflex_message::MessageType {
+        (self.message)()
+    }
+}
+
+impl<T: reflex_message::Message> Topic<T> {
+    /// The topic with its type erased, for catalogues.
+    pub const fn entry(&self) -> TopicEntry {
+        TopicEntry {
+            spec: self.spec,
+            message: <T as reflex_message::Described>::message_type,
+        }
+    }
+}
+
 /// The iceoryx2 service name of a topic in a domain: `reflex/<domain>/<topic>`.
 pub fn service_name(domain: &str, topic: &str) -> String {
     format!("reflex/{domain}/{topic}")
@@ -145,14 +171,14 @@ pub fn existing_topics(domain: &str) -> Result<Vec<String>, TopicError> {
     Ok(found)
 }
 
-fn make_service_name(full: &str) -> Result<ServiceName, TopicError> {
+pub(crate) fn make_service_name(full: &str) -> Result<ServiceName, TopicError> {
     ServiceName::new(full).map_err(|e| TopicError::InvalidName {
         name: full.to_string(),
         reason: format!("{e:?}"),
     })
 }
 
-fn open_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
+pub(crate) fn open_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
     TopicError::Open {
         topic: topic.to_string(),
         what,
@@ -160,7 +186,7 @@ fn open_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicE
     }
 }
 
-fn io_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
+pub(crate) fn io_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
     TopicError::Io {
         topic: topic.to_string(),
         what,
@@ -170,28 +196,31 @@ fn io_err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicErr
 
 type PubSubFactory<T> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
-type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+pub(crate) type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
-fn open_services<T: Stamped>(
+/// The limits of `spec` on a publish-subscribe service builder of any payload type: every
+/// process that opens a topic, typed or raw, asks for the same shape.
+macro_rules! with_topic_limits {
+    ($builder:expr, $spec:expr) => {
+        $builder
+            .max_publishers($spec.max_publishers)
+            .max_subscribers($spec.max_subscribers)
+            .subscriber_max_buffer_size($spec.subscriber_buffer.max(RECORDER_BUFFER))
+            .subscriber_max_borrowed_samples(2)
+            .history_size($spec.history)
+            .enable_safe_overflow(!$spec.lossless)
+            .max_nodes($spec.max_nodes)
+    };
+}
+pub(crate) use with_topic_limits;
+
+/// The event service that goes with a topic: how publishers wake subscribers.
+pub(crate) fn open_event_service(
     node: &Node<ipc::Service>,
     full: &str,
     spec: &TopicSpec,
-) -> Result<(PubSubFactory<T>, EventFactory), TopicError> {
-    let name = make_service_name(full)?;
-    let pubsub = node
-        .service_builder(&name)
-        .publish_subscribe::<T>()
-        .max_publishers(spec.max_publishers)
-        .max_subscribers(spec.max_subscribers)
-        .subscriber_max_buffer_size(spec.subscriber_buffer.max(RECORDER_BUFFER))
-        .subscriber_max_borrowed_samples(2)
-        .history_size(spec.history)
-        .enable_safe_overflow(!spec.lossless)
-        .max_nodes(spec.max_nodes)
-        .open_or_create()
-        .map_err(|e| open_err(full, "publish-subscribe service", e))?;
-    let event = node
-        .service_builder(&name)
+) -> Result<EventFactory, TopicError> {
+    node.service_builder(&make_service_name(full)?)
         .event()
         .max_notifiers(spec.max_publishers)
         .max_listeners(spec.max_subscribers)
@@ -202,8 +231,41 @@ fn open_services<T: Stamped>(
         .disable_notifier_dropped_event()
         .disable_notifier_dead_event()
         .open_or_create()
-        .map_err(|e| open_err(full, "event service", e))?;
-    Ok((pubsub, event))
+        .map_err(|e| open_err(full, "event service", e))
+}
+
+fn open_services<T: Stamped>(
+    node: &Node<ipc::Service>,
+    full: &str,
+    spec: &TopicSpec,
+) -> Result<(PubSubFactory<T>, EventFactory), TopicError> {
+    let name = make_service_name(full)?;
+    let pubsub = with_topic_limits!(node.service_builder(&name).publish_subscribe::<T>(), spec)
+        .open_or_create()
+        .map_err(|e| open_err(full, "publish-subscribe service", e))?;
+    Ok((pubsub, open_event_service(node, full, spec)?))
+}
+
+/// Why a publisher could not be made, naming the rule when it is one.
+pub(crate) fn publisher_error(
+    e: iceoryx2::port::publisher::PublisherCreateError,
+    full: &str,
+    spec: &TopicSpec,
+) -> TopicError {
+    match e {
+        iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+            TopicError::PublisherLimit {
+                topic: full.to_string(),
+                max: spec.max_publishers,
+                hint: if spec.name == crate::topics::ACTUATOR_COMMAND.spec.name {
+                    ": only the safety supervisor may command the actuators"
+                } else {
+                    ""
+                },
+            }
+        }
+        e => open_err(full, "publisher", e),
+    }
 }
 
 /// Counters a publisher keeps for the node's statistics.
@@ -254,20 +316,7 @@ impl<T: Stamped> TopicPublisher<T> {
             .max_loaned_samples(2)
             .backpressure_strategy(strategy)
             .create()
-            .map_err(|e| match e {
-                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                    TopicError::PublisherLimit {
-                        topic: full.clone(),
-                        max: topic.spec.max_publishers,
-                        hint: if topic.spec.name == crate::topics::ACTUATOR_COMMAND.spec.name {
-                            ": only the safety supervisor may command the actuators"
-                        } else {
-                            ""
-                        },
-                    }
-                }
-                e => open_err(&full, "publisher", e),
-            })?;
+            .map_err(|e| publisher_error(e, &full, &topic.spec))?;
         let notifier = event
             .notifier_builder()
             .create()
@@ -347,6 +396,39 @@ pub struct SubscriberCounters {
     pub gaps: u64,
 }
 
+/// A subscriber's count of what it received and what its publishers' sequence numbers say
+/// it missed.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SequenceAccounting {
+    /// Next expected sequence per publisher (source node, incarnation): a handful at most.
+    expected: Vec<((u32, u32), u64)>,
+    /// The totals.
+    pub counters: SubscriberCounters,
+}
+
+impl SequenceAccounting {
+    /// Counts one received sample.
+    pub fn account(&mut self, header: &SampleHeader) {
+        let c = &mut self.counters;
+        c.received += 1;
+        // Launcher and tool publishers (index >= 1024) are not sequence-tracked.
+        if header.source_node < 1024 {
+            let publisher = (header.source_node, header.incarnation);
+            match self.expected.iter_mut().find(|(p, _)| *p == publisher) {
+                Some((_, next)) => {
+                    // A smaller sequence means the publisher restarted; counting starts
+                    // afresh.
+                    if header.sequence > *next {
+                        c.gaps += header.sequence - *next;
+                    }
+                    *next = header.sequence + 1;
+                }
+                None => self.expected.push((publisher, header.sequence + 1)),
+            }
+        }
+    }
+}
+
 /// The receiving end of a topic. Attach [`TopicSubscriber::listener`] to a `WaitSet` and
 /// call [`TopicSubscriber::drain`] when it fires.
 pub struct TopicSubscriber<T: Stamped> {
@@ -357,18 +439,16 @@ pub struct TopicSubscriber<T: Stamped> {
     /// `None` for a polled subscriber: publishers then have nobody to notify, so it costs
     /// the control loop nothing.
     listener: Option<Listener<ipc::Service>>,
-    // Next expected sequence per publisher (source node, incarnation): a handful at most.
     // Interior mutability lets `drain` take `&self` while a WaitSet guard borrows the
     // listener.
-    expected: core::cell::RefCell<Vec<((u32, u32), u64)>>,
-    counters: core::cell::Cell<SubscriberCounters>,
+    accounting: core::cell::RefCell<SequenceAccounting>,
 }
 
 impl<T: Stamped> core::fmt::Debug for TopicSubscriber<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("TopicSubscriber")
             .field("topic", &self.topic)
-            .field("counters", &self.counters.get())
+            .field("counters", &self.counters())
             .finish()
     }
 }
@@ -423,8 +503,7 @@ impl<T: Stamped> TopicSubscriber<T> {
             subscriber,
             service: pubsub,
             listener: Some(listener),
-            expected: core::cell::RefCell::new(Vec::new()),
-            counters: core::cell::Cell::new(SubscriberCounters::default()),
+            accounting: Default::default(),
         })
     }
 
@@ -463,25 +542,7 @@ impl<T: Stamped> TopicSubscriber<T> {
     }
 
     fn account(&self, header: &SampleHeader) {
-        let mut c = self.counters.get();
-        c.received += 1;
-        // Launcher and tool publishers (index >= 1024) are not sequence-tracked.
-        if header.source_node < 1024 {
-            let publisher = (header.source_node, header.incarnation);
-            let mut expected = self.expected.borrow_mut();
-            match expected.iter_mut().find(|(p, _)| *p == publisher) {
-                Some((_, next)) => {
-                    // A smaller sequence means the publisher restarted; counting starts
-                    // afresh.
-                    if header.sequence > *next {
-                        c.gaps += header.sequence - *next;
-                    }
-                    *next = header.sequence + 1;
-                }
-                None => expected.push((publisher, header.sequence + 1)),
-            }
-        }
-        self.counters.set(c);
+        self.accounting.borrow_mut().account(header);
     }
 
     /// Publishers on the topic now (every process's, across the domain).
@@ -498,7 +559,7 @@ impl<T: Stamped> TopicSubscriber<T> {
 
     /// Received and lost counts so far.
     pub fn counters(&self) -> SubscriberCounters {
-        self.counters.get()
+        self.accounting.borrow().counters
     }
 
     /// The topic name relative to the domain.

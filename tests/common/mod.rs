@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use reflex_recordings::ros::{self, RecordedSample};
+use reflex_recordings::ros::{self, Decoded};
 use serde_json::Value;
 
 pub fn reflex() -> Command {
@@ -193,7 +193,7 @@ pub fn kill(pid: i32, sig: nix::sys::signal::Signal) {
 
 /// Every message of an MCAP file, by topic, decoded with its channel's schema. Reads
 /// messages until the first unreadable record (a file cut short by a kill ends there).
-pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSample>> {
+pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<Decoded>> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let stream = if whole {
         mcap::MessageStream::new(&bytes)
@@ -201,7 +201,7 @@ pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSampl
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
     }
     .expect("MCAP header");
-    let mut by_topic: BTreeMap<String, Vec<RecordedSample>> = BTreeMap::new();
+    let mut by_topic: BTreeMap<String, Vec<Decoded>> = BTreeMap::new();
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -222,8 +222,11 @@ pub fn read_mcap(path: &Path, whole: bool) -> BTreeMap<String, Vec<RecordedSampl
         if !schema.name.starts_with("reflex_msgs/") {
             continue;
         }
-        let sample = ros::decode(&schema.name, &m.data)
+        let ty = ros::channel_type(&schema.name, &m.channel.metadata)
             .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
+        let bytes = reflex_runtime::message::cdr::decode(&ty, &m.data)
+            .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
+        let sample = Decoded::new(m.channel.topic.trim_start_matches('/'), ty, bytes);
         assert_eq!(
             m.log_time,
             sample.header().timestamp_ns,
@@ -363,4 +366,20 @@ pub fn python_venv(requirements: &str) -> PathBuf {
         .map_err(|(_, e)| e)
         .expect("lock the venv directory");
     py
+}
+
+/// Every message of a recorded topic as `T`; panics on a message of another type.
+pub fn all<T: reflex_runtime::message::Message>(messages: &[Decoded]) -> Vec<T> {
+    messages
+        .iter()
+        .map(|m| {
+            m.get::<T>().unwrap_or_else(|| {
+                panic!(
+                    "a {} on {}, not the type asked for",
+                    m.message_type().type_name,
+                    m.topic
+                )
+            })
+        })
+        .collect()
 }

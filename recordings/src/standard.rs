@@ -1,0 +1,316 @@
+//! Standard ROS 2 types a reflex stream is also recorded as, so that tools show it
+//! without reflex's schemas: a TurtleBot3 state as `sensor_msgs/msg/LaserScan` and
+//! `nav_msgs/msg/Odometry`. These are real mappings between different types, so they are
+//! written by hand; every reflex type's own schema and encoding is derived
+//! ([`reflex_message`]).
+
+use serde::{Deserialize, Serialize};
+
+use reflex_runtime::message::cdr::CdrError;
+use reflex_runtime::message::{Described, MessageType, SampleHeader};
+use reflex_runtime::samples::TurtleState;
+
+/// A further MCAP channel a stream is also written to, in a standard ROS 2 type.
+#[derive(Debug, Clone, Copy)]
+pub struct DerivedChannel {
+    /// The channel's topic, without the leading `/`.
+    pub topic: &'static str,
+    /// The ROS 2 type name.
+    pub schema_name: &'static str,
+    /// Its `ros2msg` definition.
+    pub definition: &'static str,
+    /// The CDR message for one sample of the source type, given as its bytes.
+    pub encode: fn(&[u8]) -> Result<Vec<u8>, CdrError>,
+}
+
+/// The standard-type copies of a stream of type `ty`.
+pub fn derived_channels(ty: &MessageType) -> &'static [DerivedChannel] {
+    if ty.type_name == TurtleState::message_type().type_name {
+        TURTLE_CHANNELS
+    } else {
+        &[]
+    }
+}
+
+const TURTLE_CHANNELS: &[DerivedChannel] = &[
+    DerivedChannel {
+        topic: "turtlebot/scan",
+        schema_name: "sensor_msgs/msg/LaserScan",
+        definition: LASER_SCAN_DEFINITION,
+        encode: |b| {
+            turtle(b).and_then(|s| encode_cdr("sensor_msgs/msg/LaserScan", &laser_scan(&s)))
+        },
+    },
+    DerivedChannel {
+        topic: "turtlebot/odom",
+        schema_name: "nav_msgs/msg/Odometry",
+        definition: ODOMETRY_DEFINITION,
+        encode: |b| turtle(b).and_then(|s| encode_cdr("nav_msgs/msg/Odometry", &odometry(&s))),
+    },
+];
+
+fn turtle(bytes: &[u8]) -> Result<TurtleState, CdrError> {
+    TurtleState::message_type()
+        .read(bytes)
+        .ok_or_else(|| CdrError {
+            what: "encoding",
+            type_name: "reflex::TurtleState".into(),
+            reason: format!("{} bytes are not a TurtleState", bytes.len()),
+        })
+}
+
+macro_rules! time_msg {
+    () => {
+        "================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"
+    };
+}
+
+/// `builtin_interfaces/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RosTime {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second.
+    pub nanosec: u32,
+}
+
+impl RosTime {
+    fn of(h: &SampleHeader) -> Self {
+        Self {
+            sec: (h.timestamp_ns / 1_000_000_000).min(i32::MAX as u64) as i32,
+            nanosec: (h.timestamp_ns % 1_000_000_000) as u32,
+        }
+    }
+}
+
+macro_rules! std_header_msg {
+    () => {
+        "================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+"
+    };
+}
+
+/// `sensor_msgs/msg/LaserScan`, with its dependencies.
+pub const LASER_SCAN_DEFINITION: &str = concat!(
+    "std_msgs/Header header
+float32 angle_min
+float32 angle_max
+float32 angle_increment
+float32 time_increment
+float32 scan_time
+float32 range_min
+float32 range_max
+float32[] ranges
+float32[] intensities
+",
+    std_header_msg!(),
+    time_msg!()
+);
+
+/// `nav_msgs/msg/Odometry`, with its dependencies.
+pub const ODOMETRY_DEFINITION: &str = concat!(
+    "std_msgs/Header header
+string child_frame_id
+geometry_msgs/PoseWithCovariance pose
+geometry_msgs/TwistWithCovariance twist
+",
+    std_header_msg!(),
+    time_msg!(),
+    "================================================================================
+MSG: geometry_msgs/PoseWithCovariance
+geometry_msgs/Pose pose
+float64[36] covariance
+================================================================================
+MSG: geometry_msgs/Pose
+geometry_msgs/Point position
+geometry_msgs/Quaternion orientation
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+================================================================================
+MSG: geometry_msgs/TwistWithCovariance
+geometry_msgs/Twist twist
+float64[36] covariance
+================================================================================
+MSG: geometry_msgs/Twist
+geometry_msgs/Vector3 linear
+geometry_msgs/Vector3 angular
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"
+);
+
+/// `std_msgs/Header`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosStdHeader {
+    pub stamp: RosTime,
+    pub frame_id: String,
+}
+
+impl RosStdHeader {
+    fn of(h: &SampleHeader, frame: &str) -> Self {
+        Self {
+            stamp: RosTime::of(h),
+            frame_id: frame.into(),
+        }
+    }
+}
+
+/// `sensor_msgs/msg/LaserScan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosLaserScan {
+    pub header: RosStdHeader,
+    pub angle_min: f32,
+    pub angle_max: f32,
+    pub angle_increment: f32,
+    pub time_increment: f32,
+    pub scan_time: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub ranges: Vec<f32>,
+    pub intensities: Vec<f32>,
+}
+
+/// A fixed `float64[36]` covariance: serde's arrays stop at 32, and CDR writes a fixed
+/// array as its elements in order, which two consecutive arrays reproduce byte for byte.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosCovariance36 {
+    pub head: [f64; 32],
+    pub tail: [f64; 4],
+}
+
+/// `nav_msgs/msg/Odometry`, flattened to the wire order of its nested messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RosOdometry {
+    pub header: RosStdHeader,
+    pub child_frame_id: String,
+    /// pose.pose.position (x, y, z).
+    pub position: [f64; 3],
+    /// pose.pose.orientation (x, y, z, w).
+    pub orientation: [f64; 4],
+    pub pose_covariance: RosCovariance36,
+    /// twist.twist.linear (x, y, z).
+    pub linear: [f64; 3],
+    /// twist.twist.angular (x, y, z).
+    pub angular: [f64; 3],
+    pub twist_covariance: RosCovariance36,
+}
+
+fn encode_cdr<T: Serialize>(schema: &'static str, v: &T) -> Result<Vec<u8>, CdrError> {
+    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).map_err(|e| CdrError {
+        what: "encoding",
+        type_name: schema.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// The scan of a `turtlebot/state` sample as a LaserScan in frame `base_scan`.
+pub fn laser_scan(s: &TurtleState) -> RosLaserScan {
+    let n = s.scan().len();
+    RosLaserScan {
+        header: RosStdHeader::of(&s.header, "base_scan"),
+        angle_min: s.angle_min,
+        angle_max: s.angle_min + s.angle_increment * n.saturating_sub(1) as f32,
+        angle_increment: s.angle_increment,
+        time_increment: 0.0,
+        scan_time: 0.2,
+        range_min: s.range_min,
+        range_max: s.range_max,
+        ranges: s.scan().to_vec(),
+        intensities: Vec::new(),
+    }
+}
+
+/// The pose and velocities of a `turtlebot/state` sample as Odometry, `odom` →
+/// `base_footprint`. The simulation's pose is exact: zero covariance.
+pub fn odometry(s: &TurtleState) -> RosOdometry {
+    let (sin, cos) = (s.pose.heading / 2.0).sin_cos();
+    let zero = RosCovariance36 {
+        head: [0.0; 32],
+        tail: [0.0; 4],
+    };
+    RosOdometry {
+        header: RosStdHeader::of(&s.header, "odom"),
+        child_frame_id: "base_footprint".into(),
+        position: [s.pose.x, s.pose.y, 0.0],
+        orientation: [0.0, 0.0, sin, cos],
+        pose_covariance: zero,
+        linear: [s.linear_velocity, 0.0, 0.0],
+        angular: [0.0, 0.0, s.angular_velocity],
+        twist_covariance: zero,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reflex_runtime::samples::Pose2;
+
+    #[test]
+    fn a_turtle_state_maps_to_laser_scan_and_odometry() {
+        let mut s = TurtleState {
+            beam_count: 24,
+            pose: Pose2 {
+                x: 0.5,
+                y: -0.25,
+                heading: std::f64::consts::FRAC_PI_2,
+            },
+            linear_velocity: 0.15,
+            angular_velocity: -0.75,
+            range_min: 0.12,
+            range_max: 3.5,
+            angle_increment: std::f32::consts::TAU / 24.0,
+            ..TurtleState::default()
+        };
+        for (i, r) in s.ranges[..24].iter_mut().enumerate() {
+            *r = 0.5 + i as f32 * 0.1;
+        }
+        // SAFETY: a derived message is plain bytes.
+        let bytes = unsafe {
+            core::slice::from_raw_parts(
+                (&s as *const TurtleState).cast::<u8>(),
+                size_of::<TurtleState>(),
+            )
+        };
+        let channels = derived_channels(TurtleState::message_type());
+        let cdr = (channels[0].encode)(bytes).unwrap();
+        let scan: RosLaserScan = cdr::deserialize(&cdr).unwrap();
+        assert_eq!(scan.header.frame_id, "base_scan");
+        assert_eq!(scan.ranges.len(), 24);
+        assert_eq!(scan.ranges[23], s.ranges[23]);
+        assert!((scan.angle_max - 23.0 * std::f32::consts::TAU / 24.0).abs() < 1e-5);
+        // The string is NUL-terminated and length-prefixed, as ROS 2 CDR writes it.
+        assert_eq!(u32::from_le_bytes(cdr[12..16].try_into().unwrap()), 10);
+        assert_eq!(&cdr[16..26], b"base_scan\0");
+        let odom: RosOdometry = cdr::deserialize(&(channels[1].encode)(bytes).unwrap()).unwrap();
+        assert_eq!(odom.position, [0.5, -0.25, 0.0]);
+        // A quarter turn about z: (0, 0, sin π/4, cos π/4).
+        assert!((odom.orientation[2] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+        assert_eq!((odom.linear[0], odom.angular[2]), (0.15, -0.75));
+        assert!(LASER_SCAN_DEFINITION.starts_with("std_msgs/Header header"));
+        assert!(ODOMETRY_DEFINITION.contains("MSG: geometry_msgs/Quaternion"));
+        assert!((channels[0].encode)(&bytes[1..]).is_err());
+    }
+}

@@ -1,0 +1,232 @@
+//! CDR, the ROS 2 wire encoding MCAP stores, for any described message: little-endian,
+//! with the 4-byte encapsulation header, written and read by the `cdr` crate.
+
+use serde::de::{DeserializeSeed, Deserializer, SeqAccess, Visitor};
+
+use crate::view::{MessageView, Shape};
+use crate::{FieldType, MessageType, Primitive};
+
+/// Why a message could not be encoded or decoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("CDR {what} of {type_name}: {reason}")]
+pub struct CdrError {
+    /// `encoding` or `decoding`.
+    pub what: &'static str,
+    /// The message type.
+    pub type_name: String,
+    /// What went wrong.
+    pub reason: String,
+}
+
+const ENCAPSULATION_LE: [u8; 4] = [0, 1, 0, 0];
+
+/// The CDR encoding (encapsulation header first) of the sample `bytes` of type `ty`.
+pub fn encode(ty: &MessageType, bytes: &[u8]) -> Result<Vec<u8>, CdrError> {
+    let err = |reason: String| CdrError {
+        what: "encoding",
+        type_name: ty.type_name.clone(),
+        reason,
+    };
+    if bytes.len() != ty.size {
+        return Err(err(format!("{} bytes, expected {}", bytes.len(), ty.size)));
+    }
+    let view = MessageView {
+        ty,
+        bytes,
+        shape: Shape::Cdr,
+    };
+    cdr::serialize::<_, _, cdr::CdrLe>(&view, cdr::Infinite).map_err(|e| err(e.to_string()))
+}
+
+/// The sample bytes of type `ty` that the CDR message `cdr` encodes.
+pub fn decode(ty: &MessageType, cdr: &[u8]) -> Result<Vec<u8>, CdrError> {
+    let err = |reason: String| CdrError {
+        what: "decoding",
+        type_name: ty.type_name.clone(),
+        reason,
+    };
+    match cdr.get(..4) {
+        Some(h) if h[..2] == ENCAPSULATION_LE[..2] => {}
+        Some(h) => {
+            return Err(err(format!(
+                "encapsulation {h:02x?}: only little-endian CDR (00 01) is read"
+            )));
+        }
+        None => return Err(err("shorter than the encapsulation header".into())),
+    }
+    let mut out = vec![0u8; ty.size];
+    // Alignment in CDR counts from the end of the encapsulation header.
+    let mut rest = &cdr[4..];
+    let mut de = cdr::Deserializer::<_, _, cdr::LittleEndian>::new(&mut rest, cdr::Infinite);
+    MessageSeed { ty, out: &mut out }
+        .deserialize(&mut de)
+        .map_err(|e| err(e.to_string()))?;
+    // Writers may pad the end to 4 bytes; more left over means another layout.
+    if rest.len() > 3 {
+        return Err(err(format!(
+            "{} bytes left over: the message was written with another definition of the type",
+            rest.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// Decodes one struct into `out` (its bytes).
+struct MessageSeed<'a> {
+    ty: &'a MessageType,
+    out: &'a mut [u8],
+}
+
+impl<'de> DeserializeSeed<'de> for MessageSeed<'_> {
+    type Value = ();
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        let n = self.ty.ros_fields().count();
+        d.deserialize_tuple(n, self)
+    }
+}
+
+impl<'de> Visitor<'de> for MessageSeed<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+        write!(f, "a {}", self.ty.type_name)
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        let ty = self.ty;
+        for f in ty.ros_fields() {
+            let size = f.ty.size();
+            let slot = &mut self.out[f.offset..f.offset + size];
+            let missing = || serde::de::Error::custom(format!("field {} missing", f.ros_name));
+            if let Some(count) = f.count {
+                let n = seq
+                    .next_element_seed(SequenceSeed {
+                        ty: &f.ty,
+                        out: slot,
+                    })?
+                    .ok_or_else(missing)?;
+                let c = &ty.fields[count];
+                self.out[c.offset..c.offset + 4].copy_from_slice(&(n as u32).to_ne_bytes());
+            } else {
+                seq.next_element_seed(FieldSeed {
+                    ty: &f.ty,
+                    out: slot,
+                })?
+                .ok_or_else(missing)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Decodes one field of a fixed layout into `out`.
+struct FieldSeed<'a> {
+    ty: &'a FieldType,
+    out: &'a mut [u8],
+}
+
+impl<'de> DeserializeSeed<'de> for FieldSeed<'_> {
+    type Value = ();
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        use serde::Deserialize;
+        macro_rules! put {
+            ($t:ty) => {{
+                let v = <$t>::deserialize(d)?;
+                self.out.copy_from_slice(&v.to_ne_bytes());
+                Ok(())
+            }};
+        }
+        match self.ty {
+            FieldType::Primitive(p) => match p {
+                Primitive::U8 => put!(u8),
+                Primitive::I8 => put!(i8),
+                Primitive::U16 => put!(u16),
+                Primitive::I16 => put!(i16),
+                Primitive::U32 => put!(u32),
+                Primitive::I32 => put!(i32),
+                Primitive::U64 => put!(u64),
+                Primitive::I64 => put!(i64),
+                Primitive::F32 => put!(f32),
+                Primitive::F64 => put!(f64),
+            },
+            FieldType::Time => {
+                let (sec, nanosec) = <(i32, u32)>::deserialize(d)?;
+                let ns = sec.max(0) as u64 * 1_000_000_000 + u64::from(nanosec);
+                self.out.copy_from_slice(&ns.to_ne_bytes());
+                Ok(())
+            }
+            FieldType::Message(m) => MessageSeed {
+                ty: m,
+                out: self.out,
+            }
+            .deserialize(d),
+            FieldType::Array { .. } => {
+                let (elem, len) = self.ty.flattened().expect("an array");
+                d.deserialize_tuple(
+                    len,
+                    ElementsVisitor {
+                        elem,
+                        out: self.out,
+                        max: len,
+                    },
+                )
+                .map(|_| ())
+            }
+        }
+    }
+}
+
+/// Decodes a bounded sequence into the first elements of its array; returns how many.
+struct SequenceSeed<'a> {
+    ty: &'a FieldType,
+    out: &'a mut [u8],
+}
+
+impl<'de> DeserializeSeed<'de> for SequenceSeed<'_> {
+    type Value = usize;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<usize, D::Error> {
+        let (elem, max) = self.ty.flattened().expect("a sequence is an array");
+        d.deserialize_seq(ElementsVisitor {
+            elem,
+            out: self.out,
+            max,
+        })
+    }
+}
+
+struct ElementsVisitor<'a> {
+    elem: &'a FieldType,
+    out: &'a mut [u8],
+    max: usize,
+}
+
+impl<'de> Visitor<'de> for ElementsVisitor<'_> {
+    type Value = usize;
+    fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+        write!(f, "at most {} elements", self.max)
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<usize, A::Error> {
+        let size = self.elem.size();
+        let mut n = 0;
+        loop {
+            if n == self.max {
+                // A fixed array is exactly `max` long; a sequence longer than its bound is
+                // refused rather than cut.
+                return match seq.size_hint() {
+                    Some(left) if left > 0 => Err(serde::de::Error::custom(format!(
+                        "{} elements, more than the bound {}",
+                        n + left,
+                        self.max
+                    ))),
+                    _ => Ok(n),
+                };
+            }
+            let slot = &mut self.out[n * size..(n + 1) * size];
+            match seq.next_element_seed(FieldSeed {
+                ty: self.elem,
+                out: slot,
+            })? {
+                Some(()) => n += 1,
+                None => return Ok(n),
+            }
+        }
+    }
+}
