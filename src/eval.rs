@@ -17,7 +17,7 @@ use reflex_runtime::node::online_cpus;
 use reflex_runtime::role::RoleSpec;
 use reflex_runtime::summary::TrialRecord;
 
-use crate::EvalArgs;
+use crate::cli::EvalArgs;
 
 /// `eval.json`. Fields are added, never renamed or removed.
 #[derive(Debug, Serialize)]
@@ -203,7 +203,9 @@ pub fn run(
         dist.parse::<reflex_sensors::StartDistribution>()
             .map_err(|e| anyhow::anyhow!("--start-distribution: {e}"))?;
         params.push(ParamOverride {
-            target: ParamTarget::Role(reflex_sensors::TRAILER_SIM_ROLE.name.into()),
+            target: ParamTarget::Role(
+                <reflex_sensors::TrailerSim as reflex_runtime::role::Role>::NAME.into(),
+            ),
             key: "start_distribution".into(),
             value: toml::Value::String(dist.clone()),
             origin: format!("--start-distribution {dist}"),
@@ -211,7 +213,7 @@ pub fn run(
     }
     // One goal per episode: the episode ends when the goal is reached, so each test
     // episode is one attempt from the start (TurtleBot3 worlds train with goals respawning).
-    let turtle = reflex_sensors::TURTLEBOT_SIM_ROLE.name;
+    let turtle = <reflex_sensors::TurtleSim as reflex_runtime::role::Role>::NAME;
     if file.nodes.iter().any(|n| n.role() == Some(turtle)) {
         params.push(ParamOverride {
             target: ParamTarget::Role(turtle.into()),
@@ -220,7 +222,7 @@ pub fn run(
             origin: "reflex eval".into(),
         });
     }
-    params.extend(crate::param_overrides(&args.set)?);
+    params.extend(crate::cli::param_overrides(&args.set)?);
     let overrides = Overrides {
         seed: Some(seed),
         trials: Some(args.episodes),
@@ -242,7 +244,7 @@ pub fn run(
         })
         .to_string();
     let out = args.out.clone().unwrap_or(target.default_out.clone());
-    let summary = crate::run_graph(graph, args.domain.clone(), Some(out), args.quiet)?;
+    let summary = crate::cli::run_graph(graph, args.domain.clone(), Some(out), args.quiet)?;
     let report = EvalReport {
         checkpoints: checkpoints
             .iter()

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use reflex_runtime::samples::{ActuatorCommand, AppliedActuation};
 
 /// Bridge parameters: the vehicle's actuator limits.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BridgeConfig {
     /// Speed at throttle ±1, m/s.

@@ -1,5 +1,5 @@
-//! The `actuator-bridge` role: applies every `actuator/command` and reports what was applied
-//! on `actuator/applied`, which the simulation reads as its actuator input.
+//! The `actuator-bridge` role: applies every approved command and reports what was applied,
+//! which the simulation reads as its actuator input.
 //!
 //! Its watchdog is independent of the supervisor: with no command for `watchdog_ticks`
 //! periods (realtime) or `watchdog_ms` (lockstep), it applies the neutral output on its
@@ -8,124 +8,121 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
-
 use reflex_runtime::clock::ClockMode;
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{ActuatorCommand, ControlCommand, SafetyEvent, SafetyRule};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
+use reflex_runtime::samples::{ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule};
 use reflex_runtime::topics;
 
 use crate::bridge::{ActuatorBridge, BridgeConfig};
 
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "actuator-bridge",
-    summary: "applies approved actuator commands to the (simulated) vehicle; its own watchdog stops it when commands stop",
-    publishes: &["actuator/applied", "safety/events", "graph/status"],
-    subscribes: &["actuator/command", "graph/control"],
-    clock: false,
-    background: false,
-    validate_params,
-    run,
-};
-
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let cfg: BridgeConfig = parse_params(params)?;
-    cfg.validate()
+impl Params for BridgeConfig {
+    fn validate(&self) -> Result<(), String> {
+        BridgeConfig::validate(self)
+    }
 }
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let config: BridgeConfig = ctx.params()?;
-    config.validate()?;
-    let watchdog = match ctx.mode() {
-        ClockMode::Realtime => {
-            Duration::from_secs_f64(f64::from(config.watchdog_ticks) / ctx.graph.rate_hz())
-        }
-        ClockMode::Lockstep => Duration::from_secs_f64(config.watchdog_ms / 1000.0),
-    };
-    let bridge = ActuatorBridge::new(&config);
-    let commands = ctx.subscriber(&topics::ACTUATOR_COMMAND)?;
-    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
-    let mut applied = ctx.publisher(&topics::ACTUATOR_APPLIED)?;
-    let mut events = ctx.publisher(&topics::SAFETY_EVENTS)?;
-    ctx.report_ready()?;
+/// The bridge node.
+#[derive(Debug)]
+pub struct BridgeNode {
+    bridge: ActuatorBridge,
+    watchdog: Duration,
+    /// The last command's tick and when it came (or when the watchdog last fired).
+    /// Unarmed until the first command: before the loop starts, silence is normal.
+    last: Option<(u64, Instant)>,
+    trips: u64,
+    stopping: bool,
+}
 
-    let ws = waitset()?;
-    let _guard = ws
-        .attach_notification(commands.listener())
-        .map_err(ipc_err)?;
-    let mut result: RoleResult = Ok(());
-    // The last command's tick and when it came (or when the watchdog last fired). Unarmed
-    // until the first command: before the loop starts, silence is normal.
-    let mut last: Option<(u64, Instant)> = None;
-    let mut trips = 0u64;
-    let mut stopping = false;
-    'run: loop {
-        // At the end of a run the commands stop before the bridge does; not a fault.
-        control.drain(|c| stopping |= c.command == ControlCommand::Stop as u32)?;
+/// The bridge's ports.
+#[derive(Debug)]
+pub struct BridgePorts {
+    commands: Input<ActuatorCommand>,
+    applied: Output<AppliedActuation>,
+    events: Output<SafetyEvent>,
+}
 
-        let mut pending: Vec<ActuatorCommand> = Vec::new();
-        commands.drain(|c| pending.push(*c))?;
-        for c in pending {
-            if let Err(e) = applied.publish(c.header.tick, bridge.apply(&c)) {
-                result = Err(e.into());
-                break 'run;
+impl Role for BridgeNode {
+    const NAME: &'static str = "actuator-bridge";
+    const SUMMARY: &'static str = "applies approved actuator commands to the (simulated) vehicle; its own watchdog stops it when commands stop";
+    type Params = BridgeConfig;
+    type Ports = BridgePorts;
+
+    fn ports(p: &mut PortSet) -> Result<BridgePorts, NodeError> {
+        Ok(BridgePorts {
+            commands: p.input(
+                "commands",
+                topics::ACTUATOR_COMMAND,
+                "the supervisor's approved commands",
+            )?,
+            applied: p.output(
+                "applied",
+                topics::ACTUATOR_APPLIED,
+                "what was applied, one per command (and per watchdog trip)",
+            )?,
+            events: p.output("events", topics::SAFETY_EVENTS, "watchdog trips")?,
+        })
+    }
+
+    fn new(config: BridgeConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        let watchdog = match setup.mode() {
+            ClockMode::Realtime => {
+                Duration::from_secs_f64(f64::from(config.watchdog_ticks) / setup.rate_hz())
             }
-            ctx.tick(c.header.tick);
-            last = Some((c.header.tick, Instant::now()));
+            ClockMode::Lockstep => Duration::from_secs_f64(config.watchdog_ms / 1000.0),
+        };
+        Ok(Self {
+            bridge: ActuatorBridge::new(&config),
+            watchdog,
+            last: None,
+            trips: 0,
+            stopping: false,
+        })
+    }
+}
+
+impl LoopRole for BridgeNode {
+    fn on_wake(&mut self, p: &mut BridgePorts, cx: &mut Cx) -> Result<(), RoleError> {
+        // At the end of a run the commands stop before the bridge does; not a fault.
+        self.stopping = cx.stopping();
+        for c in p.commands.take()? {
+            p.applied.publish(c.header.tick, self.bridge.apply(&c))?;
+            cx.tick(c.header.tick);
+            self.last = Some((c.header.tick, Instant::now()));
         }
-        if let Some((tick, at)) = last.filter(|_| !stopping) {
-            if at.elapsed() >= watchdog {
+        if let Some((tick, at)) = self.last.filter(|_| !self.stopping) {
+            if at.elapsed() >= self.watchdog {
                 // The tick the simulation waits for next: lockstep moves on at neutral.
                 let next = tick + 1;
-                if trips == 0 {
+                if self.trips == 0 {
                     eprintln!(
                         "{}: watchdog: no command for {} ms after tick {tick}; neutral output",
-                        ctx.name(),
+                        cx.name(),
                         at.elapsed().as_millis()
                     );
                 }
-                trips += 1;
-                let sent = applied
-                    .publish(next, ActuatorBridge::neutral())
-                    .and_then(|_| {
-                        events.publish(
-                            next,
-                            SafetyEvent {
-                                rule: SafetyRule::Watchdog.code(),
-                                ..SafetyEvent::default()
-                            },
-                        )
-                    });
-                if let Err(e) = sent {
-                    result = Err(e.into());
-                    break 'run;
-                }
-                last = Some((next, Instant::now()));
+                self.trips += 1;
+                p.applied.publish(next, ActuatorBridge::neutral())?;
+                let event = SafetyEvent {
+                    rule: SafetyRule::Watchdog.code(),
+                    ..SafetyEvent::default()
+                };
+                p.events.publish(next, event)?;
+                self.last = Some((next, Instant::now()));
             }
         }
-        let wait = last.filter(|_| !stopping).map_or(Duration::MAX, |(_, at)| {
-            (at + watchdog).saturating_duration_since(Instant::now())
-        });
-        match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {}
-            Err(e) => {
-                result = Err(ipc_err(e).into());
-                break;
-            }
-        }
+        Ok(())
     }
-    ctx.stats.record_subscriber(&commands);
-    // The launcher's last word (Stop) arrives as the run ends; it is read, not lost.
-    let _ = control.drain(|_| {});
-    ctx.stats.record_subscriber(&control);
-    ctx.stats.record_publisher(&applied);
-    ctx.stats.record_publisher(&events);
-    ctx.stats
-        .counters
-        .insert("interventions.watchdog".into(), trips);
-    ctx.write_stats()?;
-    result
+
+    fn deadline(&self) -> Option<Instant> {
+        self.last
+            .filter(|_| !self.stopping)
+            .map(|(_, at)| at + self.watchdog)
+    }
+
+    fn finish(&mut self, _: &mut BridgePorts, cx: &mut Cx) -> Result<(), RoleError> {
+        cx.counter("interventions.watchdog", self.trips);
+        Ok(())
+    }
 }

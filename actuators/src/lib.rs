@@ -8,8 +8,18 @@ pub mod supervisor;
 pub mod supervisor_node;
 
 pub use bridge::{ActuatorBridge, BridgeConfig};
-pub use bridge_node::ROLE as ACTUATOR_BRIDGE_ROLE;
+pub use bridge_node::BridgeNode;
 pub use supervisor::{SafetySupervisor, SupervisorConfig};
-pub use supervisor_node::NAV_ROLE as NAV_SAFETY_SUPERVISOR_ROLE;
-pub use supervisor_node::ROLE as SAFETY_SUPERVISOR_ROLE;
-pub use supervisor_node::TURTLEBOT_ROLE as TURTLEBOT_SAFETY_SUPERVISOR_ROLE;
+pub use supervisor_node::SupervisorNode;
+
+use reflex_runtime::registry::Registry;
+use reflex_runtime::role::RoleSpec;
+use reflex_runtime::samples::{NavState, TrailerState, TurtleState};
+
+/// Registers the actuator bridge, and the safety supervisor for each world.
+pub fn register(r: &mut Registry) {
+    r.role(RoleSpec::of::<BridgeNode>());
+    r.role(RoleSpec::of::<SupervisorNode<TrailerState>>().for_world("trailer"));
+    r.role(RoleSpec::of::<SupervisorNode<NavState>>().for_world("nav"));
+    r.role(RoleSpec::of::<SupervisorNode<TurtleState>>().for_world("turtlebot"));
+}

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use reflex_runtime::samples::{ActuatorCommand, SafetyEvent, SafetyRule, SteeringCommand};
 
 /// Supervisor parameters (the node's `params`); every field has a default.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SupervisorConfig {
     /// Steering is clamped to ±this, degrees.

@@ -1,5 +1,5 @@
-//! The `safety-supervisor` role (trailer worlds) and `nav-safety-supervisor` (the
-//! navigation world): the same loop over a different state stream ([`SupervisedState`]).
+//! The `safety-supervisor` role, one for every world: the same loop over the world's
+//! state stream ([`SupervisedState`]); each world registers its variant.
 //! For every world-state tick it publishes exactly one
 //! `actuator/command`: the learner's command for that tick, checked by the
 //! [`SafetySupervisor`]'s rules, or the safe command if the learner's does not arrive
@@ -7,82 +7,27 @@
 //! e-stop on `safety/estop`, and in realtime mode, if the sensor stream stops, it sends the
 //! safe command on its own.
 
+use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
-
 use reflex_runtime::clock::{ClockMode, monotonic_ns};
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{
-    ControlCommand, EStopCommand, LifecycleState, NavState, Stamped, SteeringCommand, TrailerState,
-    TurtleState,
+    ActuatorCommand, ControlCommand, EStop, EStopCommand, LifecycleState, NavState, SafetyEvent,
+    SteeringCommand, TrailerState, TurtleState,
 };
-use reflex_runtime::topic::TopicPublisher;
 use reflex_runtime::topics;
 
 use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView};
-
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "safety-supervisor",
-    summary: "the only publisher of actuator commands: clamps, rate-limits, rejects, times out and e-stops the learner",
-    publishes: &["actuator/command", "safety/events", "graph/status"],
-    subscribes: &[
-        "trailer/state",
-        "learner/command",
-        "safety/estop",
-        "graph/control",
-    ],
-    clock: false,
-    background: false,
-    validate_params,
-    run: run_for::<TrailerState>,
-};
-
-/// The same supervisor for the navigation world: it follows `nav/state`, and its
-/// proximity rule sees the nearest obstacle in the sensing cone.
-pub const NAV_ROLE: RoleSpec = RoleSpec {
-    name: "nav-safety-supervisor",
-    summary: "the navigation world's safety supervisor: the safety-supervisor's rules over nav/state, with the proximity stop",
-    publishes: &["actuator/command", "safety/events", "graph/status"],
-    subscribes: &[
-        "nav/state",
-        "learner/command",
-        "safety/estop",
-        "graph/control",
-    ],
-    clock: false,
-    background: false,
-    validate_params,
-    run: run_for::<NavState>,
-};
-
-/// The same supervisor for the TurtleBot3 worlds: it follows `turtlebot/state`, and its
-/// proximity rule sees the nearest LiDAR return within [`PROXIMITY_SECTOR_DEG`] of the
-/// heading.
-pub const TURTLEBOT_ROLE: RoleSpec = RoleSpec {
-    name: "turtlebot-safety-supervisor",
-    summary: "the TurtleBot3 worlds' safety supervisor: the safety-supervisor's rules over turtlebot/state, with the LiDAR proximity stop",
-    publishes: &["actuator/command", "safety/events", "graph/status"],
-    subscribes: &[
-        "turtlebot/state",
-        "learner/command",
-        "safety/estop",
-        "graph/control",
-    ],
-    clock: false,
-    background: false,
-    validate_params,
-    run: run_for::<TurtleState>,
-};
 
 /// The LiDAR returns the proximity rule looks at: within ±this of the heading, degrees.
 /// Forward motion closes on what is ahead; a return abeam does not get nearer.
 pub const PROXIMITY_SECTOR_DEG: f64 = 60.0;
 
 /// A world-state stream the supervisor can follow: its topic and what the rules see.
-pub trait SupervisedState: Stamped {
+pub trait SupervisedState: reflex_runtime::message::Message {
     /// The stream.
     const TOPIC: reflex_runtime::topic::Topic<Self>;
     /// The rules' view of this state; the sensor age is filled in by the caller.
@@ -123,28 +68,21 @@ impl SupervisedState for TurtleState {
     }
 }
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let cfg: SupervisorConfig = parse_params(params)?;
-    cfg.validate()
-}
-
-type BoxError = Box<dyn std::error::Error + Send + Sync>;
-
-/// The supervisor's output ports.
-struct Outputs {
-    commands: TopicPublisher<reflex_runtime::samples::ActuatorCommand>,
-    events: TopicPublisher<reflex_runtime::samples::SafetyEvent>,
-}
-
-impl Outputs {
-    fn send(&mut self, tick: u64, d: Decision, ctx: &mut NodeContext) -> Result<(), BoxError> {
-        self.commands.publish(tick, d.command)?;
-        for e in d.events {
-            self.events.publish(tick, e)?;
-        }
-        ctx.tick(tick);
-        Ok(())
+impl Params for SupervisorConfig {
+    fn validate(&self) -> Result<(), String> {
+        SupervisorConfig::validate(self)
     }
+}
+
+/// The supervisor's ports.
+#[derive(Debug)]
+pub struct SupervisorPorts<S: SupervisedState> {
+    states: Input<S>,
+    proposals: Input<SteeringCommand>,
+    estop: Input<EStop>,
+    // Single-publisher topic: a second publisher (say, a learner that opens it) is refused.
+    commands: Output<ActuatorCommand>,
+    events: Output<SafetyEvent>,
 }
 
 /// A tick whose state has arrived and whose command has not gone out yet.
@@ -163,223 +101,259 @@ fn world_view<S: SupervisedState>(s: &S, check_age: bool) -> WorldView<'_> {
 }
 
 /// Where a run keeps a latched e-stop: present while engaged.
-pub fn estop_latch_path(ctx: &NodeContext) -> std::path::PathBuf {
-    ctx.run_dir.join("safety").join("estop-engaged")
+pub fn estop_latch_path(run_dir: &std::path::Path) -> std::path::PathBuf {
+    run_dir.join("safety").join("estop-engaged")
 }
 
-fn run_for<S: SupervisedState>(mut ctx: NodeContext) -> RoleResult {
-    let mut config: SupervisorConfig = ctx.params()?;
-    config.validate()?;
-    let period_ms = 1000.0 / ctx.graph.rate_hz();
-    let realtime = ctx.mode() == ClockMode::Realtime;
-    if config.stale_sensor_ms.is_none() && realtime {
-        config.stale_sensor_ms = Some(3.0 * period_ms);
-    }
-    let timeout = Duration::from_secs_f64(
-        config
-            .command_timeout_ms
-            .unwrap_or(if realtime { period_ms / 2.0 } else { 1000.0 })
-            / 1000.0,
-    );
-    let stale_sensor = config
-        .stale_sensor_ms
-        .filter(|_| realtime)
-        .map(|ms| Duration::from_secs_f64(ms / 1000.0));
-    let check_age = config.stale_sensor_ms.is_some();
-    let mut supervisor = SafetySupervisor::new(&config);
-    // The latch outlives this process: a supervisor restarted during an e-stop comes back
-    // engaged (the `reflex estop` that engaged it may be long gone).
-    let latch = estop_latch_path(&ctx);
-    if latch.exists() {
-        eprintln!(
-            "{}: e-stop still ENGAGED ({}); release it with `reflex estop --release`",
-            ctx.name(),
-            latch.display()
-        );
-        supervisor.set_estop(true);
-    }
-    let states = ctx.subscriber(&S::TOPIC)?;
-    let proposals = ctx.subscriber(&topics::LEARNER_COMMAND)?;
-    let estop = ctx.subscriber(&topics::SAFETY_ESTOP)?;
-    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
-    // Single-publisher service: a second publisher (say, a learner that opens it) is refused.
-    let mut out = Outputs {
-        commands: ctx.publisher(&topics::ACTUATOR_COMMAND)?,
-        events: ctx.publisher(&topics::SAFETY_EVENTS)?,
-    };
-    ctx.report_ready()?;
+/// The supervisor node over state stream `S`.
+#[derive(Debug)]
+pub struct SupervisorNode<S: SupervisedState> {
+    supervisor: SafetySupervisor,
+    timeout: Duration,
+    stale_sensor: Option<Duration>,
+    check_age: bool,
+    latch: std::path::PathBuf,
+    pending: Option<Pending<S>>,
+    /// Learner authority: whose commands count, as (node index, incarnation). `None`
+    /// until the launcher first authorizes one: any learner's newest command counts.
+    authority: Option<(u32, u32)>,
+    stopping: bool,
+    /// The newest command per publisher (node, incarnation), so that the command an
+    /// incoming learner already sent for the pending tick counts the moment it is
+    /// authorized: the switch costs no tick.
+    newest: Vec<SteeringCommand>,
+    /// The last tick a state arrived for, and when: the sensor watchdog's reference.
+    last_state: Option<(u64, Instant)>,
+    _state: PhantomData<S>,
+}
 
-    let ws = waitset()?;
-    let _g1 = ws.attach_notification(states.listener()).map_err(ipc_err)?;
-    let _g2 = ws
-        .attach_notification(proposals.listener())
-        .map_err(ipc_err)?;
-    let _g3 = ws.attach_notification(estop.listener()).map_err(ipc_err)?;
-    let _g4 = ws
-        .attach_notification(control.listener())
-        .map_err(ipc_err)?;
-    let mut pending: Option<Pending<S>> = None;
-    // Learner authority: whose commands count, as (node index, incarnation). `None` until
-    // the launcher first authorizes one: any learner's newest command counts.
-    let mut authority: Option<(u32, u32)> = None;
-    let mut authority_changed: Option<(u32, u32)> = None;
-    let mut stopping = false;
-    // The newest command per publisher (node, incarnation), so that the command an
-    // incoming learner already sent for the pending tick counts the moment it is
-    // authorized: the switch costs no tick.
-    let mut newest: Vec<SteeringCommand> = Vec::new();
-    // The last tick a state arrived for, and when: the sensor watchdog's reference.
-    let mut last_state: Option<(u64, Instant)> = None;
-    let mut result: RoleResult = Ok(());
-    'run: loop {
-        let mut switches: Vec<(bool, String)> = Vec::new();
-        estop
-            .drain(|e| switches.push((e.engage == EStopCommand::Engage as u32, e.reason_text())))?;
-        for (engage, reason) in switches {
-            if engage != supervisor.estop_engaged() {
+impl<S: SupervisedState> Role for SupervisorNode<S> {
+    const NAME: &'static str = "safety-supervisor";
+    const SUMMARY: &'static str = "the only publisher of actuator commands: clamps, rate-limits, rejects, times out and e-stops the learner";
+    type Params = SupervisorConfig;
+    type Ports = SupervisorPorts<S>;
+
+    fn ports(p: &mut PortSet) -> Result<SupervisorPorts<S>, NodeError> {
+        Ok(SupervisorPorts {
+            states: p.input("state", S::TOPIC, "the world's state every tick")?,
+            proposals: p.input(
+                "proposals",
+                topics::LEARNER_COMMAND,
+                "the learner's proposed commands",
+            )?,
+            estop: p.input("estop", topics::SAFETY_ESTOP, "operators' e-stop")?,
+            commands: p.output(
+                "commands",
+                topics::ACTUATOR_COMMAND,
+                "the approved command, one per tick",
+            )?,
+            events: p.output("events", topics::SAFETY_EVENTS, "every intervention")?,
+        })
+    }
+
+    fn new(mut config: SupervisorConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        let period_ms = 1000.0 / setup.rate_hz();
+        let realtime = setup.mode() == ClockMode::Realtime;
+        if config.stale_sensor_ms.is_none() && realtime {
+            config.stale_sensor_ms = Some(3.0 * period_ms);
+        }
+        let timeout = Duration::from_secs_f64(
+            config
+                .command_timeout_ms
+                .unwrap_or(if realtime { period_ms / 2.0 } else { 1000.0 })
+                / 1000.0,
+        );
+        let mut supervisor = SafetySupervisor::new(&config);
+        // The latch outlives this process: a supervisor restarted during an e-stop comes
+        // back engaged (the `reflex estop` that engaged it may be long gone).
+        let latch = estop_latch_path(setup.run_dir());
+        if latch.exists() {
+            eprintln!(
+                "{}: e-stop still ENGAGED ({}); release it with `reflex estop --release`",
+                setup.name(),
+                latch.display()
+            );
+            supervisor.set_estop(true);
+        }
+        Ok(Self {
+            supervisor,
+            timeout,
+            stale_sensor: config
+                .stale_sensor_ms
+                .filter(|_| realtime)
+                .map(|ms| Duration::from_secs_f64(ms / 1000.0)),
+            check_age: config.stale_sensor_ms.is_some(),
+            latch,
+            pending: None,
+            authority: None,
+            stopping: false,
+            newest: Vec::new(),
+            last_state: None,
+            _state: PhantomData,
+        })
+    }
+}
+
+impl<S: SupervisedState> SupervisorNode<S> {
+    fn follow_estop(&mut self, estop: &Input<EStop>, name: &str) -> Result<(), RoleError> {
+        for e in estop.take()? {
+            let engage = e.engage == EStopCommand::Engage as u32;
+            let reason = e.reason_text();
+            if engage != self.supervisor.estop_engaged() {
                 eprintln!(
-                    "{}: e-stop {} ({reason})",
-                    ctx.name(),
+                    "{name}: e-stop {} ({reason})",
                     if engage { "ENGAGED" } else { "released" }
                 );
                 let persisted = if engage {
-                    latch
+                    self.latch
                         .parent()
                         .map_or(Ok(()), std::fs::create_dir_all)
-                        .and_then(|()| std::fs::write(&latch, reason.as_bytes()))
+                        .and_then(|()| std::fs::write(&self.latch, reason.as_bytes()))
                 } else {
-                    std::fs::remove_file(&latch)
+                    std::fs::remove_file(&self.latch)
                 };
                 if let Err(e) = persisted {
                     // The in-memory latch still holds; only a restart would forget it.
-                    eprintln!("{}: cannot update {}: {e}", ctx.name(), latch.display());
+                    eprintln!("{name}: cannot update {}: {e}", self.latch.display());
                 }
             }
-            supervisor.set_estop(engage);
+            self.supervisor.set_estop(engage);
         }
-        let mut new_states: Vec<S> = Vec::new();
-        states.drain(|s| new_states.push(*s))?;
-        control.drain(|c| {
-            if c.command == ControlCommand::Authorize as u32 {
-                authority_changed = Some((c.target_node, c.target_incarnation));
-            }
-            if c.command == ControlCommand::Stop as u32 {
-                stopping = true;
-            }
-        })?;
-        if let Some(a) = authority_changed.take() {
-            if authority != Some(a) {
-                authority = Some(a);
-                // The switch happens at a tick boundary: the next command decided is the
-                // first under the new authority.
-                let first = pending.map_or_else(
-                    || last_state.map_or(0, |(t, _)| t + 1),
-                    |p| p.state.header().tick,
-                );
-                eprintln!(
-                    "{}: learner authority to node {} incarnation {} from tick {first}",
-                    ctx.name(),
-                    a.0,
-                    a.1
-                );
-                if let Err(e) = ctx.report_state(LifecycleState::Authorized, first) {
-                    result = Err(e.into());
-                    break 'run;
-                }
-            }
-        }
-        proposals.drain(|c| {
-            let from = |x: &SteeringCommand| (x.header.source_node, x.header.incarnation);
-            match newest.iter_mut().find(|n| from(n) == from(c)) {
-                Some(n) if c.header.tick >= n.header.tick => *n = *c,
-                Some(_) => {}
-                None => newest.push(*c),
-            }
-        })?;
-        // Publishers come and go with swaps and restarts; a handful is all there can be.
-        if newest.len() > 8 {
-            newest.sort_by_key(|n| std::cmp::Reverse(n.header.tick));
-            newest.truncate(4);
-        }
-        let latest: Option<SteeringCommand> = newest
+        Ok(())
+    }
+
+    /// Applies an `Authorize` from the launcher: the switch happens at a tick boundary,
+    /// and the next command decided is the first under the new authority.
+    fn follow_authority(&mut self, cx: &mut Cx) -> Result<(), RoleError> {
+        let changed = cx
+            .control()
             .iter()
-            .filter(|c| authority.is_none_or(|a| (c.header.source_node, c.header.incarnation) == a))
+            .rev()
+            .find(|c| c.command == ControlCommand::Authorize as u32)
+            .map(|c| (c.target_node, c.target_incarnation));
+        if let Some(a) = changed.filter(|a| self.authority != Some(*a)) {
+            self.authority = Some(a);
+            let first = self.pending.map_or_else(
+                || self.last_state.map_or(0, |(t, _)| t + 1),
+                |p| p.state.header().tick,
+            );
+            eprintln!(
+                "{}: learner authority to node {} incarnation {} from tick {first}",
+                cx.name(),
+                a.0,
+                a.1
+            );
+            cx.report(LifecycleState::Authorized, first)?;
+        }
+        Ok(())
+    }
+
+    /// The newest command of the learner in authority.
+    fn latest(
+        &mut self,
+        proposals: &Input<SteeringCommand>,
+    ) -> Result<Option<SteeringCommand>, RoleError> {
+        let from = |x: &SteeringCommand| (x.header.source_node, x.header.incarnation);
+        for c in proposals.take()? {
+            match self.newest.iter_mut().find(|n| from(n) == from(&c)) {
+                Some(n) if c.header.tick >= n.header.tick => *n = c,
+                Some(_) => {}
+                None => self.newest.push(c),
+            }
+        }
+        // Publishers come and go with swaps and restarts; a handful is all there can be.
+        if self.newest.len() > 8 {
+            self.newest
+                .sort_by_key(|n| std::cmp::Reverse(n.header.tick));
+            self.newest.truncate(4);
+        }
+        let authority = self.authority;
+        Ok(self
+            .newest
+            .iter()
+            .filter(|c| authority.is_none_or(|a| from(c) == a))
             .max_by_key(|c| c.header.tick)
-            .copied();
+            .copied())
+    }
+
+    fn send(
+        p: &mut SupervisorPorts<S>,
+        tick: u64,
+        d: Decision,
+        cx: &mut Cx,
+    ) -> Result<(), RoleError> {
+        p.commands.publish(tick, d.command)?;
+        for e in d.events {
+            p.events.publish(tick, e)?;
+        }
+        cx.tick(tick);
+        Ok(())
+    }
+}
+
+impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
+    fn on_wake(&mut self, p: &mut SupervisorPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
+        self.follow_estop(&p.estop, cx.name())?;
+        let new_states = p.states.take()?;
+        self.stopping |= cx.stopping();
+        self.follow_authority(cx)?;
+        let latest = self.latest(&p.proposals)?;
         for state in new_states {
             // A newer state supersedes a tick still waiting: that tick's command is stale.
-            if let Some(p) = pending.take() {
-                let d = supervisor.decide(None, &world_view(&p.state, check_age));
-                if let Err(e) = out.send(p.state.header().tick, d, &mut ctx) {
-                    result = Err(e);
-                    break 'run;
-                }
+            if let Some(old) = self.pending.take() {
+                let d = self
+                    .supervisor
+                    .decide(None, &world_view(&old.state, self.check_age));
+                Self::send(p, old.state.header().tick, d, cx)?;
             }
-            last_state = Some((state.header().tick, Instant::now()));
-            pending = Some(Pending {
+            self.last_state = Some((state.header().tick, Instant::now()));
+            self.pending = Some(Pending {
                 state,
-                deadline: Instant::now() + timeout,
+                deadline: Instant::now() + self.timeout,
             });
         }
-        if let Some(p) = pending {
-            let answered = latest.filter(|c| c.header.tick == p.state.header().tick);
-            if answered.is_some() || Instant::now() >= p.deadline {
-                let d = supervisor.decide(answered.as_ref(), &world_view(&p.state, check_age));
-                if let Err(e) = out.send(p.state.header().tick, d, &mut ctx) {
-                    result = Err(e);
-                    break 'run;
-                }
-                pending = None;
+        if let Some(pending) = self.pending {
+            let answered = latest.filter(|c| c.header.tick == pending.state.header().tick);
+            if answered.is_some() || Instant::now() >= pending.deadline {
+                let view = world_view(&pending.state, self.check_age);
+                let d = self.supervisor.decide(answered.as_ref(), &view);
+                Self::send(p, pending.state.header().tick, d, cx)?;
+                self.pending = None;
             }
         }
         // No sensor data for too long (realtime): hold the actuators at the safe command
         // rather than leave them at the last one.
-        if let (Some(limit), Some((tick, at)), None) = (stale_sensor, last_state, pending) {
+        if let (Some(limit), Some((tick, at)), None) =
+            (self.stale_sensor, self.last_state, self.pending)
+        {
             // At the end of a run the simulation stops first; that silence is not a fault.
-            if at.elapsed() >= limit && !stopping {
+            if at.elapsed() >= limit && !self.stopping {
                 let before = latest.filter(|c| c.header.tick > tick);
                 let view = WorldView {
                     sensor_age_ms: Some(at.elapsed().as_secs_f64() * 1000.0),
                     ..WorldView::default()
                 };
-                let d = supervisor.decide(before.as_ref(), &view);
+                let d = self.supervisor.decide(before.as_ref(), &view);
                 debug_assert!(d.command.interventions != 0);
-                if let Err(e) = out.send(tick + 1, d, &mut ctx) {
-                    result = Err(e);
-                    break 'run;
-                }
-                last_state = Some((tick + 1, Instant::now()));
+                Self::send(p, tick + 1, d, cx)?;
+                self.last_state = Some((tick + 1, Instant::now()));
             }
         }
-        let now = Instant::now();
-        let wait = match (pending, stale_sensor, last_state) {
-            (Some(p), _, _) => p.deadline.saturating_duration_since(now),
-            (None, Some(limit), Some((_, at))) if !stopping => {
-                (at + limit).saturating_duration_since(now)
-            }
-            _ => Duration::MAX,
-        };
-        match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, wait) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {}
-            Err(e) => {
-                result = Err(ipc_err(e).into());
-                break;
-            }
+        Ok(())
+    }
+
+    fn deadline(&self) -> Option<Instant> {
+        match (self.pending, self.stale_sensor, self.last_state) {
+            (Some(p), _, _) => Some(p.deadline),
+            (None, Some(limit), Some((_, at))) if !self.stopping => Some(at + limit),
+            _ => None,
         }
     }
-    let _ = control.drain(|_| {});
-    ctx.stats.record_subscriber(&states);
-    ctx.stats.record_subscriber(&control);
-    ctx.stats.record_subscriber(&proposals);
-    ctx.stats.record_subscriber(&estop);
-    ctx.stats.record_publisher(&out.commands);
-    ctx.stats.record_publisher(&out.events);
-    for (rule, n) in supervisor.interventions() {
-        ctx.stats
-            .counters
-            .insert(format!("interventions.{rule}"), n);
+
+    fn finish(&mut self, _: &mut SupervisorPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
+        for (rule, n) in self.supervisor.interventions() {
+            cx.counter(format!("interventions.{rule}"), n);
+        }
+        Ok(())
     }
-    ctx.write_stats()?;
-    result
 }

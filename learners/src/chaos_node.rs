@@ -11,30 +11,18 @@
 //! `every` (default 1) applies the fault on every n-th tick only; `from_tick` (default 0)
 //! delays the first one.
 
-use iceoryx2::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{SteeringCommand, TrailerState};
 use reflex_runtime::topics;
 
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "chaos-learner",
-    summary: "a deliberately faulty learner (NaN, out-of-range, flooding or silent commands) for safety drills",
-    publishes: &["learner/command", "graph/status"],
-    subscribes: &["trailer/state"],
-    clock: false,
-    background: false,
-    validate_params,
-    run,
-};
-
 /// Which fault to inject.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Fault {
     /// No fault: a (useless but well-behaved) learner.
@@ -52,7 +40,7 @@ pub enum Fault {
 }
 
 /// The role's params.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChaosConfig {
     /// The fault.
@@ -76,12 +64,13 @@ impl Default for ChaosConfig {
     }
 }
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let c: ChaosConfig = parse_params(params)?;
-    if c.every == 0 {
-        return Err("every = 0: must be at least 1".into());
+impl Params for ChaosConfig {
+    fn validate(&self) -> Result<(), String> {
+        if self.every == 0 {
+            return Err("every = 0: must be at least 1".into());
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 impl ChaosConfig {
@@ -103,66 +92,89 @@ impl ChaosConfig {
     }
 }
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let config: ChaosConfig = ctx.params()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed());
-    let states = ctx.subscriber(&topics::TRAILER_STATE)?;
-    let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
-    ctx.report_ready()?;
-    let ws = waitset()?;
-    let _guard = ws.attach_notification(states.listener()).map_err(ipc_err)?;
-    let good = |throttle| SteeringCommand {
-        steering: 0.0,
-        throttle,
-        ..SteeringCommand::default()
-    };
-    let mut result: RoleResult = Ok(());
-    'run: loop {
-        let mut pending: Vec<TrailerState> = Vec::new();
-        states.drain(|s| pending.push(*s))?;
-        for s in pending {
-            let tick = s.header.tick;
-            let out: Vec<SteeringCommand> = match config.fault_at(tick) {
-                Fault::None | Fault::Mixed => vec![good(config.throttle)],
-                Fault::Nan => vec![SteeringCommand {
-                    steering: f64::NAN,
-                    ..good(config.throttle)
-                }],
-                Fault::OutOfRange => vec![SteeringCommand {
-                    steering: 5.0,
-                    throttle: -4.0,
+/// The chaos-learner node.
+#[derive(Debug)]
+pub struct ChaosNode {
+    config: ChaosConfig,
+    rng: ChaCha8Rng,
+}
+
+/// Its ports.
+#[derive(Debug)]
+pub struct ChaosPorts {
+    states: Input<TrailerState>,
+    commands: Output<SteeringCommand>,
+}
+
+impl Role for ChaosNode {
+    const NAME: &'static str = "chaos-learner";
+    const SUMMARY: &'static str = "a deliberately faulty learner (NaN, out-of-range, flooding or silent commands) for safety drills";
+    type Params = ChaosConfig;
+    type Ports = ChaosPorts;
+
+    fn ports(p: &mut PortSet) -> Result<ChaosPorts, NodeError> {
+        Ok(ChaosPorts {
+            states: p.input(
+                "state",
+                topics::TRAILER_STATE,
+                "the world's state every tick",
+            )?,
+            commands: p.output("command", topics::LEARNER_COMMAND, "faulty commands")?,
+        })
+    }
+
+    fn new(config: ChaosConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        Ok(Self {
+            config,
+            rng: ChaCha8Rng::seed_from_u64(setup.seed()),
+        })
+    }
+}
+
+impl ChaosNode {
+    fn commands(&mut self, tick: u64) -> Vec<SteeringCommand> {
+        let good = SteeringCommand {
+            steering: 0.0,
+            throttle: self.config.throttle,
+            ..SteeringCommand::default()
+        };
+        match self.config.fault_at(tick) {
+            Fault::None | Fault::Mixed => vec![good],
+            Fault::Nan => vec![SteeringCommand {
+                steering: f64::NAN,
+                ..good
+            }],
+            Fault::OutOfRange => vec![SteeringCommand {
+                steering: 5.0,
+                throttle: -4.0,
+                ..SteeringCommand::default()
+            }],
+            Fault::Flood => (0..20)
+                .map(|_| SteeringCommand {
+                    steering: self.rng.random_range(-3.0..3.0),
+                    throttle: self.rng.random_range(-3.0..3.0),
                     ..SteeringCommand::default()
-                }],
-                Fault::Flood => (0..20)
-                    .map(|_| SteeringCommand {
-                        steering: rng.random_range(-3.0..3.0),
-                        throttle: rng.random_range(-3.0..3.0),
-                        ..SteeringCommand::default()
-                    })
-                    .collect(),
-                Fault::Silent => Vec::new(),
-            };
-            for c in out {
-                if let Err(e) = commands.publish(tick, c) {
-                    result = Err(e.into());
-                    break 'run;
-                }
-            }
-            ctx.tick(tick);
-        }
-        match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {}
-            Err(e) => {
-                result = Err(ipc_err(e).into());
-                break;
-            }
+                })
+                .collect(),
+            Fault::Silent => Vec::new(),
         }
     }
-    ctx.stats.record_subscriber(&states);
-    ctx.stats.record_publisher(&commands);
-    ctx.write_stats()?;
-    result
+}
+
+impl LoopRole for ChaosNode {
+    // A learner as far as the supervisor's authority and `reflex swap` go.
+    const SWAPPABLE: bool = true;
+
+    fn on_wake(&mut self, p: &mut ChaosPorts, cx: &mut Cx) -> Result<(), RoleError> {
+        for s in p.states.take()? {
+            let tick = s.header.tick;
+            for c in self.commands(tick) {
+                p.commands.publish(tick, c)?;
+            }
+            cx.tick(tick);
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -18,7 +18,9 @@ use crate::optimizer::{Optimizer, OptimizerKind};
 use crate::replay::{ReplayBuffer, TransitionRef};
 
 /// The regression loss on the TD error.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum DqnLoss {
     /// Mean squared error, as ROBOTIS's Keras model (the default).
@@ -31,7 +33,7 @@ pub enum DqnLoss {
 /// The DQN's parameters. Defaults: the and ROBOTIS's values where they agree.
 /// Unknown keys are not rejected here, so that a node's params can flatten it in beside
 /// their own; the `dqn-learner` role checks the keys.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default)]
 pub struct DqnConfig {
     /// Double DQN targets (the online network picks a', the target network values it).

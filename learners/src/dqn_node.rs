@@ -12,39 +12,26 @@
 //! resumes from them (with an empty replay buffer). `checkpoint = "path"` starts from a
 //! saved network, `learning = false` freezes it (greedy, as `reflex eval` runs it).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::checkpoint::{self, CheckpointWriter};
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{
-    DqnLearnerStatus, LifecycleState, SteeringCommand, TrialOutcome, TurtleState,
-};
+use reflex_runtime::checkpoint::{self, SavedState};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
+use reflex_runtime::samples::{DqnLearnerStatus, SteeringCommand, TrialOutcome, TurtleState};
 use reflex_runtime::topics;
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
-use crate::swap_role::SwapRole;
-
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "dqn-learner",
-    summary: "deep Q-learning (ROBOTIS's TurtleBot3 DQN: MLP, replay, target network; Double DQN optional)",
-    publishes: &["learner/command", "learner/dqn", "graph/status"],
-    subscribes: &["turtlebot/state", "graph/control"],
-    clock: false,
-    background: false,
-    validate_params,
-    run,
-};
 
 /// Episodes between the checkpoints a running learner writes.
 pub const CHECKPOINT_EVERY_EPISODES: u32 = 25;
 
 /// The DQN variants `--learner` names.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum DqnVariant {
     /// Plain DQN targets.
@@ -69,7 +56,7 @@ impl std::str::FromStr for DqnVariant {
 
 /// The node's parameters: the DQN's ([`DqnConfig`], flattened) plus the node's own. serde
 /// cannot deny unknown fields through a flatten, so [`PARAM_KEYS`] does it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default)]
 pub struct DqnNodeConfig {
     /// `dqn` or `double-dqn` (what `--learner` sets; `double-dqn` sets `double`).
@@ -303,11 +290,6 @@ impl TurtleDqn {
     }
 }
 
-/// Where a learner node's checkpoint goes in a run directory.
-pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
-    run_dir.join("checkpoints").join(format!("{node}.json"))
-}
-
 /// Every key the role's params take.
 pub const PARAM_KEYS: &[&str] = &[
     "variant",
@@ -332,170 +314,176 @@ pub const PARAM_KEYS: &[&str] = &[
     "grad_clip",
 ];
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    if let Some(k) = params.keys().find(|k| !PARAM_KEYS.contains(&k.as_str())) {
-        return Err(format!(
-            "unknown field `{k}`, expected one of {}",
-            PARAM_KEYS.join(", ")
-        ));
+impl Params for DqnNodeConfig {
+    fn check_keys(params: &toml::Table) -> Result<(), String> {
+        match params.keys().find(|k| !PARAM_KEYS.contains(&k.as_str())) {
+            Some(k) => Err(format!(
+                "unknown field `{k}`, expected one of {}",
+                PARAM_KEYS.join(", ")
+            )),
+            None => Ok(()),
+        }
     }
-    let cfg: DqnNodeConfig = parse_params(params)?;
-    cfg.validate()
+
+    fn validate(&self) -> Result<(), String> {
+        DqnNodeConfig::validate(self)
+    }
 }
 
 /// Where this incarnation's network comes from, decided before the first state arrives.
-fn source(ctx: &NodeContext, cfg: &DqnNodeConfig) -> Option<(PathBuf, &'static str)> {
-    let swap = ctx
-        .swap_checkpoint
-        .as_ref()
-        .filter(|p| !p.as_os_str().is_empty());
-    let own = checkpoint_path(&ctx.run_dir, ctx.name());
-    if let Some(path) = swap {
-        Some((path.clone(), "taking over from"))
-    } else if ctx.incarnation > 0 && ctx.swap_checkpoint.is_none() && own.is_file() {
-        Some((own, "resuming from"))
-    } else {
-        cfg.checkpoint.clone().map(|p| (p, "starting from"))
+fn source(setup: &Setup, cfg: &DqnNodeConfig) -> Option<(PathBuf, &'static str)> {
+    match setup.resume() {
+        Resume::Handover(path) => Some((path, "taking over from")),
+        Resume::Restart(path) => Some((path, "resuming from")),
+        Resume::Fresh => cfg.checkpoint.clone().map(|p| (p, "starting from")),
     }
 }
 
-fn build(ctx: &NodeContext, cfg: &DqnNodeConfig, first: &TurtleState) -> Result<DqnAgent, String> {
-    let inputs = cfg.inputs().width(first);
-    let actions = (first.action_count as usize).max(1);
-    match source(ctx, cfg) {
-        Some((path, how)) => {
-            let state: DqnState = checkpoint::load(&path).map_err(|e| e.to_string())?;
-            eprintln!(
-                "{}: incarnation {}: {how} {} after {} episodes",
-                ctx.name(),
-                ctx.incarnation,
-                path.display(),
-                state.episodes
-            );
-            DqnAgent::from_state(state, inputs, actions, ctx.seed())
-                .map_err(|e| format!("{}: {e}", path.display()))
-        }
-        None => DqnAgent::new(cfg.agent_config(), inputs, actions, ctx.seed())
-            .map_err(|e| e.to_string()),
+/// The dqn-learner node. Its network is built on the first state, whose beam count and
+/// actions give the input width and output count.
+#[derive(Debug)]
+pub struct DqnNode {
+    cfg: DqnNodeConfig,
+    /// Where the network comes from, and this process's name, incarnation and seed.
+    source: Option<(PathBuf, &'static str)>,
+    name: String,
+    incarnation: u32,
+    seed: u64,
+    learner: Option<TurtleDqn>,
+}
+
+/// Its ports.
+#[derive(Debug)]
+pub struct DqnPorts {
+    states: Input<TurtleState>,
+    commands: Output<SteeringCommand>,
+    status: Output<DqnLearnerStatus>,
+}
+
+impl Role for DqnNode {
+    const NAME: &'static str = "dqn-learner";
+    const SUMMARY: &'static str = "deep Q-learning (ROBOTIS's TurtleBot3 DQN: MLP, replay, target network; Double DQN optional)";
+    type Params = DqnNodeConfig;
+    type Ports = DqnPorts;
+
+    fn ports(p: &mut PortSet) -> Result<DqnPorts, NodeError> {
+        Ok(DqnPorts {
+            states: p.input(
+                "state",
+                topics::TURTLEBOT_STATE,
+                "the world's state every step",
+            )?,
+            commands: p.output("command", topics::LEARNER_COMMAND, "one command per state")?,
+            status: p.output(
+                "status",
+                topics::LEARNER_DQN,
+                "ε, loss and mean max Q, once per episode",
+            )?,
+        })
+    }
+
+    fn new(cfg: DqnNodeConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        Ok(Self {
+            source: source(setup, &cfg),
+            cfg,
+            name: setup.name().to_string(),
+            incarnation: setup.incarnation(),
+            seed: setup.seed(),
+            learner: None,
+        })
     }
 }
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let cfg: DqnNodeConfig = ctx.params()?;
-    cfg.validate().map_err(|e| format!("params: {e}"))?;
-    let states = ctx.subscriber(&topics::TURTLEBOT_STATE)?;
-    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
-    let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
-    let mut status = ctx.publisher(&topics::LEARNER_DQN)?;
-    let mut role = SwapRole::of(&ctx);
-    if !role.incoming() {
-        ctx.report_ready()?;
-    }
-    let ws = waitset()?;
-    let _g1 = ws.attach_notification(states.listener()).map_err(ipc_err)?;
-    let _g2 = ws
-        .attach_notification(control.listener())
-        .map_err(ipc_err)?;
-    let mut checkpoints: CheckpointWriter<DqnState> =
-        CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
-    let mut learner: Option<TurtleDqn> = None;
-    let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
-    loop {
-        if let Some(path) = role.read_control(&ctx, &control)? {
-            let Some(l) = &learner else {
-                return Err("asked for a hand-over checkpoint before the first state".into());
-            };
-            // About 25 k floats of JSON: a few ms, on tmpfs.
-            checkpoint::save(&path, &l.agent().state())?;
-            ctx.report_state(
-                LifecycleState::CheckpointWritten,
-                u64::from(l.agent().episodes()),
-            )?;
-        }
-        let mut arrived: Vec<TurtleState> = Vec::new();
-        states.drain(|s| arrived.push(*s))?;
-        for s in arrived {
-            if learner.is_none() {
-                let agent = build(&ctx, &cfg, &s).map_err(|e| format!("params: {e}"))?;
-                learner = Some(TurtleDqn::new(agent, cfg.inputs(), cfg.learning));
+impl DqnNode {
+    fn build(&self, first: &TurtleState) -> Result<DqnAgent, String> {
+        let inputs = self.cfg.inputs().width(first);
+        let actions = (first.action_count as usize).max(1);
+        match &self.source {
+            Some((path, how)) => {
+                let state: DqnState = checkpoint::load(path).map_err(|e| e.to_string())?;
+                eprintln!(
+                    "{}: incarnation {}: {how} {} after {} episodes",
+                    self.name,
+                    self.incarnation,
+                    path.display(),
+                    state.episodes
+                );
+                DqnAgent::from_state(state, inputs, actions, self.seed)
+                    .map_err(|e| format!("{}: {e}", path.display()))
             }
-            let Some(l) = learner.as_mut() else { continue };
+            None => DqnAgent::new(self.cfg.agent_config(), inputs, actions, self.seed)
+                .map_err(|e| e.to_string()),
+        }
+    }
+
+    fn status(a: &DqnAgent, stats: &EpisodeStats, s: &TurtleState) -> DqnLearnerStatus {
+        DqnLearnerStatus {
+            episodes: a.episodes(),
+            replay_len: a.replay_len() as u32,
+            updates: a.updates(),
+            epsilon: a.epsilon(),
+            loss: stats.loss,
+            mean_max_q: stats.mean_max_q,
+            last_return: s.episode_return,
+            steps: s.step,
+            goals: s.goals,
+            ..DqnLearnerStatus::default()
+        }
+    }
+}
+
+impl LoopRole for DqnNode {
+    const SWAPPABLE: bool = true;
+
+    fn on_wake(&mut self, p: &mut DqnPorts, cx: &mut Cx) -> Result<(), RoleError> {
+        for s in p.states.take()? {
+            if self.learner.is_none() {
+                let agent = self.build(&s).map_err(|e| format!("params: {e}"))?;
+                self.learner = Some(TurtleDqn::new(agent, self.cfg.inputs(), self.cfg.learning));
+            }
+            let Some(l) = self.learner.as_mut() else {
+                continue;
+            };
             let decision = l.on_state(&s)?;
             if let Some(stats) = decision.episode_end {
                 let a = l.agent();
-                status.publish(
-                    s.header.tick,
-                    DqnLearnerStatus {
-                        episodes: a.episodes(),
-                        replay_len: a.replay_len() as u32,
-                        updates: a.updates(),
-                        epsilon: a.epsilon(),
-                        loss: stats.loss,
-                        mean_max_q: stats.mean_max_q,
-                        last_return: s.episode_return,
-                        steps: s.step,
-                        goals: s.goals,
-                        ..DqnLearnerStatus::default()
-                    },
-                )?;
-                if role.owns_checkpoint() && a.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES)
-                {
-                    checkpoints.submit(a.state())?;
+                p.status
+                    .publish(s.header.tick, Self::status(a, &stats, &s))?;
+                if a.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
+                    cx.request_checkpoint();
                 }
             }
             let c = decision
                 .action
                 .map_or_else(SteeringCommand::default, |act| command(&s, act));
-            if let Err(e) = commands.publish(s.header.tick, c) {
-                error = Some(e.into());
-            }
-            ctx.tick(s.header.tick);
-            if role.answered() {
-                ctx.report_ready()?;
-            }
+            p.commands.publish(s.header.tick, c)?;
+            cx.tick(s.header.tick);
         }
-        if error.is_some() {
-            break;
-        }
-        match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {}
-            Err(e) => {
-                error = Some(ipc_err(e).into());
-                break;
-            }
-        }
+        Ok(())
     }
-    ctx.leave_loop();
-    let saved = match (&learner, role.owns_checkpoint() && cfg.learning) {
-        (Some(l), true) => checkpoints.finish(&l.agent().state()),
-        _ => {
-            checkpoints.abandon();
-            Ok(())
+
+    fn checkpoint(&self) -> Option<Box<dyn SavedState>> {
+        let l = self.learner.as_ref().filter(|_| self.cfg.learning)?;
+        Some(Box::new(l.agent().state()))
+    }
+
+    fn finish(&mut self, _: &mut DqnPorts, cx: &mut Cx) -> Result<(), RoleError> {
+        if let Some(a) = self.learner.as_ref().map(TurtleDqn::agent) {
+            cx.counter("episodes_learned", u64::from(a.episodes()));
+            cx.counter("updates", a.updates());
         }
-    };
-    let _ = control.drain(|_| {});
-    ctx.stats.record_subscriber(&states);
-    ctx.stats.record_subscriber(&control);
-    ctx.stats.record_publisher(&commands);
-    ctx.stats.record_publisher(&status);
-    if let Some(a) = learner.as_ref().map(TurtleDqn::agent) {
-        ctx.stats
-            .counters
-            .insert("episodes_learned".into(), u64::from(a.episodes()));
-        ctx.stats.counters.insert("updates".into(), a.updates());
+        Ok(())
     }
-    ctx.write_stats()?;
-    if let Some(e) = error {
-        return Err(e);
-    }
-    saved?;
-    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use reflex_runtime::role::{parse_and_validate, parse_params};
+
+    fn validate_params(t: &toml::Table) -> Result<(), String> {
+        parse_and_validate::<DqnNodeConfig>(t).map(|_| ())
+    }
 
     #[test]
     fn params_default_to_the_issue_values_and_name_bad_fields() {

@@ -37,7 +37,7 @@ pub trait TrailerLearner {
 }
 
 /// The four versions of the slides' conclusion: partition learning × response learning.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum HougenVariant {
     /// 1. Fixed uniform partition, individual responses (the basic system).
@@ -102,7 +102,7 @@ impl core::str::FromStr for HougenVariant {
 /// Parameters of [`HougenLearner`]. The papers leave I, δ, the initial weights and the
 /// neighbourhood-width schedule open; the defaults are our choices, with the reasons in the
 /// README's "Choices the papers leave open" table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct HougenConfig {
     /// Which of the four versions.

@@ -22,14 +22,24 @@ pub mod output;
 pub mod partition;
 pub mod replay;
 pub mod som;
-pub mod swap_role;
 pub mod td_lambda;
 pub mod td_node;
 
-pub use chaos_node::ROLE as CHAOS_LEARNER_ROLE;
+pub use chaos_node::ChaosNode;
 pub use dqn::{DqnAgent, DqnConfig};
-pub use dqn_node::{DqnVariant, ROLE as DQN_LEARNER_ROLE};
+pub use dqn_node::{DqnNode, DqnVariant};
 pub use hougen::{HougenConfig, HougenLearner, HougenVariant, TrailerLearner};
-pub use hougen_node::ROLE as HOUGEN_LEARNER_ROLE;
+pub use hougen_node::HougenNode;
 pub use td_lambda::{TdAlgorithm, TdControlConfig, TdControlLearner};
-pub use td_node::ROLE as TD_LEARNER_ROLE;
+pub use td_node::TdNode;
+
+use reflex_runtime::registry::Registry;
+use reflex_runtime::role::RoleSpec;
+
+/// Registers the learner roles.
+pub fn register(r: &mut Registry) {
+    r.role(RoleSpec::of::<HougenNode>())
+        .role(RoleSpec::of::<TdNode>())
+        .role(RoleSpec::of::<DqnNode>())
+        .role(RoleSpec::of::<ChaosNode>());
+}

@@ -4,7 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 /// Which optimizer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum OptimizerKind {
     /// Adam (β₁ 0.9, β₂ 0.999, ε 1e-7): the default.

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 /// Which TD control algorithm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum TdAlgorithm {
     /// On-policy: the target uses the action actually taken next.
@@ -52,7 +52,9 @@ impl core::str::FromStr for TdAlgorithm {
 }
 
 /// How a visit changes the visited pair's trace.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum TraceMode {
     /// e(s,a) ← 1 and the other actions of s ← 0: the paper's eq. (1).
@@ -63,7 +65,9 @@ pub enum TraceMode {
 }
 
 /// What an exploratory step picks from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Exploration {
     /// Any action, uniformly (Sutton & Barto's ε-greedy): the greedy one keeps
@@ -77,7 +81,7 @@ pub enum Exploration {
 }
 
 /// Parameters of a [`TdControlLearner`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TdControlConfig {
     /// Sarsa(λ) or Watkins Q(λ).

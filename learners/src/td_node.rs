@@ -12,32 +12,17 @@
 
 use std::path::{Path, PathBuf};
 
-use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::checkpoint::{self, CheckpointWriter};
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{
-    LifecycleState, NavState, SteeringCommand, TdLearnerStatus, TrialOutcome,
-};
+use reflex_runtime::checkpoint::{self, SavedState};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
+use reflex_runtime::samples::{NavState, SteeringCommand, TdLearnerStatus, TrialOutcome};
 use reflex_runtime::topics;
 
-use crate::swap_role::SwapRole;
 use crate::td_lambda::{
     Exploration, TdAlgorithm, TdControlConfig, TdControlLearner, TdControlState, TraceMode,
-};
-
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "td-learner",
-    summary: "tabular Sarsa(λ) / Watkins Q(λ) for the navigation world (the navigation paper)",
-    publishes: &["learner/command", "learner/td", "graph/status"],
-    subscribes: &["nav/state", "graph/control"],
-    clock: false,
-    background: false,
-    validate_params,
-    run,
 };
 
 /// Episodes between the checkpoints a running learner writes.
@@ -45,7 +30,7 @@ pub const CHECKPOINT_EVERY_EPISODES: u32 = 25;
 
 /// The node's parameters. Defaults: the navigation paper's Table 3 (α 0.1, γ 0.7,
 /// ε 0.15, λ 0.8), Sarsa(λ), replacing traces.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TdNodeConfig {
     /// `sarsa-lambda` or `q-lambda` (what `--learner` sets).
@@ -105,7 +90,9 @@ impl TdNodeConfig {
             exploration: self.exploration,
         }
     }
+}
 
+impl Params for TdNodeConfig {
     fn validate(&self) -> Result<(), String> {
         self.control().validate()?;
         if !(self.turn_deg.is_finite() && self.turn_deg > 0.0) {
@@ -119,11 +106,6 @@ impl TdNodeConfig {
         }
         Ok(())
     }
-}
-
-/// Where a learner node's checkpoint goes in a run directory.
-pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
-    run_dir.join("checkpoints").join(format!("{node}.json"))
 }
 
 fn load(path: &Path) -> Result<TdControlState, String> {
@@ -144,32 +126,20 @@ fn load(path: &Path) -> Result<TdControlState, String> {
 const NAV_STATES: usize = 81;
 const NAV_ACTIONS: usize = 3;
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let cfg: TdNodeConfig = parse_params(params)?;
-    cfg.validate()
-}
-
-fn build(ctx: &NodeContext, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> {
-    let seed = ctx.seed();
-    let swap = ctx
-        .swap_checkpoint
-        .as_ref()
-        .filter(|p| !p.as_os_str().is_empty());
-    let own = checkpoint_path(&ctx.run_dir, ctx.name());
-    let from = if let Some(path) = swap {
-        Some((path.clone(), "taking over from"))
-    } else if ctx.incarnation > 0 && ctx.swap_checkpoint.is_none() && own.is_file() {
-        Some((own, "resuming from"))
-    } else {
-        cfg.checkpoint.clone().map(|p| (p, "starting from"))
+fn build(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> {
+    let seed = setup.seed();
+    let from = match setup.resume() {
+        Resume::Handover(path) => Some((path, "taking over from")),
+        Resume::Restart(path) => Some((path, "resuming from")),
+        Resume::Fresh => cfg.checkpoint.clone().map(|p| (p, "starting from")),
     };
     match from {
         Some((path, how)) => {
             let state = load(&path)?;
             eprintln!(
                 "{}: incarnation {}: {how} {} after {} episodes",
-                ctx.name(),
-                ctx.incarnation,
+                setup.name(),
+                setup.incarnation(),
                 path.display(),
                 state.episodes
             );
@@ -198,119 +168,128 @@ fn command(action: usize, turn_deg: f64) -> SteeringCommand {
     }
 }
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let cfg: TdNodeConfig = ctx.params()?;
-    cfg.validate().map_err(|e| format!("params: {e}"))?;
-    let mut learner = build(&ctx, &cfg).map_err(|e| format!("params: {e}"))?;
-    let states = ctx.subscriber(&topics::NAV_STATE)?;
-    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
-    let mut commands = ctx.publisher(&topics::LEARNER_COMMAND)?;
-    let mut status = ctx.publisher(&topics::LEARNER_TD)?;
-    let mut role = SwapRole::of(&ctx);
-    if !role.incoming() {
-        ctx.report_ready()?;
+/// The td-learner node.
+#[derive(Debug)]
+pub struct TdNode {
+    cfg: TdNodeConfig,
+    learner: TdControlLearner,
+    in_episode: bool,
+}
+
+/// Its ports.
+#[derive(Debug)]
+pub struct TdPorts {
+    states: Input<NavState>,
+    commands: Output<SteeringCommand>,
+    status: Output<TdLearnerStatus>,
+}
+
+impl Role for TdNode {
+    const NAME: &'static str = "td-learner";
+    const SUMMARY: &'static str =
+        "tabular Sarsa(λ) / Watkins Q(λ) for the navigation world (the navigation paper)";
+    type Params = TdNodeConfig;
+    type Ports = TdPorts;
+
+    fn ports(p: &mut PortSet) -> Result<TdPorts, NodeError> {
+        Ok(TdPorts {
+            states: p.input("state", topics::NAV_STATE, "the world's state every tick")?,
+            commands: p.output("command", topics::LEARNER_COMMAND, "one command per state")?,
+            status: p.output(
+                "status",
+                topics::LEARNER_TD,
+                "ε and the return, once per episode",
+            )?,
+        })
     }
-    let ws = waitset()?;
-    let _g1 = ws.attach_notification(states.listener()).map_err(ipc_err)?;
-    let _g2 = ws
-        .attach_notification(control.listener())
-        .map_err(ipc_err)?;
-    let mut checkpoints = CheckpointWriter::new(checkpoint_path(&ctx.run_dir, ctx.name()));
-    let mut in_episode = false;
-    let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
-    loop {
-        if let Some(path) = role.read_control(&ctx, &control)? {
-            // A 81×3 table: small enough to write in the loop.
-            checkpoint::save(&path, &learner.state())?;
-            ctx.report_state(
-                LifecycleState::CheckpointWritten,
-                u64::from(learner.episodes()),
-            )?;
-        }
-        let mut pending: Vec<NavState> = Vec::new();
-        states.drain(|s| pending.push(*s))?;
-        for s in pending {
-            let outcome = TrialOutcome::from_code(s.outcome).unwrap_or(TrialOutcome::Running);
-            let state = (s.state as usize).min(NAV_STATES - 1);
-            let action = if !cfg.learning {
-                (!outcome.is_terminal()).then(|| learner.greedy(state))
-            } else if s.step == 0 || !in_episode {
-                in_episode = true;
-                Some(learner.start_episode(state))
-            } else {
-                // Goal and collision are terminal (no value after them); a step limit is
-                // not, the learner bootstraps from where the robot stopped.
-                let terminal = matches!(outcome, TrialOutcome::Success | TrialOutcome::Failure);
-                let next = learner.step(s.reward, (!terminal).then_some(state));
-                if outcome.is_terminal() { None } else { next }
+
+    fn new(cfg: TdNodeConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        let learner = build(setup, &cfg).map_err(|e| format!("params: {e}"))?;
+        Ok(Self {
+            cfg,
+            learner,
+            in_episode: false,
+        })
+    }
+}
+
+impl TdNode {
+    /// Learns from `s` and chooses the next action (`None` on a terminal tick).
+    fn act(
+        &mut self,
+        s: &NavState,
+        p: &mut TdPorts,
+        cx: &mut Cx,
+    ) -> Result<Option<usize>, RoleError> {
+        let outcome = TrialOutcome::from_code(s.outcome).unwrap_or(TrialOutcome::Running);
+        let state = (s.state as usize).min(NAV_STATES - 1);
+        let learner = &mut self.learner;
+        let action = if !self.cfg.learning {
+            (!outcome.is_terminal()).then(|| learner.greedy(state))
+        } else if s.step == 0 || !self.in_episode {
+            self.in_episode = true;
+            Some(learner.start_episode(state))
+        } else {
+            // Goal and collision are terminal (no value after them); a step limit is
+            // not, the learner bootstraps from where the robot stopped.
+            let terminal = matches!(outcome, TrialOutcome::Success | TrialOutcome::Failure);
+            let next = learner.step(s.reward, (!terminal).then_some(state));
+            if outcome.is_terminal() { None } else { next }
+        };
+        if outcome.is_terminal() && self.cfg.learning && self.in_episode {
+            self.in_episode = false;
+            learner.end_episode();
+            let q_entries = learner.q().values().iter().filter(|v| **v != 0.0).count() as u32;
+            let status = TdLearnerStatus {
+                episodes: learner.episodes(),
+                q_entries,
+                epsilon: learner.epsilon(),
+                last_return: s.episode_return,
+                ..TdLearnerStatus::default()
             };
-            if outcome.is_terminal() && cfg.learning && in_episode {
-                in_episode = false;
-                learner.end_episode();
-                let q_entries = learner.q().values().iter().filter(|v| **v != 0.0).count() as u32;
-                status.publish(
-                    s.header.tick,
-                    TdLearnerStatus {
-                        episodes: learner.episodes(),
-                        q_entries,
-                        epsilon: learner.epsilon(),
-                        last_return: s.episode_return,
-                        ..TdLearnerStatus::default()
-                    },
-                )?;
-                if role.owns_checkpoint()
-                    && learner.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES)
-                {
-                    checkpoints.submit(learner.state())?;
-                }
-            }
-            let c = action.map_or_else(SteeringCommand::default, |a| command(a, cfg.turn_deg));
-            if let Err(e) = commands.publish(s.header.tick, c) {
-                error = Some(e.into());
-            }
-            ctx.tick(s.header.tick);
-            if role.answered() {
-                ctx.report_ready()?;
+            p.status.publish(s.header.tick, status)?;
+            if learner.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
+                cx.request_checkpoint();
             }
         }
-        if error.is_some() {
-            break;
-        }
-        match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {}
-            Err(e) => {
-                error = Some(ipc_err(e).into());
-                break;
-            }
-        }
+        Ok(action)
     }
-    ctx.leave_loop();
-    let saved = if role.owns_checkpoint() && cfg.learning {
-        checkpoints.finish(&learner.state())
-    } else {
-        checkpoints.abandon();
+}
+
+impl LoopRole for TdNode {
+    const SWAPPABLE: bool = true;
+
+    fn on_wake(&mut self, p: &mut TdPorts, cx: &mut Cx) -> Result<(), RoleError> {
+        for s in p.states.take()? {
+            let action = self.act(&s, p, cx)?;
+            let c = action.map_or_else(SteeringCommand::default, |a| command(a, self.cfg.turn_deg));
+            p.commands.publish(s.header.tick, c)?;
+            cx.tick(s.header.tick);
+        }
         Ok(())
-    };
-    let _ = control.drain(|_| {});
-    ctx.stats.record_subscriber(&states);
-    ctx.stats.record_subscriber(&control);
-    ctx.stats.record_publisher(&commands);
-    ctx.stats.record_publisher(&status);
-    ctx.stats
-        .counters
-        .insert("episodes_learned".into(), u64::from(learner.episodes()));
-    ctx.write_stats()?;
-    if let Some(e) = error {
-        return Err(e);
     }
-    saved?;
-    Ok(())
+
+    fn checkpoint(&self) -> Option<Box<dyn SavedState>> {
+        // A frozen table has nothing new to write.
+        self.cfg
+            .learning
+            .then(|| Box::new(self.learner.state()) as Box<dyn SavedState>)
+    }
+
+    fn finish(&mut self, _: &mut TdPorts, cx: &mut Cx) -> Result<(), RoleError> {
+        cx.counter("episodes_learned", u64::from(self.learner.episodes()));
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use reflex_runtime::role::{parse_and_validate, parse_params};
+
+    fn validate_params(t: &toml::Table) -> Result<(), String> {
+        parse_and_validate::<TdNodeConfig>(t).map(|_| ())
+    }
 
     #[test]
     fn params_default_to_table_3_and_name_bad_fields() {

@@ -18,5 +18,14 @@ pub mod ros;
 pub mod standard;
 pub mod turtle_view;
 
-pub use recorder_node::ROLE as RECORDER_ROLE;
-pub use replay_node::ROLE as REPLAY_ROLE;
+pub use recorder_node::Recorder;
+pub use replay_node::ReplayNode;
+
+use reflex_runtime::registry::Registry;
+use reflex_runtime::role::RoleSpec;
+
+/// Registers the recorder, and the replay (the trailer world's recorded clock).
+pub fn register(r: &mut Registry) {
+    r.role(RoleSpec::of::<Recorder>())
+        .role(RoleSpec::clock::<ReplayNode>().for_world("trailer"));
+}

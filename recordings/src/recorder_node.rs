@@ -11,17 +11,18 @@
 //!   loop's latency.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
 use serde::Deserialize;
 
-use reflex_runtime::clock::TickTimer;
+use reflex_runtime::graph::Graph;
 use reflex_runtime::message::{MessageType, cdr};
-use reflex_runtime::node::{NodeContext, NodeStats, ipc_err, waitset};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::PortSet;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
+use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup, parse_params};
 use reflex_runtime::topic::{RECORDER_BUFFER, TopicEntry};
 use reflex_runtime::topics;
 
@@ -29,19 +30,6 @@ use crate::mcap_file::{McapError, McapRecording};
 use crate::rerun_view::{RerunView, RigGeometry};
 use crate::ros::Decoded;
 use crate::standard::DerivedChannel;
-
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "recorder",
-    summary: "records every topic to recording.mcap and recording.rrd in the run directory",
-    publishes: &["graph/status"],
-    // It opens every topic itself; none is required to have a publisher.
-    subscribes: &[],
-    clock: false,
-    background: true,
-    validate_params,
-    run,
-};
 
 /// How often the recorder drains its subscribers. At 20 k ticks/s a 2 ms period leaves
 /// about 40 samples per topic queued, against [`RECORDER_BUFFER`].
@@ -63,47 +51,42 @@ enum WriteError {
 }
 
 /// The rig's drawing dimensions, from the graph's world node (defaults if it has none).
-fn rig_geometry(ctx: &NodeContext) -> RigGeometry {
-    let world = ctx
-        .graph
+fn rig_geometry(graph: &Graph) -> RigGeometry {
+    let world = graph
         .nodes()
         .iter()
-        .find(|n| n.role() == Some(reflex_sensors::TRAILER_SIM_ROLE.name))
+        .find(|n| n.role() == Some(<reflex_sensors::TrailerSim as Role>::NAME))
         .and_then(|n| parse_params::<reflex_sensors::TrailerConfig>(&n.params()).ok())
         .unwrap_or_default();
     RigGeometry::from(&world)
 }
 
 /// The navigation scene, when the graph runs the navigation world.
-fn nav_scene(ctx: &NodeContext) -> Option<crate::nav_view::NavScene> {
-    let node = ctx
-        .graph
+fn nav_scene(graph: &Graph) -> Option<crate::nav_view::NavScene> {
+    let node = graph
         .nodes()
         .iter()
-        .find(|n| n.role() == Some(reflex_sensors::NAV_SIM_ROLE.name))?;
+        .find(|n| n.role() == Some(<reflex_sensors::NavSim as Role>::NAME))?;
     let config = parse_params::<reflex_sensors::NavConfig>(&node.params()).ok()?;
     crate::nav_view::NavScene::of(&config)
 }
 
 /// The TurtleBot3 scene, when the graph runs a TurtleBot3 world.
-fn turtle_scene(ctx: &NodeContext) -> Option<crate::turtle_view::TurtleScene> {
-    let node = ctx
-        .graph
+fn turtle_scene(graph: &Graph) -> Option<crate::turtle_view::TurtleScene> {
+    let node = graph
         .nodes()
         .iter()
-        .find(|n| n.role() == Some(reflex_sensors::TURTLEBOT_SIM_ROLE.name))?;
+        .find(|n| n.role() == Some(<reflex_sensors::TurtleSim as Role>::NAME))?;
     let config = parse_params::<reflex_sensors::TurtleConfig>(&node.params()).ok()?;
     crate::turtle_view::TurtleScene::of(&config)
 }
 
 /// Recorder parameters.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecorderConfig {}
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    parse_params::<RecorderConfig>(params).map(|_| ())
-}
+impl Params for RecorderConfig {}
 
 /// One encoded message on its way to the writer thread.
 struct Encoded {
@@ -127,12 +110,9 @@ struct RecordedTopic {
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
 impl RecordedTopic {
-    fn open(
-        ctx: &NodeContext,
-        mcap: &mut McapRecording,
-        entry: &TopicEntry,
-    ) -> Result<Self, BoxError> {
-        let subscriber = RawSubscriber::open(&ctx.ipc, &ctx.domain, entry, RECORDER_BUFFER, true)?;
+    fn open(setup: &Setup, mcap: &mut McapRecording, entry: &TopicEntry) -> Result<Self, BoxError> {
+        let subscriber =
+            RawSubscriber::open(setup.ipc(), setup.domain(), entry, RECORDER_BUFFER, true)?;
         let ty = entry.message_type();
         let channel = crate::ros::add_channel(mcap, entry.spec.name, ty)?;
         let mut derived = Vec::new();
@@ -185,15 +165,8 @@ impl RecordedTopic {
         }
     }
 
-    fn record_stats(&self, stats: &mut NodeStats) {
-        let c = self.subscriber.counters();
-        stats.received.insert(
-            self.subscriber.topic().to_string(),
-            reflex_runtime::node::ReceivedStats {
-                received: c.received,
-                gaps: c.gaps,
-            },
-        );
+    fn record_stats(&self, cx: &mut Cx) {
+        cx.received(self.subscriber.topic(), self.subscriber.counters());
     }
 }
 
@@ -203,48 +176,51 @@ const GIT_REVISION: &str = match option_env!("REFLEX_GIT_REVISION") {
     None => "unknown",
 };
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let _config: RecorderConfig = ctx.params()?;
-    // Keep the encoder, the writer and the Rerun SDK's threads (all started below, so they
-    // inherit this) off the control loop's CPUs.
-    if ctx.spec.cpu.is_none() {
-        if let Some(free) = reflex_runtime::node::cpus_left_free(&ctx.graph) {
-            reflex_runtime::node::pin_to_cpus(&free)
-                .map_err(|e| format!("cannot keep to CPUs {free:?}: {e}"))?;
-        }
+/// The recorder node.
+pub struct Recorder {
+    recorded: Vec<RecordedTopic>,
+    tx: Option<crossbeam_channel::Sender<Encoded>>,
+    writer: Option<JoinHandle<Result<u64, WriteError>>>,
+    next_poll: Instant,
+}
+
+impl core::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("topics", &self.recorded.len())
+            .finish()
     }
-    let path: PathBuf = ctx.run_dir.join(MCAP_FILE);
-    let mut mcap = McapRecording::create(&path)?;
-    let graph_toml = ctx.graph.to_toml();
-    mcap.attach("graph.toml", "application/toml", graph_toml.as_bytes())?;
+}
+
+/// The MCAP file with the graph attached and the run's parameters as metadata.
+fn open_mcap(setup: &Setup) -> Result<McapRecording, McapError> {
+    let graph = setup.graph();
+    let mut mcap = McapRecording::create(&setup.run_dir().join(MCAP_FILE))?;
+    mcap.attach("graph.toml", "application/toml", graph.to_toml().as_bytes())?;
     let mut run_params = BTreeMap::new();
     for (k, v) in [
-        ("graph", ctx.graph.name().to_string()),
-        ("domain", ctx.domain.clone()),
-        ("mode", ctx.graph.mode().as_str().to_string()),
-        ("rate_hz", ctx.graph.rate_hz().to_string()),
-        ("seed", ctx.graph.seed().to_string()),
+        ("graph", graph.name().to_string()),
+        ("domain", setup.domain().to_string()),
+        ("mode", graph.mode().as_str().to_string()),
+        ("rate_hz", graph.rate_hz().to_string()),
+        ("seed", graph.seed().to_string()),
         ("git_revision", GIT_REVISION.to_string()),
         ("reflex_version", env!("CARGO_PKG_VERSION").to_string()),
     ] {
         run_params.insert(k.to_string(), v);
     }
     mcap.metadata("run", run_params)?;
+    Ok(mcap)
+}
 
-    let recorded: Vec<RecordedTopic> = topics::ALL
-        .iter()
-        .map(|entry| RecordedTopic::open(&ctx, &mut mcap, entry))
-        .collect::<Result<_, _>>()?;
-
-    let mut rerun = RerunView::create_for(
-        &ctx.run_dir.join(RRD_FILE),
-        ctx.graph.name(),
-        rig_geometry(&ctx),
-        nav_scene(&ctx),
-        turtle_scene(&ctx),
-    )?;
-    let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
-    let writer = std::thread::Builder::new()
+/// The writer thread: owns both files, so a slow disk grows the channel, not the loop's
+/// latency.
+fn spawn_writer(
+    mut mcap: McapRecording,
+    mut rerun: RerunView,
+    rx: crossbeam_channel::Receiver<Encoded>,
+) -> std::io::Result<JoinHandle<Result<u64, WriteError>>> {
+    std::thread::Builder::new()
         .name("recording-writer".into())
         .spawn(move || -> Result<u64, WriteError> {
             loop {
@@ -262,54 +238,101 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             }
             rerun.finish()?;
             Ok(mcap.finish()?)
-        })?;
-    ctx.report_ready()?;
+        })
+}
 
-    let timer = TickTimer::new(POLL_HZ)?;
-    let ws = waitset()?;
-    let guard = ws.attach_notification(&timer).map_err(ipc_err)?;
-    let mut error: Option<Box<dyn std::error::Error + Send + Sync>> = None;
-    loop {
-        for r in &recorded {
-            if let Err(e) = r.drain(&tx) {
-                error = Some(e);
+impl Role for Recorder {
+    const NAME: &'static str = "recorder";
+    const SUMMARY: &'static str =
+        "records every topic to recording.mcap and recording.rrd in the run directory";
+    type Params = RecorderConfig;
+    // It opens every topic itself, whatever its type.
+    type Ports = ();
+
+    fn ports(_: &mut PortSet) -> Result<(), NodeError> {
+        Ok(())
+    }
+
+    fn new(_: RecorderConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        // Keep the encoder, the writer and the Rerun SDK's threads (all started below, so
+        // they inherit this) off the control loop's CPUs.
+        if setup.node().cpu.is_none() {
+            if let Some(free) = reflex_runtime::node::cpus_left_free(setup.graph()) {
+                reflex_runtime::node::pin_to_cpus(&free)
+                    .map_err(|e| format!("cannot keep to CPUs {free:?}: {e}"))?;
             }
         }
-        if error.is_some() || writer.is_finished() {
-            break;
-        }
-        match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(r) if ctx.stop_requested(&r) => break,
-            Ok(_) => {
-                timer.expirations()?;
-            }
-            Err(e) => {
-                error = Some(ipc_err(e).into());
-                break;
-            }
-        }
+        let mut mcap = open_mcap(setup)?;
+        let recorded: Vec<RecordedTopic> = topics::ALL
+            .iter()
+            .map(|entry| RecordedTopic::open(setup, &mut mcap, entry))
+            .collect::<Result<_, _>>()?;
+        let graph = setup.graph();
+        let rerun = RerunView::create_for(
+            &setup.run_dir().join(RRD_FILE),
+            graph.name(),
+            rig_geometry(graph),
+            nav_scene(graph),
+            turtle_scene(graph),
+        )?;
+        let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
+        Ok(Self {
+            recorded,
+            tx: Some(tx),
+            writer: Some(spawn_writer(mcap, rerun, rx)?),
+            next_poll: Instant::now(),
+        })
     }
-    // Whatever arrived before the stop is still written.
-    for r in &recorded {
-        let _ = r.drain(&tx);
-    }
-    drop(guard);
-    drop(tx);
-    let written = match writer.join() {
-        Ok(Ok(n)) => n,
-        Ok(Err(e)) => {
-            error.get_or_insert(e.into());
-            0
+}
+
+impl Recorder {
+    fn drain_all(&self) -> Result<(), RoleError> {
+        let Some(tx) = &self.tx else { return Ok(()) };
+        for r in &self.recorded {
+            r.drain(tx)?;
         }
-        Err(_) => {
-            error.get_or_insert("the recording writer thread panicked".into());
-            0
-        }
-    };
-    for r in &recorded {
-        r.record_stats(&mut ctx.stats);
+        Ok(())
     }
-    ctx.stats.counters.insert("mcap_messages".into(), written);
-    ctx.write_stats()?;
-    error.map_or(Ok(()), Err)
+}
+
+impl LoopRole for Recorder {
+    const KIND: RoleKind = RoleKind::Background;
+
+    fn on_wake(&mut self, _: &mut (), _: &mut Cx) -> Result<(), RoleError> {
+        let now = Instant::now();
+        if now >= self.next_poll {
+            self.next_poll = now + Duration::from_secs_f64(1.0 / POLL_HZ);
+            self.drain_all()?;
+        }
+        if self.writer.as_ref().is_none_or(|w| w.is_finished()) {
+            return Err("the recording writer stopped".into());
+        }
+        Ok(())
+    }
+
+    fn deadline(&self) -> Option<Instant> {
+        Some(self.next_poll)
+    }
+
+    fn finish(&mut self, _: &mut (), cx: &mut Cx) -> Result<(), RoleError> {
+        // Whatever arrived before the stop is still written.
+        let drained = self.drain_all();
+        if let Some(queued) = self.tx.as_ref().map(|tx| tx.len()).filter(|n| *n > 10_000) {
+            eprintln!(
+                "{}: finishing the recording: {queued} messages still to write",
+                cx.name()
+            );
+        }
+        self.tx = None;
+        let written = match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(Ok(n))) => Ok(n),
+            Some(Ok(Err(e))) => Err(RoleError::from(e)),
+            Some(Err(_)) | None => Err("the recording writer thread panicked".into()),
+        };
+        for r in &self.recorded {
+            r.record_stats(cx);
+        }
+        cx.counter("mcap_messages", *written.as_ref().unwrap_or(&0));
+        drained.and(written.map(|_| ()))
+    }
 }

@@ -11,36 +11,19 @@
 //! closed-loop schedule. The graph's `trials` budget stops the replay early.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
-use iceoryx2::prelude::*;
 use serde::Deserialize;
 
-use reflex_runtime::clock::{ClockMode, TickTimer};
-use reflex_runtime::node::{NodeContext, ipc_err, waitset};
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
-use reflex_runtime::samples::{AppliedActuation, GraphControl, TrailerState, TrialResult};
-use reflex_runtime::topic::{TopicPublisher, TopicSubscriber};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
+use reflex_runtime::samples::{AppliedActuation, TrailerState, TrialResult};
 use reflex_runtime::topics;
 
 use crate::replay::{read_recording, recording_path};
 
-type BoxError = Box<dyn std::error::Error + Send + Sync>;
-
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "replay",
-    summary: "a recording in place of the world simulation: its trailer/state and world/trials, on the graph's clock",
-    publishes: &["trailer/state", "world/trials", "graph/status"],
-    subscribes: &["actuator/applied", "graph/control"],
-    clock: true,
-    background: false,
-    validate_params,
-    run,
-};
-
 /// The role's params.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ReplayConfig {
     /// A run directory or a `recording.mcap` (relative to where `reflex launch` runs).
@@ -88,176 +71,103 @@ fn load(config: &ReplayConfig) -> Result<Vec<RecordedTick>, String> {
     Ok(ticks)
 }
 
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let config: ReplayConfig = parse_params(params)?;
-    let recording = config.recording()?;
-    if !recording_path(recording).is_file() {
-        return Err(format!(
-            "recording: {} is neither a run directory with a recording.mcap nor an MCAP file",
-            recording.display()
-        ));
+impl Params for ReplayConfig {
+    fn validate(&self) -> Result<(), String> {
+        let recording = self.recording()?;
+        if !recording_path(recording).is_file() {
+            return Err(format!(
+                "recording: {} is neither a run directory with a recording.mcap nor an MCAP file",
+                recording.display()
+            ));
+        }
+        Ok(())
     }
-    Ok(())
 }
 
-struct Replay {
+/// The replay's ports: the recorded streams, and the actuations that pace them.
+#[derive(Debug)]
+pub struct ReplayPorts {
+    state: Output<TrailerState>,
+    trials: Output<TrialResult>,
+    applied: Input<AppliedActuation>,
+}
+
+/// The replay node.
+#[derive(Debug)]
+pub struct ReplayNode {
     ticks: Vec<RecordedTick>,
     next: usize,
-    state: TopicPublisher<TrailerState>,
-    trials: TopicPublisher<TrialResult>,
     trials_done: u32,
     budget: Option<u32>,
 }
 
-impl Replay {
-    /// Publishes the next recorded tick; returns its tick number, or `None` when the
-    /// recording or the trial budget is spent.
-    fn publish_next(&mut self, ctx: &mut NodeContext) -> Result<Option<u64>, BoxError> {
-        if self.budget.is_some_and(|b| self.trials_done >= b) {
-            return Ok(None);
-        }
+impl Role for ReplayNode {
+    const NAME: &'static str = "replay";
+    const SUMMARY: &'static str = "a recording in place of the world simulation: its trailer/state and world/trials, on the graph's clock";
+    type Params = ReplayConfig;
+    type Ports = ReplayPorts;
+
+    fn ports(p: &mut PortSet) -> Result<ReplayPorts, NodeError> {
+        Ok(ReplayPorts {
+            state: p.output(
+                "state",
+                topics::TRAILER_STATE,
+                "the recorded states, headers as recorded",
+            )?,
+            trials: p.output("trials", topics::WORLD_TRIALS, "the recorded trial results")?,
+            applied: p.input(
+                "applied",
+                topics::ACTUATOR_APPLIED,
+                "the actuations that pace the replay",
+            )?,
+        })
+    }
+
+    fn new(config: ReplayConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        let ticks = load(&config)?;
+        eprintln!(
+            "{}: replaying {} ticks from {}",
+            setup.name(),
+            ticks.len(),
+            recording_path(config.recording()?).display()
+        );
+        Ok(Self {
+            ticks,
+            next: 0,
+            trials_done: 0,
+            budget: setup.trials(),
+        })
+    }
+}
+
+impl ClockRole for ReplayNode {
+    type Actuation = AppliedActuation;
+
+    fn actuation(p: &ReplayPorts) -> &Input<AppliedActuation> {
+        &p.applied
+    }
+
+    fn start(&mut self) {}
+
+    /// Publishes the next recorded tick, headers unchanged.
+    fn publish(&mut self, p: &mut ReplayPorts, _tick: u64) -> Result<u64, RoleError> {
         let Some(t) = self.ticks.get(self.next).copied() else {
-            return Ok(None);
+            return Err("the replay ran past its recording".into());
         };
         self.next += 1;
-        let tick = t.state.header.tick;
-        self.state.publish_recorded(t.state)?;
-        ctx.tick(tick);
+        p.state.publish_recorded(t.state)?;
         if let Some(result) = t.trial {
-            self.trials.publish_recorded(result)?;
+            p.trials.publish_recorded(result)?;
             self.trials_done += 1;
         }
-        Ok(Some(tick))
+        Ok(t.state.header.tick)
     }
-}
 
-fn run(mut ctx: NodeContext) -> RoleResult {
-    let config: ReplayConfig = ctx.params()?;
-    let ticks = load(&config)?;
-    eprintln!(
-        "{}: replaying {} ticks from {}",
-        ctx.name(),
-        ticks.len(),
-        recording_path(config.recording()?).display()
-    );
-    let mut replay = Replay {
-        ticks,
-        next: 0,
-        state: ctx.publisher(&topics::TRAILER_STATE)?,
-        trials: ctx.publisher(&topics::WORLD_TRIALS)?,
-        trials_done: 0,
-        budget: ctx.graph.trials(),
-    };
-    let applied = ctx.subscriber(&topics::ACTUATOR_APPLIED)?;
-    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
-    ctx.report_ready()?;
-
-    if ctx.wait_for_start(&control)? {
-        let started = Instant::now();
-        let finished = match ctx.mode() {
-            ClockMode::Lockstep => run_lockstep(&mut ctx, &mut replay, &applied, &control)?,
-            ClockMode::Realtime => run_realtime(&mut ctx, &mut replay, &applied, &control)?,
-        };
-        let elapsed = started.elapsed().as_secs_f64();
-        if elapsed > 0.0 {
-            ctx.stats.loop_steps_per_s = ctx.stats.ticks_processed as f64 / elapsed;
-        }
-        if finished {
-            ctx.report_done()?;
-            ctx.wait_for_termination(&control)?;
-        }
+    /// The recording, or the graph's trial budget, is spent.
+    fn budget_spent(&self) -> bool {
+        self.next >= self.ticks.len() || self.budget.is_some_and(|b| self.trials_done >= b)
     }
-    ctx.stats.record_publisher(&replay.state);
-    ctx.stats.record_publisher(&replay.trials);
-    ctx.stats.record_subscriber(&applied);
-    // The launcher's last word (Stop) arrives as the run ends; it is read, not lost.
-    let _ = control.drain(|_| {});
-    ctx.stats.record_subscriber(&control);
-    ctx.write_stats()?;
-    Ok(())
-}
 
-/// Returns `true` when the recording (or the trial budget) is spent, `false` on a
-/// termination request.
-fn run_lockstep(
-    ctx: &mut NodeContext,
-    replay: &mut Replay,
-    applied: &TopicSubscriber<AppliedActuation>,
-    control: &TopicSubscriber<GraphControl>,
-) -> Result<bool, BoxError> {
-    let ws = waitset()?;
-    let _guard = ws
-        .attach_notification(applied.listener())
-        .map_err(ipc_err)?;
-    loop {
-        // Commands meant for other nodes (hot-swap); read so they never pile up.
-        control.drain(|_| {})?;
-        let Some(tick) = replay.publish_next(ctx)? else {
-            return Ok(true);
-        };
-        let mut answered = false;
-        while !answered {
-            applied.drain(|a| answered |= a.header.tick == tick)?;
-            if answered {
-                break;
-            }
-            match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
-                Ok(r) if ctx.stop_requested(&r) => {
-                    return Ok(false);
-                }
-                Ok(_) => {}
-                Err(e) => return Err(ipc_err(e).into()),
-            }
-        }
-    }
-}
-
-fn run_realtime(
-    ctx: &mut NodeContext,
-    replay: &mut Replay,
-    applied: &TopicSubscriber<AppliedActuation>,
-    control: &TopicSubscriber<GraphControl>,
-) -> Result<bool, BoxError> {
-    let timer = TickTimer::new(ctx.graph.rate_hz())?;
-    let ws = waitset()?;
-    let timer_guard = ws.attach_notification(&timer).map_err(ipc_err)?;
-    let _applied_guard = ws
-        .attach_notification(applied.listener())
-        .map_err(ipc_err)?;
-    let Some(mut tick) = replay.publish_next(ctx)? else {
-        return Ok(true);
-    };
-    let mut answered = false;
-    loop {
-        // Commands meant for other nodes (hot-swap); read so they never pile up.
-        control.drain(|_| {})?;
-        let mut fired = false;
-        let result = ws.wait_and_process_once(|id| {
-            if id.has_event_from(&timer_guard) {
-                fired = true;
-            }
-            CallbackProgression::Continue
-        });
-        match result {
-            Ok(r) if ctx.stop_requested(&r) => {
-                return Ok(false);
-            }
-            Ok(_) => {}
-            Err(e) => return Err(ipc_err(e).into()),
-        }
-        applied.drain(|a| answered |= a.header.tick == tick)?;
-        if !fired {
-            continue;
-        }
-        let expirations = timer.expirations()?;
-        if expirations == 0 {
-            continue;
-        }
-        ctx.stats.deadline_misses += expirations - 1 + u64::from(!answered);
-        answered = false;
-        let Some(next) = replay.publish_next(ctx)? else {
-            return Ok(true);
-        };
-        tick = next;
-    }
+    /// The actuations do not steer a recorded rig: the next tick is the next recorded one.
+    fn advance(&mut self, _: Option<&AppliedActuation>) {}
 }

@@ -203,6 +203,33 @@ pub fn load<T: Checkpointable>(path: &Path) -> Result<T, CheckpointError> {
     })
 }
 
+/// A copy of some learner's state, ready to be written: what a role hands the framework,
+/// whatever its state type.
+pub trait SavedState: Send + 'static {
+    /// Writes it to `path` (atomically; see [`save`]).
+    fn save_to(&self, path: &Path) -> Result<(), CheckpointError>;
+    /// Trials learned, as the envelope records it.
+    fn trials(&self) -> u32;
+}
+
+impl<T: Checkpointable + Send + 'static> SavedState for T {
+    fn save_to(&self, path: &Path) -> Result<(), CheckpointError> {
+        save(path, self)
+    }
+    fn trials(&self) -> u32 {
+        self.trials_learned()
+    }
+}
+
+impl SavedState for Box<dyn SavedState> {
+    fn save_to(&self, path: &Path) -> Result<(), CheckpointError> {
+        (**self).save_to(path)
+    }
+    fn trials(&self) -> u32 {
+        (**self).trials()
+    }
+}
+
 /// Writes checkpoints on a background thread, so that a control loop never waits on the
 /// disk. The thread runs under the normal scheduler even when the loop is realtime.
 ///
@@ -211,7 +238,7 @@ pub fn load<T: Checkpointable>(path: &Path) -> Result<T, CheckpointError> {
 /// the trials costs intermediate checkpoints, never freshness: the next write is always
 /// of the newest state. [`finish`](Self::finish) waits and writes the final state.
 #[derive(Debug)]
-pub struct CheckpointWriter<T: Checkpointable + Send + 'static> {
+pub struct CheckpointWriter<T: SavedState> {
     path: PathBuf,
     queue: Option<crossbeam_channel::Sender<T>>,
     // The queue's other end, to take back a copy that a newer one replaces.
@@ -221,7 +248,7 @@ pub struct CheckpointWriter<T: Checkpointable + Send + 'static> {
     superseded: u64,
 }
 
-impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
+impl<T: SavedState> CheckpointWriter<T> {
     /// A writer for `path`.
     pub fn new(path: PathBuf) -> Self {
         let (queue, jobs) = crossbeam_channel::bounded::<T>(1);
@@ -233,7 +260,7 @@ impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
             .spawn(move || {
                 crate::realtime::set_normal_for_this_thread();
                 for state in jobs {
-                    if let Err(e) = save(&target, &state) {
+                    if let Err(e) = state.save_to(&target) {
                         let _ = report.send(e);
                     }
                 }
@@ -267,7 +294,7 @@ impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
                 Ok(())
             }
             // No thread (spawn failed): write in place rather than not at all.
-            _ => save(&self.path, &state),
+            _ => state.save_to(&self.path),
         }
     }
 
@@ -296,7 +323,7 @@ impl<T: Checkpointable + Send + 'static> CheckpointWriter<T> {
             let _ = t.join();
         }
         let earlier = self.errors.try_iter().next();
-        save(&self.path, last)?;
+        last.save_to(&self.path)?;
         earlier.map_or(Ok(()), Err)
     }
 }

@@ -157,7 +157,13 @@ struct NodeProcess {
     last_exit: Option<ExitStatus>,
     respawn_at: Option<Instant>,
     ready: bool,
+    /// Outside the loop (the recorder): given longer to stop, since it is finishing files.
+    background: bool,
 }
+
+/// How long a background node (the recorder) may take to finish its files after SIGTERM:
+/// a recording cut short by a kill loses its summary, and the loop has stopped by then.
+const BACKGROUND_STOP_TIMEOUT: Duration = Duration::from_secs(120);
 
 fn describe(status: &ExitStatus) -> String {
     if let Some(code) = status.code() {
@@ -398,7 +404,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
     let mut procs: Vec<NodeProcess> = graph
         .nodes()
         .iter()
-        .map(|n| NodeProcess {
+        .enumerate()
+        .map(|(i, n)| NodeProcess {
             name: n.name().to_string(),
             role: n.role().unwrap_or("exec").to_string(),
             log: run_dir.join("logs").join(format!("{}.log", n.name())),
@@ -410,6 +417,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             last_exit: None,
             respawn_at: None,
             ready: false,
+            background: graph.is_background(i),
         })
         .collect();
 
@@ -1225,6 +1233,7 @@ fn begin_swap(
             last_exit: None,
             respawn_at: None,
             ready: false,
+            background: false,
         },
         spawn,
         phase,
@@ -1371,6 +1380,11 @@ fn stop_process(p: &mut NodeProcess, timeout: Duration) {
     }
     let pid = nix::unistd::Pid::from_raw(p.pid as i32);
     let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    let timeout = if p.background {
+        timeout.max(BACKGROUND_STOP_TIMEOUT)
+    } else {
+        timeout
+    };
     let deadline = Instant::now() + timeout;
     loop {
         if let Ok(Some(st)) = child.try_wait() {

@@ -1,8 +1,9 @@
 //! reflex runtime core: sample types, the typed topic API over iceoryx2, graph files, clock
 //! modes, the node context and the launcher.
 //!
-//! Role crates (`sensors`, `learners`, `actuators`) depend on this crate and export
-//! [`role::RoleSpec`]s; the `reflex` binary puts them together.
+//! Role crates (`sensors`, `learners`, `actuators`, `recordings`) depend on this crate and
+//! register their roles ([`role::Role`], [`registry::Registry`]); the `reflex` binary, or
+//! a user's binary, puts them together.
 
 pub mod checkpoint;
 pub mod clock;
@@ -10,11 +11,14 @@ pub mod graph;
 pub mod ipc_config;
 pub mod launcher;
 pub mod node;
+pub mod ports;
 pub mod ps;
 pub mod raw_topic;
 pub mod realtime;
+pub mod registry;
 pub mod role;
 pub mod samples;
+pub mod serve;
 pub mod summary;
 pub mod swap;
 pub mod topic;

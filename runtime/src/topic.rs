@@ -285,6 +285,8 @@ pub struct TopicPublisher<T: Stamped> {
     source_node: u32,
     incarnation: u32,
     next_sequence: u64,
+    /// Samples published, shared with whoever reports the node's statistics.
+    published: std::rc::Rc<core::cell::Cell<u64>>,
 }
 
 impl<T: Stamped> core::fmt::Debug for TopicPublisher<T> {
@@ -330,6 +332,7 @@ impl<T: Stamped> TopicPublisher<T> {
             source_node,
             incarnation: 0,
             next_sequence: 0,
+            published: Default::default(),
         })
     }
 
@@ -364,6 +367,7 @@ impl<T: Stamped> TopicPublisher<T> {
         let sample = sample.write_payload(value);
         sample.send().map_err(|e| io_err(&self.topic, "send", e))?;
         self.next_sequence += 1;
+        self.published.set(self.next_sequence);
         self.notifier
             .notify()
             .map_err(|e| io_err(&self.topic, "notify", e))?;
@@ -379,6 +383,11 @@ impl<T: Stamped> TopicPublisher<T> {
     /// Samples published so far.
     pub fn published(&self) -> u64 {
         self.next_sequence
+    }
+
+    /// A handle on the published count that outlives borrows of the publisher.
+    pub fn published_handle(&self) -> std::rc::Rc<core::cell::Cell<u64>> {
+        self.published.clone()
     }
 
     /// The topic name relative to the domain.
@@ -439,9 +448,10 @@ pub struct TopicSubscriber<T: Stamped> {
     /// `None` for a polled subscriber: publishers then have nobody to notify, so it costs
     /// the control loop nothing.
     listener: Option<Listener<ipc::Service>>,
+    event: EventFactory,
     // Interior mutability lets `drain` take `&self` while a WaitSet guard borrows the
     // listener.
-    accounting: core::cell::RefCell<SequenceAccounting>,
+    accounting: std::rc::Rc<core::cell::RefCell<SequenceAccounting>>,
 }
 
 impl<T: Stamped> core::fmt::Debug for TopicSubscriber<T> {
@@ -473,9 +483,7 @@ impl<T: Stamped> TopicSubscriber<T> {
         topic: &Topic<T>,
         buffer: usize,
     ) -> Result<Self, TopicError> {
-        let mut s = Self::open_with_buffer(node, domain, topic, buffer)?;
-        s.listener = None;
-        Ok(s)
+        Self::open_impl(node, domain, topic, buffer, false)
     }
 
     /// Like [`TopicSubscriber::open`] with a buffer of `buffer` samples, at most
@@ -486,6 +494,16 @@ impl<T: Stamped> TopicSubscriber<T> {
         topic: &Topic<T>,
         buffer: usize,
     ) -> Result<Self, TopicError> {
+        Self::open_impl(node, domain, topic, buffer, true)
+    }
+
+    fn open_impl(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        topic: &Topic<T>,
+        buffer: usize,
+        listen: bool,
+    ) -> Result<Self, TopicError> {
         let full = service_name(domain, topic.spec.name);
         let (pubsub, event) = open_services::<T>(node, &full, &topic.spec)?;
         let subscriber = pubsub
@@ -493,16 +511,23 @@ impl<T: Stamped> TopicSubscriber<T> {
             .buffer_size(buffer.clamp(1, topic.spec.subscriber_buffer.max(RECORDER_BUFFER)))
             .create()
             .map_err(|e| open_err(&full, "subscriber", e))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| open_err(&full, "listener", e))?;
+        let listener = if listen {
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| open_err(&full, "listener", e))?,
+            )
+        } else {
+            None
+        };
         Ok(Self {
             topic: full,
             relative: topic.spec.name,
             subscriber,
             service: pubsub,
-            listener: Some(listener),
+            listener,
+            event,
             accounting: Default::default(),
         })
     }
@@ -560,6 +585,17 @@ impl<T: Stamped> TopicSubscriber<T> {
     /// Received and lost counts so far.
     pub fn counters(&self) -> SubscriberCounters {
         self.accounting.borrow().counters
+    }
+
+    /// A handle on the counts that outlives borrows of the subscriber.
+    pub fn counters_handle(&self) -> std::rc::Rc<core::cell::RefCell<SequenceAccounting>> {
+        self.accounting.clone()
+    }
+
+    /// The event service the topic's publishers notify: another listener on it wakes a
+    /// wait set for this subscriber's samples (a polled subscriber has none of its own).
+    pub(crate) fn event_service(&self) -> &EventFactory {
+        &self.event
     }
 
     /// The topic name relative to the domain.

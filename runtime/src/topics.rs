@@ -261,3 +261,24 @@ pub const LAUNCHER_PUBLISHES: &[&str] = &["graph/control"];
 pub const OPERATOR_PUBLISHES: &[&str] = &["safety/estop"];
 /// Topics the launcher itself subscribes to.
 pub const LAUNCHER_SUBSCRIBES: &[&str] = &["graph/status", "world/trials"];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reflex_message::cdr;
+
+    #[test]
+    fn every_type_encodes_the_same_directly_and_through_the_cdr_crate() {
+        for ty in message_types() {
+            let b = ty.example_bytes();
+            let direct = cdr::encode(ty, &b).unwrap();
+            assert_eq!(
+                direct,
+                cdr::encode_with_serde(ty, &b).unwrap(),
+                "{}",
+                ty.type_name
+            );
+            assert_eq!(cdr::decode(ty, &direct).unwrap(), b, "{}", ty.type_name);
+        }
+    }
+}

@@ -9,11 +9,21 @@ pub mod trailer;
 pub mod trailer_node;
 pub mod turtlebot;
 pub mod turtlebot_node;
-pub mod world_clock;
+pub mod world_ports;
 
 pub use nav::{NavAction, NavConfig, NavWorld};
-pub use nav_node::ROLE as NAV_SIM_ROLE;
+pub use nav_node::NavSim;
 pub use trailer::{StartDistribution, TrailerConfig, TrailerWorld};
-pub use trailer_node::ROLE as TRAILER_SIM_ROLE;
+pub use trailer_node::TrailerSim;
 pub use turtlebot::{TurtleConfig, TurtleWorld};
-pub use turtlebot_node::ROLE as TURTLEBOT_SIM_ROLE;
+pub use turtlebot_node::TurtleSim;
+
+use reflex_runtime::registry::Registry;
+use reflex_runtime::role::RoleSpec;
+
+/// Registers the world simulations, each the clock of its world.
+pub fn register(r: &mut Registry) {
+    r.role(RoleSpec::clock::<TrailerSim>().for_world("trailer"))
+        .role(RoleSpec::clock::<NavSim>().for_world("nav"))
+        .role(RoleSpec::clock::<TurtleSim>().for_world("turtlebot"));
+}

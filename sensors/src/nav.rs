@@ -62,7 +62,7 @@ pub struct Obstacle {
 }
 
 /// Where the obstacles are.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum ObstacleLayout {
     /// A built-in layout by name: `"none"` or `"paper-10"`.
@@ -98,7 +98,9 @@ pub const PAPER_10: [[f64; 3]; 10] = [
 ];
 
 /// How the paper's levels [0, 1000, 2000] mm and [−30°, 0°, 30°] become 3 bins each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum BinReading {
     /// Each value goes to the nearest level: distance cuts at 500 and 1500 mm, angle cuts
@@ -111,7 +113,9 @@ pub enum BinReading {
 }
 
 /// What the arena's boundary does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum WallMode {
     /// The boundary stops the robot: a forward move ends at the wall, with no collision.
@@ -127,7 +131,7 @@ pub enum WallMode {
 }
 
 /// The world's parameters. Every field has the default documented on it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NavConfig {
     /// Arena width in mm (5000).

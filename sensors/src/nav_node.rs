@@ -1,37 +1,25 @@
-//! The `nav-sim` role: runs [`NavWorld`] as the graph's clock, through the shared
-//! [`world_clock`](crate::world_clock) loop. One tick is one action.
+//! The `nav-sim` role: runs [`NavWorld`] as the graph's clock. One tick is one action.
 //!
 //! The actuator path carries the discrete action as a steering/throttle pair (see
 //! [`action_command`]); the bridge's applied actuation is read back into an action here.
 //! Neutral (the supervisor's safe command, or the bridge's watchdog) holds the robot still
 //! for the tick, which costs the paper's −2.
 
-use reflex_runtime::node::NodeContext;
-use reflex_runtime::role::{RoleResult, RoleSpec, parse_params};
+use reflex_runtime::node::NodeError;
+use reflex_runtime::ports::{Input, PortSet};
+use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{AppliedActuation, NavState, TrialOutcome, TrialResult};
-use reflex_runtime::topic::TopicPublisher;
 use reflex_runtime::topics;
 
 use crate::nav::{NavAction, NavConfig, NavOutcome, NavWorld};
-use crate::world_clock::{ClockedWorld, run_clock};
+use crate::world_ports::WorldPorts;
 
-/// The role as graph files name it.
-pub const ROLE: RoleSpec = RoleSpec {
-    name: "nav-sim",
-    summary: "navigation among obstacles (the navigation paper's simulator); the graph's clock",
-    publishes: &["nav/state", "world/trials", "graph/status"],
-    subscribes: &["actuator/applied", "graph/control"],
-    clock: true,
-    background: false,
-    validate_params,
-    run,
-};
-
-fn validate_params(params: &toml::Table) -> Result<(), String> {
-    let cfg: NavConfig = parse_params(params)?;
-    cfg.resolve_obstacles()
-        .map(|_| ())
-        .map_err(|e| e.to_string())
+impl Params for NavConfig {
+    fn validate(&self) -> Result<(), String> {
+        self.resolve_obstacles()
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
 }
 
 /// `applied_action` when the robot was held still.
@@ -60,10 +48,10 @@ pub fn applied_action(a: &AppliedActuation) -> Option<NavAction> {
     }
 }
 
-struct Sim {
+/// The nav-sim node.
+#[derive(Debug)]
+pub struct NavSim {
     world: NavWorld,
-    state: TopicPublisher<NavState>,
-    trials: TopicPublisher<TrialResult>,
     successes: u32,
     budget: Option<u32>,
     last_reward: f64,
@@ -81,7 +69,7 @@ fn trial_outcome(o: NavOutcome) -> TrialOutcome {
     }
 }
 
-impl Sim {
+impl NavSim {
     fn sample(&self) -> NavState {
         let o = self.world.observe();
         let (x, y, heading) = self.world.pose();
@@ -116,19 +104,48 @@ impl Sim {
     }
 }
 
-impl ClockedWorld for Sim {
+impl Role for NavSim {
+    const NAME: &'static str = "nav-sim";
+    const SUMMARY: &'static str =
+        "navigation among obstacles (the navigation paper's simulator); the graph's clock";
+    type Params = NavConfig;
+    type Ports = WorldPorts<NavState>;
+
+    fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
+        WorldPorts::declare(p, topics::NAV_STATE)
+    }
+
+    fn new(config: NavConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+        Ok(Self {
+            world: NavWorld::new(config, setup.seed())?,
+            successes: 0,
+            budget: setup.trials(),
+            last_reward: 0.0,
+            episode_return: 0.0,
+            last_action: HELD,
+            outcome: NavOutcome::Running,
+        })
+    }
+}
+
+impl ClockRole for NavSim {
+    type Actuation = AppliedActuation;
+
+    fn actuation(p: &Self::Ports) -> &Input<AppliedActuation> {
+        &p.applied
+    }
+
     fn start(&mut self) {
         self.new_episode();
     }
 
-    fn publish(&mut self, ctx: &mut NodeContext, tick: u64) -> RoleResult {
-        self.state.publish(tick, self.sample())?;
-        ctx.tick(tick);
+    fn publish(&mut self, p: &mut Self::Ports, tick: u64) -> Result<u64, RoleError> {
+        p.state.publish(tick, self.sample())?;
         if self.outcome.is_over() {
             if self.outcome == NavOutcome::Goal {
                 self.successes += 1;
             }
-            self.trials.publish(
+            p.trials.publish(
                 tick,
                 TrialResult {
                     trial: self.world.episode(),
@@ -139,7 +156,7 @@ impl ClockedWorld for Sim {
                 },
             )?;
         }
-        Ok(())
+        Ok(tick)
     }
 
     fn budget_spent(&self) -> bool {
@@ -165,28 +182,6 @@ impl ClockedWorld for Sim {
         self.episode_return += step.reward;
         self.outcome = step.outcome;
     }
-
-    fn record_stats(&self, ctx: &mut NodeContext) {
-        ctx.stats.record_publisher(&self.state);
-        ctx.stats.record_publisher(&self.trials);
-    }
-}
-
-fn run(ctx: NodeContext) -> RoleResult {
-    let config: NavConfig = ctx.params()?;
-    let world = NavWorld::new(config, ctx.seed())?;
-    let mut sim = Sim {
-        world,
-        state: ctx.publisher(&topics::NAV_STATE)?,
-        trials: ctx.publisher(&topics::WORLD_TRIALS)?,
-        successes: 0,
-        budget: ctx.graph.trials(),
-        last_reward: 0.0,
-        episode_return: 0.0,
-        last_action: HELD,
-        outcome: NavOutcome::Running,
-    };
-    run_clock(ctx, &mut sim)
 }
 
 #[cfg(test)]

@@ -34,7 +34,9 @@ pub const SIX_FEET_M: f64 = 6.0 * 0.3048;
 pub const MAX_TRAILERS: usize = 2;
 
 /// How a trial's initial goal and hitch angles are chosen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum StartDistribution {
     /// Every angle uniform over its configured range, the cab's front bumper at the start
@@ -72,7 +74,7 @@ impl core::str::FromStr for StartDistribution {
 
 /// World parameters. Every field has a default; graph files override them in the
 /// trailer-sim node's `[params]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrailerConfig {
     /// Number of trailers, 1 or 2 (2 is the slides' three-input case 3).

@@ -74,7 +74,9 @@ pub const PLAZA_GOALS: [[f64; 2]; 13] = [
 ];
 
 /// The per-step reward before the terminal cases.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum TurtleReward {
     /// ROBOTIS's yaw/distance shaping ([`robotis_reward`]): the spec, and the default.
@@ -99,7 +101,7 @@ pub struct TurtleConfigError {
 
 /// The world's parameters (the `turtlebot-sim` node's `params`). Every field has the
 /// default documented on it: the ROBOTIS values.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TurtleConfig {
     /// The stage, 1 to 4 (1).

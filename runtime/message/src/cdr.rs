@@ -21,7 +21,93 @@ pub struct CdrError {
 const ENCAPSULATION_LE: [u8; 4] = [0, 1, 0, 0];
 
 /// The CDR encoding (encapsulation header first) of the sample `bytes` of type `ty`.
+///
+/// Written directly from the description (the recorder encodes every sample, so this is
+/// its hot path): each number aligned to its size from the end of the encapsulation
+/// header, little-endian, sequences with a `u32` length first. [`encode_with_serde`]
+/// produces the same bytes through the `cdr` crate; a test holds the two together.
 pub fn encode(ty: &MessageType, bytes: &[u8]) -> Result<Vec<u8>, CdrError> {
+    if bytes.len() != ty.size {
+        return Err(CdrError {
+            what: "encoding",
+            type_name: ty.type_name.clone(),
+            reason: format!("{} bytes, expected {}", bytes.len(), ty.size),
+        });
+    }
+    let mut out = Vec::with_capacity(ty.size + 64);
+    out.extend_from_slice(&ENCAPSULATION_LE);
+    write_message(ty, bytes, &mut out);
+    Ok(out)
+}
+
+/// Pads `out` so that the next `align`-byte value starts aligned (counted after the
+/// 4-byte encapsulation header).
+fn pad(out: &mut Vec<u8>, align: usize) {
+    let at = out.len() - ENCAPSULATION_LE.len();
+    let rem = at % align;
+    if rem != 0 {
+        out.resize(out.len() + align - rem, 0);
+    }
+}
+
+fn write_message(ty: &MessageType, bytes: &[u8], out: &mut Vec<u8>) {
+    for f in ty.ros_fields() {
+        let field = &bytes[f.offset..f.offset + f.ty.size()];
+        match ty.count_of(f, bytes) {
+            Some(n) => {
+                pad(out, 4);
+                out.extend_from_slice(&(n as u32).to_le_bytes());
+                let (elem, _) = f.ty.flattened().expect("a sequence is an array");
+                write_elements(elem, field, n, out);
+            }
+            None => write_field(&f.ty, field, out),
+        }
+    }
+}
+
+fn write_elements(elem: &FieldType, bytes: &[u8], n: usize, out: &mut Vec<u8>) {
+    let size = elem.size();
+    if let FieldType::Primitive(p) = elem {
+        // Numbers of one size: aligned once, then their bytes as they are (this machine
+        // is little-endian, as the encoding).
+        if n > 0 {
+            pad(out, p.size());
+            out.extend_from_slice(&bytes[..n * size]);
+        }
+        return;
+    }
+    for i in 0..n {
+        write_field(elem, &bytes[i * size..(i + 1) * size], out);
+    }
+}
+
+fn write_field(ty: &FieldType, bytes: &[u8], out: &mut Vec<u8>) {
+    match ty {
+        FieldType::Primitive(p) => {
+            pad(out, p.size());
+            out.extend_from_slice(&bytes[..p.size()]);
+        }
+        FieldType::Time => {
+            let ns = u64::from_ne_bytes(bytes[..8].try_into().expect("8 bytes"));
+            pad(out, 4);
+            let sec = (ns / 1_000_000_000).min(i32::MAX as u64) as i32;
+            out.extend_from_slice(&sec.to_le_bytes());
+            out.extend_from_slice(&((ns % 1_000_000_000) as u32).to_le_bytes());
+        }
+        FieldType::Message(m) => write_message(m, bytes, out),
+        FieldType::Array { .. } => {
+            let (elem, n) = ty.flattened().expect("an array");
+            write_elements(elem, bytes, n, out);
+        }
+    }
+}
+
+// The encoding assumes a little-endian machine, as every platform iceoryx2 runs on here.
+const _: () = assert!(cfg!(target_endian = "little"));
+
+/// [`encode`] through serde and the `cdr` crate: the reference the direct encoder is
+/// tested against.
+pub fn encode_with_serde(ty: &MessageType, bytes: &[u8]) -> Result<Vec<u8>, CdrError> {
     let err = |reason: String| CdrError {
         what: "encoding",
         type_name: ty.type_name.clone(),

@@ -380,6 +380,14 @@ fn fill_example(ty: &MessageType, out: &mut [u8], next: &mut u64) {
                 .and_then(|g| g.ty.flattened())
                 .map_or(0, |(_, n)| n);
             slot.copy_from_slice(&(cap.min(2) as u32).to_ne_bytes());
+        } else if f.count.is_some() {
+            // A bounded sequence: its first two elements, the rest zero (unused entries
+            // carry no data, and decoding leaves them zero).
+            let (elem, cap) = f.ty.flattened().expect("a sequence is an array");
+            let size = elem.size();
+            for i in 0..cap.min(2) {
+                fill_field(elem, &mut slot[i * size..(i + 1) * size], next);
+            }
         } else {
             fill_field(&f.ty, slot, next);
         }

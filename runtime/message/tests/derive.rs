@@ -183,3 +183,23 @@ fn read_refuses_another_type() {
             .is_none()
     );
 }
+
+#[test]
+fn the_direct_encoder_writes_what_the_cdr_crate_writes() {
+    let mut p = probe();
+    for count in 0..=4 {
+        p.count = count;
+        let b = bytes(&p);
+        assert_eq!(
+            cdr::encode(Probe::message_type(), &b).unwrap(),
+            cdr::encode_with_serde(Probe::message_type(), &b).unwrap(),
+            "count {count}"
+        );
+    }
+    let h = SampleHeader::message_type();
+    let e = h.example_bytes();
+    assert_eq!(
+        cdr::encode(h, &e).unwrap(),
+        cdr::encode_with_serde(h, &e).unwrap()
+    );
+}

@@ -11,7 +11,8 @@ use toml::Spanned;
 
 use crate::clock::ClockMode;
 use crate::role::RoleSpec;
-use crate::topics;
+
+mod topology;
 
 /// Highest tick rate accepted in realtime mode.
 pub const MAX_RATE_HZ: f64 = 10_000.0;
@@ -118,6 +119,10 @@ pub struct NodeSpec {
     /// Role parameters, checked by the role.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub params: Option<Spanned<toml::Table>>,
+    /// Port → topic bindings: `remap = { state = "turtlebot/state" }` binds the role's
+    /// port `state` to that topic instead of its default.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub remap: BTreeMap<String, Spanned<String>>,
     /// For `exec` nodes: topics the executable publishes.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub publishes: Vec<Spanned<String>>,
@@ -135,6 +140,31 @@ impl NodeSpec {
     /// The role name, if it is a built-in node.
     pub fn role(&self) -> Option<&str> {
         self.role.as_ref().map(|r| r.get_ref().as_str())
+    }
+
+    /// The port bindings of `remap`, port name → topic name.
+    pub fn remap(&self) -> BTreeMap<String, String> {
+        self.remap
+            .iter()
+            .map(|(k, v)| (k.clone(), v.get_ref().clone()))
+            .collect()
+    }
+
+    /// A node the launcher adds: `name` with role `role`, nothing else set.
+    pub fn builtin(name: &str, role: &str) -> Self {
+        NodeSpec {
+            name: Spanned::new(0..0, name.to_string()),
+            role: Some(Spanned::new(0..0, role.to_string())),
+            exec: None,
+            args: Vec::new(),
+            cpu: None,
+            priority: None,
+            restart: RestartPolicy::default(),
+            params: None,
+            remap: BTreeMap::new(),
+            publishes: Vec::new(),
+            subscribes: Vec::new(),
+        }
     }
 
     /// The params table (empty if none was given).
@@ -268,12 +298,11 @@ pub struct Graph {
     pub file: GraphFile,
     /// Index of the clock node in `file.nodes`.
     pub clock_node: usize,
-    /// Per node, whether its role runs outside the control loop (see
-    /// [`RoleSpec::background`]).
-    background: Vec<bool>,
-    /// Per node, whether it publishes `learner/command`: a learner, which the hot-swap
-    /// and the supervisor's authority are about.
-    learners: Vec<bool>,
+    /// The world the graph runs (its clock role's), which picks each generic role's
+    /// variant.
+    pub world: Option<&'static str>,
+    /// Per node, its resolved role (`None` for an `exec` node).
+    roles: Vec<Option<RoleSpec>>,
 }
 
 impl Graph {
@@ -305,19 +334,31 @@ impl Graph {
     pub fn nodes(&self) -> &[NodeSpec] {
         &self.file.nodes
     }
-    /// Whether node `index` is a learner (publishes `learner/command`).
+    /// Node `index`'s role, `None` for an `exec` node.
+    pub fn role_of(&self, index: usize) -> Option<&RoleSpec> {
+        self.roles.get(index)?.as_ref()
+    }
+    /// Whether node `index` is a learner: a swappable role, or an `exec` node that
+    /// publishes `learner/command`.
     pub fn is_learner(&self, index: usize) -> bool {
-        self.learners.get(index).copied().unwrap_or(false)
+        match self.role_of(index) {
+            Some(r) => r.swappable,
+            None => self.file.nodes.get(index).is_some_and(|n| {
+                n.publishes
+                    .iter()
+                    .any(|t| t.get_ref() == crate::topics::LEARNER_COMMAND.name())
+            }),
+        }
     }
     /// Whether node `index`'s role works outside the control loop (the recorder).
     pub fn is_background(&self, index: usize) -> bool {
-        self.background.get(index).copied().unwrap_or(false)
+        self.role_of(index).is_some_and(RoleSpec::is_background)
     }
     /// The `SCHED_FIFO` priority node `index` runs at, or `None` for the normal scheduler:
     /// only in realtime mode, never for background roles, the node's `priority` before the
     /// graph's `realtime_priority`, and 0 meaning none.
     pub fn realtime_priority(&self, index: usize) -> Option<u8> {
-        if self.mode() != ClockMode::Realtime || self.background.get(index).copied()? {
+        if self.mode() != ClockMode::Realtime || self.is_background(index) {
             return None;
         }
         let node = self.file.nodes.get(index)?;
@@ -419,7 +460,11 @@ fn valid_identifier(s: &str) -> bool {
 }
 
 /// Parses and validates a graph file. `available_cpus` bounds `cpu`; `roles` are the
-/// built-in roles the binary offers.
+/// roles the binary offers.
+///
+/// The checks run in order, each its own function: the TOML itself, the command-line
+/// overrides, the graph-wide settings, each node's role and params, the topology (every
+/// port bound to a topic of its type, every input published), then the CPUs.
 pub fn parse(
     file_label: &str,
     text: &str,
@@ -436,7 +481,48 @@ pub fn parse(
         let message = e.message().trim().to_string();
         loc.at(span, "toml", message)
     })?;
+    let set_by = apply_overrides(&mut file, overrides, &loc)?;
+    check_settings(&file, &loc)?;
+    let Resolved {
+        roles: mut node_roles,
+        mut clock_node,
+        world,
+    } = resolve_roles(&file, roles, &set_by, &loc)?;
+    topology::check(&file, &node_roles, &loc)?;
+    check_cpus(&file, available_cpus, &loc)?;
 
+    // Added after validation, so errors keep the user's own node indices. These nodes
+    // take no params and only publish graph/status, which admits every node.
+    for (name, role) in overrides.prepend_nodes.iter().rev() {
+        if file.nodes.iter().any(|n| n.name() == name) {
+            continue;
+        }
+        let spec = find_role(roles, role, world).ok_or_else(|| {
+            loc.nowhere(
+                "nodes",
+                format!("the launcher's node {name:?} needs role {role:?}, which this build lacks"),
+            )
+        })?;
+        file.nodes.insert(0, NodeSpec::builtin(name, role));
+        node_roles.insert(0, Some(*spec));
+        clock_node += 1;
+    }
+    Ok(Graph {
+        source: file_label.to_string(),
+        file,
+        clock_node,
+        world,
+        roles: node_roles,
+    })
+}
+
+/// Applies the command-line overrides; returns, per node, the `--set`s that touched it
+/// (to name them in param errors).
+fn apply_overrides(
+    file: &mut GraphFile,
+    overrides: &Overrides,
+    loc: &Locator,
+) -> Result<HashMap<String, Vec<String>>, GraphError> {
     if let Some(mode) = overrides.mode {
         file.mode = mode;
     }
@@ -452,8 +538,6 @@ pub fn parse(
     if let Some(d) = overrides.duration_s {
         file.duration_s = Some(Spanned::new(0..0, d));
     }
-
-    // Which command-line settings touched each node, to name them in param errors.
     let mut set_by: HashMap<String, Vec<String>> = HashMap::new();
     for o in &overrides.params {
         let mut hit = false;
@@ -491,7 +575,11 @@ pub fn parse(
             ));
         }
     }
+    Ok(set_by)
+}
 
+/// The graph-wide settings and the nodes' names and priorities.
+fn check_settings(file: &GraphFile, loc: &Locator) -> Result<(), GraphError> {
     if !valid_identifier(file.name.get_ref()) {
         return Err(loc.at(
             file.name.span(),
@@ -551,31 +639,13 @@ pub fn parse(
             "the graph has no nodes; add at least one [[nodes]] table",
         ));
     }
-
     let mut seen: HashMap<&str, usize> = HashMap::new();
-    let mut publishers: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    let mut subscriptions: Vec<(String, String, core::ops::Range<usize>, String)> = Vec::new();
-    let mut clock_nodes = Vec::new();
-    for t in topics::LAUNCHER_PUBLISHES {
-        publishers
-            .entry(t.to_string())
-            .or_default()
-            .push("launcher".into());
-    }
-    for t in topics::OPERATOR_PUBLISHES {
-        publishers
-            .entry(t.to_string())
-            .or_default()
-            .push("operator".into());
-    }
-
     for (i, node) in file.nodes.iter().enumerate() {
-        let field = |f: &str| format!("nodes[{i}].{f}");
         let name = node.name.get_ref().as_str();
         if !valid_identifier(name) {
             return Err(loc.at(
                 node.name.span(),
-                field("name"),
+                format!("nodes[{i}].name"),
                 format!(
                     "node name {name:?} must be 1-64 characters of letters, digits, '-' or '_'"
                 ),
@@ -584,156 +654,51 @@ pub fn parse(
         if let Some(prev) = seen.insert(name, i) {
             return Err(loc.at(
                 node.name.span(),
-                field("name"),
+                format!("nodes[{i}].name"),
                 format!("duplicate node name {name:?} (first used by nodes[{prev}])"),
             ));
         }
-        match (&node.role, &node.exec) {
-            (Some(_), Some(e)) => {
-                return Err(loc.at(
-                    e.span(),
-                    field("exec"),
-                    "set either `role` or `exec`, not both",
-                ));
-            }
-            (None, None) => {
-                return Err(loc.at(
-                    node.name.span(),
-                    field("role"),
-                    format!("node {name:?} needs a `role` or an `exec`"),
-                ));
-            }
-            (Some(role), None) => {
-                let Some(spec) = roles.iter().find(|r| r.name == role.get_ref()) else {
-                    let names: Vec<&str> = roles.iter().map(|r| r.name).collect();
-                    return Err(loc.at(
-                        role.span(),
-                        field("role"),
-                        format!(
-                            "unknown role {:?}; built-in roles: {}",
-                            role.get_ref(),
-                            names.join(", ")
-                        ),
-                    ));
-                };
-                if !node.publishes.is_empty() || !node.subscribes.is_empty() {
-                    return Err(loc.at(
-                        node.name.span(),
-                        field("publishes"),
-                        "`publishes`/`subscribes` are only for `exec` nodes; built-in roles declare their own topics",
-                    ));
-                }
-                let params = node.params();
-                if let Err(mut msg) = (spec.validate_params)(&params) {
-                    if let Some(origins) = set_by.get(name) {
-                        msg = format!("{msg} (params set by {})", origins.join(", "));
-                    }
-                    let span = node
-                        .params
-                        .as_ref()
-                        .map(|p| p.span())
-                        .unwrap_or(node.name.span());
-                    return Err(loc.at(span, field("params"), msg));
-                }
-                for t in spec.publishes {
-                    publishers
-                        .entry(t.to_string())
-                        .or_default()
-                        .push(name.to_string());
-                }
-                for t in spec.subscribes {
-                    subscriptions.push((
-                        name.to_string(),
-                        t.to_string(),
-                        role.span(),
-                        field("role"),
-                    ));
-                }
-                if spec.clock {
-                    clock_nodes.push(i);
-                }
-            }
-            (None, Some(exec)) => {
-                if exec.get_ref().trim().is_empty() {
-                    return Err(loc.at(exec.span(), field("exec"), "`exec` is empty"));
-                }
-                if node.params.is_some() {
-                    return Err(loc.at(
-                        node.name.span(),
-                        field("params"),
-                        "`params` are for built-in roles; pass `args` to an `exec` node",
-                    ));
-                }
-                for (j, t) in node.publishes.iter().enumerate() {
-                    if topics::spec(t.get_ref()).is_none() {
-                        return Err(loc.at(
-                            t.span(),
-                            format!("nodes[{i}].publishes[{j}]"),
-                            unknown_topic(t.get_ref()),
-                        ));
-                    }
-                    publishers
-                        .entry(t.get_ref().clone())
-                        .or_default()
-                        .push(name.to_string());
-                }
-                for (j, t) in node.subscribes.iter().enumerate() {
-                    if topics::spec(t.get_ref()).is_none() {
-                        return Err(loc.at(
-                            t.span(),
-                            format!("nodes[{i}].subscribes[{j}]"),
-                            unknown_topic(t.get_ref()),
-                        ));
-                    }
-                    subscriptions.push((
-                        name.to_string(),
-                        t.get_ref().clone(),
-                        t.span(),
-                        format!("nodes[{i}].subscribes[{j}]"),
-                    ));
-                }
-            }
-        }
-        if let Some(cpu) = &node.cpu {
-            if *cpu.get_ref() >= available_cpus {
-                return Err(loc.at(
-                    cpu.span(),
-                    field("cpu"),
-                    format!(
-                        "cpu {} does not exist; this machine has cpus 0..={}",
-                        cpu.get_ref(),
-                        available_cpus.saturating_sub(1)
-                    ),
-                ));
-            }
-        }
     }
+    Ok(())
+}
 
-    for (node, topic, span, field) in &subscriptions {
-        if !publishers.contains_key(topic) {
-            return Err(loc.at(
-                span.clone(),
-                field.clone(),
-                format!("node {node:?} subscribes to topic {topic:?}, which no node in the graph publishes"),
-            ));
-        }
-    }
-    for (topic, pubs) in &publishers {
-        if let Some(spec) = topics::spec(topic) {
-            if pubs.len() > spec.max_publishers {
-                return Err(loc.nowhere(
-                    "nodes",
-                    format!(
-                        "topic {topic:?} admits {} publisher(s) but {} nodes publish it: {}",
-                        spec.max_publishers,
-                        pubs.len(),
-                        pubs.join(", ")
-                    ),
-                ));
-            }
-        }
-    }
-    let clock_node = match clock_nodes.as_slice() {
+/// The role `name` for `world`: its variant for that world, else its world-independent
+/// entry.
+pub fn find_role<'a>(
+    roles: &'a [RoleSpec],
+    name: &str,
+    world: Option<&str>,
+) -> Option<&'a RoleSpec> {
+    roles
+        .iter()
+        .find(|r| r.name == name && r.world.is_some() && r.world == world)
+        .or_else(|| roles.iter().find(|r| r.name == name && r.world.is_none()))
+}
+
+/// Each node's role, resolved for the graph's world.
+struct Resolved {
+    /// Per node, its role (`None` for an `exec` node).
+    roles: Vec<Option<RoleSpec>>,
+    clock_node: usize,
+    world: Option<&'static str>,
+}
+
+/// Finds the clock node (which names the world), then every node's role for that
+/// world, and checks each node's params.
+fn resolve_roles(
+    file: &GraphFile,
+    roles: &[RoleSpec],
+    set_by: &HashMap<String, Vec<String>>,
+    loc: &Locator,
+) -> Result<Resolved, GraphError> {
+    let is_clock = |n: &NodeSpec| {
+        n.role()
+            .is_some_and(|r| roles.iter().any(|s| s.name == r && s.is_clock()))
+    };
+    let clocks: Vec<usize> = (0..file.nodes.len())
+        .filter(|&i| is_clock(&file.nodes[i]))
+        .collect();
+    let clock_node = match clocks.as_slice() {
         [one] => *one,
         [] => {
             return Err(loc.nowhere(
@@ -749,120 +714,232 @@ pub fn parse(
             ));
         }
     };
-
-    // Added after validation, so errors keep the user's own node indices. These nodes
-    // take no params and only publish graph/status, which admits every node.
-    let mut clock_node = clock_node;
-    for (name, role) in overrides.prepend_nodes.iter().rev() {
-        if file.nodes.iter().any(|n| n.name() == name) {
-            continue;
-        }
-        file.nodes.insert(
-            0,
-            NodeSpec {
-                name: Spanned::new(0..0, name.clone()),
-                role: Some(Spanned::new(0..0, role.clone())),
-                exec: None,
-                args: Vec::new(),
-                cpu: None,
-                priority: None,
-                restart: RestartPolicy::default(),
-                params: None,
-                publishes: Vec::new(),
-                subscribes: Vec::new(),
-            },
-        );
-        clock_node += 1;
+    let world = file.nodes[clock_node]
+        .role()
+        .and_then(|r| roles.iter().find(|s| s.name == r && s.is_clock()))
+        .and_then(|s| s.world);
+    let mut resolved = Vec::new();
+    for (i, node) in file.nodes.iter().enumerate() {
+        resolved.push(resolve_node(i, node, roles, world, set_by, loc)?);
     }
-
-    let background = file
-        .nodes
-        .iter()
-        .map(|n| {
-            n.role()
-                .and_then(|r| roles.iter().find(|s| s.name == r))
-                .is_some_and(|s| s.background)
-        })
-        .collect();
-    let learners = file
-        .nodes
-        .iter()
-        .map(|n| match n.role() {
-            Some(r) => roles
-                .iter()
-                .find(|s| s.name == r)
-                .is_some_and(|s| s.publishes.contains(&"learner/command")),
-            None => n.publishes.iter().any(|t| t.get_ref() == "learner/command"),
-        })
-        .collect();
-    Ok(Graph {
-        source: file_label.to_string(),
-        file,
+    Ok(Resolved {
+        roles: resolved,
         clock_node,
-        background,
-        learners,
+        world,
     })
 }
 
-fn unknown_topic(t: &str) -> String {
-    let names: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
-    format!("unknown topic {t:?}; known topics: {}", names.join(", "))
+fn resolve_node(
+    i: usize,
+    node: &NodeSpec,
+    roles: &[RoleSpec],
+    world: Option<&str>,
+    set_by: &HashMap<String, Vec<String>>,
+    loc: &Locator,
+) -> Result<Option<RoleSpec>, GraphError> {
+    let field = |f: &str| format!("nodes[{i}].{f}");
+    let name = node.name();
+    let role = match (&node.role, &node.exec) {
+        (Some(_), Some(e)) => {
+            return Err(loc.at(
+                e.span(),
+                field("exec"),
+                "set either `role` or `exec`, not both",
+            ));
+        }
+        (None, None) => {
+            return Err(loc.at(
+                node.name.span(),
+                field("role"),
+                format!("node {name:?} needs a `role` or an `exec`"),
+            ));
+        }
+        (None, Some(exec)) => {
+            if exec.get_ref().trim().is_empty() {
+                return Err(loc.at(exec.span(), field("exec"), "`exec` is empty"));
+            }
+            if node.params.is_some() {
+                return Err(loc.at(
+                    node.name.span(),
+                    field("params"),
+                    "`params` are for built-in roles; pass `args` to an `exec` node",
+                ));
+            }
+            return Ok(None);
+        }
+        (Some(role), None) => role,
+    };
+    let Some(spec) = find_role(roles, role.get_ref(), world) else {
+        let elsewhere: Vec<&str> = roles
+            .iter()
+            .filter(|r| r.name == role.get_ref())
+            .filter_map(|r| r.world)
+            .collect();
+        let message = if elsewhere.is_empty() {
+            let mut names: Vec<&str> = roles.iter().map(|r| r.name).collect();
+            names.dedup();
+            format!(
+                "unknown role {:?}; roles: {}",
+                role.get_ref(),
+                names.join(", ")
+            )
+        } else {
+            format!(
+                "role {:?} has no variant for this graph's world ({}); it is there for: {}",
+                role.get_ref(),
+                world.unwrap_or("none"),
+                elsewhere.join(", ")
+            )
+        };
+        return Err(loc.at(role.span(), field("role"), message));
+    };
+    if !node.publishes.is_empty() || !node.subscribes.is_empty() {
+        return Err(loc.at(
+            node.name.span(),
+            field("publishes"),
+            "`publishes`/`subscribes` are only for `exec` nodes; a role's ports are its own (bind them with `remap`)",
+        ));
+    }
+    if let Err(mut msg) = (spec.validate_params)(&node.params()) {
+        if let Some(origins) = set_by.get(name) {
+            msg = format!("{msg} (params set by {})", origins.join(", "));
+        }
+        let span = node
+            .params
+            .as_ref()
+            .map(|p| p.span())
+            .unwrap_or(node.name.span());
+        return Err(loc.at(span, field("params"), msg));
+    }
+    Ok(Some(*spec))
+}
+
+fn check_cpus(file: &GraphFile, available_cpus: usize, loc: &Locator) -> Result<(), GraphError> {
+    for (i, node) in file.nodes.iter().enumerate() {
+        if let Some(cpu) = &node.cpu {
+            if *cpu.get_ref() >= available_cpus {
+                return Err(loc.at(
+                    cpu.span(),
+                    format!("nodes[{i}].cpu"),
+                    format!(
+                        "cpu {} does not exist; this machine has cpus 0..={}",
+                        cpu.get_ref(),
+                        available_cpus.saturating_sub(1)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::node::NodeContext;
+    use crate::node::NodeError;
+    use crate::ports::{Input, Output, PortSet};
+    use crate::role::{ClockRole, Cx, LoopRole, Role, RoleError, RoleKind, Setup};
+    use crate::samples::{ActuatorCommand, AppliedActuation, TrailerState, TrialResult};
+    use crate::topics;
 
-    fn ok_params(_: &toml::Table) -> Result<(), String> {
-        Ok(())
+    /// Params that take anything: the tests of overrides set arbitrary keys.
+    #[derive(serde::Deserialize, schemars::JsonSchema)]
+    struct AnyParams {
+        #[serde(flatten)]
+        _rest: BTreeMap<String, serde_json::Value>,
     }
-    fn no_run(_: NodeContext) -> crate::role::RoleResult {
-        Ok(())
+    impl crate::role::Params for AnyParams {}
+
+    struct Sim;
+    impl Role for Sim {
+        const NAME: &'static str = "sim";
+        const SUMMARY: &'static str = "";
+        type Params = AnyParams;
+        type Ports = (
+            Output<TrailerState>,
+            Output<TrialResult>,
+            Input<AppliedActuation>,
+        );
+        fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
+            Ok((
+                p.output("state", topics::TRAILER_STATE, "")?,
+                p.output("trials", topics::WORLD_TRIALS, "")?,
+                p.input("applied", topics::ACTUATOR_APPLIED, "")?,
+            ))
+        }
+        fn new(_: AnyParams, _: &mut Setup) -> Result<Self, RoleError> {
+            Ok(Sim)
+        }
+    }
+    impl ClockRole for Sim {
+        type Actuation = AppliedActuation;
+        fn actuation(p: &Self::Ports) -> &Input<AppliedActuation> {
+            &p.2
+        }
+        fn start(&mut self) {}
+        fn publish(&mut self, _: &mut Self::Ports, tick: u64) -> Result<u64, RoleError> {
+            Ok(tick)
+        }
+        fn budget_spent(&self) -> bool {
+            true
+        }
+        fn advance(&mut self, _: Option<&AppliedActuation>) {}
     }
 
-    const ROLES: &[RoleSpec] = &[
-        RoleSpec {
-            name: "sim",
-            summary: "",
-            publishes: &["trailer/state", "world/trials", "graph/status"],
-            subscribes: &["actuator/applied", "graph/control"],
-            clock: true,
-            background: false,
-            validate_params: ok_params,
-            run: no_run,
-        },
-        RoleSpec {
-            name: "bridge",
-            summary: "",
-            publishes: &["actuator/applied"],
-            subscribes: &["actuator/command"],
-            clock: false,
-            background: false,
-            validate_params: ok_params,
-            run: no_run,
-        },
-        RoleSpec {
-            name: "supervisor",
-            summary: "",
-            publishes: &["actuator/command"],
-            subscribes: &["trailer/state"],
-            clock: false,
-            background: false,
-            validate_params: ok_params,
-            run: no_run,
-        },
-        RoleSpec {
-            name: "rec",
-            summary: "",
-            publishes: &[],
-            subscribes: &[],
-            clock: false,
-            background: true,
-            validate_params: ok_params,
-            run: no_run,
-        },
-    ];
+    /// A loop role with the given ports, for the checks.
+    macro_rules! loop_role {
+        ($t:ident, $name:literal, $kind:expr, |$p:ident| $ports:expr, $ty:ty) => {
+            struct $t;
+            impl Role for $t {
+                const NAME: &'static str = $name;
+                const SUMMARY: &'static str = "";
+                type Params = AnyParams;
+                type Ports = $ty;
+                fn ports($p: &mut PortSet) -> Result<Self::Ports, NodeError> {
+                    Ok($ports)
+                }
+                fn new(_: AnyParams, _: &mut Setup) -> Result<Self, RoleError> {
+                    Ok($t)
+                }
+            }
+            impl LoopRole for $t {
+                const KIND: RoleKind = $kind;
+                fn on_wake(&mut self, _: &mut Self::Ports, _: &mut Cx) -> Result<(), RoleError> {
+                    Ok(())
+                }
+            }
+        };
+    }
+    loop_role!(
+        Bridge,
+        "bridge",
+        RoleKind::Loop,
+        |p| (
+            p.input("command", topics::ACTUATOR_COMMAND, "")?,
+            p.output("applied", topics::ACTUATOR_APPLIED, "")?
+        ),
+        (Input<ActuatorCommand>, Output<AppliedActuation>)
+    );
+    loop_role!(
+        Supervisor,
+        "supervisor",
+        RoleKind::Loop,
+        |p| (
+            p.input("state", topics::TRAILER_STATE, "")?,
+            p.output("command", topics::ACTUATOR_COMMAND, "")?
+        ),
+        (Input<TrailerState>, Output<ActuatorCommand>)
+    );
+    loop_role!(Rec, "rec", RoleKind::Background, |_p| (), ());
+
+    fn roles() -> Vec<RoleSpec> {
+        vec![
+            RoleSpec::clock::<Sim>().for_world("w"),
+            RoleSpec::of::<Bridge>(),
+            RoleSpec::of::<Supervisor>().for_world("w"),
+            RoleSpec::of::<Rec>(),
+        ]
+    }
 
     const GOOD: &str = r#"
 name = "t"
@@ -878,7 +955,7 @@ role = "bridge"
 "#;
 
     fn parse_str(text: &str) -> Result<Graph, GraphError> {
-        parse("g.toml", text, &Overrides::default(), ROLES, 2)
+        parse("g.toml", text, &Overrides::default(), &roles(), 2)
     }
 
     #[test]
@@ -901,7 +978,7 @@ role = "bridge"
             ..Overrides::default()
         };
         let text = GOOD.replace("role = \"bridge\"", "role = \"bridge\"\npriority = 0");
-        let g = parse("g.toml", &text, &realtime, ROLES, 2).unwrap();
+        let g = parse("g.toml", &text, &realtime, &roles(), 2).unwrap();
         let by_name = |name: &str| {
             let i = g.nodes().iter().position(|n| n.name() == name).unwrap();
             g.realtime_priority(i)
@@ -912,7 +989,7 @@ role = "bridge"
         assert_eq!(by_name("recorder"), None, "background roles stay normal");
 
         let text = GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 30");
-        let g = parse("g.toml", &text, &realtime, ROLES, 2).unwrap();
+        let g = parse("g.toml", &text, &realtime, &roles(), 2).unwrap();
         assert_eq!(g.realtime_priority(1), Some(30));
 
         let e = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 120"))
@@ -941,7 +1018,7 @@ role = "bridge"
             params: vec![set, by_role],
             ..Overrides::default()
         };
-        let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
+        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
         assert_eq!(g.nodes()[0].params()["units"].as_integer(), Some(6));
         assert_eq!(g.nodes()[2].params()["max_speed_mps"].as_float(), Some(0.5));
         // The run directory's graph.toml carries them.
@@ -955,7 +1032,9 @@ role = "bridge"
             params: vec![ParamOverride::parse_assignment("nobody.x=1").unwrap()],
             ..Overrides::default()
         };
-        let e = parse("g.toml", GOOD, &o, ROLES, 2).unwrap_err().to_string();
+        let e = parse("g.toml", GOOD, &o, &roles(), 2)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("--set nobody.x=1") && e.contains("sim, sup, bridge"),
             "{e}"
@@ -973,13 +1052,13 @@ role = "bridge"
             params: vec![],
             prepend_nodes: vec![],
         };
-        let g = parse("g.toml", GOOD, &o, ROLES, 2).unwrap();
+        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
         assert_eq!(
             (g.mode(), g.rate_hz(), g.seed(), g.trials()),
             (ClockMode::Realtime, 1000.0, 9, Some(3))
         );
         // The resolved file round-trips.
-        let again = parse("g.toml", &g.to_toml(), &Overrides::default(), ROLES, 2).unwrap();
+        let again = parse("g.toml", &g.to_toml(), &Overrides::default(), &roles(), 2).unwrap();
         assert_eq!(again.trials(), Some(3));
     }
 
@@ -1022,6 +1101,70 @@ role = "bridge"
         let e = parse_str(&GOOD.replace("role = \"bridge\"", "role = \"brige\"")).unwrap_err();
         assert!(
             e.message.contains("brige") && e.message.contains("bridge"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn ports_bind_to_their_defaults_and_remap_is_checked() {
+        let g = parse_str(GOOD).unwrap();
+        assert_eq!(g.world, Some("w"));
+        assert_eq!(g.role_of(1).unwrap().name, "supervisor");
+        // An unknown port is named, with the ports there are.
+        let e = parse_str(&GOOD.replace(
+            "role = \"supervisor\"",
+            "role = \"supervisor\"\nremap = { sate = \"trailer/state\" }",
+        ))
+        .unwrap_err();
+        assert_eq!(e.field, "nodes[1].remap.sate");
+        assert_eq!(e.line, Some(9), "{e}");
+        assert!(
+            e.message.contains("no port \"sate\"")
+                && e.message.contains("state (input, reflex::TrailerState"),
+            "{e}"
+        );
+        // A port bound to a topic of another type.
+        let e = parse_str(&GOOD.replace(
+            "role = \"supervisor\"",
+            "role = \"supervisor\"\nremap = { state = \"actuator/applied\" }",
+        ))
+        .unwrap_err();
+        assert_eq!(e.field, "nodes[1].remap.state");
+        assert!(
+            e.message.contains("reflex::TrailerState")
+                && e.message.contains("reflex::AppliedActuation"),
+            "{e}"
+        );
+        // A new topic name is fine once someone publishes it.
+        let e = parse_str(&GOOD.replace(
+            "role = \"supervisor\"",
+            "role = \"supervisor\"\nremap = { state = \"rig/state\" }",
+        ))
+        .unwrap_err();
+        assert!(
+            e.message.contains("rig/state") && e.message.contains("no node"),
+            "{e}"
+        );
+        let both = GOOD
+            .replace(
+                "role = \"supervisor\"",
+                "role = \"supervisor\"\nremap = { state = \"rig/state\" }",
+            )
+            .replace(
+                "role = \"sim\"",
+                "role = \"sim\"\nremap = { state = \"rig/state\" }",
+            );
+        parse_str(&both).unwrap();
+    }
+
+    #[test]
+    fn a_world_variant_is_found_only_for_its_world() {
+        let mut only_other = roles();
+        only_other[2] = only_other[2].for_world("elsewhere");
+        let e = parse("g.toml", GOOD, &Overrides::default(), &only_other, 2).unwrap_err();
+        assert!(
+            e.message.contains("no variant for this graph's world (w)")
+                && e.message.contains("elsewhere"),
             "{e}"
         );
     }

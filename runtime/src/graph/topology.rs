@@ -1,0 +1,219 @@
+//! The graph's topology, checked before anything starts: every port of every node bound
+//! to a topic (its default or its `remap`), every topic carrying one message type, every
+//! input published by some node, and no topic with more publishers than it admits.
+
+use std::collections::BTreeMap;
+use std::ops::Range;
+
+use super::{GraphError, GraphFile, Locator, NodeSpec};
+use crate::ports::Direction;
+use crate::role::RoleSpec;
+use crate::topics;
+
+/// One node's use of a topic.
+#[derive(Debug, Clone)]
+struct Use {
+    node: String,
+    /// `port state` or `publishes[0]`, for messages.
+    what: String,
+    type_name: String,
+    direction: Direction,
+    span: Range<usize>,
+    field: String,
+}
+
+/// Every topic the graph uses, by name.
+type Uses = BTreeMap<String, Vec<Use>>;
+
+/// Checks the topology of `file`, whose nodes have the roles `roles`.
+pub(super) fn check(
+    file: &GraphFile,
+    roles: &[Option<RoleSpec>],
+    loc: &Locator,
+) -> Result<(), GraphError> {
+    let mut uses: Uses = BTreeMap::new();
+    for (i, (node, role)) in file.nodes.iter().zip(roles).enumerate() {
+        match role {
+            Some(spec) => role_uses(i, node, spec, loc, &mut uses)?,
+            None => exec_uses(i, node, loc, &mut uses)?,
+        }
+    }
+    check_types(&uses, loc)?;
+    check_publishers(&uses, loc)
+}
+
+fn describe_ports(spec: &RoleSpec) -> String {
+    let decls = (spec.ports)();
+    if decls.is_empty() {
+        return "it has none".into();
+    }
+    let ports: Vec<String> = decls
+        .iter()
+        .map(|d| {
+            format!(
+                "{} ({}, {}, default {})",
+                d.name,
+                match d.direction {
+                    Direction::Input => "input",
+                    Direction::Output => "output",
+                },
+                d.type_name,
+                d.default_topic
+            )
+        })
+        .collect();
+    format!("its ports: {}", ports.join("; "))
+}
+
+fn role_uses(
+    i: usize,
+    node: &NodeSpec,
+    spec: &RoleSpec,
+    loc: &Locator,
+    uses: &mut Uses,
+) -> Result<(), GraphError> {
+    let decls = (spec.ports)();
+    for (port, topic) in &node.remap {
+        if !decls.iter().any(|d| d.name == port) {
+            return Err(loc.at(
+                topic.span(),
+                format!("nodes[{i}].remap.{port}"),
+                format!(
+                    "node {:?} (role {}) has no port {port:?}; {}",
+                    node.name(),
+                    spec.name,
+                    describe_ports(spec)
+                ),
+            ));
+        }
+        if topic.get_ref().is_empty() || topic.get_ref().contains(char::is_whitespace) {
+            return Err(loc.at(
+                topic.span(),
+                format!("nodes[{i}].remap.{port}"),
+                format!("{:?} is not a topic name", topic.get_ref()),
+            ));
+        }
+    }
+    let role_span = node.role.as_ref().map_or(0..0, |r| r.span());
+    for d in decls {
+        let (topic, span, field) = match node.remap.get(d.name) {
+            Some(t) => (
+                t.get_ref().clone(),
+                t.span(),
+                format!("nodes[{i}].remap.{}", d.name),
+            ),
+            None => (
+                d.default_topic.to_string(),
+                role_span.clone(),
+                format!("nodes[{i}].role"),
+            ),
+        };
+        uses.entry(topic).or_default().push(Use {
+            node: node.name().to_string(),
+            what: format!("port {}", d.name),
+            type_name: d.type_name.clone(),
+            direction: d.direction,
+            span,
+            field,
+        });
+    }
+    Ok(())
+}
+
+fn exec_uses(i: usize, node: &NodeSpec, loc: &Locator, uses: &mut Uses) -> Result<(), GraphError> {
+    for (list, direction, key) in [
+        (&node.publishes, Direction::Output, "publishes"),
+        (&node.subscribes, Direction::Input, "subscribes"),
+    ] {
+        for (j, t) in list.iter().enumerate() {
+            let field = format!("nodes[{i}].{key}[{j}]");
+            let Some(entry) = topics::entry(t.get_ref()) else {
+                let names: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
+                return Err(loc.at(
+                    t.span(),
+                    field,
+                    format!(
+                        "unknown topic {:?}; an exec node's topics are catalogue topics: {}",
+                        t.get_ref(),
+                        names.join(", ")
+                    ),
+                ));
+            };
+            uses.entry(t.get_ref().clone()).or_default().push(Use {
+                node: node.name().to_string(),
+                what: format!("{key}[{j}]"),
+                type_name: entry.message_type().type_name.clone(),
+                direction,
+                span: t.span(),
+                field,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// One message type per topic: the catalogue's, if the topic is in it, else the first
+/// user's.
+fn check_types(uses: &Uses, loc: &Locator) -> Result<(), GraphError> {
+    for (topic, list) in uses {
+        let (want, by) = match topics::entry(topic) {
+            Some(e) => (
+                e.message_type().type_name.clone(),
+                "the catalogue".to_string(),
+            ),
+            None => (
+                list[0].type_name.clone(),
+                format!("node {:?} {}", list[0].node, list[0].what),
+            ),
+        };
+        if let Some(u) = list.iter().find(|u| u.type_name != want) {
+            return Err(loc.at(
+                u.span.clone(),
+                u.field.clone(),
+                format!(
+                    "node {:?} {} carries {}, but topic {topic:?} carries {want} ({by}); bind the port to a topic of its type with `remap`",
+                    u.node, u.what, u.type_name
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_publishers(uses: &Uses, loc: &Locator) -> Result<(), GraphError> {
+    for (topic, list) in uses {
+        let publishers: Vec<&str> = list
+            .iter()
+            .filter(|u| u.direction == Direction::Output)
+            .map(|u| u.node.as_str())
+            .collect();
+        let from_outside = topics::LAUNCHER_PUBLISHES.contains(&topic.as_str())
+            || topics::OPERATOR_PUBLISHES.contains(&topic.as_str());
+        if publishers.is_empty() && !from_outside {
+            let u = list
+                .iter()
+                .find(|u| u.direction == Direction::Input)
+                .expect("a topic with no publisher has a subscriber");
+            return Err(loc.at(
+                u.span.clone(),
+                u.field.clone(),
+                format!(
+                    "node {:?} {} subscribes to topic {topic:?}, which no node in the graph publishes",
+                    u.node, u.what
+                ),
+            ));
+        }
+        let max = topics::spec(topic).map(|s| s.max_publishers);
+        if let Some(max) = max.filter(|m| publishers.len() > *m) {
+            return Err(loc.nowhere(
+                "nodes",
+                format!(
+                    "topic {topic:?} admits {max} publisher(s) but {} nodes publish it: {}",
+                    publishers.len(),
+                    publishers.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,339 @@
+//! Typed ports: what a role reads and writes, declared once.
+//!
+//! A role declares its ports in one function over a [`PortSet`]:
+//!
+//! ```ignore
+//! fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
+//!     Ok(LearnerPorts {
+//!         state: p.input("state", topics::TRAILER_STATE, "the world's state every tick")?,
+//!         command: p.output("command", topics::LEARNER_COMMAND, "the proposed command")?,
+//!     })
+//! }
+//! ```
+//!
+//! Before launch the launcher calls it with a describing set: nothing is opened, and the
+//! declarations (name, direction, message type, default topic) are what the graph is
+//! checked against and what `reflex roles` prints. In the node process the same function
+//! opens the ports, each on its default topic or on the one the graph's `remap` binds it
+//! to. The topics a role uses are therefore never written down a second time.
+
+use std::collections::BTreeMap;
+use std::rc::Rc;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use reflex_message::{Described, Message, MessageType};
+use serde::Serialize;
+
+use crate::node::NodeError;
+use crate::topic::{
+    SequenceAccounting, Topic, TopicError, TopicPublisher, TopicSpec, TopicSubscriber, io_err,
+};
+
+/// Which way a port carries samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// The role subscribes.
+    Input,
+    /// The role publishes.
+    Output,
+}
+
+/// A port as the graph checker and the docs see it.
+#[derive(Debug, Clone, Serialize)]
+pub struct PortDecl {
+    /// The port's name, what `remap` keys are.
+    pub name: &'static str,
+    /// Input or output.
+    pub direction: Direction,
+    /// The topic it binds to unless remapped.
+    pub default_topic: &'static str,
+    /// The limits of that topic; a remapped topic outside the catalogue takes these.
+    #[serde(skip)]
+    pub spec: TopicSpec,
+    /// The message type's name.
+    pub type_name: String,
+    /// What the port is for.
+    pub doc: &'static str,
+    #[serde(skip)]
+    message: fn() -> &'static MessageType,
+}
+
+impl PortDecl {
+    /// The port's message type.
+    pub fn message_type(&self) -> &'static MessageType {
+        (self.message)()
+    }
+}
+
+/// What the framework keeps of each opened port: its statistics, and for an input the
+/// listener that wakes the node.
+enum PortStats {
+    Input(String, Rc<core::cell::RefCell<SequenceAccounting>>),
+    Output(String, Rc<core::cell::Cell<u64>>),
+}
+
+/// Where a [`PortSet`] opens its ports.
+pub(crate) struct Opening<'a> {
+    pub ipc: &'a Node<ipc::Service>,
+    pub domain: &'a str,
+    pub source_node: u32,
+    pub incarnation: u32,
+    /// Port name → topic name, from the graph's `remap`.
+    pub bindings: &'a BTreeMap<String, String>,
+}
+
+/// The ports a role declares; see the module docs.
+pub struct PortSet<'a> {
+    decls: Vec<PortDecl>,
+    opening: Option<Opening<'a>>,
+    listeners: Vec<Listener<ipc::Service>>,
+    stats: Vec<PortStats>,
+}
+
+impl core::fmt::Debug for PortSet<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("PortSet")
+            .field("ports", &self.decls.len())
+            .field("open", &self.opening.is_some())
+            .finish()
+    }
+}
+
+/// The topic a port binds to: its default, or the graph's remap with the catalogue's
+/// limits for that name (the default's when the name is not in the catalogue).
+pub fn bound_spec(default: &TopicSpec, remapped: Option<&str>) -> TopicSpec {
+    match remapped {
+        None => *default,
+        Some(name) if name == default.name => *default,
+        Some(name) => match crate::topics::spec(name) {
+            Some(spec) => *spec,
+            // Leaked once per remapped port, for the life of the process.
+            None => TopicSpec {
+                name: Box::leak(name.to_string().into_boxed_str()),
+                ..*default
+            },
+        },
+    }
+}
+
+impl<'a> PortSet<'a> {
+    /// A set that only records declarations.
+    pub fn describe() -> Self {
+        Self {
+            decls: Vec::new(),
+            opening: None,
+            listeners: Vec::new(),
+            stats: Vec::new(),
+        }
+    }
+
+    pub(crate) fn opening(opening: Opening<'a>) -> Self {
+        Self {
+            opening: Some(opening),
+            ..Self::describe()
+        }
+    }
+
+    fn declare<T: Message>(
+        &mut self,
+        name: &'static str,
+        direction: Direction,
+        default: &Topic<T>,
+        doc: &'static str,
+    ) -> Option<(TopicSpec, &Opening<'a>)> {
+        self.decls.push(PortDecl {
+            name,
+            direction,
+            default_topic: default.spec.name,
+            spec: default.spec,
+            type_name: T::message_type().type_name.clone(),
+            doc,
+            message: <T as Described>::message_type,
+        });
+        let o = self.opening.as_ref()?;
+        let spec = bound_spec(&default.spec, o.bindings.get(name).map(String::as_str));
+        Some((spec, o))
+    }
+
+    /// An input port `name` of messages `T`, on `default` unless remapped.
+    pub fn input<T: Message>(
+        &mut self,
+        name: &'static str,
+        default: Topic<T>,
+        doc: &'static str,
+    ) -> Result<Input<T>, NodeError> {
+        let Some((spec, o)) = self.declare(name, Direction::Input, &default, doc) else {
+            return Ok(Input { sub: None });
+        };
+        let topic = Topic::<T>::new(spec);
+        // No listener of its own: the framework's listener on the same event service wakes
+        // the node, and consumes the wake-ups before the role reads.
+        let sub = TopicSubscriber::open_polled(o.ipc, o.domain, &topic, spec.subscriber_buffer)?;
+        let listener = sub
+            .event_service()
+            .listener_builder()
+            .create()
+            .map_err(|e| TopicError::Open {
+                topic: spec.name.to_string(),
+                what: "listener",
+                reason: format!("{e:?}"),
+            })?;
+        self.listeners.push(listener);
+        self.stats.push(PortStats::Input(
+            spec.name.to_string(),
+            sub.counters_handle(),
+        ));
+        Ok(Input { sub: Some(sub) })
+    }
+
+    /// An output port `name` of messages `T`, on `default` unless remapped.
+    pub fn output<T: Message>(
+        &mut self,
+        name: &'static str,
+        default: Topic<T>,
+        doc: &'static str,
+    ) -> Result<Output<T>, NodeError> {
+        let Some((spec, o)) = self.declare(name, Direction::Output, &default, doc) else {
+            return Ok(Output { publisher: None });
+        };
+        let topic = Topic::<T>::new(spec);
+        let publisher = TopicPublisher::open(o.ipc, o.domain, &topic, o.source_node)?
+            .with_incarnation(o.incarnation);
+        self.stats.push(PortStats::Output(
+            spec.name.to_string(),
+            publisher.published_handle(),
+        ));
+        Ok(Output {
+            publisher: Some(publisher),
+        })
+    }
+
+    /// The declarations so far.
+    pub fn decls(&self) -> &[PortDecl] {
+        &self.decls
+    }
+
+    /// What the framework keeps once the ports are open.
+    pub(crate) fn into_opened(self) -> Opened {
+        Opened {
+            listeners: self.listeners,
+            stats: self.stats,
+        }
+    }
+}
+
+/// The framework's side of a node's opened ports: the listeners that wake it (one per
+/// input) and every port's counters.
+pub(crate) struct Opened {
+    listeners: Vec<Listener<ipc::Service>>,
+    stats: Vec<PortStats>,
+}
+
+impl Opened {
+    /// The listeners that wake the node.
+    pub(crate) fn listeners(&self) -> &[Listener<ipc::Service>] {
+        &self.listeners
+    }
+
+    /// Consumes every pending wake-up, so that a sample published after this leaves its
+    /// wake-up for the next wait.
+    pub(crate) fn consume_wakeups(&self) -> Result<(), TopicError> {
+        for l in &self.listeners {
+            l.try_wait(|_| {})
+                .map_err(|e| io_err("listener", "wait", e))?;
+        }
+        Ok(())
+    }
+
+    /// Copies every port's counters into the node's statistics.
+    pub(crate) fn record(&self, stats: &mut crate::node::NodeStats) {
+        for p in &self.stats {
+            match p {
+                PortStats::Input(topic, c) => {
+                    let c = c.borrow().counters;
+                    stats.received.insert(
+                        topic.clone(),
+                        crate::node::ReceivedStats {
+                            received: c.received,
+                            gaps: c.gaps,
+                        },
+                    );
+                }
+                PortStats::Output(topic, n) => {
+                    stats.published.insert(topic.clone(), n.get());
+                }
+            }
+        }
+    }
+}
+
+/// An input port: the samples of its topic, read when the node wakes.
+pub struct Input<T: Message> {
+    sub: Option<TopicSubscriber<T>>,
+}
+
+impl<T: Message> core::fmt::Debug for Input<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Input").field("sub", &self.sub).finish()
+    }
+}
+
+impl<T: Message> Input<T> {
+    /// Hands every pending sample to `on_sample`, oldest first; returns how many.
+    pub fn drain(&self, on_sample: impl FnMut(&T)) -> Result<usize, TopicError> {
+        match &self.sub {
+            Some(s) => s.drain(on_sample),
+            None => Ok(0),
+        }
+    }
+
+    /// Every pending sample, oldest first.
+    pub fn take(&self) -> Result<Vec<T>, TopicError> {
+        let mut out = Vec::new();
+        self.drain(|s| out.push(*s))?;
+        Ok(out)
+    }
+
+    /// The topic it is bound to (relative name).
+    pub fn topic(&self) -> &str {
+        self.sub.as_ref().map_or("", |s| s.topic())
+    }
+}
+
+/// An output port.
+pub struct Output<T: Message> {
+    publisher: Option<TopicPublisher<T>>,
+}
+
+impl<T: Message> core::fmt::Debug for Output<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Output")
+            .field("publisher", &self.publisher)
+            .finish()
+    }
+}
+
+impl<T: Message> Output<T> {
+    /// Publishes `value` for `tick` (the header is filled in) and wakes the subscribers.
+    pub fn publish(&mut self, tick: u64, value: T) -> Result<(), TopicError> {
+        match &mut self.publisher {
+            Some(p) => p.publish(tick, value).map(|_| ()),
+            None => Ok(()),
+        }
+    }
+
+    /// Publishes `value` with its header as it is (replay of a recording).
+    pub fn publish_recorded(&mut self, value: T) -> Result<(), TopicError> {
+        match &mut self.publisher {
+            Some(p) => p.publish_recorded(value),
+            None => Ok(()),
+        }
+    }
+
+    /// The topic it is bound to (relative name).
+    pub fn topic(&self) -> &str {
+        self.publisher.as_ref().map_or("", |p| p.topic())
+    }
+}
