@@ -399,10 +399,15 @@ enum Cmd {
 fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
     let source = graph::resolve_source(arg, builtin_graphs()).map_err(anyhow::Error::msg)?;
     let (label, text) = graph::read_source(&source).map_err(anyhow::Error::msg)?;
+    // Exec nodes on reflex's node API say what their ports and types are.
+    let overrides = Overrides {
+        described: graph::describe_exec_nodes(&label, &text, overrides)?,
+        ..overrides.clone()
+    };
     Ok(graph::parse(
         &label,
         &text,
-        overrides,
+        &overrides,
         roles(),
         online_cpus(),
     )?)
@@ -474,6 +479,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         } else {
             vec![recorder_node()]
         },
+        ..Overrides::default()
     };
     let mut graph = load(&args.graph, &overrides)?;
     if args.duration.is_some() && args.trials.is_none() {

@@ -8,13 +8,13 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::bail;
+use anyhow::{Context, bail};
+use reflex_runtime::graph::GraphTopic;
 use reflex_runtime::iceoryx2::prelude::*;
 use reflex_runtime::iceoryx2::waitset::WaitSetRunResult;
 use reflex_runtime::node::create_ipc_node;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
-use reflex_runtime::topic::{RECORDER_BUFFER, TopicEntry};
-use reflex_runtime::topics;
+use reflex_runtime::topic::RECORDER_BUFFER;
 use serde::Serialize;
 
 /// `reflex topic ...`.
@@ -39,8 +39,7 @@ pub struct ListArgs {
     /// One JSON array instead of a table.
     #[arg(long)]
     json: bool,
-    /// Also list topics nobody publishes on (the recorder opens every topic reflex
-    /// defines, so a graph has services for other worlds' streams too).
+    /// Also list the graph's topics nobody publishes on now.
     #[arg(long)]
     all: bool,
 }
@@ -81,27 +80,42 @@ pub struct HzArgs {
     json: bool,
 }
 
-/// The catalogue entry of `name` (the error lists the known topics).
-fn entry(name: &str) -> anyhow::Result<&'static TopicEntry> {
-    known(name)?;
-    topics::entry(name).ok_or_else(|| anyhow::anyhow!("unknown topic {name:?}"))
+/// The running graph's topics with their types, from the table its launcher wrote to
+/// the run directory; errors unless a launcher answers in `domain` (the error says how to
+/// start one). Streams of types this binary was not built with read the same.
+fn graph_topics(domain: &str) -> anyhow::Result<Vec<GraphTopic>> {
+    let table = reflex_runtime::ps::request_table(domain, Duration::from_secs(3))?;
+    let path = table.run_dir.join(reflex_runtime::launcher::TOPICS_FILE);
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "cannot read the running graph's topic table {}",
+            path.display()
+        )
+    })?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a topic table", path.display()))
 }
 
-fn known(name: &str) -> anyhow::Result<()> {
-    if topics::spec(name).is_none() {
-        let all: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
-        bail!(
-            "unknown topic {name:?}; reflex's topics are {}",
+/// The topic `name` of the running graph (the error lists the graph's topics).
+fn find<'a>(graph: &'a [GraphTopic], name: &str) -> anyhow::Result<&'a GraphTopic> {
+    graph.iter().find(|t| t.name == name).ok_or_else(|| {
+        let all: Vec<&str> = graph.iter().map(|t| t.name.as_str()).collect();
+        anyhow::anyhow!(
+            "unknown topic {name:?}; the running graph's topics are {}",
             all.join(", ")
-        );
-    }
-    Ok(())
+        )
+    })
 }
 
-/// Errors unless a launcher answers in `domain` (the error says how to start one).
-fn require_graph(domain: &str) -> anyhow::Result<()> {
-    reflex_runtime::ps::request(domain, Duration::from_secs(3))?;
-    Ok(())
+fn subscribe(
+    node: &Node<ipc::Service>,
+    domain: &str,
+    t: &GraphTopic,
+    buffer: usize,
+    polled: bool,
+) -> anyhow::Result<RawSubscriber> {
+    Ok(RawSubscriber::open_described(
+        node, domain, &t.spec, &t.message, buffer, polled,
+    )?)
 }
 
 /// A subscriber counting samples, for `list`.
@@ -168,18 +182,16 @@ fn list(a: ListArgs) -> anyhow::Result<ExitCode> {
             a.window
         );
     }
-    require_graph(&a.domain)?;
+    let graph = graph_topics(&a.domain)?;
     let node = create_ipc_node(&format!("{}/topic-list", a.domain))?;
     let mut counters = Vec::new();
-    for name in reflex_runtime::topic::existing_topics(&a.domain)? {
-        if let Some(e) = topics::entry(&name) {
-            counters.push(Counter {
-                subscriber: RawSubscriber::open(&node, &a.domain, e, RECORDER_BUFFER, true)?,
-                samples: 0,
-                first_ns: None,
-                last_ns: 0,
-            });
-        }
+    for t in &graph {
+        counters.push(Counter {
+            subscriber: subscribe(&node, &a.domain, t, RECORDER_BUFFER, true)?,
+            samples: 0,
+            first_ns: None,
+            last_ns: 0,
+        });
     }
     // Polled at 200 Hz: the 1024-deep buffers hold 5 ms of any reflex stream.
     let end = Instant::now() + Duration::from_secs_f64(a.window);
@@ -229,19 +241,19 @@ fn wait(
 fn listening(
     node: &Node<ipc::Service>,
     domain: &str,
-    e: &TopicEntry,
+    t: &GraphTopic,
 ) -> anyhow::Result<(RawSubscriber, WaitSet<ipc::Service>)> {
-    let sub = RawSubscriber::open(node, domain, e, e.spec.subscriber_buffer.max(64), false)?;
+    let sub = subscribe(node, domain, t, t.spec.subscriber_buffer.max(64), false)?;
     let ws = reflex_runtime::node::waitset()?;
     Ok((sub, ws))
 }
 
-fn echo(node: &Node<ipc::Service>, a: &EchoArgs, e: &TopicEntry) -> anyhow::Result<ExitCode> {
+fn echo(node: &Node<ipc::Service>, a: &EchoArgs, e: &GraphTopic) -> anyhow::Result<ExitCode> {
     let (sub, ws) = listening(node, &a.domain, e)?;
     let _guard = ws
         .attach_notification(sub.listener().expect("a listening subscriber"))
         .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
-    let ty = e.message_type();
+    let ty = &e.message;
     let timeout = a.timeout.map(Duration::from_secs_f64);
     let mut printed = 0u64;
     let mut last = Instant::now();
@@ -265,7 +277,7 @@ fn echo(node: &Node<ipc::Service>, a: &EchoArgs, e: &TopicEntry) -> anyhow::Resu
             last = Instant::now();
         })?;
         if let Some(err) = failed {
-            bail!("cannot encode a {} sample: {err}", e.spec.name);
+            bail!("cannot encode a {} sample: {err}", e.name);
         }
         if a.count.is_some_and(|c| printed >= c) {
             return Ok(ExitCode::SUCCESS);
@@ -276,7 +288,7 @@ fn echo(node: &Node<ipc::Service>, a: &EchoArgs, e: &TopicEntry) -> anyhow::Resu
                 if left.is_zero() {
                     eprintln!(
                         "reflex topic echo: no sample on {} for {:.1} s",
-                        e.spec.name,
+                        e.name,
                         t.as_secs_f64()
                     );
                     return Ok(ExitCode::from(3));
@@ -328,12 +340,12 @@ pub fn interval_stats(timestamps_ns: &[u64]) -> Option<IntervalStats> {
     })
 }
 
-fn hz(node: &Node<ipc::Service>, a: &HzArgs, e: &TopicEntry) -> anyhow::Result<ExitCode> {
+fn hz(node: &Node<ipc::Service>, a: &HzArgs, e: &GraphTopic) -> anyhow::Result<ExitCode> {
     let (sub, ws) = listening(node, &a.domain, e)?;
     let _guard = ws
         .attach_notification(sub.listener().expect("a listening subscriber"))
         .map_err(|e| anyhow::anyhow!("wait set: {e:?}"))?;
-    let name = e.spec.name;
+    let name = e.name.as_str();
     let end = a
         .duration
         .map(|d| Instant::now() + Duration::from_secs_f64(d));
@@ -387,18 +399,17 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
     match cmd {
         TopicCmd::List(a) => list(a),
         TopicCmd::Echo(a) => {
-            let e = entry(&a.topic)?;
             if let Some(t) = a.timeout {
                 if !(t.is_finite() && t > 0.0) {
                     bail!("--timeout {t}: must be a positive number of seconds");
                 }
             }
-            require_graph(&a.domain)?;
+            let graph = graph_topics(&a.domain)?;
+            let e = find(&graph, &a.topic)?;
             let node = create_ipc_node(&format!("{}/topic-echo", a.domain))?;
             echo(&node, &a, e)
         }
         TopicCmd::Hz(a) => {
-            let e = entry(&a.topic)?;
             if a.window < 1 {
                 bail!("--window must be at least 1");
             }
@@ -407,7 +418,8 @@ pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
                     bail!("--duration {d}: must be a positive number of seconds");
                 }
             }
-            require_graph(&a.domain)?;
+            let graph = graph_topics(&a.domain)?;
+            let e = find(&graph, &a.topic)?;
             let node = create_ipc_node(&format!("{}/topic-hz", a.domain))?;
             hz(&node, &a, e)
         }

@@ -265,7 +265,7 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     std::fs::create_dir_all(&second).unwrap();
     let mut recorder = reflex()
         .args(["node", "--node", "recorder", "--domain", &dom, "--graph"])
-        .arg(first.join("graph.toml"))
+        .arg(first.join("graph.json"))
         .arg("--run-dir")
         .arg(&second)
         .stdout(Stdio::null())

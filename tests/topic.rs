@@ -59,12 +59,20 @@ fn topic_commands_see_a_running_graph() {
     let commands = row("actuator/command");
     assert_eq!(commands["publishers"], 1);
     assert_eq!(commands["type_name"], "reflex::ActuatorCommand");
-    // Topics of other worlds exist (the recorder opens every one) but nobody publishes.
+    // Only the graph's own topics: no other world's streams.
     assert!(
         rows.as_array()
             .unwrap()
             .iter()
             .all(|r| r["name"] != "nav/state")
+    );
+    // --all adds the graph's topics nobody publishes now (the e-stop, until an operator
+    // engages it).
+    assert!(
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .all(|r| r["name"] != "safety/estop")
     );
     let o = topic(&[
         "list", "--domain", &dom, "--json", "--all", "--window", "0.2",
@@ -74,7 +82,14 @@ fn topic_commands_see_a_running_graph() {
         all.as_array()
             .unwrap()
             .iter()
-            .any(|r| r["name"] == "nav/state" && r["publishers"] == 0)
+            .any(|r| r["name"] == "safety/estop" && r["publishers"] == 0),
+        "{all}"
+    );
+    assert!(
+        all.as_array()
+            .unwrap()
+            .iter()
+            .all(|r| r["name"] != "nav/state")
     );
     let o = topic(&["list", "--domain", &dom]);
     assert!(stdout(&o).lines().next().unwrap().starts_with("TOPIC"));

@@ -17,14 +17,13 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
-use reflex_runtime::graph::Graph;
+use reflex_runtime::graph::{Graph, GraphTopic};
 use reflex_runtime::message::{MessageType, cdr};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::PortSet;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup, parse_params};
-use reflex_runtime::topic::{RECORDER_BUFFER, TopicEntry};
-use reflex_runtime::topics;
+use reflex_runtime::topic::RECORDER_BUFFER;
 
 use crate::mcap_file::{McapError, McapRecording};
 use crate::rerun_view::{RerunView, RigGeometry};
@@ -110,11 +109,17 @@ struct RecordedTopic {
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
 impl RecordedTopic {
-    fn open(setup: &Setup, mcap: &mut McapRecording, entry: &TopicEntry) -> Result<Self, BoxError> {
-        let subscriber =
-            RawSubscriber::open(setup.ipc(), setup.domain(), entry, RECORDER_BUFFER, true)?;
-        let ty = entry.message_type();
-        let channel = crate::ros::add_channel(mcap, entry.spec.name, ty)?;
+    fn open(setup: &Setup, mcap: &mut McapRecording, topic: &GraphTopic) -> Result<Self, BoxError> {
+        let ty = &topic.message;
+        let subscriber = RawSubscriber::open_described(
+            setup.ipc(),
+            setup.domain(),
+            &topic.spec,
+            ty,
+            RECORDER_BUFFER,
+            true,
+        )?;
+        let channel = crate::ros::add_channel(mcap, &topic.name, ty)?;
         let mut derived = Vec::new();
         for d in crate::standard::derived_channels(ty) {
             let ch = mcap.add_topic(
@@ -263,9 +268,13 @@ impl Role for Recorder {
             }
         }
         let mut mcap = open_mcap(setup)?;
-        let recorded: Vec<RecordedTopic> = topics::ALL
+        // The graph's topics, whatever their types (a user's included): the launcher's
+        // table, checked before anything started.
+        let recorded: Vec<RecordedTopic> = setup
+            .graph()
+            .topics()
             .iter()
-            .map(|entry| RecordedTopic::open(setup, &mut mcap, entry))
+            .map(|topic| RecordedTopic::open(setup, &mut mcap, topic))
             .collect::<Result<_, _>>()?;
         let graph = setup.graph();
         let rerun = RerunView::create_for(

@@ -25,6 +25,12 @@ use crate::swap::{
 use crate::topic::{TopicPublisher, TopicSubscriber};
 use crate::topics;
 
+/// The validated graph the node processes start from (see [`Graph::image`]).
+pub const GRAPH_IMAGE_FILE: &str = "graph.json";
+
+/// The run directory's topic table (the graph's [`crate::graph::GraphTopic`]s, JSON).
+pub const TOPICS_FILE: &str = "topics.json";
+
 /// Source index the launcher stamps on its samples.
 pub const LAUNCHER_SOURCE: u32 = u32::MAX;
 
@@ -241,6 +247,11 @@ fn make_run_dir(opts: &LaunchOptions) -> Result<PathBuf, LaunchError> {
         }
     }
     std::fs::write(dir.join("graph.toml"), opts.graph.to_toml()).map_err(err)?;
+    std::fs::write(dir.join(GRAPH_IMAGE_FILE), opts.graph.image()).map_err(err)?;
+    // The graph's topics with their types: what tools read streams of any type with.
+    let table = serde_json::to_string_pretty(opts.graph.topics())
+        .map_err(|e| err(std::io::Error::other(e)))?;
+    std::fs::write(dir.join(TOPICS_FILE), table).map_err(err)?;
     Ok(dir)
 }
 
@@ -378,7 +389,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
             None
         }
     };
-    let ps_server = crate::ps::PsServer::create(&ipc, &domain).ok();
+    let ps_server = crate::ps::PsServer::create(&ipc, &domain, &run_dir).ok();
     let safety_events = TopicSubscriber::open_polled(
         &ipc,
         &domain,
@@ -400,7 +411,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<RunSummary, LaunchError> {
         run_dir.display()
     ));
 
-    let graph_path = run_dir.join("graph.toml");
+    let graph_path = run_dir.join(GRAPH_IMAGE_FILE);
     let mut procs: Vec<NodeProcess> = graph
         .nodes()
         .iter()
@@ -1195,9 +1206,9 @@ fn begin_swap(
         let mut params = node.params();
         params.insert("variant".into(), toml::Value::String(variant.clone()));
         node.params = Some(toml::Spanned::new(0..0, params));
-        let path = run_dir.join(format!("graph.swap-{to}.toml"));
-        let text = toml::to_string_pretty(&file).map_err(|e| e.to_string())?;
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let path = run_dir.join(format!("graph.swap-{to}.json"));
+        std::fs::write(&path, graph.with_file(file).image())
+            .map_err(|e| format!("{}: {e}", path.display()))?;
         spawn.graph = Some(path);
     }
     let phase = match &cmd.source {

@@ -7,6 +7,7 @@
 
 pub mod checkpoint;
 pub mod clock;
+pub mod exec;
 pub mod graph;
 pub mod ipc_config;
 pub mod launcher;

@@ -9,7 +9,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 
 use crate::clock::ClockMode;
-use crate::graph::{self, Graph, NodeSpec, Overrides};
+use crate::graph::{Graph, NodeSpec};
 use crate::role::RoleSpec;
 use crate::samples::{ControlCommand, GraphControl, LifecycleState, NodeStatus, Stamped};
 use crate::topic::{Topic, TopicError, TopicPublisher, TopicSubscriber};
@@ -202,22 +202,20 @@ impl core::fmt::Debug for NodeContext {
 }
 
 impl NodeContext {
-    /// Brings a node up: reads the graph, pins the CPU, creates the iceoryx2 node and the
-    /// status publisher.
+    /// Brings a node up: reads the graph's image (`graph.json`), pins the CPU, creates the
+    /// iceoryx2 node and the status publisher. `roles` are this process's, to find its own.
     pub fn start(args: &NodeArgs, roles: &[RoleSpec]) -> Result<Self, NodeError> {
         let path = args.graph.display().to_string();
         let text = std::fs::read_to_string(&args.graph).map_err(|e| NodeError::Graph {
             path: path.clone(),
             reason: e.to_string(),
         })?;
-        let cpus = online_cpus();
-        let graph =
-            graph::parse(&path, &text, &Overrides::default(), roles, cpus).map_err(|e| {
-                NodeError::Graph {
-                    path: path.clone(),
-                    reason: e.to_string(),
-                }
-            })?;
+        // The launcher's image of the validated graph: nothing to check again, and no
+        // other node's role needed (an exec node is built with its own only).
+        let graph = Graph::from_image(&text, roles).map_err(|reason| NodeError::Graph {
+            path: path.clone(),
+            reason,
+        })?;
         let (index, spec) = graph
             .nodes()
             .iter()

@@ -22,8 +22,8 @@ use std::rc::Rc;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use reflex_message::{Described, Message, MessageType};
-use serde::Serialize;
+use reflex_message::{Message, MessageType};
+use serde::{Deserialize, Serialize};
 
 use crate::node::NodeError;
 use crate::topic::{
@@ -31,7 +31,7 @@ use crate::topic::{
 };
 
 /// Which way a port carries samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Direction {
     /// The role subscribes.
@@ -40,30 +40,32 @@ pub enum Direction {
     Output,
 }
 
-/// A port as the graph checker and the docs see it.
-#[derive(Debug, Clone, Serialize)]
+/// A port as the graph checker and the docs see it (and as an `exec` node describes its
+/// own, in JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PortDecl {
     /// The port's name, what `remap` keys are.
-    pub name: &'static str,
+    pub name: String,
     /// Input or output.
     pub direction: Direction,
-    /// The topic it binds to unless remapped.
-    pub default_topic: &'static str,
-    /// The limits of that topic; a remapped topic outside the catalogue takes these.
-    #[serde(skip)]
+    /// The limits of the topic it binds to unless remapped (its name included); a remapped
+    /// topic outside the catalogue takes these.
     pub spec: TopicSpec,
-    /// The message type's name.
-    pub type_name: String,
+    /// The message type.
+    pub message: MessageType,
     /// What the port is for.
-    pub doc: &'static str,
-    #[serde(skip)]
-    message: fn() -> &'static MessageType,
+    pub doc: String,
 }
 
 impl PortDecl {
-    /// The port's message type.
-    pub fn message_type(&self) -> &'static MessageType {
-        (self.message)()
+    /// The topic it binds to unless remapped.
+    pub fn default_topic(&self) -> &str {
+        self.spec.name
+    }
+
+    /// The message type's name.
+    pub fn type_name(&self) -> &str {
+        &self.message.type_name
     }
 }
 
@@ -144,13 +146,11 @@ impl<'a> PortSet<'a> {
         doc: &'static str,
     ) -> Option<(TopicSpec, &Opening<'a>)> {
         self.decls.push(PortDecl {
-            name,
+            name: name.to_string(),
             direction,
-            default_topic: default.spec.name,
             spec: default.spec,
-            type_name: T::message_type().type_name.clone(),
-            doc,
-            message: <T as Described>::message_type,
+            message: T::message_type().clone(),
+            doc: doc.to_string(),
         });
         let o = self.opening.as_ref()?;
         let spec = bound_spec(&default.spec, o.bindings.get(name).map(String::as_str));

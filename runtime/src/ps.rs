@@ -90,6 +90,18 @@ pub struct PsReply {
     pub reserved: u32,
     /// The processes, in start order.
     pub entries: [PsEntry; PS_MAX_ENTRIES],
+    /// The run directory, absolute, NUL-padded: tools find the run's topic table
+    /// (`topics.json`) there.
+    pub run_dir: [u8; 512],
+}
+
+/// A running graph as its launcher describes it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PsTable {
+    /// The processes, in start order.
+    pub processes: Vec<ProcessView>,
+    /// The run directory.
+    pub run_dir: std::path::PathBuf,
 }
 
 /// One process, decoded.
@@ -170,7 +182,7 @@ impl ProcessView {
     }
 }
 
-fn encode_reply(views: &[ProcessView]) -> PsReply {
+fn encode_reply(views: &[ProcessView], run_dir: &std::path::Path) -> PsReply {
     let empty = ProcessView {
         name: String::new(),
         role: String::new(),
@@ -186,7 +198,9 @@ fn encode_reply(views: &[ProcessView]) -> PsReply {
         count: views.len().min(PS_MAX_ENTRIES) as u32,
         reserved: 0,
         entries: [empty; PS_MAX_ENTRIES],
+        run_dir: [0; 512],
     };
+    put(&mut r.run_dir, &run_dir.display().to_string());
     for (slot, v) in r.entries.iter_mut().zip(views) {
         *slot = v.encode();
     }
@@ -231,6 +245,7 @@ fn open_service(
 
 /// The launcher's end.
 pub struct PsServer {
+    run_dir: std::path::PathBuf,
     _service: PsService,
     server: iceoryx2::port::server::Server<ipc::Service, u32, (), PsReply, ()>,
 }
@@ -243,7 +258,11 @@ impl core::fmt::Debug for PsServer {
 
 impl PsServer {
     /// Creates the service for `domain`.
-    pub fn create(node: &Node<ipc::Service>, domain: &str) -> Result<Self, SwapError> {
+    pub fn create(
+        node: &Node<ipc::Service>,
+        domain: &str,
+        run_dir: &std::path::Path,
+    ) -> Result<Self, SwapError> {
         let service = open_service(node, domain, true)?;
         let server = service
             .server_builder()
@@ -253,6 +272,7 @@ impl PsServer {
                 reason: format!("server: {e:?}"),
             })?;
         Ok(Self {
+            run_dir: std::path::absolute(run_dir).unwrap_or_else(|_| run_dir.to_path_buf()),
             _service: service,
             server,
         })
@@ -261,13 +281,18 @@ impl PsServer {
     /// Answers every waiting request with `table()`.
     pub fn answer(&self, table: impl Fn() -> Vec<ProcessView>) {
         while let Ok(Some(request)) = self.server.receive() {
-            let _ = request.send_copy(encode_reply(&table()));
+            let _ = request.send_copy(encode_reply(&table(), &self.run_dir));
         }
     }
 }
 
 /// Asks the launcher serving `domain` for its process table.
 pub fn request(domain: &str, timeout: Duration) -> Result<Vec<ProcessView>, SwapError> {
+    request_table(domain, timeout).map(|t| t.processes)
+}
+
+/// Asks the launcher serving `domain` for its process table and run directory.
+pub fn request_table(domain: &str, timeout: Duration) -> Result<PsTable, SwapError> {
     let ipc = |reason: String| SwapError::Ipc {
         service: crate::topic::service_name(domain, PS_SERVICE),
         reason,
@@ -289,7 +314,10 @@ pub fn request(domain: &str, timeout: Duration) -> Result<Vec<ProcessView>, Swap
             .map_err(|e| ipc(format!("receive: {e:?}")))?
         {
             let n = (r.count as usize).min(PS_MAX_ENTRIES);
-            return Ok(r.entries[..n].iter().map(ProcessView::decode).collect());
+            return Ok(PsTable {
+                processes: r.entries[..n].iter().map(ProcessView::decode).collect(),
+                run_dir: get(&r.run_dir).into(),
+            });
         }
         if Instant::now() >= deadline {
             return Err(SwapError::Timeout {

@@ -49,7 +49,7 @@ pub type RoleError = Box<dyn std::error::Error + Send + Sync>;
 pub type RoleResult = Result<(), RoleError>;
 
 /// How a role's node takes part in the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RoleKind {
     /// A control-loop node: woken by its inputs, at the loop's priority in realtime.

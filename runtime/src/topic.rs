@@ -64,7 +64,7 @@ pub enum TopicError {
 }
 
 /// Shape and limits of one topic. Both ends must use the same spec.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct TopicSpec {
     /// Topic name relative to the graph's domain, e.g. `trailer/state`.
     pub name: &'static str,
@@ -82,6 +82,42 @@ pub struct TopicSpec {
     pub lossless: bool,
     /// Most iceoryx2 nodes (processes) that may open the topic.
     pub max_nodes: usize,
+}
+
+/// A [`TopicSpec`] as read from a file. The name then lives as long as the process: a
+/// handful per graph.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OwnedSpec {
+    name: String,
+    max_publishers: usize,
+    max_subscribers: usize,
+    subscriber_buffer: usize,
+    history: usize,
+    lossless: bool,
+    max_nodes: usize,
+}
+
+impl<'de> serde::Deserialize<'de> for TopicSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        OwnedSpec::deserialize(d).map(Self::from)
+    }
+}
+
+impl From<OwnedSpec> for TopicSpec {
+    fn from(o: OwnedSpec) -> Self {
+        let name = crate::topics::spec(&o.name)
+            .map_or_else(|| &*Box::leak(o.name.into_boxed_str()), |s| s.name);
+        TopicSpec {
+            name,
+            max_publishers: o.max_publishers,
+            max_subscribers: o.max_subscribers,
+            subscriber_buffer: o.subscriber_buffer,
+            history: o.history,
+            lossless: o.lossless,
+            max_nodes: o.max_nodes,
+        }
+    }
 }
 
 /// Samples the recorder's subscriber holds on every topic: deep enough to ride out a

@@ -103,6 +103,11 @@ pub struct NodeSpec {
     /// A user executable to run instead of a built-in role.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exec: Option<Spanned<String>>,
+    /// For an `exec` node built on reflex's node API: ask the executable for its ports,
+    /// message types and params check (`<exec> --reflex-describe`) before launch, so it
+    /// is checked, remapped and recorded like a built-in role.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub describe: bool,
     /// Extra command-line arguments for the process.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub args: Vec<String>,
@@ -156,6 +161,7 @@ impl NodeSpec {
             name: Spanned::new(0..0, name.to_string()),
             role: Some(Spanned::new(0..0, role.to_string())),
             exec: None,
+            describe: false,
             args: Vec::new(),
             cpu: None,
             priority: None,
@@ -240,6 +246,8 @@ pub struct Overrides {
     /// Built-in nodes `(name, role)` the launcher adds at the front of the graph (started
     /// first, stopped last), e.g. the recorder. A node already present by name is kept.
     pub prepend_nodes: Vec<(String, String)>,
+    /// What each `describe = true` exec node said about itself, by node name.
+    pub described: BTreeMap<String, crate::exec::ExecDescription>,
 }
 
 /// Which nodes a [`ParamOverride`] applies to.
@@ -300,9 +308,53 @@ pub struct Graph {
     pub clock_node: usize,
     /// The world the graph runs (its clock role's), which picks each generic role's
     /// variant.
-    pub world: Option<&'static str>,
-    /// Per node, its resolved role (`None` for an `exec` node).
+    pub world: Option<String>,
+    /// Per node, how it takes part in the loop.
+    info: Vec<NodeInfo>,
+    /// Per node, its resolved role (`None` for an `exec` node, and in a process that was
+    /// not built with it).
     roles: Vec<Option<RoleSpec>>,
+    /// Every topic the graph uses.
+    topics: Vec<GraphTopic>,
+}
+
+/// What the launcher and every node process need to know of a node's role.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NodeInfo {
+    /// Loop, clock or background.
+    pub kind: crate::role::RoleKind,
+    /// A learner (hot-swappable).
+    pub swappable: bool,
+}
+
+/// A validated graph as the launcher hands it to the node processes (`graph.json` in the
+/// run directory): nothing to check again, and nothing a node needs to have been built
+/// with (an `exec` node knows only its own role).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct GraphImage {
+    source: String,
+    toml: String,
+    clock_node: usize,
+    world: Option<String>,
+    info: Vec<NodeInfo>,
+    topics: Vec<GraphTopic>,
+}
+
+/// A topic of a graph: its name, limits and message type, and who uses it. The launcher
+/// writes the table to the run directory (`topics.json`), where tools find the types of
+/// streams they were not built with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraphTopic {
+    /// The topic, relative to the domain.
+    pub name: String,
+    /// Its limits.
+    pub spec: crate::topic::TopicSpec,
+    /// Its message type.
+    pub message: reflex_message::MessageType,
+    /// The nodes that publish it (`launcher`, `operator` for those from outside).
+    pub publishers: Vec<String>,
+    /// The nodes that subscribe to it.
+    pub subscribers: Vec<String>,
 }
 
 impl Graph {
@@ -333,6 +385,59 @@ impl Graph {
     /// Nodes in start order.
     pub fn nodes(&self) -> &[NodeSpec] {
         &self.file.nodes
+    }
+    /// Every topic the graph uses, with its type: what the recorder records.
+    pub fn topics(&self) -> &[GraphTopic] {
+        &self.topics
+    }
+    /// The graph as the node processes read it (`graph.json`).
+    pub fn image(&self) -> String {
+        let image = GraphImage {
+            source: self.source.clone(),
+            toml: self.to_toml(),
+            clock_node: self.clock_node,
+            world: self.world.clone(),
+            info: self.info.clone(),
+            topics: self.topics.clone(),
+        };
+        serde_json::to_string_pretty(&image).unwrap_or_default()
+    }
+    /// The graph from its image, the roles of this process (`roles`) resolved for its
+    /// world: what a node process starts from.
+    pub fn from_image(text: &str, roles: &[RoleSpec]) -> Result<Graph, String> {
+        let image: GraphImage = serde_json::from_str(text).map_err(|e| {
+            format!("not a graph image (the launcher's graph.json in the run directory): {e}")
+        })?;
+        let file: GraphFile = toml::from_str(&image.toml).map_err(|e| e.to_string())?;
+        if image.info.len() != file.nodes.len() || image.clock_node >= file.nodes.len() {
+            return Err("the image's node list does not match its graph".into());
+        }
+        let node_roles = file
+            .nodes
+            .iter()
+            .map(|n| {
+                n.role()
+                    .and_then(|r| find_role(roles, r, image.world.as_deref()))
+                    .copied()
+            })
+            .collect();
+        Ok(Graph {
+            source: image.source,
+            file,
+            clock_node: image.clock_node,
+            world: image.world,
+            info: image.info,
+            roles: node_roles,
+            topics: image.topics,
+        })
+    }
+    /// The same graph with `file` in place of its file (a hot-swap's changed params): the
+    /// nodes, their roles and the topics are the same.
+    pub fn with_file(&self, file: GraphFile) -> Graph {
+        Graph {
+            file,
+            ..self.clone()
+        }
     }
     /// Node `index`'s role, `None` for an `exec` node.
     pub fn role_of(&self, index: usize) -> Option<&RoleSpec> {
@@ -484,11 +589,24 @@ pub fn parse(
     let set_by = apply_overrides(&mut file, overrides, &loc)?;
     check_settings(&file, &loc)?;
     let Resolved {
-        roles: mut node_roles,
+        nodes: resolutions,
         mut clock_node,
         world,
-    } = resolve_roles(&file, roles, &set_by, &loc)?;
-    topology::check(&file, &node_roles, &loc)?;
+    } = resolve_roles(&file, roles, overrides, &set_by, &loc)?;
+    let topics = topology::check(&file, &resolutions, &loc)?;
+    let mut info: Vec<NodeInfo> = file
+        .nodes
+        .iter()
+        .zip(&resolutions)
+        .map(|(n, r)| r.info(n))
+        .collect();
+    let mut node_roles: Vec<Option<RoleSpec>> = resolutions
+        .iter()
+        .map(|r| match r {
+            Resolution::Role(s) => Some(*s),
+            _ => None,
+        })
+        .collect();
     check_cpus(&file, available_cpus, &loc)?;
 
     // Added after validation, so errors keep the user's own node indices. These nodes
@@ -497,13 +615,20 @@ pub fn parse(
         if file.nodes.iter().any(|n| n.name() == name) {
             continue;
         }
-        let spec = find_role(roles, role, world).ok_or_else(|| {
+        let spec = find_role(roles, role, world.as_deref()).ok_or_else(|| {
             loc.nowhere(
                 "nodes",
                 format!("the launcher's node {name:?} needs role {role:?}, which this build lacks"),
             )
         })?;
         file.nodes.insert(0, NodeSpec::builtin(name, role));
+        info.insert(
+            0,
+            NodeInfo {
+                kind: spec.kind,
+                swappable: spec.swappable,
+            },
+        );
         node_roles.insert(0, Some(*spec));
         clock_node += 1;
     }
@@ -512,8 +637,39 @@ pub fn parse(
         file,
         clock_node,
         world,
+        info,
         roles: node_roles,
+        topics,
     })
+}
+
+/// Asks every `describe = true` exec node of the graph `text` to describe itself (see
+/// [`crate::exec`]), with its params as `overrides` leave them: what [`parse`] then checks
+/// those nodes with, in [`Overrides::described`].
+pub fn describe_exec_nodes(
+    file_label: &str,
+    text: &str,
+    overrides: &Overrides,
+) -> Result<BTreeMap<String, crate::exec::ExecDescription>, GraphError> {
+    let loc = Locator {
+        file: file_label,
+        text,
+    };
+    let mut file: GraphFile = toml::from_str(text).map_err(|e| {
+        let span = e.span().unwrap_or(0..0);
+        loc.at(span, "toml", e.message().trim().to_string())
+    })?;
+    apply_overrides(&mut file, overrides, &loc)?;
+    let mut out = BTreeMap::new();
+    for (i, node) in file.nodes.iter().enumerate() {
+        let (Some(exec), true) = (&node.exec, node.describe) else {
+            continue;
+        };
+        let d = crate::exec::describe(exec.get_ref(), &node.args, &node.params())
+            .map_err(|e| loc.at(exec.span(), format!("nodes[{i}].exec"), e.to_string()))?;
+        out.insert(node.name().to_string(), d);
+    }
+    Ok(out)
 }
 
 /// Applies the command-line overrides; returns, per node, the `--set`s that touched it
@@ -675,12 +831,70 @@ pub fn find_role<'a>(
         .or_else(|| roles.iter().find(|r| r.name == name && r.world.is_none()))
 }
 
+/// A node as the checks see it.
+#[derive(Debug, Clone)]
+pub(crate) enum Resolution {
+    /// A built-in role.
+    Role(RoleSpec),
+    /// An `exec` node that described itself.
+    Described(crate::exec::ExecDescription),
+    /// An `exec` node with listed topics (`publishes`, `subscribes`).
+    Listed,
+}
+
+impl Resolution {
+    fn info(&self, node: &NodeSpec) -> NodeInfo {
+        use crate::role::RoleKind;
+        match self {
+            Self::Role(r) => NodeInfo {
+                kind: r.kind,
+                swappable: r.swappable,
+            },
+            Self::Described(d) => NodeInfo {
+                kind: d.kind,
+                swappable: d.swappable,
+            },
+            Self::Listed => NodeInfo {
+                kind: RoleKind::Loop,
+                swappable: node
+                    .publishes
+                    .iter()
+                    .any(|t| t.get_ref() == crate::topics::LEARNER_COMMAND.name()),
+            },
+        }
+    }
+
+    fn is_clock(&self) -> bool {
+        match self {
+            Self::Role(r) => r.is_clock(),
+            Self::Described(d) => d.kind == crate::role::RoleKind::Clock,
+            Self::Listed => false,
+        }
+    }
+}
+
 /// Each node's role, resolved for the graph's world.
 struct Resolved {
-    /// Per node, its role (`None` for an `exec` node).
-    roles: Vec<Option<RoleSpec>>,
+    nodes: Vec<Resolution>,
     clock_node: usize,
-    world: Option<&'static str>,
+    world: Option<String>,
+}
+
+/// The world a clock node's role names: a built-in world simulation's, or a described
+/// exec node's own role name.
+fn clock_world(
+    n: &NodeSpec,
+    roles: &[RoleSpec],
+    described: &BTreeMap<String, crate::exec::ExecDescription>,
+) -> Option<String> {
+    match n.role() {
+        Some(r) => roles
+            .iter()
+            .find(|s| s.name == r && s.is_clock())
+            .and_then(|s| s.world)
+            .map(str::to_string),
+        None => described.get(n.name()).map(|d| d.role.clone()),
+    }
 }
 
 /// Finds the clock node (which names the world), then every node's role for that
@@ -688,12 +902,19 @@ struct Resolved {
 fn resolve_roles(
     file: &GraphFile,
     roles: &[RoleSpec],
+    overrides: &Overrides,
     set_by: &HashMap<String, Vec<String>>,
     loc: &Locator,
 ) -> Result<Resolved, GraphError> {
-    let is_clock = |n: &NodeSpec| {
-        n.role()
-            .is_some_and(|r| roles.iter().any(|s| s.name == r && s.is_clock()))
+    let is_clock = |n: &NodeSpec| match n.role() {
+        Some(r) => roles.iter().any(|s| s.name == r && s.is_clock()),
+        None => {
+            n.describe
+                && overrides
+                    .described
+                    .get(n.name())
+                    .is_some_and(|d| d.kind == crate::role::RoleKind::Clock)
+        }
     };
     let clocks: Vec<usize> = (0..file.nodes.len())
         .filter(|&i| is_clock(&file.nodes[i]))
@@ -714,19 +935,60 @@ fn resolve_roles(
             ));
         }
     };
-    let world = file.nodes[clock_node]
-        .role()
-        .and_then(|r| roles.iter().find(|s| s.name == r && s.is_clock()))
-        .and_then(|s| s.world);
-    let mut resolved = Vec::new();
+    let world = clock_world(&file.nodes[clock_node], roles, &overrides.described);
+    let mut nodes = Vec::new();
     for (i, node) in file.nodes.iter().enumerate() {
-        resolved.push(resolve_node(i, node, roles, world, set_by, loc)?);
+        let r = resolve_node(i, node, roles, world.as_deref(), overrides, set_by, loc)?;
+        debug_assert!(i != clock_node || r.is_clock());
+        nodes.push(r);
     }
     Ok(Resolved {
-        roles: resolved,
+        nodes,
         clock_node,
         world,
     })
+}
+
+fn resolve_exec(
+    i: usize,
+    node: &NodeSpec,
+    exec: &Spanned<String>,
+    overrides: &Overrides,
+    loc: &Locator,
+) -> Result<Resolution, GraphError> {
+    let field = |f: &str| format!("nodes[{i}].{f}");
+    if exec.get_ref().trim().is_empty() {
+        return Err(loc.at(exec.span(), field("exec"), "`exec` is empty"));
+    }
+    if !node.describe {
+        if node.params.is_some() || !node.remap.is_empty() {
+            return Err(loc.at(
+                node.name.span(),
+                field("params"),
+                "`params` and `remap` need a described node: set `describe = true` (an executable on reflex's node API), or pass `args`",
+            ));
+        }
+        return Ok(Resolution::Listed);
+    }
+    if !node.publishes.is_empty() || !node.subscribes.is_empty() {
+        return Err(loc.at(
+            node.name.span(),
+            field("publishes"),
+            "a described node's ports are its own; `publishes`/`subscribes` are for exec nodes without `describe`",
+        ));
+    }
+    let Some(d) = overrides.described.get(node.name()) else {
+        return Err(loc.at(
+            exec.span(),
+            field("describe"),
+            format!("node {:?} was not described (run it through `reflex launch` or `reflex check`, which ask the executable)", node.name()),
+        ));
+    };
+    if let Some(e) = &d.params_error {
+        let span = node.params.as_ref().map_or(node.name.span(), |p| p.span());
+        return Err(loc.at(span, field("params"), e.clone()));
+    }
+    Ok(Resolution::Described(d.clone()))
 }
 
 fn resolve_node(
@@ -734,9 +996,10 @@ fn resolve_node(
     node: &NodeSpec,
     roles: &[RoleSpec],
     world: Option<&str>,
+    overrides: &Overrides,
     set_by: &HashMap<String, Vec<String>>,
     loc: &Locator,
-) -> Result<Option<RoleSpec>, GraphError> {
+) -> Result<Resolution, GraphError> {
     let field = |f: &str| format!("nodes[{i}].{f}");
     let name = node.name();
     let role = match (&node.role, &node.exec) {
@@ -754,21 +1017,16 @@ fn resolve_node(
                 format!("node {name:?} needs a `role` or an `exec`"),
             ));
         }
-        (None, Some(exec)) => {
-            if exec.get_ref().trim().is_empty() {
-                return Err(loc.at(exec.span(), field("exec"), "`exec` is empty"));
-            }
-            if node.params.is_some() {
-                return Err(loc.at(
-                    node.name.span(),
-                    field("params"),
-                    "`params` are for built-in roles; pass `args` to an `exec` node",
-                ));
-            }
-            return Ok(None);
-        }
+        (None, Some(exec)) => return resolve_exec(i, node, exec, overrides, loc),
         (Some(role), None) => role,
     };
+    if node.describe {
+        return Err(loc.at(
+            role.span(),
+            field("describe"),
+            "`describe` is for `exec` nodes",
+        ));
+    }
     let Some(spec) = find_role(roles, role.get_ref(), world) else {
         let elsewhere: Vec<&str> = roles
             .iter()
@@ -811,7 +1069,7 @@ fn resolve_node(
             .unwrap_or(node.name.span());
         return Err(loc.at(span, field("params"), msg));
     }
-    Ok(Some(*spec))
+    Ok(Resolution::Role(*spec))
 }
 
 fn check_cpus(file: &GraphFile, available_cpus: usize, loc: &Locator) -> Result<(), GraphError> {
@@ -1051,6 +1309,7 @@ role = "bridge"
             duration_s: None,
             params: vec![],
             prepend_nodes: vec![],
+            ..Overrides::default()
         };
         let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
         assert_eq!(
@@ -1108,7 +1367,7 @@ role = "bridge"
     #[test]
     fn ports_bind_to_their_defaults_and_remap_is_checked() {
         let g = parse_str(GOOD).unwrap();
-        assert_eq!(g.world, Some("w"));
+        assert_eq!(g.world.as_deref(), Some("w"));
         assert_eq!(g.role_of(1).unwrap().name, "supervisor");
         // An unknown port is named, with the ports there are.
         let e = parse_str(&GOOD.replace(

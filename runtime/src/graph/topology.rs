@@ -5,9 +5,11 @@
 use std::collections::BTreeMap;
 use std::ops::Range;
 
-use super::{GraphError, GraphFile, Locator, NodeSpec};
-use crate::ports::Direction;
-use crate::role::RoleSpec;
+use reflex_message::{Described, MessageType};
+
+use super::{GraphError, GraphFile, GraphTopic, Locator, NodeSpec, Resolution};
+use crate::ports::{Direction, PortDecl, bound_spec};
+use crate::topic::TopicSpec;
 use crate::topics;
 
 /// One node's use of a topic.
@@ -17,6 +19,8 @@ struct Use {
     /// `port state` or `publishes[0]`, for messages.
     what: String,
     type_name: String,
+    message: MessageType,
+    spec: TopicSpec,
     direction: Direction,
     span: Range<usize>,
     field: String,
@@ -25,25 +29,79 @@ struct Use {
 /// Every topic the graph uses, by name.
 type Uses = BTreeMap<String, Vec<Use>>;
 
-/// Checks the topology of `file`, whose nodes have the roles `roles`.
+/// Checks the topology of `file`, whose nodes have the roles `roles`; returns the
+/// graph's topics.
 pub(super) fn check(
     file: &GraphFile,
-    roles: &[Option<RoleSpec>],
+    nodes: &[Resolution],
     loc: &Locator,
-) -> Result<(), GraphError> {
+) -> Result<Vec<GraphTopic>, GraphError> {
     let mut uses: Uses = BTreeMap::new();
-    for (i, (node, role)) in file.nodes.iter().zip(roles).enumerate() {
-        match role {
-            Some(spec) => role_uses(i, node, spec, loc, &mut uses)?,
-            None => exec_uses(i, node, loc, &mut uses)?,
+    for (i, (node, r)) in file.nodes.iter().zip(nodes).enumerate() {
+        match r {
+            Resolution::Role(spec) => {
+                port_uses(i, node, spec.name, &(spec.ports)(), loc, &mut uses)?
+            }
+            Resolution::Described(d) => port_uses(i, node, &d.role, &d.ports, loc, &mut uses)?,
+            Resolution::Listed => exec_uses(i, node, loc, &mut uses)?,
         }
     }
     check_types(&uses, loc)?;
-    check_publishers(&uses, loc)
+    check_publishers(&uses, loc)?;
+    Ok(table(file, &uses))
 }
 
-fn describe_ports(spec: &RoleSpec) -> String {
-    let decls = (spec.ports)();
+/// The topics the graph uses, with the launcher's own (every node reports on
+/// `graph/status` and follows `graph/control`).
+fn table(file: &GraphFile, uses: &Uses) -> Vec<GraphTopic> {
+    let names = || {
+        file.nodes
+            .iter()
+            .map(|n| n.name().to_string())
+            .collect::<Vec<_>>()
+    };
+    let mut out = vec![
+        GraphTopic {
+            name: topics::GRAPH_CONTROL.name().into(),
+            spec: topics::GRAPH_CONTROL.spec,
+            message: crate::samples::GraphControl::message_type().clone(),
+            publishers: vec!["launcher".into()],
+            subscribers: names(),
+        },
+        GraphTopic {
+            name: topics::GRAPH_STATUS.name().into(),
+            spec: topics::GRAPH_STATUS.spec,
+            message: crate::samples::NodeStatus::message_type().clone(),
+            publishers: names(),
+            subscribers: vec!["launcher".into()],
+        },
+    ];
+    for (name, list) in uses {
+        let by = |d: Direction| -> Vec<String> {
+            let mut v: Vec<String> = list
+                .iter()
+                .filter(|u| u.direction == d)
+                .map(|u| u.node.clone())
+                .collect();
+            v.dedup();
+            v
+        };
+        let mut publishers = by(Direction::Output);
+        if publishers.is_empty() && topics::OPERATOR_PUBLISHES.contains(&name.as_str()) {
+            publishers.push("operator".into());
+        }
+        out.push(GraphTopic {
+            name: name.clone(),
+            spec: bound_spec(&list[0].spec, Some(name)),
+            message: list[0].message.clone(),
+            publishers,
+            subscribers: by(Direction::Input),
+        });
+    }
+    out
+}
+
+fn describe_ports(decls: &[PortDecl]) -> String {
     if decls.is_empty() {
         return "it has none".into();
     }
@@ -57,32 +115,31 @@ fn describe_ports(spec: &RoleSpec) -> String {
                     Direction::Input => "input",
                     Direction::Output => "output",
                 },
-                d.type_name,
-                d.default_topic
+                d.type_name(),
+                d.default_topic()
             )
         })
         .collect();
     format!("its ports: {}", ports.join("; "))
 }
 
-fn role_uses(
+fn port_uses(
     i: usize,
     node: &NodeSpec,
-    spec: &RoleSpec,
+    role: &str,
+    decls: &[PortDecl],
     loc: &Locator,
     uses: &mut Uses,
 ) -> Result<(), GraphError> {
-    let decls = (spec.ports)();
     for (port, topic) in &node.remap {
-        if !decls.iter().any(|d| d.name == port) {
+        if !decls.iter().any(|d| d.name == *port) {
             return Err(loc.at(
                 topic.span(),
                 format!("nodes[{i}].remap.{port}"),
                 format!(
-                    "node {:?} (role {}) has no port {port:?}; {}",
+                    "node {:?} (role {role}) has no port {port:?}; {}",
                     node.name(),
-                    spec.name,
-                    describe_ports(spec)
+                    describe_ports(decls)
                 ),
             ));
         }
@@ -96,14 +153,14 @@ fn role_uses(
     }
     let role_span = node.role.as_ref().map_or(0..0, |r| r.span());
     for d in decls {
-        let (topic, span, field) = match node.remap.get(d.name) {
+        let (topic, span, field) = match node.remap.get(&d.name) {
             Some(t) => (
                 t.get_ref().clone(),
                 t.span(),
                 format!("nodes[{i}].remap.{}", d.name),
             ),
             None => (
-                d.default_topic.to_string(),
+                d.default_topic().to_string(),
                 role_span.clone(),
                 format!("nodes[{i}].role"),
             ),
@@ -111,7 +168,9 @@ fn role_uses(
         uses.entry(topic).or_default().push(Use {
             node: node.name().to_string(),
             what: format!("port {}", d.name),
-            type_name: d.type_name.clone(),
+            type_name: d.type_name().to_string(),
+            message: d.message.clone(),
+            spec: d.spec,
             direction: d.direction,
             span,
             field,
@@ -143,6 +202,8 @@ fn exec_uses(i: usize, node: &NodeSpec, loc: &Locator, uses: &mut Uses) -> Resul
                 node: node.name().to_string(),
                 what: format!("{key}[{j}]"),
                 type_name: entry.message_type().type_name.clone(),
+                message: entry.message_type().clone(),
+                spec: entry.spec,
                 direction,
                 span: t.span(),
                 field,
