@@ -17,7 +17,7 @@ use reflex_runtime::registry::Registry;
 use reflex_runtime::role::{Role, RoleSpec};
 use std::sync::OnceLock;
 
-use crate::{eval, topic_cmd};
+use crate::{eval, topic_cmd, types_cmd};
 
 /// The registry this process runs with, set once by [`main`].
 static REGISTRY: OnceLock<Registry> = OnceLock::new();
@@ -279,66 +279,6 @@ struct BenchPeerArgs {
     cpu: usize,
 }
 
-#[derive(clap::Args, Clone)]
-struct TypesArgs {
-    /// Print the Python ctypes module of every type and the topic table.
-    #[arg(long, conflicts_with = "msg")]
-    python: bool,
-    /// Print this type's ROS 2 `.msg` definition (a type name such as `reflex::TrailerState`,
-    /// or its short name).
-    #[arg(long)]
-    msg: Option<String>,
-    /// Write to this file instead of standard output.
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
-
-fn types(a: TypesArgs) -> anyhow::Result<ExitCode> {
-    use reflex_runtime::message::ros2msg;
-    use reflex_runtime::topics;
-    let text = if a.python {
-        topics::python_module()
-    } else if let Some(name) = &a.msg {
-        let ty = topics::message_types()
-            .into_iter()
-            .find(|t| t.type_name == *name || t.short_name() == name)
-            .with_context(|| {
-                let names: Vec<String> = topics::message_types()
-                    .iter()
-                    .map(|t| t.type_name.clone())
-                    .collect();
-                format!(
-                    "--msg {name:?}: no such message type; the types are {}",
-                    names.join(", ")
-                )
-            })?;
-        ros2msg::definition(ty)
-    } else {
-        let mut out = format!("{:<28} {:<36} {:>6}  TOPICS\n", "TYPE", "ROS 2", "BYTES");
-        for ty in topics::message_types() {
-            let on: Vec<&str> = topics::ALL
-                .iter()
-                .filter(|e| e.message_type().type_name == ty.type_name)
-                .map(|e| e.spec.name)
-                .collect();
-            out += &format!(
-                "{:<28} {:<36} {:>6}  {}\n",
-                ty.type_name,
-                ty.ros_schema_name(),
-                ty.size,
-                on.join(", ")
-            );
-        }
-        out
-    };
-    match &a.out {
-        Some(path) => std::fs::write(path, text)
-            .with_context(|| format!("cannot write {}", path.display()))?,
-        None => print!("{text}"),
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
 #[derive(Subcommand)]
 enum Cmd {
     /// Launch a graph and run it to the end.
@@ -354,7 +294,7 @@ enum Cmd {
     Roles,
     /// The message types: a table, one type's ROS 2 schema (`--msg`), or the Python ctypes
     /// module (`--python`, what `python/reflex_types/messages.py` holds).
-    Types(TypesArgs),
+    Types(types_cmd::TypesArgs),
     /// Publish a recording's streams back into iceoryx2, under their original names and
     /// types, for a graph to run against.
     Replay(ReplayArgs),
@@ -1106,7 +1046,9 @@ pub fn main(registry: Registry) -> ExitCode {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Some(Cmd::Types(args)) => types(args),
+        Some(Cmd::Types(args)) => {
+            types_cmd::types(args, roles(), |g| load(g, &Overrides::default()))
+        }
         Some(Cmd::Roles) => {
             let mut seen: Vec<&str> = Vec::new();
             for r in roles() {

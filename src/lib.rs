@@ -16,6 +16,7 @@
 mod cli;
 mod eval;
 mod topic_cmd;
+mod types_cmd;
 
 pub use cli::main;
 pub use reflex_runtime::registry::Registry;

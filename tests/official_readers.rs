@@ -11,53 +11,10 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 use serde_json::Value;
 
-use common::{launch, read_mcap, rrd_entities, stderr};
-
-fn tools_python() -> &'static Path {
-    static VENV: OnceLock<PathBuf> = OnceLock::new();
-    VENV.get_or_init(|| common::python_venv("requirements-tools.txt"))
-}
-
-/// The `rerun` CLI that `rerun-sdk` installs beside the venv's Python.
-fn rerun_cli() -> PathBuf {
-    tools_python().with_file_name("rerun")
-}
-
-/// The official reader's report on `mcap` (see `python/tools/mcap_ros2_check.py`).
-fn official_report(mcap: &Path) -> Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tools/mcap_ros2_check.py");
-    let o = Command::new(tools_python())
-        .arg(script)
-        .arg(mcap)
-        .output()
-        .unwrap();
-    let report: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
-        panic!(
-            "no JSON report from the official reader ({e}):\n{}",
-            String::from_utf8_lossy(&o.stderr)
-        )
-    });
-    let bad: Vec<_> = report["schemas"]
-        .as_object()
-        .unwrap()
-        .iter()
-        .filter(|(_, v)| *v != "ok")
-        .collect();
-    assert!(
-        bad.is_empty(),
-        "{}: schemas refused: {bad:?}",
-        mcap.display()
-    );
-    for (topic, c) in report["channels"].as_object().unwrap() {
-        assert_eq!(c["errors"], Value::Array(vec![]), "{topic}: {c}");
-    }
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    report
-}
+use common::{launch, official_report, read_mcap, rerun_cli, rrd_entities, stderr};
 
 /// Equal as JSON, with floats compared to f32 precision (Python decodes float32 fields
 /// to doubles, serde_json prints the f32's shortest form) and NaN/inf as the reader's strings.
@@ -104,7 +61,7 @@ fn every_schema_and_message_reflex_writes_reads_with_the_official_ros2_parser() 
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("every.mcap");
     let expected = reflex_recordings::ros::write_every_message_kind(&path).unwrap();
-    let report = official_report(&path);
+    let report = official_report(&path, &[]);
     let channels = report["channels"].as_object().unwrap();
     let ours: Vec<&String> = channels
         .iter()
@@ -178,7 +135,7 @@ fn every_built_in_graph_records_what_ros2_tools_and_the_rerun_viewer_read() {
 
     for (graph, out) in &runs {
         let mcap = out.join("recording.mcap");
-        let report = official_report(&mcap);
+        let report = official_report(&mcap, &[]);
         // The official reader decodes every message reflex's own reader finds.
         let ours: BTreeMap<String, usize> = read_mcap(&mcap, true)
             .into_iter()

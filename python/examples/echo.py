@@ -3,6 +3,9 @@
 
     python3 python/examples/echo.py --domain trailer --topic trailer/state --count 10
 
+A graph with message types of its own: generate their module with
+``reflex types --python --graph <graph> --out types.py`` and pass ``--types types.py``.
+
 Uses the official iceoryx2 package (``pip install -r python/requirements.txt``) and the
 ctypes types of ``reflex_types``. Exits 0 after ``--count`` samples, 2 if the topic does
 not exist (no graph running in the domain), 3 if nothing arrived within ``--timeout``.
@@ -24,14 +27,18 @@ import reflex_types as rt  # noqa: E402
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--domain", default="trailer")
-    p.add_argument("--topic", default="trailer/state", choices=sorted(rt.TOPICS))
+    p.add_argument("--topic", default="trailer/state")
+    p.add_argument("--types", help="a module from `reflex types --python --graph <graph>`")
     p.add_argument("--count", type=int, default=10)
     p.add_argument("--timeout", type=float, default=10.0, help="seconds without a sample before giving up")
     a = p.parse_args()
+    topics = rt.load_types(a.types).TOPICS if a.types else rt.TOPICS
+    if a.topic not in topics:
+        p.error(f"--topic {a.topic!r}: not one of {', '.join(sorted(topics))}")
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     node = rt.node()
     try:
-        sub = rt.subscriber(node, a.domain, a.topic)
+        sub = rt.subscriber(node, a.domain, a.topic, topics)
     except Exception as e:  # the service does not exist: nothing runs in that domain
         print(f"echo.py: cannot open {rt.service_name(a.domain, a.topic)}: {e}", file=sys.stderr)
         return 2

@@ -13,10 +13,13 @@ Prints one JSON object:
                           "errors": [...]}}}
 
 and exits 1 if any schema failed to parse or any message failed to decode or re-encode.
+With ``--all TOPIC`` (repeatable) the channel's entry also has "messages": every decoded
+message, in log order.
 
-Usage: python mcap_ros2_check.py recording.mcap
+Usage: python mcap_ros2_check.py recording.mcap [--all /topic ...]
 """
 
+import argparse
 import json
 import sys
 
@@ -39,7 +42,7 @@ def plain(value):
     return value
 
 
-def main(path):
+def main(path, all_topics=()):
     report = {"schemas": {}, "channels": {}}
     failed = False
     codecs = {}
@@ -86,6 +89,8 @@ def main(path):
                 failed = True
                 entry["count"] += 1
                 continue
+            if channel.topic in all_topics:
+                entry.setdefault("messages", []).append(plain(decoded))
             if entry["count"] == 0:
                 entry["first"] = plain(decoded)
             entry["last"] = plain(decoded)
@@ -95,4 +100,8 @@ def main(path):
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args.add_argument("mcap")
+    args.add_argument("--all", action="append", default=[], metavar="TOPIC")
+    a = args.parse_args()
+    sys.exit(main(a.mcap, set(a.all)))

@@ -5,7 +5,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::mpsc;
+use std::sync::{OnceLock, mpsc};
 use std::time::{Duration, Instant};
 
 use std::collections::BTreeMap;
@@ -61,9 +61,14 @@ pub struct Running {
 
 impl Running {
     pub fn start(args: &[&str], dom: &str, out: &Path) -> Self {
-        let mut child = reflex()
-            .arg("launch")
-            .args(args)
+        let mut cmd = reflex();
+        cmd.arg("launch").args(args);
+        Self::spawn(cmd, dom, out)
+    }
+
+    /// Runs `cmd` (a `launch` command line, without its domain and run directory).
+    pub fn spawn(mut cmd: Command, dom: &str, out: &Path) -> Self {
+        let mut child = cmd
             .args(["--domain", dom, "--out"])
             .arg(out)
             .stdout(Stdio::null())
@@ -382,4 +387,48 @@ pub fn all<T: reflex_runtime::message::Message>(messages: &[Decoded]) -> Vec<T> 
             })
         })
         .collect()
+}
+
+pub fn tools_python() -> &'static Path {
+    static VENV: OnceLock<PathBuf> = OnceLock::new();
+    VENV.get_or_init(|| python_venv("requirements-tools.txt"))
+}
+
+/// The `rerun` CLI that `rerun-sdk` installs beside the venv's Python.
+pub fn rerun_cli() -> PathBuf {
+    tools_python().with_file_name("rerun")
+}
+
+/// The official reader's report on `mcap` (see `python/tools/mcap_ros2_check.py`), with
+/// every message of the topics `all`.
+pub fn official_report(mcap: &Path, all: &[&str]) -> Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tools/mcap_ros2_check.py");
+    let o = Command::new(tools_python())
+        .arg(script)
+        .arg(mcap)
+        .args(all.iter().flat_map(|t| ["--all", t]))
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "no JSON report from the official reader ({e}):\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        )
+    });
+    let bad: Vec<_> = report["schemas"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(_, v)| *v != "ok")
+        .collect();
+    assert!(
+        bad.is_empty(),
+        "{}: schemas refused: {bad:?}",
+        mcap.display()
+    );
+    for (topic, c) in report["channels"].as_object().unwrap() {
+        assert_eq!(c["errors"], Value::Array(vec![]), "{topic}: {c}");
+    }
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    report
 }
