@@ -290,8 +290,13 @@ enum Cmd {
     },
     /// List the built-in graphs.
     Graphs,
-    /// List the built-in node roles.
-    Roles,
+    /// List the node roles; with `--markdown`, their ports and parameters (what
+    /// `docs/roles.md` holds).
+    Roles {
+        /// Print the reference tables as Markdown.
+        #[arg(long)]
+        markdown: bool,
+    },
     /// The message types: a table, one type's ROS 2 schema (`--msg`), or the Python ctypes
     /// module (`--python`, what `python/reflex_types/messages.py` holds).
     Types(types_cmd::TypesArgs),
@@ -1029,7 +1034,7 @@ pub fn main(registry: Registry) -> ExitCode {
         Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Swap(args)) => swap(args),
         Some(Cmd::Ps(args)) => ps(args),
-        Some(Cmd::Topic(cmd)) => topic_cmd::run(cmd),
+        Some(Cmd::Topic(cmd)) => topic_cmd::run(cmd, roles()),
         Some(Cmd::Eval(args)) => eval::run(args, builtin_graphs(), roles(), &learner_roles()),
         Some(Cmd::Check { graph }) => load(&graph, &Overrides::default()).map(|g| {
             println!(
@@ -1049,7 +1054,11 @@ pub fn main(registry: Registry) -> ExitCode {
         Some(Cmd::Types(args)) => {
             types_cmd::types(args, roles(), |g| load(g, &Overrides::default()))
         }
-        Some(Cmd::Roles) => {
+        Some(Cmd::Roles { markdown: true }) => {
+            print!("{}", crate::reference::roles_markdown(roles()));
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Roles { markdown: false }) => {
             let mut seen: Vec<&str> = Vec::new();
             for r in roles() {
                 if seen.contains(&r.name) {

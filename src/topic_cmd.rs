@@ -26,6 +26,8 @@ pub enum TopicCmd {
     Echo(EchoArgs),
     /// Measure a topic's rate and the jitter of its sample intervals.
     Hz(HzArgs),
+    /// The topic catalogue of this binary's roles, as Markdown (what `docs/topics.md` holds).
+    Catalogue,
 }
 
 #[derive(clap::Args, Clone)]
@@ -392,12 +394,16 @@ fn hz(node: &Node<ipc::Service>, a: &HzArgs, e: &GraphTopic) -> anyhow::Result<E
 }
 
 /// Runs `reflex topic ...`.
-pub fn run(cmd: TopicCmd) -> anyhow::Result<ExitCode> {
+pub fn run(cmd: TopicCmd, roles: &[reflex_runtime::role::RoleSpec]) -> anyhow::Result<ExitCode> {
     reflex_runtime::iceoryx2::prelude::set_log_level(
         reflex_runtime::iceoryx2::prelude::LogLevel::Error,
     );
     match cmd {
         TopicCmd::List(a) => list(a),
+        TopicCmd::Catalogue => {
+            print!("{}", crate::reference::topics_markdown(roles));
+            Ok(ExitCode::SUCCESS)
+        }
         TopicCmd::Echo(a) => {
             if let Some(t) = a.timeout {
                 if !(t.is_finite() && t > 0.0) {

@@ -1,0 +1,68 @@
+//! The docs that code can generate are generated: `docs/roles.md` is `reflex roles
+//! --markdown`, `docs/topics.md` is `reflex topic catalogue`. And every relative link of the
+//! README and `docs/` leads to a file that exists.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn assert_generated(file: &str, args: &[&str]) {
+    let o = common::reflex().args(args).output().unwrap();
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let committed = std::fs::read_to_string(repo().join(file)).unwrap_or_default();
+    assert!(
+        String::from_utf8_lossy(&o.stdout) == committed,
+        "{file} is out of date: regenerate it with\n  reflex {} > {file}",
+        args.join(" ")
+    );
+}
+
+#[test]
+fn the_roles_reference_is_what_reflex_roles_markdown_prints() {
+    assert_generated("docs/roles.md", &["roles", "--markdown"]);
+}
+
+#[test]
+fn the_topic_catalogue_is_what_reflex_topic_catalogue_prints() {
+    assert_generated("docs/topics.md", &["topic", "catalogue"]);
+}
+
+/// `](target)` links of a Markdown text, without anchors; web links left out.
+fn relative_links(text: &str) -> Vec<String> {
+    text.split("](")
+        .skip(1)
+        .filter_map(|rest| rest.split(')').next())
+        .map(|t| t.split('#').next().unwrap_or("").to_string())
+        .filter(|t| !t.is_empty() && !t.contains("://"))
+        .collect()
+}
+
+#[test]
+fn every_relative_link_of_the_docs_leads_to_a_file() {
+    let mut files = vec![repo().join("README.md")];
+    for e in std::fs::read_dir(repo().join("docs")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "md") {
+            files.push(p);
+        }
+    }
+    let mut broken = Vec::new();
+    let mut checked = 0;
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let dir = f.parent().unwrap_or(Path::new("."));
+        for link in relative_links(&text) {
+            checked += 1;
+            if !dir.join(&link).exists() {
+                broken.push(format!("{}: {link}", f.display()));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
+    // The README alone links to a dozen pages: a parser that found none is broken.
+    assert!(checked > 20, "only {checked} links found");
+}
