@@ -11,16 +11,6 @@ use serde_json::Value;
 
 use common::{Running, domain, kill, read_mcap, reflex, summary};
 
-/// The swap tests run one at a time. Two of them side by side (the realtime graph and the
-/// lockstep one, each swapping) stalled both launchers for over 30 s in 3 of about 30
-/// parallel runs on this VM, and never in sequential runs; the cause is not found yet (the
-/// issue notes have it). `Running::wait` now reports where each process was blocked.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 fn swap(dom: &str, args: &[&str]) -> (bool, String) {
     let o = reflex()
         .args(["swap", "learner", "--domain", dom])
@@ -42,7 +32,6 @@ fn checkpoint_trials(path: &std::path::Path) -> u64 {
 
 #[test]
 fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
-    let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("swap");
     let out = tmp.path().join("run");
@@ -159,7 +148,6 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
 
 #[test]
 fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
-    let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("rollback");
     let out = tmp.path().join("run");
@@ -240,7 +228,6 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
 /// directory at the end.
 #[test]
 fn a_lockstep_swap_beside_a_busy_recorder_goes_through() {
-    let _one = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("lockswap");
     let out = tmp.path().join("run");

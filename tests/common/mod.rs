@@ -14,8 +14,10 @@ use std::path::PathBuf;
 use reflex_recordings::ros::{self, Decoded};
 use serde_json::Value;
 
+/// The `reflex` binary under test: this build's, or `REFLEX_TEST_BIN` (to run a test
+/// against another build, e.g. to see whether an old one had a bug).
 pub fn reflex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reflex"))
+    Command::new(std::env::var_os("REFLEX_TEST_BIN").unwrap_or(env!("CARGO_BIN_EXE_reflex").into()))
 }
 
 pub fn domain(test: &str) -> String {

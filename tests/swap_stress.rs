@@ -1,0 +1,107 @@
+//! Hot-swaps under load: 4 graphs in 4 domains side by side (two realtime, two lockstep at
+//! full speed), each swapping its learner 10 times, the whole run 20 times in a row. Two swapping graphs side by side once stalled
+//! both launchers (commit 7eea4ed); here every swap and every stop must finish within a
+//! bound, or the test fails with where each process was blocked.
+//!
+//! `REFLEX_STRESS_ROUNDS` sets the number of rounds (default 20).
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{Running, domain, kill, reflex, summary, where_blocked};
+
+const GRAPHS: usize = 4;
+const SWAPS: usize = 10;
+
+/// Runs `cmd` to its end, or fails the test after `limit` with where it was blocked.
+fn output_within(mut cmd: Command, limit: Duration, what: &str) -> (bool, String) {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + limit;
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            let o = child.wait_with_output().unwrap();
+            let text = format!(
+                "{}{}",
+                String::from_utf8_lossy(&o.stdout),
+                String::from_utf8_lossy(&o.stderr)
+            );
+            return (o.status.success(), text);
+        }
+        if Instant::now() > deadline {
+            let stuck = where_blocked(child.id());
+            let _ = child.kill();
+            panic!("{what} still running after {limit:?}; where it waits:\n{stuck}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// One graph: started, its learner swapped `SWAPS` times, stopped.
+fn swapping_graph(round: usize, g: usize) {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain(&format!("stress-{round}-{g}"));
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "200",
+            "--duration",
+            "300",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(60));
+    for n in 0..SWAPS {
+        let mut cmd = reflex();
+        cmd.args(["swap", "learner", "--domain", &dom]);
+        let what = format!("round {round}, graph {g}: swap {n}");
+        let (ok, text) = output_within(cmd, Duration::from_secs(60), &what);
+        let want = format!("swapped: incarnation {n} -> {}", n + 1);
+        if !ok || !text.contains(&want) {
+            let stuck = where_blocked(run.child.id());
+            panic!("{what}: {text}\nwhere the graph's processes wait:\n{stuck}");
+        }
+    }
+    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(60)).success());
+    let s = summary(&out);
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), SWAPS, "round {round}, graph {g}: {s}");
+    assert!(swaps.iter().all(|w| w["outcome"] == "swapped"), "{s}");
+}
+
+#[test]
+fn four_graphs_side_by_side_swap_their_learners_ten_times_each_without_a_stall() {
+    let rounds: usize = std::env::var("REFLEX_STRESS_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    for round in 0..rounds {
+        let started = Instant::now();
+        std::thread::scope(|s| {
+            let graphs: Vec<_> = (0..GRAPHS)
+                .map(|g| s.spawn(move || swapping_graph(round, g)))
+                .collect();
+            for (g, h) in graphs.into_iter().enumerate() {
+                if let Err(e) = h.join() {
+                    eprintln!("round {round}: graph {g} failed");
+                    std::panic::resume_unwind(e);
+                }
+            }
+        });
+        eprintln!(
+            "round {round}: {GRAPHS} graphs × {SWAPS} swaps in {:.1} s",
+            started.elapsed().as_secs_f64()
+        );
+    }
+}
