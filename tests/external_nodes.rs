@@ -77,11 +77,6 @@ fn start(exe: &Path, graph: &Path, dom: &str, out: &Path) -> Running {
     run
 }
 
-fn stop(run: Running) {
-    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(60)).success());
-}
-
 /// Checks readings against the true states they were taken from: yaw rate is the
 /// heading's change over one 200 Hz tick plus the 0.01 rad/s bias, speed the cab's.
 fn assert_readings_match_states(imu: &[Value], states: &[Value]) {
@@ -168,7 +163,7 @@ fn an_exec_node_of_its_own_is_checked_remapped_recorded_and_echoed() {
         assert!(r["header"]["tick"].as_u64().unwrap() > 0, "{r}");
         assert!(r["yaw_rate"].as_f64().unwrap().is_finite(), "{r}");
     }
-    stop(run);
+    run.stop(Duration::from_secs(60));
 
     let s = summary(&out);
     let imu = s["topics"]
@@ -242,7 +237,7 @@ fn a_binary_of_its_own_runs_its_role_and_python_reads_its_type() {
         last = tick;
         assert!(r["speed"].as_f64().unwrap() >= 0.0, "{r}");
     }
-    stop(run);
+    run.stop(Duration::from_secs(60));
 
     let report = official_report(&out.join("recording.mcap"), &[]);
     assert!(

@@ -173,8 +173,7 @@ fn a_python_process_receives_live_samples_from_a_running_graph() {
         assert_eq!(s["goal"], serde_json::json!([0.0, 0.0]));
         assert!(s["cab"]["x"].as_f64().unwrap().abs() < 10.0);
     }
-    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 
     // With nothing running, the example says so and exits 2 instead of waiting.
     let o = Command::new(py)
@@ -227,8 +226,7 @@ fn a_python_process_receives_live_samples_from_a_running_graph() {
             "{want} not in {listed}"
         );
     }
-    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 }
 
 #[test]

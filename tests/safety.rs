@@ -149,8 +149,7 @@ fn only_the_supervisor_can_command_the_actuators() {
     TopicPublisher::open(&ipc, &dom, &topics::LEARNER_COMMAND, 7).expect("learner/command");
     drop(ipc);
 
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
     // The supervisor was never displaced: it sent every command.
     let s = summary(&out);
     let sup = node(&s, "supervisor");
@@ -239,8 +238,7 @@ fn the_estop_latches_until_released() {
     wait_for_file(&log, "e-stop released", Duration::from_secs(10));
     assert!(!out.join("safety/estop-engaged").exists());
     run.wait_for("reflex: trials", Duration::from_secs(30));
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 
     let s = summary(&out);
     let stops = counts(&s)["estop"].as_u64().unwrap();
@@ -320,8 +318,7 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
     );
     // The supervisor is back and commanding again.
     run.wait_for("reflex: trials", Duration::from_secs(30));
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 
     let s = summary(&out);
     assert_eq!(node(&s, "supervisor")["restarts"], 1);

@@ -9,7 +9,7 @@ use std::time::Duration;
 use reflex_runtime::samples::SteeringCommand;
 use serde_json::Value;
 
-use common::{Running, domain, kill, read_mcap, reflex, summary};
+use common::{Running, domain, read_mcap, reflex, summary};
 
 fn swap(dom: &str, args: &[&str]) -> (bool, String) {
     let o = reflex()
@@ -82,8 +82,7 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     assert!(ok, "{text}");
     assert!(text.contains("incarnation 1 -> 2"), "{text}");
     run.wait_for("reflex: trials", Duration::from_secs(30));
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 
     let s = summary(&out);
     let swaps = s["swaps"].as_array().unwrap();
@@ -201,8 +200,7 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
     // After all that, a good swap still goes through.
     let (ok, text) = swap(&dom, &[]);
     assert!(ok, "{text}");
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 
     let s = summary(&out);
     let outcomes: Vec<&str> = s["swaps"]
@@ -236,8 +234,7 @@ fn a_lockstep_swap_beside_a_busy_recorder_goes_through() {
     let (ok, text) = swap(&dom, &[]);
     assert!(ok, "{text}");
     assert!(text.contains("swapped: incarnation 0 -> 1"), "{text}");
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
     let s = summary(&out);
     assert_eq!(s["swaps"][0]["outcome"], "swapped", "{}", s["swaps"]);
     assert!(checkpoint_trials(&out.join("checkpoints/learner.handover-0.json")) > 0);

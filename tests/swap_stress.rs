@@ -10,7 +10,7 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Running, domain, kill, reflex, summary, where_blocked};
+use common::{Running, domain, reflex, summary, where_blocked};
 
 const GRAPHS: usize = 4;
 const SWAPS: usize = 10;
@@ -72,8 +72,7 @@ fn swapping_graph(round: usize, g: usize) {
             panic!("{what}: {text}\nwhere the graph's processes wait:\n{stuck}");
         }
     }
-    kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(60)).success());
+    run.stop(Duration::from_secs(60));
     let s = summary(&out);
     let swaps = s["swaps"].as_array().unwrap();
     assert_eq!(swaps.len(), SWAPS, "round {round}, graph {g}: {s}");

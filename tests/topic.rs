@@ -145,8 +145,7 @@ fn topic_commands_see_a_running_graph() {
         stderr(&o)
     );
 
-    common::kill(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
-    assert!(run.wait(Duration::from_secs(30)).success());
+    run.stop(Duration::from_secs(30));
 }
 
 #[test]

@@ -130,6 +130,16 @@ impl Running {
         panic!("no node {node:?} among the launcher's children {children:?}");
     }
 
+    /// Stops the graph as Ctrl-C would (SIGTERM to the launcher) and asserts that it ends
+    /// cleanly within `limit`.
+    pub fn stop(self, limit: Duration) {
+        kill(self.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+        assert!(
+            self.wait(limit).success(),
+            "the launcher did not end cleanly"
+        );
+    }
+
     pub fn wait(mut self, limit: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + limit;
         loop {
