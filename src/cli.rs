@@ -391,9 +391,9 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         // A DQN variant names the TurtleBot3 learner, a TD algorithm the navigation
         // learner, anything else a Hougen variant.
         let role = if variant.parse::<reflex_learners::DqnVariant>().is_ok() {
-            <reflex_learners::DqnNode as Role>::NAME
+            <reflex_learners::DqnNode<reflex_turtlebot::TurtleState> as Role>::NAME
         } else if variant.parse::<reflex_learners::TdAlgorithm>().is_ok() {
-            <reflex_learners::TdNode as Role>::NAME
+            <reflex_learners::TdNode<reflex_nav::NavState> as Role>::NAME
         } else {
             variant
                 .parse::<reflex_learners::HougenVariant>()
@@ -402,7 +402,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
                         "--learner: {e}; or, for the nav graph, sarsa-lambda or q-lambda; for the turtlebot-stage* graphs, dqn or double-dqn"
                     )
                 })?;
-            <reflex_learners::HougenNode as Role>::NAME
+            <reflex_learners::HougenNode<reflex_trailer::TrailerState> as Role>::NAME
         };
         params.push(ParamOverride {
             target: ParamTarget::Role(role.to_string()),
@@ -603,7 +603,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let graph_bench = graph_bench::GraphBench {
         roles: roles(),
         node_exe: exe.clone(),
-        trailer_graph: include_str!("../graphs/trailer.toml"),
+        trailer_graph: include_str!("../sensors/trailer/graphs/trailer.toml"),
         out: out.join("runs"),
         recorder: recorder_node(),
     };

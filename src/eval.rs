@@ -200,11 +200,11 @@ pub fn run(
         }
     }
     if let Some(dist) = &args.start_distribution {
-        dist.parse::<reflex_sensors::StartDistribution>()
+        dist.parse::<reflex_trailer::StartDistribution>()
             .map_err(|e| anyhow::anyhow!("--start-distribution: {e}"))?;
         params.push(ParamOverride {
             target: ParamTarget::Role(
-                <reflex_sensors::TrailerSim as reflex_runtime::role::Role>::NAME.into(),
+                <reflex_trailer::TrailerSim as reflex_runtime::role::Role>::NAME.into(),
             ),
             key: "start_distribution".into(),
             value: toml::Value::String(dist.clone()),
@@ -213,7 +213,7 @@ pub fn run(
     }
     // One goal per episode: the episode ends when the goal is reached, so each test
     // episode is one attempt from the start (TurtleBot3 worlds train with goals respawning).
-    let turtle = <reflex_sensors::TurtleSim as reflex_runtime::role::Role>::NAME;
+    let turtle = <reflex_turtlebot::TurtleSim as reflex_runtime::role::Role>::NAME;
     if file.nodes.iter().any(|n| n.role() == Some(turtle)) {
         params.push(ParamOverride {
             target: ParamTarget::Role(turtle.into()),

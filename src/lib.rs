@@ -22,38 +22,14 @@ mod types_cmd;
 pub use cli::main;
 pub use reflex_runtime::registry::Registry;
 
-/// Every built-in role and graph.
+/// Every built-in role and graph: the framework's world-free roles, then one line per
+/// world.
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::new();
-    reflex_sensors::register(&mut r);
-    reflex_learners::register(&mut r);
     reflex_actuators::register(&mut r);
     reflex_recordings::register(&mut r);
-    for (name, text) in [
-        ("trailer", include_str!("../graphs/trailer.toml")),
-        ("nav", include_str!("../graphs/nav.toml")),
-        (
-            "turtlebot-stage1",
-            include_str!("../graphs/turtlebot-stage1.toml"),
-        ),
-        (
-            "turtlebot-stage2",
-            include_str!("../graphs/turtlebot-stage2.toml"),
-        ),
-        (
-            "turtlebot-stage3",
-            include_str!("../graphs/turtlebot-stage3.toml"),
-        ),
-        (
-            "turtlebot-stage4",
-            include_str!("../graphs/turtlebot-stage4.toml"),
-        ),
-        (
-            "trailer-replay",
-            include_str!("../graphs/trailer-replay.toml"),
-        ),
-    ] {
-        r.graph(name, text);
-    }
+    reflex_trailer::register(&mut r);
+    reflex_nav::register(&mut r);
+    reflex_turtlebot::register(&mut r);
     r
 }

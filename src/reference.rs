@@ -5,7 +5,6 @@
 
 use reflex_runtime::ports::{Direction, PortDecl};
 use reflex_runtime::role::{RoleKind, RoleSpec};
-use reflex_runtime::topics;
 use serde_json::Value;
 
 const GENERATED: &str = "<!-- Generated from the Rust declarations; do not edit. A test fails when this file differs from what the command prints. -->";
@@ -174,7 +173,7 @@ pub(crate) fn topics_markdown(roles: &[RoleSpec]) -> String {
          `reflex topic list` shows it live.\n\n\
          | topic | type | bytes | publishers | subscribers | limits |\n|---|---|---|---|---|---|\n"
     );
-    for e in topics::ALL {
+    for e in reflex_runtime::catalogue::of_roles(roles) {
         let name = e.spec.name;
         let ends = |dir: Direction| {
             let mut v: Vec<String> = Vec::new();
@@ -203,8 +202,8 @@ pub(crate) fn topics_markdown(roles: &[RoleSpec]) -> String {
         );
         out += &format!(
             "| `{name}` | `{}` | {} | {} | {} | {limits} |\n",
-            e.message_type().type_name,
-            e.message_type().size,
+            e.message.type_name,
+            e.message.size,
             ends(Direction::Output),
             ends(Direction::Input),
         );

@@ -9,7 +9,6 @@ use anyhow::Context;
 use reflex_runtime::graph::Graph;
 use reflex_runtime::message::{MessageType, python, ros2msg};
 use reflex_runtime::role::RoleSpec;
-use reflex_runtime::topics;
 
 /// `reflex types` arguments.
 #[derive(clap::Args, Clone)]
@@ -55,11 +54,8 @@ impl TypeTable {
             topics: Vec::new(),
             types: Vec::new(),
         };
-        for e in topics::ALL {
-            table.add_topic(e.spec.name, e.message_type());
-        }
-        for port in roles.iter().flat_map(|r| (r.ports)()) {
-            table.add_topic(port.default_topic(), &port.message);
+        for e in reflex_runtime::catalogue::of_roles(roles) {
+            table.add_topic(e.spec.name, &e.message);
         }
         table
     }

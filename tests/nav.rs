@@ -3,7 +3,9 @@
 
 mod common;
 
-use reflex_runtime::samples::{NavState, SteeringCommand, TdLearnerStatus};
+use reflex_learners::status::TdLearnerStatus;
+use reflex_nav::NavState;
+use reflex_runtime::samples::SteeringCommand;
 use serde_json::Value;
 
 use common::{domain, launch, node, read_mcap, reflex, rrd_entities, stderr, summary};

@@ -60,7 +60,12 @@ fn assert_json_eq(path: &str, got: &Value, want: &Value) {
 fn every_schema_and_message_reflex_writes_reads_with_the_official_ros2_parser() {
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("every.mcap");
-    let expected = reflex_recordings::ros::write_every_message_kind(&path).unwrap();
+    let expected = reflex_recordings::ros::write_every_message_kind(
+        &path,
+        &reflex::builtin_registry().catalogue(),
+        &reflex_turtlebot::ros::derived_channels,
+    )
+    .unwrap();
     let report = official_report(&path, &[]);
     let channels = report["channels"].as_object().unwrap();
     let ours: Vec<&String> = channels

@@ -26,7 +26,8 @@ fn repo() -> PathBuf {
 /// `offset_of!`), keyed by type name; Python's `reflex_types.layout()` writes the same.
 fn rust_layouts() -> std::collections::BTreeMap<String, Value> {
     let mut out = std::collections::BTreeMap::new();
-    for t in reflex_runtime::topics::message_types() {
+    let catalogue = reflex::builtin_registry().catalogue();
+    for t in reflex_runtime::catalogue::message_types(&catalogue) {
         for ty in t.nested().into_iter().chain([t]) {
             let fields: Vec<Value> = ty
                 .fields
@@ -44,9 +45,10 @@ fn rust_layouts() -> std::collections::BTreeMap<String, Value> {
 
 /// Every topic and the Rust type name of its samples.
 fn rust_topics() -> Vec<(String, String)> {
-    reflex_runtime::topics::ALL
+    reflex::builtin_registry()
+        .catalogue()
         .iter()
-        .map(|e| (e.spec.name.to_string(), e.message_type().type_name.clone()))
+        .map(|e| (e.spec.name.to_string(), e.message.type_name.clone()))
         .collect()
 }
 

@@ -7,11 +7,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule, TrailerState,
-};
+use reflex_runtime::samples::{ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule};
 use reflex_runtime::topic::{TopicError, TopicPublisher};
 use reflex_runtime::topics;
+use reflex_trailer::TrailerState;
 
 use common::{Running, domain, kill, node, read_mcap, reflex, stderr, summary};
 

@@ -9,7 +9,7 @@ use serde_json::Value;
 use reflex_experiments::episode::TrailerLoop;
 use reflex_learners::{HougenConfig, HougenLearner};
 use reflex_runtime::node::node_seed;
-use reflex_sensors::TrailerConfig;
+use reflex_trailer::TrailerConfig;
 
 fn reflex() -> Command {
     Command::new(env!("CARGO_BIN_EXE_reflex"))

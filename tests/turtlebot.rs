@@ -8,9 +8,10 @@ use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
 use reflex_experiments::turtlebot::{evaluate, graph_supervisor};
-use reflex_recordings::standard::{RosLaserScan, RosOdometry};
-use reflex_runtime::samples::{DqnLearnerStatus, TurtleState};
-use reflex_sensors::turtlebot::TurtleConfig;
+use reflex_learners::status::DqnLearnerStatus;
+use reflex_turtlebot::TurtleState;
+use reflex_turtlebot::ros::{RosLaserScan, RosOdometry};
+use reflex_turtlebot::world::TurtleConfig;
 use serde_json::Value;
 
 use common::{

@@ -14,12 +14,9 @@ pub use supervisor_node::SupervisorNode;
 
 use reflex_runtime::registry::Registry;
 use reflex_runtime::role::RoleSpec;
-use reflex_runtime::samples::{NavState, TrailerState, TurtleState};
 
-/// Registers the actuator bridge, and the safety supervisor for each world.
+/// Registers the actuator bridge. The safety supervisor is generic over the state it
+/// supervises ([`supervisor_node::SupervisedState`]); each world registers its variant.
 pub fn register(r: &mut Registry) {
     r.role(RoleSpec::of::<BridgeNode>());
-    r.role(RoleSpec::of::<SupervisorNode<TrailerState>>().for_world("trailer"));
-    r.role(RoleSpec::of::<SupervisorNode<NavState>>().for_world("nav"));
-    r.role(RoleSpec::of::<SupervisorNode<TurtleState>>().for_world("turtlebot"));
 }

@@ -15,10 +15,11 @@ use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{
-    ActuatorCommand, ControlCommand, EStop, EStopCommand, LifecycleState, NavState, SafetyEvent,
-    SteeringCommand, TrailerState, TurtleState,
+    ActuatorCommand, ControlCommand, EStop, EStopCommand, LifecycleState, SafetyEvent,
+    SteeringCommand,
 };
 use reflex_runtime::topics;
+use reflex_runtime::world::WorldState;
 
 use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView};
 
@@ -26,46 +27,11 @@ use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView}
 /// Forward motion closes on what is ahead; a return abeam does not get nearer.
 pub const PROXIMITY_SECTOR_DEG: f64 = 60.0;
 
-/// A world-state stream the supervisor can follow: its topic and what the rules see.
-pub trait SupervisedState: reflex_runtime::message::Message {
-    /// The stream.
-    const TOPIC: reflex_runtime::topic::Topic<Self>;
+/// A world state the supervisor can follow: what its rules see of it. A world crate
+/// implements it and registers `SupervisorNode<ItsState>` for its world.
+pub trait SupervisedState: WorldState {
     /// The rules' view of this state; the sensor age is filled in by the caller.
     fn view(&self) -> WorldView<'_>;
-}
-
-impl SupervisedState for TrailerState {
-    const TOPIC: reflex_runtime::topic::Topic<Self> = topics::TRAILER_STATE;
-    fn view(&self) -> WorldView<'_> {
-        let n = (self.trailer_count as usize).clamp(1, self.hitch_angles.len());
-        WorldView {
-            sensor_age_ms: None,
-            hitch_angles: &self.hitch_angles[..n],
-            nearest_obstacle_m: None,
-        }
-    }
-}
-
-impl SupervisedState for NavState {
-    const TOPIC: reflex_runtime::topic::Topic<Self> = topics::NAV_STATE;
-    fn view(&self) -> WorldView<'_> {
-        WorldView {
-            sensor_age_ms: None,
-            hitch_angles: &[],
-            nearest_obstacle_m: (self.obstacle_seen != 0).then_some(self.d_obs_mm / 1000.0),
-        }
-    }
-}
-
-impl SupervisedState for TurtleState {
-    const TOPIC: reflex_runtime::topic::Topic<Self> = topics::TURTLEBOT_STATE;
-    fn view(&self) -> WorldView<'_> {
-        WorldView {
-            sensor_age_ms: None,
-            hitch_angles: &[],
-            nearest_obstacle_m: self.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
-        }
-    }
 }
 
 impl Params for SupervisorConfig {

@@ -104,7 +104,7 @@ fn in_process_steps_per_s(steps: u64) -> Result<f64, BenchError> {
     use reflex_experiments::turtlebot::{graph_supervisor, train};
     let t = Instant::now();
     let (_, tally) = train(
-        &reflex_sensors::turtlebot::TurtleConfig::default(),
+        &reflex_turtlebot::world::TurtleConfig::default(),
         &reflex_learners::dqn_node::DqnNodeConfig::default(),
         &graph_supervisor(Some(0.16)),
         1,

@@ -173,7 +173,7 @@ pub fn in_process_steps_per_s(trials: u32) -> f64 {
     let throttle = config.throttle;
     let mut learner = reflex_learners::HougenLearner::new(config, &mut rng);
     let mut lp = reflex_experiments::episode::TrailerLoop::new(
-        reflex_sensors::TrailerConfig::default(),
+        reflex_trailer::TrailerConfig::default(),
         2,
         throttle,
     );
@@ -350,7 +350,8 @@ pub struct RealtimeResult {
 
 /// Reads the run's MCAP: tick period jitter and sensor→actuator latency.
 fn timing_from_recording(mcap: &Path, rate_hz: f64) -> Result<(Spread, Spread), BenchError> {
-    use reflex_runtime::samples::{AppliedActuation, TrailerState};
+    use reflex_runtime::samples::AppliedActuation;
+    use reflex_trailer::TrailerState;
     let rec = reflex_recordings::replay::read_recording(mcap)
         .map_err(|e| BenchError::Argument(e.to_string()))?;
     let mut state_ns = std::collections::BTreeMap::new();

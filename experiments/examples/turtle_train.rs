@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use reflex_experiments::turtlebot::{evaluate, graph_supervisor, train};
 use reflex_learners::dqn_node::DqnNodeConfig;
-use reflex_sensors::turtlebot::TurtleConfig;
+use reflex_turtlebot::world::TurtleConfig;
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();

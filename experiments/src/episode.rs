@@ -15,7 +15,7 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
 use reflex_learners::TrailerLearner;
 use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
-use reflex_sensors::trailer::{TrailerConfig, TrailerWorld};
+use reflex_trailer::world::{TrailerConfig, TrailerWorld};
 
 /// One finished trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

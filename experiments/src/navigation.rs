@@ -12,7 +12,7 @@ use std::path::Path;
 use reflex_learners::td_lambda::{
     Exploration, QTable, TdAlgorithm, TdControlConfig, TdControlLearner, TraceMode,
 };
-use reflex_sensors::nav::{NAV_STATES, NavAction, NavConfig, NavOutcome, NavWorld};
+use reflex_nav::world::{NAV_STATES, NavAction, NavConfig, NavOutcome, NavWorld};
 
 use crate::parallel::{derive_seed, run_jobs};
 use crate::plot::{self, Series};

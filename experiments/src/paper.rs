@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use reflex_learners::{HougenConfig, HougenLearner, HougenVariant};
-use reflex_sensors::{StartDistribution, TrailerConfig};
+use reflex_trailer::{StartDistribution, TrailerConfig};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

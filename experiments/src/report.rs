@@ -7,8 +7,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use reflex_learners::HougenConfig;
 use reflex_learners::td_lambda::TdControlConfig;
-use reflex_sensors::TrailerConfig;
-use reflex_sensors::nav::NavConfig;
+use reflex_nav::world::NavConfig;
+use reflex_trailer::TrailerConfig;
 
 use crate::parallel::default_threads;
 use crate::plot::PlotError;

@@ -7,7 +7,7 @@ use serde::Serialize;
 use reflex_learners::partition::InputLayer;
 use reflex_learners::{HougenConfig, HougenLearner, TrailerLearner};
 use reflex_runtime::samples::TrialOutcome;
-use reflex_sensors::TrailerConfig;
+use reflex_trailer::TrailerConfig;
 
 use crate::episode::{TrailerLoop, TrialRecord};
 use crate::parallel::derive_seed;

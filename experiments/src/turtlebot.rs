@@ -9,9 +9,11 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::PROXIMITY_SECTOR_DEG;
 use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
 use reflex_learners::dqn::DqnAgent;
-use reflex_learners::dqn_node::{DqnNodeConfig, TurtleDqn, command};
-use reflex_runtime::samples::{SteeringCommand, TurtleState};
-use reflex_sensors::turtlebot::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
+use reflex_learners::dqn_node::{DqnLearner, DqnNodeConfig, input_width};
+use reflex_learners::task::EpisodicTask;
+use reflex_runtime::samples::SteeringCommand;
+use reflex_turtlebot::TurtleState;
+use reflex_turtlebot::world::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
 
 /// World + supervisor + bridge.
 #[derive(Debug, Clone)]
@@ -117,7 +119,7 @@ impl TurtleLoop {
             if self.run.episode_over() {
                 tally.episodes += 1;
             }
-            let proposal = action.map_or_else(SteeringCommand::default, |a| command(s, a));
+            let proposal = action.map_or_else(SteeringCommand::default, |a| s.command(a));
             let view = WorldView {
                 nearest_obstacle_m: s.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
                 ..WorldView::default()
@@ -144,17 +146,17 @@ pub fn train(
     supervisor: &SupervisorConfig,
     seed: u64,
     steps: u64,
-) -> Result<(TurtleDqn, LoopTally), String> {
+) -> Result<(DqnLearner<TurtleState>, LoopTally), String> {
     let mut lp = TurtleLoop::new(world.clone(), seed, supervisor)?;
     let first = *lp.state();
     let agent = DqnAgent::new(
         learner.agent_config(),
-        learner.inputs().width(&first),
+        input_width(&first, learner.inputs()),
         first.action_count as usize,
         seed.wrapping_add(1),
     )
     .map_err(|e| e.to_string())?;
-    let mut dqn = TurtleDqn::new(agent, learner.inputs(), true);
+    let mut dqn = DqnLearner::new(agent, learner.inputs(), true);
     let tally = lp.run(steps, None, |s| Ok(dqn.on_state(s)?.action))?;
     Ok((dqn, tally))
 }

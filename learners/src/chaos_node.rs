@@ -1,5 +1,6 @@
 //! The `chaos-learner` role: a deliberately broken learner for exercising the safety layer
-//! (fault-injection drills, tests, demos). It answers every `trailer/state` like a learner,
+//! (fault-injection drills, tests, demos), over any world whose command is a
+//! [`SteeringCommand`] (the trailer world's). It answers every state like a learner,
 //! with straight-back steering, except on the ticks its `fault` picks:
 //!
 //! - `nan`: NaN steering;
@@ -18,8 +19,9 @@ use serde::Deserialize;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{SteeringCommand, TrailerState};
-use reflex_runtime::topics;
+use reflex_runtime::samples::SteeringCommand;
+
+use crate::task::CommandedState;
 
 /// Which fault to inject.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
@@ -94,32 +96,29 @@ impl ChaosConfig {
 
 /// The chaos-learner node.
 #[derive(Debug)]
-pub struct ChaosNode {
+pub struct ChaosNode<S> {
     config: ChaosConfig,
     rng: ChaCha8Rng,
+    _world: std::marker::PhantomData<S>,
 }
 
 /// Its ports.
 #[derive(Debug)]
-pub struct ChaosPorts {
-    states: Input<TrailerState>,
+pub struct ChaosPorts<S: CommandedState> {
+    states: Input<S>,
     commands: Output<SteeringCommand>,
 }
 
-impl Role for ChaosNode {
+impl<S: CommandedState<Command = SteeringCommand>> Role for ChaosNode<S> {
     const NAME: &'static str = "chaos-learner";
     const SUMMARY: &'static str = "a deliberately faulty learner (NaN, out-of-range, flooding or silent commands) for safety drills";
     type Params = ChaosConfig;
-    type Ports = ChaosPorts;
+    type Ports = ChaosPorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<ChaosPorts, NodeError> {
+    fn ports(p: &mut PortSet) -> Result<ChaosPorts<S>, NodeError> {
         Ok(ChaosPorts {
-            states: p.input(
-                "state",
-                topics::TRAILER_STATE,
-                "the world's state every tick",
-            )?,
-            commands: p.output("command", topics::LEARNER_COMMAND, "faulty commands")?,
+            states: p.input("state", S::TOPIC, "the world's state every tick")?,
+            commands: p.output("command", S::COMMAND, "faulty commands")?,
         })
     }
 
@@ -127,11 +126,12 @@ impl Role for ChaosNode {
         Ok(Self {
             config,
             rng: ChaCha8Rng::seed_from_u64(setup.seed()),
+            _world: std::marker::PhantomData,
         })
     }
 }
 
-impl ChaosNode {
+impl<S> ChaosNode<S> {
     fn commands(&mut self, tick: u64) -> Vec<SteeringCommand> {
         let good = SteeringCommand {
             steering: 0.0,
@@ -161,13 +161,13 @@ impl ChaosNode {
     }
 }
 
-impl LoopRole for ChaosNode {
+impl<S: CommandedState<Command = SteeringCommand>> LoopRole for ChaosNode<S> {
     // A learner as far as the supervisor's authority and `reflex swap` go.
     const SWAPPABLE: bool = true;
 
-    fn on_wake(&mut self, p: &mut ChaosPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn on_wake(&mut self, p: &mut ChaosPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         for s in p.states.take()? {
-            let tick = s.header.tick;
+            let tick = s.header().tick;
             for c in self.commands(tick) {
                 p.commands.publish(tick, c)?;
             }

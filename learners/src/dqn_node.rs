@@ -1,17 +1,17 @@
-//! The `dqn-learner` role: a [`DqnAgent`] as a graph node for the TurtleBot3 worlds. On
-//! every `turtlebot/state` it stores the transition that led there, trains, and answers
-//! with a `learner/command` for the same tick: throttle 1 (the constant forward speed) and
-//! the chosen action's yaw rate as `steering`. Once per episode it publishes ε, the loss
-//! and the mean max Q on `learner/dqn`.
+//! The `dqn-learner` role: a [`DqnAgent`] as a graph node, over any world that is a
+//! [`FeatureTask`] (the TurtleBot3 worlds are). On every state it stores the transition
+//! that led there, trains, and answers with the world's command for the chosen action,
+//! for the same tick. Once per episode it publishes ε, the loss and the mean max Q on
+//! `learner/dqn`.
 //!
-//! The network's input width and output count come from the first state (beams + goal
-//! bearing and distance, + nearest range and index in stages 2–4; the world's actions), so
-//! the graph file says them once, in the world's params. Weights go to
+//! The network's input width and output count come from the first state (the world's
+//! features and actions), so the graph file says them once, in the world's params. Weights go to
 //! `<run dir>/checkpoints/<node>.json` every [`CHECKPOINT_EVERY_EPISODES`] episodes and at
 //! the end through the versioned checkpoint mechanism; a restarted or hot-swapped learner
 //! resumes from them (with an empty replay buffer). `checkpoint = "path"` starts from a
 //! saved network, `learning = false` freezes it (greedy, as `reflex eval` runs it).
 
+use std::marker::PhantomData;
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
@@ -20,10 +20,10 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
-use reflex_runtime::samples::{DqnLearnerStatus, SteeringCommand, TrialOutcome, TurtleState};
-use reflex_runtime::topics;
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
+use crate::status::{DqnLearnerStatus, LEARNER_DQN};
+use crate::task::{FeatureOptions, FeatureTask};
 
 /// Episodes between the checkpoints a running learner writes.
 pub const CHECKPOINT_EVERY_EPISODES: u32 = 25;
@@ -64,12 +64,14 @@ pub struct DqnNodeConfig {
     /// The DQN's parameters.
     #[serde(flatten)]
     pub dqn: DqnConfig,
-    /// Scale the inputs to about [−1, 1] (ranges and distances by the LiDAR's maximum,
-    /// bearings by π, the nearest beam's index by the beam count). ROBOTIS fed raw values.
+    /// Scale the inputs to about [−1, 1], as the world defines it (TurtleBot3: ranges and
+    /// distances by the LiDAR's maximum, bearings by π, the nearest beam's index by the
+    /// beam count). ROBOTIS fed raw values.
     pub normalize_inputs: bool,
-    /// Append each beam's change since the last step (scaled like the ranges), so the
-    /// network sees which way the cylinders move; off, as ROBOTIS's state. One scan is
-    /// not Markov in stage 3, where the cylinders orbit faster than the robot drives.
+    /// Append each range reading's change since the last step (TurtleBot3: each beam's,
+    /// scaled like the ranges), so the network sees which way obstacles move; off, as
+    /// ROBOTIS's state. One scan is not Markov in stage 3, where the cylinders orbit
+    /// faster than the robot drives.
     pub scan_deltas: bool,
     /// Start from this checkpoint instead of fresh weights.
     pub checkpoint: Option<PathBuf>,
@@ -100,10 +102,10 @@ impl DqnNodeConfig {
     }
 
     /// How states become network inputs.
-    pub fn inputs(&self) -> Observation {
-        Observation {
+    pub fn inputs(&self) -> FeatureOptions {
+        FeatureOptions {
             normalize: self.normalize_inputs,
-            scan_deltas: self.scan_deltas,
+            range_deltas: self.scan_deltas,
         }
     }
 
@@ -116,89 +118,32 @@ impl DqnNodeConfig {
     }
 }
 
-/// The network input for a state: the scan, the goal's bearing and distance, and in
-/// stages 2–4 the nearest return's range and beam index (ROBOTIS's 26 or 28 values).
-pub fn observation(s: &TurtleState, normalize: bool, out: &mut Vec<f32>) {
+/// The input width for `s` under `o`: its features, and its ranges again with deltas.
+pub fn input_width<S: FeatureTask>(s: &S, o: FeatureOptions) -> usize {
+    s.feature_width(o) + if o.range_deltas { s.ranges().len() } else { 0 }
+}
+
+/// The inputs for `s` under `o`, given the previous step's ranges (`None` at an episode's
+/// start: no change).
+pub fn fill_inputs<S: FeatureTask>(
+    s: &S,
+    o: FeatureOptions,
+    previous: Option<&[f32]>,
+    out: &mut Vec<f32>,
+) {
     out.clear();
-    let max = if normalize {
-        s.range_max.max(1e-6)
-    } else {
-        1.0
-    };
-    out.extend(s.scan().iter().map(|r| r / max));
-    let pi = if normalize { std::f32::consts::PI } else { 1.0 };
-    out.push(s.goal_heading as f32 / pi);
-    out.push(s.goal_distance as f32 / max);
-    if s.stage >= 2 {
-        out.push(s.nearest_range as f32 / max);
-        let beams = if normalize {
-            s.beam_count.max(1) as f32
-        } else {
-            1.0
-        };
-        out.push(s.nearest_index as f32 / beams);
-    }
-}
-
-/// The input width [`observation`] gives for a state.
-pub fn observation_width(s: &TurtleState) -> usize {
-    s.scan().len() + 2 + if s.stage >= 2 { 2 } else { 0 }
-}
-
-/// How a learner turns states into network inputs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Observation {
-    /// See [`DqnNodeConfig::normalize_inputs`].
-    pub normalize: bool,
-    /// See [`DqnNodeConfig::scan_deltas`].
-    pub scan_deltas: bool,
-}
-
-impl Observation {
-    /// The input width for a state.
-    pub fn width(&self, s: &TurtleState) -> usize {
-        observation_width(s) + if self.scan_deltas { s.scan().len() } else { 0 }
-    }
-
-    /// The inputs for `s`, given the previous step's scan (`None` at an episode's start:
-    /// no change).
-    pub fn fill(&self, s: &TurtleState, previous: Option<&[f32]>, out: &mut Vec<f32>) {
-        observation(s, self.normalize, out);
-        if self.scan_deltas {
-            let max = if self.normalize {
-                s.range_max.max(1e-6)
-            } else {
-                1.0
-            };
-            let scan = s.scan();
-            match previous.filter(|p| p.len() == scan.len()) {
-                Some(p) => out.extend(scan.iter().zip(p).map(|(r, q)| (r - q) / max)),
-                None => out.extend(std::iter::repeat_n(0.0, scan.len())),
-            }
+    s.features(o, out);
+    if o.range_deltas {
+        let scale = if o.normalize { s.range_scale() } else { 1.0 };
+        let ranges = s.ranges();
+        match previous.filter(|p| p.len() == ranges.len()) {
+            Some(p) => out.extend(ranges.iter().zip(p).map(|(r, q)| (r - q) / scale)),
+            None => out.extend(std::iter::repeat_n(0.0, ranges.len())),
         }
     }
 }
 
-/// Whether a step's transition ends the value chain: only a collision does (ROBOTIS:
-/// a goal respawns and the step limit is a time-out, both bootstrapped).
-pub fn is_terminal(s: &TurtleState) -> bool {
-    s.outcome == TrialOutcome::Failure.code()
-}
-
-/// The command for action `a` in a world with `s`'s action set.
-pub fn command(s: &TurtleState, a: usize) -> SteeringCommand {
-    SteeringCommand {
-        steering: TurtleState::action_yaw_rate(
-            a,
-            s.action_count as usize,
-            f64::from(s.max_angular_speed),
-        ),
-        throttle: 1.0,
-        ..SteeringCommand::default()
-    }
-}
-
-/// What a [`TurtleDqn`] made of one state.
+/// What a [`DqnLearner`] made of one state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
     /// The action to take (`None` on an episode's last tick, or frozen and over).
@@ -207,30 +152,32 @@ pub struct Decision {
     pub episode_end: Option<EpisodeStats>,
 }
 
-/// The learner's side of the TurtleBot3 loop, one state at a time, shared by the node and
-/// by in-process training: the transition that led to each state is stored and trained on,
+/// The learner's side of the loop, one state at a time, shared by the node and by
+/// in-process training: the transition that led to each state is stored and trained on,
 /// then the next action is chosen.
 #[derive(Debug, Clone)]
-pub struct TurtleDqn {
+pub struct DqnLearner<S> {
     agent: DqnAgent,
-    inputs: Observation,
+    inputs: FeatureOptions,
     learning: bool,
     pending: Option<(Vec<f32>, usize)>,
     x: Vec<f32>,
-    previous_scan: Vec<f32>,
+    previous_ranges: Vec<f32>,
+    _world: PhantomData<S>,
 }
 
-impl TurtleDqn {
+impl<S: FeatureTask> DqnLearner<S> {
     /// Drives `agent`, whose input width is `inputs.width`; `learning = false` acts
     /// greedily and never trains.
-    pub fn new(agent: DqnAgent, inputs: Observation, learning: bool) -> Self {
+    pub fn new(agent: DqnAgent, inputs: FeatureOptions, learning: bool) -> Self {
         Self {
             agent,
             inputs,
             learning,
             pending: None,
             x: Vec::new(),
-            previous_scan: Vec::new(),
+            previous_ranges: Vec::new(),
+            _world: PhantomData,
         }
     }
 
@@ -245,26 +192,25 @@ impl TurtleDqn {
     }
 
     /// Handles the state of one tick. Errors if the state does not fit the network.
-    pub fn on_state(&mut self, s: &TurtleState) -> Result<Decision, String> {
-        if self.inputs.width(s) != self.agent.inputs() {
+    pub fn on_state(&mut self, s: &S) -> Result<Decision, String> {
+        let width = input_width(s, self.inputs);
+        if width != self.agent.inputs() {
             return Err(format!(
-                "turtlebot/state gives {} inputs (beams {}, stage {}, scan_deltas {}), the network takes {}",
-                self.inputs.width(s),
-                s.beam_count,
-                s.stage,
-                self.inputs.scan_deltas,
+                "the world's state gives {width} inputs ({}, scan_deltas {}), the network takes {}",
+                s.shape(),
+                self.inputs.range_deltas,
                 self.agent.inputs()
             ));
         }
-        let previous = (s.step > 0).then_some(self.previous_scan.as_slice());
-        self.inputs.fill(s, previous, &mut self.x);
-        self.previous_scan.clear();
-        self.previous_scan.extend_from_slice(s.scan());
-        if s.step == 0 {
+        let previous = (s.step() > 0).then_some(self.previous_ranges.as_slice());
+        fill_inputs(s, self.inputs, previous, &mut self.x);
+        self.previous_ranges.clear();
+        self.previous_ranges.extend_from_slice(s.ranges());
+        if s.step() == 0 {
             // A new episode: the last one's final transition went in on its last tick.
             self.pending = None;
         }
-        let over = s.episode_over != 0;
+        let over = s.episode_over();
         if !self.learning {
             return Ok(Decision {
                 action: (!over).then(|| self.agent.greedy(&self.x)),
@@ -273,7 +219,7 @@ impl TurtleDqn {
         }
         if let Some((state, action)) = self.pending.take() {
             self.agent
-                .observe(&state, action, s.reward, &self.x, is_terminal(s));
+                .observe(&state, action, s.reward(), &self.x, s.terminal());
         }
         if over {
             return Ok(Decision {
@@ -342,41 +288,37 @@ fn source(setup: &Setup, cfg: &DqnNodeConfig) -> Option<(PathBuf, &'static str)>
 /// The dqn-learner node. Its network is built on the first state, whose beam count and
 /// actions give the input width and output count.
 #[derive(Debug)]
-pub struct DqnNode {
+pub struct DqnNode<S> {
     cfg: DqnNodeConfig,
     /// Where the network comes from, and this process's name, incarnation and seed.
     source: Option<(PathBuf, &'static str)>,
     name: String,
     incarnation: u32,
     seed: u64,
-    learner: Option<TurtleDqn>,
+    learner: Option<DqnLearner<S>>,
 }
 
 /// Its ports.
 #[derive(Debug)]
-pub struct DqnPorts {
-    states: Input<TurtleState>,
-    commands: Output<SteeringCommand>,
+pub struct DqnPorts<S: FeatureTask> {
+    states: Input<S>,
+    commands: Output<S::Command>,
     status: Output<DqnLearnerStatus>,
 }
 
-impl Role for DqnNode {
+impl<S: FeatureTask> Role for DqnNode<S> {
     const NAME: &'static str = "dqn-learner";
-    const SUMMARY: &'static str = "deep Q-learning (ROBOTIS's TurtleBot3 DQN: MLP, replay, target network; Double DQN optional)";
+    const SUMMARY: &'static str = "deep Q-learning (ROBOTIS's TurtleBot3 DQN: MLP, replay, target network; Double DQN optional), over any feature world";
     type Params = DqnNodeConfig;
-    type Ports = DqnPorts;
+    type Ports = DqnPorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<DqnPorts, NodeError> {
+    fn ports(p: &mut PortSet) -> Result<DqnPorts<S>, NodeError> {
         Ok(DqnPorts {
-            states: p.input(
-                "state",
-                topics::TURTLEBOT_STATE,
-                "the world's state every step",
-            )?,
-            commands: p.output("command", topics::LEARNER_COMMAND, "one command per state")?,
+            states: p.input("state", S::TOPIC, "the world's state every step")?,
+            commands: p.output("command", S::COMMAND, "one command per state")?,
             status: p.output(
                 "status",
-                topics::LEARNER_DQN,
+                LEARNER_DQN,
                 "ε, loss and mean max Q, once per episode",
             )?,
         })
@@ -394,10 +336,10 @@ impl Role for DqnNode {
     }
 }
 
-impl DqnNode {
-    fn build(&self, first: &TurtleState) -> Result<DqnAgent, String> {
-        let inputs = self.cfg.inputs().width(first);
-        let actions = (first.action_count as usize).max(1);
+impl<S: FeatureTask> DqnNode<S> {
+    fn build(&self, first: &S) -> Result<DqnAgent, String> {
+        let inputs = input_width(first, self.cfg.inputs());
+        let actions = first.actions().max(1);
         match &self.source {
             Some((path, how)) => {
                 let state: DqnState = checkpoint::load(path).map_err(|e| e.to_string())?;
@@ -416,7 +358,7 @@ impl DqnNode {
         }
     }
 
-    fn status(a: &DqnAgent, stats: &EpisodeStats, s: &TurtleState) -> DqnLearnerStatus {
+    fn status(a: &DqnAgent, stats: &EpisodeStats, s: &S) -> DqnLearnerStatus {
         DqnLearnerStatus {
             episodes: a.episodes(),
             replay_len: a.replay_len() as u32,
@@ -424,22 +366,22 @@ impl DqnNode {
             epsilon: a.epsilon(),
             loss: stats.loss,
             mean_max_q: stats.mean_max_q,
-            last_return: s.episode_return,
-            steps: s.step,
-            goals: s.goals,
+            last_return: s.episode_return(),
+            steps: s.step(),
+            goals: s.goals(),
             ..DqnLearnerStatus::default()
         }
     }
 }
 
-impl LoopRole for DqnNode {
+impl<S: FeatureTask> LoopRole for DqnNode<S> {
     const SWAPPABLE: bool = true;
 
-    fn on_wake(&mut self, p: &mut DqnPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn on_wake(&mut self, p: &mut DqnPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         for s in p.states.take()? {
             if self.learner.is_none() {
                 let agent = self.build(&s).map_err(|e| format!("params: {e}"))?;
-                self.learner = Some(TurtleDqn::new(agent, self.cfg.inputs(), self.cfg.learning));
+                self.learner = Some(DqnLearner::new(agent, self.cfg.inputs(), self.cfg.learning));
             }
             let Some(l) = self.learner.as_mut() else {
                 continue;
@@ -448,16 +390,16 @@ impl LoopRole for DqnNode {
             if let Some(stats) = decision.episode_end {
                 let a = l.agent();
                 p.status
-                    .publish(s.header.tick, Self::status(a, &stats, &s))?;
+                    .publish(s.header().tick, Self::status(a, &stats, &s))?;
                 if a.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
                     cx.request_checkpoint();
                 }
             }
             let c = decision
                 .action
-                .map_or_else(SteeringCommand::default, |act| command(&s, act));
-            p.commands.publish(s.header.tick, c)?;
-            cx.tick(s.header.tick);
+                .map_or_else(S::Command::default, |act| s.command(act));
+            p.commands.publish(s.header().tick, c)?;
+            cx.tick(s.header().tick);
         }
         Ok(())
     }
@@ -467,8 +409,8 @@ impl LoopRole for DqnNode {
         Some(Box::new(l.agent().state()))
     }
 
-    fn finish(&mut self, _: &mut DqnPorts, cx: &mut Cx) -> Result<(), RoleError> {
-        if let Some(a) = self.learner.as_ref().map(TurtleDqn::agent) {
+    fn finish(&mut self, _: &mut DqnPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
+        if let Some(a) = self.learner.as_ref().map(DqnLearner::agent) {
             cx.counter("episodes_learned", u64::from(a.episodes()));
             cx.counter("updates", a.updates());
         }
@@ -521,47 +463,5 @@ mod tests {
                 .unwrap_err()
                 .contains("/nonexistent/dqn.json")
         );
-    }
-
-    #[test]
-    fn observations_are_robotis_26_and_28_inputs() {
-        let mut s = TurtleState {
-            beam_count: 24,
-            stage: 1,
-            range_max: 3.5,
-            goal_heading: std::f64::consts::FRAC_PI_2,
-            goal_distance: 1.75,
-            nearest_range: 0.35,
-            nearest_index: 6,
-            action_count: 5,
-            max_angular_speed: 1.5,
-            ..TurtleState::default()
-        };
-        s.ranges[..24].fill(3.5);
-        let mut x = Vec::new();
-        observation(&s, true, &mut x);
-        assert_eq!(x.len(), 26);
-        assert_eq!((x[0], x[24], x[25]), (1.0, 0.5, 0.5));
-        s.stage = 2;
-        observation(&s, false, &mut x);
-        assert_eq!(x.len(), 28);
-        assert_eq!((x[26], x[27]), (0.35, 6.0));
-        // Scan deltas: one more input per beam, zero at an episode's start.
-        let with = Observation {
-            normalize: true,
-            scan_deltas: true,
-        };
-        s.stage = 1;
-        assert_eq!(with.width(&s), 50);
-        with.fill(&s, None, &mut x);
-        assert_eq!(x.len(), 50);
-        assert!(x[26..].iter().all(|d| *d == 0.0));
-        let mut before = vec![3.5f32; 24];
-        before[0] = 1.75;
-        with.fill(&s, Some(&before), &mut x);
-        assert_eq!((x[26], x[27]), (0.5, 0.0));
-        assert_eq!(command(&s, 0).steering, 1.5);
-        assert_eq!(command(&s, 3).steering, -0.75);
-        assert_eq!(command(&s, 2).throttle, 1.0);
     }
 }

@@ -1,5 +1,6 @@
-//! The `hougen-learner` role: a [`HougenLearner`] as a graph node. On every `trailer/state`
-//! it answers with a `learner/command` for the same tick; on a trial's last tick it learns
+//! The `hougen-learner` role: a [`HougenLearner`] as a graph node, over any world that is a
+//! [`TrialTask`] (the trailer world is). On every state it answers with a command for the
+//! same tick; on a trial's last tick it learns
 //! from the outcome and answers with a neutral command. When it stops it writes its
 //! checkpoint to `<run dir>/checkpoints/<node>.json`, and every
 //! [`CHECKPOINT_EVERY_TRIALS`] trials on the way, so a restarted learner (after a crash)
@@ -9,6 +10,7 @@
 //! `checkpoint = "path"` to start from a saved learner, optionally with `learning = false`
 //! to freeze it (what `reflex eval` does).
 
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
@@ -19,11 +21,9 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup, parse_params};
-use reflex_runtime::samples::{
-    LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS, SteeringCommand, TrailerState,
-    TrialOutcome,
-};
-use reflex_runtime::topics;
+
+use crate::status::{LEARNER_PARTITION, LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS};
+use crate::task::TrialTask;
 
 use crate::hougen::{HougenConfig, HougenLearner, TrailerLearner};
 
@@ -130,39 +130,36 @@ pub fn partition_sample(learner: &HougenLearner) -> LearnerPartition {
     p
 }
 
-/// The hougen-learner node.
+/// The hougen-learner node over world state `S`.
 #[derive(Debug)]
-pub struct HougenNode {
+pub struct HougenNode<S> {
     learner: HougenLearner,
     checked_inputs: bool,
+    _world: PhantomData<S>,
 }
 
 /// Its ports.
 #[derive(Debug)]
-pub struct HougenPorts {
-    states: Input<TrailerState>,
-    commands: Output<SteeringCommand>,
+pub struct HougenPorts<S: TrialTask> {
+    states: Input<S>,
+    commands: Output<S::Command>,
     partitions: Output<LearnerPartition>,
 }
 
-impl Role for HougenNode {
+impl<S: TrialTask> Role for HougenNode<S> {
     const NAME: &'static str = "hougen-learner";
     const SUMMARY: &'static str =
         "Hougen's trailer-backing learners (fixed/learned partition, individual/cooperative)";
     type Params = HougenParams;
-    type Ports = HougenPorts;
+    type Ports = HougenPorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<HougenPorts, NodeError> {
+    fn ports(p: &mut PortSet) -> Result<HougenPorts<S>, NodeError> {
         Ok(HougenPorts {
-            states: p.input("state", topics::TRAILER_STATE, "the rig's state every tick")?,
-            commands: p.output(
-                "command",
-                topics::LEARNER_COMMAND,
-                "one steering command per state",
-            )?,
+            states: p.input("state", S::TOPIC, "the world's state every tick")?,
+            commands: p.output("command", S::COMMAND, "one command per state")?,
             partitions: p.output(
                 "partition",
-                topics::LEARNER_PARTITION,
+                LEARNER_PARTITION,
                 "the input partition, at the start and after every trial",
             )?,
         })
@@ -173,22 +170,23 @@ impl Role for HougenNode {
         Ok(Self {
             learner,
             checked_inputs: false,
+            _world: PhantomData,
         })
     }
 }
 
-impl HougenNode {
+impl<S: TrialTask> HougenNode<S> {
     /// The world must have as many inputs as the learner takes.
-    fn check_inputs(&mut self, s: &TrailerState) -> Result<(), RoleError> {
+    fn check_inputs(&mut self, s: &S) -> Result<(), RoleError> {
         if self.checked_inputs {
             return Ok(());
         }
         let inputs = self.learner.config().inputs;
-        let world_inputs = 1 + s.trailer_count as usize;
+        let (_, world_inputs) = s.inputs();
         if world_inputs != inputs {
             return Err(format!(
-                "the world has {} trailer(s), so {world_inputs} inputs, but the learner takes {inputs}; set the learner's params.inputs = {world_inputs}",
-                s.trailer_count
+                "the world has {}, so {world_inputs} inputs, but the learner takes {inputs}; set the learner's params.inputs = {world_inputs}",
+                s.describe_inputs()
             )
             .into());
         }
@@ -199,29 +197,27 @@ impl HougenNode {
     /// The command for `s`; on a trial's last tick, learns and publishes the partition.
     fn answer(
         &mut self,
-        s: &TrailerState,
-        p: &mut HougenPorts,
+        s: &S,
+        p: &mut HougenPorts<S>,
         cx: &mut Cx,
-    ) -> Result<SteeringCommand, RoleError> {
-        let Some(outcome) = TrialOutcome::from_code(s.outcome) else {
+    ) -> Result<S::Command, RoleError> {
+        let Some(outcome) = s.outcome() else {
             return Err(format!(
-                "trailer/state tick {} has unknown outcome code {}; not learning from it",
-                s.header.tick, s.outcome
+                "{} tick {} has an unknown outcome code; not learning from it",
+                p.states.topic(),
+                s.header().tick
             )
             .into());
         };
         if !outcome.is_terminal() {
-            let x = [s.goal_angle, s.hitch_angles[0], s.hitch_angles[1]];
-            let inputs = self.learner.config().inputs;
-            return Ok(SteeringCommand {
-                steering: self.learner.act(&x[..inputs]),
-                throttle: self.learner.config().throttle,
-                ..SteeringCommand::default()
-            });
+            let (x, _) = s.inputs();
+            let inputs = self.learner.config().inputs.min(x.len());
+            let u = self.learner.act(&x[..inputs]);
+            return Ok(s.command(u, self.learner.config().throttle));
         }
         self.learner.end_trial(outcome);
         p.partitions
-            .publish(s.header.tick, partition_sample(&self.learner))?;
+            .publish(s.header().tick, partition_sample(&self.learner))?;
         let learned = self.learner.trial() - 1;
         if self.learner.config().learning
             && learned > 0
@@ -229,24 +225,24 @@ impl HougenNode {
         {
             cx.request_checkpoint();
         }
-        Ok(SteeringCommand::default())
+        Ok(S::Command::default())
     }
 }
 
-impl LoopRole for HougenNode {
+impl<S: TrialTask> LoopRole for HougenNode<S> {
     const SWAPPABLE: bool = true;
 
-    fn on_ready(&mut self, p: &mut HougenPorts, _: &mut Cx) -> Result<(), RoleError> {
+    fn on_ready(&mut self, p: &mut HougenPorts<S>, _: &mut Cx) -> Result<(), RoleError> {
         p.partitions.publish(0, partition_sample(&self.learner))?;
         Ok(())
     }
 
-    fn on_wake(&mut self, p: &mut HougenPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn on_wake(&mut self, p: &mut HougenPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         for s in p.states.take()? {
             self.check_inputs(&s)?;
             let command = self.answer(&s, p, cx)?;
-            p.commands.publish(s.header.tick, command)?;
-            cx.tick(s.header.tick);
+            p.commands.publish(s.header().tick, command)?;
+            cx.tick(s.header().tick);
         }
         Ok(())
     }
@@ -256,7 +252,7 @@ impl LoopRole for HougenNode {
         Some(Box::new(self.learner.clone()))
     }
 
-    fn finish(&mut self, _: &mut HougenPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn finish(&mut self, _: &mut HougenPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         cx.counter("trials_learned", u64::from(self.learner.trial() - 1));
         Ok(())
     }

@@ -1,5 +1,7 @@
-//! Learners. Each is a plain library type that runs in-process; [`hougen_node`] adapts the
-//! trailer learners to a process-graph node.
+//! Learners. Each is a plain library type that runs in-process; its `*_node` module makes
+//! it a graph role, generic over what it observes and commands ([`task`]): a world crate
+//! implements the task traits for its state and registers the variants it supports.
+//! [`status`] holds the messages the learners publish about themselves.
 //!
 //! Hougen's trailer-backing family (see `../shared/papers/`) is built from parts, each its
 //! own module: the input layer that maps the inputs to one cell ([`partition`]) and its
@@ -22,24 +24,15 @@ pub mod output;
 pub mod partition;
 pub mod replay;
 pub mod som;
+pub mod status;
+pub mod task;
 pub mod td_lambda;
 pub mod td_node;
 
 pub use chaos_node::ChaosNode;
 pub use dqn::{DqnAgent, DqnConfig};
-pub use dqn_node::{DqnNode, DqnVariant};
+pub use dqn_node::{DqnLearner, DqnNode, DqnVariant};
 pub use hougen::{HougenConfig, HougenLearner, HougenVariant, TrailerLearner};
 pub use hougen_node::HougenNode;
 pub use td_lambda::{TdAlgorithm, TdControlConfig, TdControlLearner};
 pub use td_node::TdNode;
-
-use reflex_runtime::registry::Registry;
-use reflex_runtime::role::RoleSpec;
-
-/// Registers the learner roles.
-pub fn register(r: &mut Registry) {
-    r.role(RoleSpec::of::<HougenNode>())
-        .role(RoleSpec::of::<TdNode>())
-        .role(RoleSpec::of::<DqnNode>())
-        .role(RoleSpec::of::<ChaosNode>());
-}

@@ -1,8 +1,8 @@
 //! The `td-learner` role: a tabular Sarsa(λ) or Watkins Q(λ) learner
-//! ([`TdControlLearner`]) as a graph node for the navigation world. On every `nav/state` it
-//! learns on-line from the reward of the last action and answers with a `learner/command`
-//! for the same tick: forward as throttle 1, a turn as ±`turn_deg` of steering. Once per
-//! episode it publishes ε and the return on `learner/td`.
+//! ([`TdControlLearner`]) as a graph node, over any world that is a [`TabularTask`] (the
+//! navigation world is). On every state it learns on-line from the reward of the last
+//! action and answers with the world's command for the chosen action, for the same tick.
+//! Once per episode it publishes ε and the return on `learner/td`.
 //!
 //! Its Q table is checkpointed to `<run dir>/checkpoints/<node>.json` every
 //! [`CHECKPOINT_EVERY_EPISODES`] episodes and at the end, through the same versioned
@@ -10,6 +10,7 @@
 //! starts from a saved table, `learning = false` freezes it (greedy, as `reflex eval` runs
 //! it).
 
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -18,8 +19,9 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
-use reflex_runtime::samples::{NavState, SteeringCommand, TdLearnerStatus, TrialOutcome};
-use reflex_runtime::topics;
+
+use crate::status::{LEARNER_TD, TdLearnerStatus};
+use crate::task::TabularTask;
 
 use crate::td_lambda::{
     Exploration, TdAlgorithm, TdControlConfig, TdControlLearner, TdControlState, TraceMode,
@@ -49,8 +51,6 @@ pub struct TdNodeConfig {
     pub traces: TraceMode,
     /// `non-greedy` (the paper's wording) or `uniform`.
     pub exploration: Exploration,
-    /// The turn actions' steering, degrees (the world's `turn_deg`).
-    pub turn_deg: f64,
     /// Start from this checkpoint (its table, ε and episode count) instead of zeros.
     pub checkpoint: Option<PathBuf>,
     /// `false` freezes the table: greedy actions, no updates.
@@ -69,7 +69,6 @@ impl Default for TdNodeConfig {
             epsilon_decay: c.epsilon_decay,
             traces: c.traces,
             exploration: c.exploration,
-            turn_deg: 10.0,
             checkpoint: None,
             learning: true,
         }
@@ -95,38 +94,30 @@ impl TdNodeConfig {
 impl Params for TdNodeConfig {
     fn validate(&self) -> Result<(), String> {
         self.control().validate()?;
-        if !(self.turn_deg.is_finite() && self.turn_deg > 0.0) {
-            return Err(format!(
-                "turn_deg = {}: must be a positive number",
-                self.turn_deg
-            ));
-        }
+        // The table's dimensions are the world's, checked when the node starts.
         if let Some(path) = &self.checkpoint {
-            load(path)?;
+            checkpoint::load::<TdControlState>(path).map_err(|e| e.to_string())?;
         }
         Ok(())
     }
 }
 
-fn load(path: &Path) -> Result<TdControlState, String> {
+fn load<S: TabularTask>(path: &Path) -> Result<TdControlState, String> {
     let state: TdControlState = checkpoint::load(path).map_err(|e| e.to_string())?;
-    if state.q.states() != NAV_STATES || state.q.actions() != NAV_ACTIONS {
+    if state.q.states() != S::STATES || state.q.actions() != S::ACTIONS {
         return Err(format!(
-            "checkpoint {}: a {}×{} table, the navigation world needs 81×3",
+            "checkpoint {}: a {}×{} table, the world needs {}×{}",
             path.display(),
             state.q.states(),
-            state.q.actions()
+            state.q.actions(),
+            S::STATES,
+            S::ACTIONS
         ));
     }
     Ok(state)
 }
 
-/// The navigation world's states (3⁴) and actions; the world's crate defines them, and a
-/// unit test in `sensors` would catch a change, but this crate does not depend on it.
-const NAV_STATES: usize = 81;
-const NAV_ACTIONS: usize = 3;
-
-fn build(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> {
+fn build<S: TabularTask>(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> {
     let seed = setup.seed();
     let from = match setup.resume() {
         Resume::Handover(path) => Some((path, "taking over from")),
@@ -135,7 +126,7 @@ fn build(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> 
     };
     match from {
         Some((path, how)) => {
-            let state = load(&path)?;
+            let state = load::<S>(&path)?;
             eprintln!(
                 "{}: incarnation {}: {how} {} after {} episodes",
                 setup.name(),
@@ -147,96 +138,74 @@ fn build(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlLearner, String> 
         }
         None => Ok(TdControlLearner::new(
             cfg.control(),
-            NAV_STATES,
-            NAV_ACTIONS,
+            S::STATES,
+            S::ACTIONS,
             seed,
         )),
     }
 }
 
-fn command(action: usize, turn_deg: f64) -> SteeringCommand {
-    // The same mapping the world reads back (sensors' `nav_node::action_command`).
-    let (steering, throttle) = match action {
-        0 => (0.0, 1.0),
-        1 => (turn_deg.to_radians(), 0.0),
-        _ => (-turn_deg.to_radians(), 0.0),
-    };
-    SteeringCommand {
-        steering,
-        throttle,
-        ..SteeringCommand::default()
-    }
-}
-
-/// The td-learner node.
+/// The td-learner node over world state `S`.
 #[derive(Debug)]
-pub struct TdNode {
+pub struct TdNode<S> {
     cfg: TdNodeConfig,
     learner: TdControlLearner,
     in_episode: bool,
+    _world: PhantomData<S>,
 }
 
 /// Its ports.
 #[derive(Debug)]
-pub struct TdPorts {
-    states: Input<NavState>,
-    commands: Output<SteeringCommand>,
+pub struct TdPorts<S: TabularTask> {
+    states: Input<S>,
+    commands: Output<S::Command>,
     status: Output<TdLearnerStatus>,
 }
 
-impl Role for TdNode {
+impl<S: TabularTask> Role for TdNode<S> {
     const NAME: &'static str = "td-learner";
     const SUMMARY: &'static str =
-        "tabular Sarsa(λ) / Watkins Q(λ) for the navigation world (the navigation paper)";
+        "tabular Sarsa(λ) / Watkins Q(λ) (the navigation paper), over any tabular world";
     type Params = TdNodeConfig;
-    type Ports = TdPorts;
+    type Ports = TdPorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<TdPorts, NodeError> {
+    fn ports(p: &mut PortSet) -> Result<TdPorts<S>, NodeError> {
         Ok(TdPorts {
-            states: p.input("state", topics::NAV_STATE, "the world's state every tick")?,
-            commands: p.output("command", topics::LEARNER_COMMAND, "one command per state")?,
-            status: p.output(
-                "status",
-                topics::LEARNER_TD,
-                "ε and the return, once per episode",
-            )?,
+            states: p.input("state", S::TOPIC, "the world's state every tick")?,
+            commands: p.output("command", S::COMMAND, "one command per state")?,
+            status: p.output("status", LEARNER_TD, "ε and the return, once per episode")?,
         })
     }
 
     fn new(cfg: TdNodeConfig, setup: &mut Setup) -> Result<Self, RoleError> {
-        let learner = build(setup, &cfg).map_err(|e| format!("params: {e}"))?;
+        let learner = build::<S>(setup, &cfg).map_err(|e| format!("params: {e}"))?;
         Ok(Self {
             cfg,
             learner,
             in_episode: false,
+            _world: PhantomData,
         })
     }
 }
 
-impl TdNode {
-    /// Learns from `s` and chooses the next action (`None` on a terminal tick).
-    fn act(
-        &mut self,
-        s: &NavState,
-        p: &mut TdPorts,
-        cx: &mut Cx,
-    ) -> Result<Option<usize>, RoleError> {
-        let outcome = TrialOutcome::from_code(s.outcome).unwrap_or(TrialOutcome::Running);
-        let state = (s.state as usize).min(NAV_STATES - 1);
+impl<S: TabularTask> TdNode<S> {
+    /// Learns from `s` and chooses the next action (`None` on an episode's last state).
+    fn act(&mut self, s: &S, p: &mut TdPorts<S>, cx: &mut Cx) -> Result<Option<usize>, RoleError> {
+        let over = s.episode_over();
+        let state = s.index().min(S::STATES - 1);
         let learner = &mut self.learner;
         let action = if !self.cfg.learning {
-            (!outcome.is_terminal()).then(|| learner.greedy(state))
-        } else if s.step == 0 || !self.in_episode {
+            (!over).then(|| learner.greedy(state))
+        } else if s.step() == 0 || !self.in_episode {
             self.in_episode = true;
             Some(learner.start_episode(state))
         } else {
-            // Goal and collision are terminal (no value after them); a step limit is
-            // not, the learner bootstraps from where the robot stopped.
-            let terminal = matches!(outcome, TrialOutcome::Success | TrialOutcome::Failure);
-            let next = learner.step(s.reward, (!terminal).then_some(state));
-            if outcome.is_terminal() { None } else { next }
+            // A terminal state has no value after it; after a step limit the learner
+            // bootstraps from where the robot stopped.
+            let next = learner.step(s.reward(), (!s.terminal()).then_some(state));
+            if over { None } else { next }
         };
-        if outcome.is_terminal() && self.cfg.learning && self.in_episode {
+        if over && self.cfg.learning && self.in_episode {
             self.in_episode = false;
             learner.end_episode();
             let q_entries = learner.q().values().iter().filter(|v| **v != 0.0).count() as u32;
@@ -244,10 +213,10 @@ impl TdNode {
                 episodes: learner.episodes(),
                 q_entries,
                 epsilon: learner.epsilon(),
-                last_return: s.episode_return,
+                last_return: s.episode_return(),
                 ..TdLearnerStatus::default()
             };
-            p.status.publish(s.header.tick, status)?;
+            p.status.publish(s.header().tick, status)?;
             if learner.episodes().is_multiple_of(CHECKPOINT_EVERY_EPISODES) {
                 cx.request_checkpoint();
             }
@@ -256,15 +225,15 @@ impl TdNode {
     }
 }
 
-impl LoopRole for TdNode {
+impl<S: TabularTask> LoopRole for TdNode<S> {
     const SWAPPABLE: bool = true;
 
-    fn on_wake(&mut self, p: &mut TdPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn on_wake(&mut self, p: &mut TdPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         for s in p.states.take()? {
             let action = self.act(&s, p, cx)?;
-            let c = action.map_or_else(SteeringCommand::default, |a| command(a, self.cfg.turn_deg));
-            p.commands.publish(s.header.tick, c)?;
-            cx.tick(s.header.tick);
+            let c = action.map_or_else(S::Command::default, |a| s.command(a));
+            p.commands.publish(s.header().tick, c)?;
+            cx.tick(s.header().tick);
         }
         Ok(())
     }
@@ -276,7 +245,7 @@ impl LoopRole for TdNode {
             .then(|| Box::new(self.learner.state()) as Box<dyn SavedState>)
     }
 
-    fn finish(&mut self, _: &mut TdPorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn finish(&mut self, _: &mut TdPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         cx.counter("episodes_learned", u64::from(self.learner.episodes()));
         Ok(())
     }

@@ -99,6 +99,96 @@ class TrialResult(Message):
     ]
 
 
+class SteeringCommand(Message):
+    """The learner's proposed command for one tick (stream `learner/command`)."""
+
+    _rust_name = "reflex::SteeringCommand"
+    _fields_ = [
+        # Common header; `tick` is the state tick this command answers.
+        ("header", SampleHeader),
+        # Front-wheel steering angle, rad, positive to the left.
+        ("steering", ctypes.c_double),
+        # Normalized drive, -1 (full reverse) to +1 (full forward).
+        ("throttle", ctypes.c_double),
+    ]
+
+
+class ActuatorCommand(Message):
+    """The command approved by the safety supervisor (stream `actuator/command`)."""
+
+    _rust_name = "reflex::ActuatorCommand"
+    _fields_ = [
+        # Common header; `tick` is the state tick this command answers.
+        ("header", SampleHeader),
+        # Approved steering angle, rad.
+        ("steering", ctypes.c_double),
+        # Approved normalized drive, -1 to +1.
+        ("throttle", ctypes.c_double),
+        # Bit set of the supervisor rules that changed this command (see `actuators`).
+        ("interventions", ctypes.c_uint32),
+        # Reserved; always 0.
+        ("reserved", ctypes.c_uint32),
+    ]
+
+
+class AppliedActuation(Message):
+    """What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`)."""
+
+    _rust_name = "reflex::AppliedActuation"
+    _fields_ = [
+        # Common header; `tick` is the state tick this actuation answers.
+        ("header", SampleHeader),
+        # Steering angle at the wheels, rad.
+        ("steering", ctypes.c_double),
+        # Signed longitudinal speed, m/s (negative is reverse).
+        ("speed", ctypes.c_double),
+    ]
+
+
+class SafetyEvent(Message):
+    """One intervention of the safety layer (stream `safety/events`): which rule changed which
+    command at which tick. Published by the safety supervisor, and by the actuator bridge
+    when its watchdog fires.
+    """
+
+    _rust_name = "reflex::SafetyEvent"
+    _fields_ = [
+        # Common header; `tick` is the tick of the command that was changed.
+        ("header", SampleHeader),
+        # A [`SafetyRule`] code.
+        ("rule", ctypes.c_uint32),
+        # 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
+        ("had_command", ctypes.c_uint32),
+        # The command as proposed: steering, rad.
+        ("before_steering", ctypes.c_double),
+        # The command as proposed: throttle.
+        ("before_throttle", ctypes.c_double),
+        # The command that went out: steering, rad.
+        ("after_steering", ctypes.c_double),
+        # The command that went out: throttle.
+        ("after_throttle", ctypes.c_double),
+    ]
+
+
+class EStop(Message):
+    """An operator's e-stop (stream `safety/estop`). Engaging latches: the supervisor sends only
+    the safe command until a release arrives. The topic keeps the last message for late
+    subscribers, so a restarted supervisor comes back latched.
+    """
+
+    _rust_name = "reflex::EStop"
+    _fields_ = [
+        # Common header.
+        ("header", SampleHeader),
+        # An [`EStopCommand`] code.
+        ("engage", ctypes.c_uint32),
+        # Reserved; always 0.
+        ("reserved", ctypes.c_uint32),
+        # Who or why, UTF-8, NUL-padded.
+        ("reason", (ctypes.c_uint8) * 32),
+    ]
+
+
 class Pose2(Message):
     """A planar pose: position in metres, heading in radians (counter-clockwise from +x)."""
 
@@ -138,6 +228,33 @@ class TrailerState(Message):
         ("trailers", (Pose2) * 2),
         # Goal position, m.
         ("goal", (ctypes.c_double) * 2),
+    ]
+
+
+class LearnerPartition(Message):
+    """A learner's input partition (stream `learner/partition`): for each input dimension, the
+    weights of its units, whose nearest-unit regions are the cells. Published when the
+    learner starts and after every trial, so a viewer can watch the partition organize.
+    """
+
+    _rust_name = "reflex::LearnerPartition"
+    _fields_ = [
+        # Common header; `tick` is the tick it was taken after.
+        ("header", SampleHeader),
+        # Trials learned when it was taken.
+        ("trial", ctypes.c_uint32),
+        # Input dimensions in use, at most [`PARTITION_MAX_DIMS`].
+        ("dims", ctypes.c_uint32),
+        # Units in use per dimension, each at most [`PARTITION_MAX_UNITS`].
+        ("units", (ctypes.c_uint32) * 3),
+        # 1 when the partition is learned (self-organizing), 0 when fixed.
+        ("learned", ctypes.c_uint32),
+        # Expected input range per dimension, lower bound (rad).
+        ("min", (ctypes.c_double) * 3),
+        # Expected input range per dimension, upper bound (rad).
+        ("max", (ctypes.c_double) * 3),
+        # Unit weights per dimension in unit order (rad); entries past `units[d]` are 0.
+        ("weights", ((ctypes.c_double) * 32) * 3),
     ]
 
 
@@ -322,142 +439,25 @@ class DqnLearnerStatus(Message):
     ]
 
 
-class SteeringCommand(Message):
-    """The learner's proposed command for one tick (stream `learner/command`)."""
-
-    _rust_name = "reflex::SteeringCommand"
-    _fields_ = [
-        # Common header; `tick` is the state tick this command answers.
-        ("header", SampleHeader),
-        # Front-wheel steering angle, rad, positive to the left.
-        ("steering", ctypes.c_double),
-        # Normalized drive, -1 (full reverse) to +1 (full forward).
-        ("throttle", ctypes.c_double),
-    ]
-
-
-class ActuatorCommand(Message):
-    """The command approved by the safety supervisor (stream `actuator/command`)."""
-
-    _rust_name = "reflex::ActuatorCommand"
-    _fields_ = [
-        # Common header; `tick` is the state tick this command answers.
-        ("header", SampleHeader),
-        # Approved steering angle, rad.
-        ("steering", ctypes.c_double),
-        # Approved normalized drive, -1 to +1.
-        ("throttle", ctypes.c_double),
-        # Bit set of the supervisor rules that changed this command (see `actuators`).
-        ("interventions", ctypes.c_uint32),
-        # Reserved; always 0.
-        ("reserved", ctypes.c_uint32),
-    ]
-
-
-class AppliedActuation(Message):
-    """What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`)."""
-
-    _rust_name = "reflex::AppliedActuation"
-    _fields_ = [
-        # Common header; `tick` is the state tick this actuation answers.
-        ("header", SampleHeader),
-        # Steering angle at the wheels, rad.
-        ("steering", ctypes.c_double),
-        # Signed longitudinal speed, m/s (negative is reverse).
-        ("speed", ctypes.c_double),
-    ]
-
-
-class LearnerPartition(Message):
-    """A learner's input partition (stream `learner/partition`): for each input dimension, the
-    weights of its units, whose nearest-unit regions are the cells. Published when the
-    learner starts and after every trial, so a viewer can watch the partition organize.
-    """
-
-    _rust_name = "reflex::LearnerPartition"
-    _fields_ = [
-        # Common header; `tick` is the tick it was taken after.
-        ("header", SampleHeader),
-        # Trials learned when it was taken.
-        ("trial", ctypes.c_uint32),
-        # Input dimensions in use, at most [`PARTITION_MAX_DIMS`].
-        ("dims", ctypes.c_uint32),
-        # Units in use per dimension, each at most [`PARTITION_MAX_UNITS`].
-        ("units", (ctypes.c_uint32) * 3),
-        # 1 when the partition is learned (self-organizing), 0 when fixed.
-        ("learned", ctypes.c_uint32),
-        # Expected input range per dimension, lower bound (rad).
-        ("min", (ctypes.c_double) * 3),
-        # Expected input range per dimension, upper bound (rad).
-        ("max", (ctypes.c_double) * 3),
-        # Unit weights per dimension in unit order (rad); entries past `units[d]` are 0.
-        ("weights", ((ctypes.c_double) * 32) * 3),
-    ]
-
-
-class SafetyEvent(Message):
-    """One intervention of the safety layer (stream `safety/events`): which rule changed which
-    command at which tick. Published by the safety supervisor, and by the actuator bridge
-    when its watchdog fires.
-    """
-
-    _rust_name = "reflex::SafetyEvent"
-    _fields_ = [
-        # Common header; `tick` is the tick of the command that was changed.
-        ("header", SampleHeader),
-        # A [`SafetyRule`] code.
-        ("rule", ctypes.c_uint32),
-        # 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
-        ("had_command", ctypes.c_uint32),
-        # The command as proposed: steering, rad.
-        ("before_steering", ctypes.c_double),
-        # The command as proposed: throttle.
-        ("before_throttle", ctypes.c_double),
-        # The command that went out: steering, rad.
-        ("after_steering", ctypes.c_double),
-        # The command that went out: throttle.
-        ("after_throttle", ctypes.c_double),
-    ]
-
-
-class EStop(Message):
-    """An operator's e-stop (stream `safety/estop`). Engaging latches: the supervisor sends only
-    the safe command until a release arrives. The topic keeps the last message for late
-    subscribers, so a restarted supervisor comes back latched.
-    """
-
-    _rust_name = "reflex::EStop"
-    _fields_ = [
-        # Common header.
-        ("header", SampleHeader),
-        # An [`EStopCommand`] code.
-        ("engage", ctypes.c_uint32),
-        # Reserved; always 0.
-        ("reserved", ctypes.c_uint32),
-        # Who or why, UTF-8, NUL-padded.
-        ("reason", (ctypes.c_uint8) * 32),
-    ]
-
-
 #: Every message type, each after the types it nests.
 MESSAGE_TYPES = [
     SampleHeader,
     GraphControl,
     NodeStatus,
     TrialResult,
+    SteeringCommand,
+    ActuatorCommand,
+    AppliedActuation,
+    SafetyEvent,
+    EStop,
     Pose2,
     TrailerState,
+    LearnerPartition,
     NavState,
     TdLearnerStatus,
     Cylinder,
     TurtleState,
     DqnLearnerStatus,
-    SteeringCommand,
-    ActuatorCommand,
-    AppliedActuation,
-    LearnerPartition,
-    SafetyEvent,
-    EStop,
 ]
 
 #: Every topic (relative to the domain) and its message type.
@@ -465,15 +465,15 @@ TOPICS = {
     "graph/control": GraphControl,
     "graph/status": NodeStatus,
     "world/trials": TrialResult,
+    "learner/command": SteeringCommand,
+    "actuator/command": ActuatorCommand,
+    "actuator/applied": AppliedActuation,
+    "safety/events": SafetyEvent,
+    "safety/estop": EStop,
     "trailer/state": TrailerState,
+    "learner/partition": LearnerPartition,
     "nav/state": NavState,
     "learner/td": TdLearnerStatus,
     "turtlebot/state": TurtleState,
     "learner/dqn": DqnLearnerStatus,
-    "learner/command": SteeringCommand,
-    "actuator/command": ActuatorCommand,
-    "actuator/applied": AppliedActuation,
-    "learner/partition": LearnerPartition,
-    "safety/events": SafetyEvent,
-    "safety/estop": EStop,
 }

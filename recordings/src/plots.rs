@@ -155,12 +155,29 @@ fn send(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use reflex_runtime::message::Described;
-    use reflex_runtime::samples::{TrailerState, TurtleState};
+    use reflex_message::{Described, Message, SampleHeader};
+    use reflex_runtime::samples::Pose2;
+
+    /// A state shaped like a world's: nested structs, fixed arrays and a sequence.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+    #[repr(C)]
+    #[message(type_name = "reflex_test::Rig")]
+    struct Rig {
+        header: SampleHeader,
+        trial: u32,
+        beam_count: u32,
+        goal_angle: f64,
+        hitch_angles: [f64; 2],
+        cab: Pose2,
+        trailers: [Pose2; 2],
+        goal: [f64; 2],
+        #[message(len = "beam_count")]
+        ranges: [f32; 8],
+    }
 
     #[test]
     fn scalar_fields_are_plotted_and_the_rest_is_not() {
-        let names: Vec<String> = series_of(TrailerState::message_type())
+        let names: Vec<String> = series_of(Rig::message_type())
             .into_iter()
             .map(|s| s.name)
             .collect();
@@ -175,16 +192,7 @@ mod tests {
             assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
         }
         assert!(!names.iter().any(|n| n.starts_with("header")), "{names:?}");
-        let turtle: Vec<String> = series_of(TurtleState::message_type())
-            .into_iter()
-            .map(|s| s.name)
-            .collect();
-        // The 360-beam scan and the cylinder list are sequences: not one series per beam.
-        assert!(
-            turtle
-                .iter()
-                .all(|n| !n.starts_with("ranges") && !n.starts_with("cylinders"))
-        );
-        assert!(turtle.iter().any(|n| n == "goal_distance"), "{turtle:?}");
+        // A sequence (a scan) is not one series per element.
+        assert!(names.iter().all(|n| !n.starts_with("ranges")), "{names:?}");
     }
 }

@@ -17,18 +17,18 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
-use reflex_runtime::graph::{Graph, GraphTopic};
+use reflex_runtime::graph::GraphTopic;
 use reflex_runtime::message::{MessageType, cdr};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::PortSet;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
-use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup, parse_params};
+use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup};
 use reflex_runtime::topic::RECORDER_BUFFER;
 
 use crate::mcap_file::{McapError, McapRecording};
-use crate::rerun_view::{RerunView, RigGeometry};
+use crate::rerun_view::RerunView;
 use crate::ros::Decoded;
-use crate::standard::DerivedChannel;
+use crate::world_view::{DerivedChannel, NoView, WorldView};
 
 /// How often the recorder drains its subscribers. At 20 k ticks/s a 2 ms period leaves
 /// about 40 samples per topic queued, against [`RECORDER_BUFFER`].
@@ -47,37 +47,6 @@ enum WriteError {
     Mcap(#[from] McapError),
     #[error(transparent)]
     Rerun(#[from] crate::rerun_view::RerunError),
-}
-
-/// The rig's drawing dimensions, from the graph's world node (defaults if it has none).
-fn rig_geometry(graph: &Graph) -> RigGeometry {
-    let world = graph
-        .nodes()
-        .iter()
-        .find(|n| n.role() == Some(<reflex_sensors::TrailerSim as Role>::NAME))
-        .and_then(|n| parse_params::<reflex_sensors::TrailerConfig>(&n.params()).ok())
-        .unwrap_or_default();
-    RigGeometry::from(&world)
-}
-
-/// The navigation scene, when the graph runs the navigation world.
-fn nav_scene(graph: &Graph) -> Option<crate::nav_view::NavScene> {
-    let node = graph
-        .nodes()
-        .iter()
-        .find(|n| n.role() == Some(<reflex_sensors::NavSim as Role>::NAME))?;
-    let config = parse_params::<reflex_sensors::NavConfig>(&node.params()).ok()?;
-    crate::nav_view::NavScene::of(&config)
-}
-
-/// The TurtleBot3 scene, when the graph runs a TurtleBot3 world.
-fn turtle_scene(graph: &Graph) -> Option<crate::turtle_view::TurtleScene> {
-    let node = graph
-        .nodes()
-        .iter()
-        .find(|n| n.role() == Some(<reflex_sensors::TurtleSim as Role>::NAME))?;
-    let config = parse_params::<reflex_sensors::TurtleConfig>(&node.params()).ok()?;
-    crate::turtle_view::TurtleScene::of(&config)
 }
 
 /// Recorder parameters.
@@ -109,7 +78,12 @@ struct RecordedTopic {
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
 impl RecordedTopic {
-    fn open(setup: &Setup, mcap: &mut McapRecording, topic: &GraphTopic) -> Result<Self, BoxError> {
+    fn open(
+        setup: &Setup,
+        mcap: &mut McapRecording,
+        topic: &GraphTopic,
+        derived_channels: fn(&MessageType) -> &'static [DerivedChannel],
+    ) -> Result<Self, BoxError> {
         let ty = &topic.message;
         let subscriber = RawSubscriber::open_described(
             setup.ipc(),
@@ -121,7 +95,7 @@ impl RecordedTopic {
         )?;
         let channel = crate::ros::add_channel(mcap, &topic.name, ty)?;
         let mut derived = Vec::new();
-        for d in crate::standard::derived_channels(ty) {
+        for d in derived_channels(ty) {
             let ch = mcap.add_topic(
                 &format!("/{}", d.topic),
                 d.schema_name,
@@ -181,15 +155,16 @@ const GIT_REVISION: &str = match option_env!("REFLEX_GIT_REVISION") {
     None => "unknown",
 };
 
-/// The recorder node.
-pub struct Recorder {
+/// The recorder node, with world view `V` ([`NoView`]: the generic recording).
+pub struct Recorder<V = NoView> {
     recorded: Vec<RecordedTopic>,
     tx: Option<crossbeam_channel::Sender<Encoded>>,
     writer: Option<JoinHandle<Result<u64, WriteError>>>,
     next_poll: Instant,
+    _view: core::marker::PhantomData<V>,
 }
 
-impl core::fmt::Debug for Recorder {
+impl<V> core::fmt::Debug for Recorder<V> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Recorder")
             .field("topics", &self.recorded.len())
@@ -220,9 +195,9 @@ fn open_mcap(setup: &Setup) -> Result<McapRecording, McapError> {
 
 /// The writer thread: owns both files, so a slow disk grows the channel, not the loop's
 /// latency.
-fn spawn_writer(
+fn spawn_writer<V: WorldView>(
     mut mcap: McapRecording,
-    mut rerun: RerunView,
+    mut rerun: RerunView<V>,
     rx: crossbeam_channel::Receiver<Encoded>,
 ) -> std::io::Result<JoinHandle<Result<u64, WriteError>>> {
     std::thread::Builder::new()
@@ -246,7 +221,7 @@ fn spawn_writer(
         })
 }
 
-impl Role for Recorder {
+impl<V: WorldView> Role for Recorder<V> {
     const NAME: &'static str = "recorder";
     const SUMMARY: &'static str =
         "records every topic to recording.mcap and recording.rrd in the run directory";
@@ -274,15 +249,13 @@ impl Role for Recorder {
             .graph()
             .topics()
             .iter()
-            .map(|topic| RecordedTopic::open(setup, &mut mcap, topic))
+            .map(|topic| RecordedTopic::open(setup, &mut mcap, topic, V::derived_channels))
             .collect::<Result<_, _>>()?;
         let graph = setup.graph();
-        let rerun = RerunView::create_for(
+        let rerun = RerunView::create(
             &setup.run_dir().join(RRD_FILE),
             graph.name(),
-            rig_geometry(graph),
-            nav_scene(graph),
-            turtle_scene(graph),
+            V::for_graph(graph),
         )?;
         let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
         Ok(Self {
@@ -290,11 +263,12 @@ impl Role for Recorder {
             tx: Some(tx),
             writer: Some(spawn_writer(mcap, rerun, rx)?),
             next_poll: Instant::now(),
+            _view: core::marker::PhantomData,
         })
     }
 }
 
-impl Recorder {
+impl<V> Recorder<V> {
     fn drain_all(&self) -> Result<(), RoleError> {
         let Some(tx) = &self.tx else { return Ok(()) };
         for r in &self.recorded {
@@ -304,7 +278,7 @@ impl Recorder {
     }
 }
 
-impl LoopRole for Recorder {
+impl<V: WorldView> LoopRole for Recorder<V> {
     const KIND: RoleKind = RoleKind::Background;
 
     fn on_wake(&mut self, _: &mut (), _: &mut Cx) -> Result<(), RoleError> {

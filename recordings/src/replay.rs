@@ -21,10 +21,9 @@ use crate::ros::{self, Decoded};
 /// The limits a replayed topic is opened with: the built-in topic's, or for a topic this
 /// build does not define, a lossy control stream's.
 fn replay_spec(topic: &str) -> TopicSpec {
-    topics::spec(topic).copied().unwrap_or(TopicSpec {
+    topics::spec(topic).copied().unwrap_or_else(|| {
         // Leaked once per replayed topic, for the life of the replay process.
-        name: Box::leak(topic.to_string().into_boxed_str()),
-        ..topics::TRAILER_STATE.spec
+        topics::control_stream(Box::leak(topic.to_string().into_boxed_str()), 1)
     })
 }
 
@@ -277,18 +276,18 @@ mod tests {
     use super::*;
     use crate::mcap_file::McapRecording;
     use reflex_runtime::message::Described;
-    use reflex_runtime::samples::TrailerState;
+    use reflex_runtime::samples::TrialResult;
 
     fn one_state(path: &Path, ty: &MessageType) {
         let mut f = McapRecording::create(path).unwrap();
-        let ch = ros::add_channel(&mut f, "trailer/state", ty).unwrap();
-        let s = TrailerState {
+        let ch = ros::add_channel(&mut f, "world/trials", ty).unwrap();
+        let s = TrialResult {
             trial: 4,
-            ..TrailerState::default()
+            ..TrialResult::default()
         };
         // SAFETY: a derived message is plain bytes.
         let bytes = unsafe {
-            core::slice::from_raw_parts((&s as *const TrailerState).cast::<u8>(), ty.size)
+            core::slice::from_raw_parts((&s as *const TrialResult).cast::<u8>(), ty.size)
         };
         f.write(ch, 0, 1, &cdr::encode(ty, bytes).unwrap()).unwrap();
         f.finish().unwrap();
@@ -298,19 +297,19 @@ mod tests {
     fn a_recording_made_with_another_layout_is_named_and_read_by_its_own() {
         let dir = tempfile_dir();
         let current = dir.join("current.mcap");
-        one_state(&current, TrailerState::message_type());
+        one_state(&current, TrialResult::message_type());
         let r = read_recording(&current).unwrap();
         assert!(r.other_definitions.is_empty());
-        assert_eq!(r.messages[0].get::<TrailerState>().unwrap().trial, 4);
+        assert_eq!(r.messages[0].get::<TrialResult>().unwrap().trial, 4);
         // Same bytes, a field renamed: another layout of the type, read by its own
         // description.
-        let mut renamed = TrailerState::message_type().clone();
+        let mut renamed = TrialResult::message_type().clone();
         renamed.fields[1].name = "attempt".into();
         renamed.fields[1].ros_name = "attempt".into();
         let old = dir.join("old.mcap");
         one_state(&old, &renamed);
         let r = read_recording(&old).unwrap();
-        assert_eq!(r.other_definitions, ["reflex_msgs/msg/TrailerState"]);
+        assert_eq!(r.other_definitions, ["reflex_msgs/msg/TrialResult"]);
         assert_eq!(r.messages[0].json()["attempt"], 4);
         let _ = std::fs::remove_dir_all(dir);
     }

@@ -1,5 +1,6 @@
-//! The `replay` role: a recording standing in for the world simulation. It is the graph's
-//! clock, publishing the recorded `trailer/state` and `world/trials` with their original
+//! The `replay` role: a recording standing in for the world simulation, for any world
+//! state `S` (a world registers `ReplayNode<ItsState>`). It is the graph's clock,
+//! publishing the recorded state stream and `world/trials` with their original
 //! headers, so learners, supervisors and recorders run against recorded sensor data:
 //!
 //! - lockstep: the next recorded tick goes out once the actuation for the previous one is
@@ -15,10 +16,10 @@ use std::path::PathBuf;
 use serde::Deserialize;
 
 use reflex_runtime::node::NodeError;
-use reflex_runtime::ports::{Input, Output, PortSet};
+use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrailerState, TrialResult};
-use reflex_runtime::topics;
+use reflex_runtime::samples::{AppliedActuation, TrialResult};
+use reflex_runtime::world::{WorldPorts, WorldState};
 
 use crate::replay::{read_recording, recording_path};
 
@@ -42,30 +43,31 @@ impl ReplayConfig {
 /// One step of the replay: a recorded tick's state, and the trial result if the trial
 /// ended on it.
 #[derive(Debug, Clone, Copy)]
-struct RecordedTick {
-    state: TrailerState,
+struct RecordedTick<S> {
+    state: S,
     trial: Option<TrialResult>,
 }
 
-fn load(config: &ReplayConfig) -> Result<Vec<RecordedTick>, String> {
+fn load<S: WorldState>(config: &ReplayConfig) -> Result<Vec<RecordedTick<S>>, String> {
     let path = recording_path(config.recording()?);
     let recording = read_recording(&path).map_err(|e| format!("recording: {e}"))?;
-    let mut ticks: Vec<RecordedTick> = Vec::new();
+    let mut ticks: Vec<RecordedTick<S>> = Vec::new();
     for d in recording.messages {
-        if let Some(state) = d.get::<TrailerState>() {
+        if let Some(state) = d.get::<S>() {
             ticks.push(RecordedTick { state, trial: None });
         } else if let Some(t) = d.get::<TrialResult>() {
             // A trial result is published on its last tick, after that tick's state.
             match ticks.last_mut() {
-                Some(last) if last.state.header.tick == t.header.tick => last.trial = Some(t),
+                Some(last) if last.state.header().tick == t.header.tick => last.trial = Some(t),
                 _ => {}
             }
         }
     }
     if ticks.is_empty() {
         return Err(format!(
-            "recording: {} holds no trailer/state messages to replay",
-            path.display()
+            "recording: {} holds no {} messages to replay",
+            path.display(),
+            S::TOPIC.name()
         ));
     }
     Ok(ticks)
@@ -84,47 +86,27 @@ impl Params for ReplayConfig {
     }
 }
 
-/// The replay's ports: the recorded streams, and the actuations that pace them.
-#[derive(Debug)]
-pub struct ReplayPorts {
-    state: Output<TrailerState>,
-    trials: Output<TrialResult>,
-    applied: Input<AppliedActuation>,
-}
-
 /// The replay node.
 #[derive(Debug)]
-pub struct ReplayNode {
-    ticks: Vec<RecordedTick>,
+pub struct ReplayNode<S> {
+    ticks: Vec<RecordedTick<S>>,
     next: usize,
     trials_done: u32,
     budget: Option<u32>,
 }
 
-impl Role for ReplayNode {
+impl<S: WorldState + core::fmt::Debug> Role for ReplayNode<S> {
     const NAME: &'static str = "replay";
-    const SUMMARY: &'static str = "a recording in place of the world simulation: its trailer/state and world/trials, on the graph's clock";
+    const SUMMARY: &'static str = "a recording in place of the world simulation: its state stream and world/trials, on the graph's clock";
     type Params = ReplayConfig;
-    type Ports = ReplayPorts;
+    type Ports = WorldPorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<ReplayPorts, NodeError> {
-        Ok(ReplayPorts {
-            state: p.output(
-                "state",
-                topics::TRAILER_STATE,
-                "the recorded states, headers as recorded",
-            )?,
-            trials: p.output("trials", topics::WORLD_TRIALS, "the recorded trial results")?,
-            applied: p.input(
-                "applied",
-                topics::ACTUATOR_APPLIED,
-                "the actuations that pace the replay",
-            )?,
-        })
+    fn ports(p: &mut PortSet) -> Result<WorldPorts<S>, NodeError> {
+        WorldPorts::declare(p, S::TOPIC)
     }
 
     fn new(config: ReplayConfig, setup: &mut Setup) -> Result<Self, RoleError> {
-        let ticks = load(&config)?;
+        let ticks = load::<S>(&config)?;
         eprintln!(
             "{}: replaying {} ticks from {}",
             setup.name(),
@@ -140,17 +122,17 @@ impl Role for ReplayNode {
     }
 }
 
-impl ClockRole for ReplayNode {
+impl<S: WorldState + core::fmt::Debug> ClockRole for ReplayNode<S> {
     type Actuation = AppliedActuation;
 
-    fn actuation(p: &ReplayPorts) -> &Input<AppliedActuation> {
+    fn actuation(p: &WorldPorts<S>) -> &Input<AppliedActuation> {
         &p.applied
     }
 
     fn start(&mut self) {}
 
     /// Publishes the next recorded tick, headers unchanged.
-    fn publish(&mut self, p: &mut ReplayPorts, _tick: u64) -> Result<u64, RoleError> {
+    fn publish(&mut self, p: &mut WorldPorts<S>, _tick: u64) -> Result<u64, RoleError> {
         let Some(t) = self.ticks.get(self.next).copied() else {
             return Err("the replay ran past its recording".into());
         };
@@ -160,7 +142,7 @@ impl ClockRole for ReplayNode {
             p.trials.publish_recorded(result)?;
             self.trials_done += 1;
         }
-        Ok(t.state.header.tick)
+        Ok(t.state.header().tick)
     }
 
     /// The recording, or the graph's trial budget, is spent.

@@ -8,11 +8,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
+use reflex_runtime::catalogue::CatalogueTopic;
 use reflex_runtime::message::{Message, MessageType, SampleHeader, cdr, json, ros2msg};
 use reflex_runtime::raw_topic::read_header;
 use reflex_runtime::topics;
 
 use crate::mcap_file::{McapError, McapRecording};
+use crate::world_view::DerivedChannel;
 
 /// The channel metadata key holding the message description (JSON).
 pub const MESSAGE_TYPE_KEY: &str = "reflex.message_type";
@@ -62,9 +64,9 @@ impl Decoded {
     }
 }
 
-/// The type of a built-in topic's messages, by ROS 2 schema name.
+/// The type of a framework topic's messages, by ROS 2 schema name.
 pub fn known_type(schema_name: &str) -> Option<&'static MessageType> {
-    topics::ALL
+    topics::FRAMEWORK
         .iter()
         .map(|e| e.message_type())
         .find(|t| t.ros_schema_name() == schema_name)
@@ -109,23 +111,25 @@ pub fn add_channel(
     )
 }
 
-/// One example of every message kind reflex records, every field set to a distinct value
+/// One example of every message kind of `catalogue`, every field set to a distinct value
 /// ([`MessageType::example_bytes`]), written to an MCAP file at `path` under the topics
-/// they are recorded on (standard-type copies included): what format checks against
-/// other readers decode. Returns, per reflex topic, the message's ROS 2 fields in JSON.
+/// they are recorded on, with the standard-type copies `derived` gives: what format checks
+/// against other readers decode. Returns, per topic, the message's ROS 2 fields in JSON.
 pub fn write_every_message_kind(
     path: &Path,
+    catalogue: &[CatalogueTopic],
+    derived: &dyn Fn(&MessageType) -> &'static [DerivedChannel],
 ) -> Result<BTreeMap<String, serde_json::Value>, Box<dyn std::error::Error>> {
     let mut file = McapRecording::create(path)?;
     let mut expected = BTreeMap::new();
-    for (i, entry) in topics::ALL.iter().enumerate() {
-        let ty = entry.message_type();
+    for (i, entry) in catalogue.iter().enumerate() {
+        let ty = &entry.message;
         let bytes = ty.example_bytes();
         let channel = add_channel(&mut file, entry.spec.name, ty)?;
         let log_time = read_header(&bytes).map_or(i as u64, |h| h.timestamp_ns);
         file.write(channel, i as u64, log_time, &cdr::encode(ty, &bytes)?)?;
         expected.insert(format!("/{}", entry.spec.name), json::to_json(ty, &bytes));
-        for d in crate::standard::derived_channels(ty) {
+        for d in derived(ty) {
             let channel = file.add_topic(
                 &format!("/{}", d.topic),
                 d.schema_name,

@@ -5,6 +5,7 @@
 //! register their roles ([`role::Role`], [`registry::Registry`]); the `reflex` binary, or
 //! a user's binary, puts them together.
 
+pub mod catalogue;
 pub mod checkpoint;
 pub mod clock;
 pub mod exec;
@@ -24,6 +25,7 @@ pub mod summary;
 pub mod swap;
 pub mod topic;
 pub mod topics;
+pub mod world;
 
 pub use iceoryx2;
 pub use reflex_message as message;

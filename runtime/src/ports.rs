@@ -5,7 +5,7 @@
 //! ```ignore
 //! fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
 //!     Ok(LearnerPorts {
-//!         state: p.input("state", topics::TRAILER_STATE, "the world's state every tick")?,
+//!         state: p.input("state", TRAILER_STATE, "the world's state every tick")?,
 //!         command: p.output("command", topics::LEARNER_COMMAND, "the proposed command")?,
 //!     })
 //! }
@@ -84,6 +84,8 @@ pub(crate) struct Opening<'a> {
     pub incarnation: u32,
     /// Port name → topic name, from the graph's `remap`.
     pub bindings: &'a BTreeMap<String, String>,
+    /// The graph's topic table: a remapped port takes its topic's limits from it.
+    pub topics: &'a [crate::graph::GraphTopic],
 }
 
 /// The ports a role declares; see the module docs.
@@ -103,14 +105,18 @@ impl core::fmt::Debug for PortSet<'_> {
     }
 }
 
-/// The topic a port binds to: its default, or the graph's remap with the catalogue's
-/// limits for that name (the default's when the name is not in the catalogue).
-pub fn bound_spec(default: &TopicSpec, remapped: Option<&str>) -> TopicSpec {
+/// The topic a port binds to: its default, or the graph's remap with the limits `known`
+/// gives for that name (a framework topic's, the graph table's), else the default's.
+pub fn bound_spec(
+    default: &TopicSpec,
+    remapped: Option<&str>,
+    known: impl Fn(&str) -> Option<TopicSpec>,
+) -> TopicSpec {
     match remapped {
         None => *default,
         Some(name) if name == default.name => *default,
-        Some(name) => match crate::topics::spec(name) {
-            Some(spec) => *spec,
+        Some(name) => match crate::topics::spec(name).copied().or_else(|| known(name)) {
+            Some(spec) => spec,
             // Leaked once per remapped port, for the life of the process.
             None => TopicSpec {
                 name: Box::leak(name.to_string().into_boxed_str()),
@@ -153,7 +159,11 @@ impl<'a> PortSet<'a> {
             doc: doc.to_string(),
         });
         let o = self.opening.as_ref()?;
-        let spec = bound_spec(&default.spec, o.bindings.get(name).map(String::as_str));
+        let spec = bound_spec(
+            &default.spec,
+            o.bindings.get(name).map(String::as_str),
+            |t| o.topics.iter().find(|g| g.name == t).map(|g| g.spec),
+        );
         Some((spec, o))
     }
 

@@ -44,6 +44,11 @@ impl Registry {
         &self.graphs
     }
 
+    /// The topic catalogue: the framework's topics, then every role's ports' defaults.
+    pub fn catalogue(&self) -> Vec<crate::catalogue::CatalogueTopic> {
+        crate::catalogue::of_roles(&self.roles)
+    }
+
     /// The role `name` for `world` (its variant for that world, else its world-free
     /// entry).
     pub fn find(&self, name: &str, world: Option<&str>) -> Option<&RoleSpec> {

@@ -56,6 +56,7 @@ fn open<R: crate::role::Role>(
         source_node: ctx.index,
         incarnation: ctx.incarnation,
         bindings: &bindings,
+        topics: ctx.graph.topics(),
     });
     let ports = R::ports(&mut set)?;
     Ok((params, ports, set.into_opened()))

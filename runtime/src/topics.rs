@@ -1,17 +1,14 @@
-//! The catalog of every topic reflex defines: name, sample type, publisher and limits.
+//! The framework's topics: name, sample type, publisher and limits. A world's state stream
+//! and a learner's status stream are declared in their own crates, on the same pattern.
 //!
 //! | topic | type | publisher | subscribers | rate |
 //! |---|---|---|---|---|
 //! | `graph/control` | [`GraphControl`] | launcher | every node | once per run |
 //! | `graph/status` | [`NodeStatus`] | every node | launcher | on lifecycle changes |
 //! | `world/trials` | [`TrialResult`] | world simulation | launcher | once per trial |
-//! | `trailer/state` | [`TrailerState`] | trailer simulation | learner, supervisor | every tick |
-//! | `turtlebot/state` | [`TurtleState`] | TurtleBot3 simulation | learner, supervisor | every tick |
-//! | `learner/dqn` | [`DqnLearnerStatus`] | DQN learner | recorder, tools | once per episode |
 //! | `learner/command` | [`SteeringCommand`] | learner | supervisor | every tick |
 //! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
 //! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
-//! | `learner/partition` | [`LearnerPartition`] | learner | recorder, tools | once per trial |
 //! | `safety/events` | [`SafetyEvent`] | supervisor, bridge | recorder, tools | per intervention |
 //! | `safety/estop` | [`EStop`] | operators (`reflex estop`) | supervisor | on demand |
 //!
@@ -19,14 +16,13 @@
 //! name.
 
 use crate::samples::{
-    ActuatorCommand, AppliedActuation, DqnLearnerStatus, EStop, GraphControl, LearnerPartition,
-    NavState, NodeStatus, SafetyEvent, SteeringCommand, TdLearnerStatus, TrailerState, TrialResult,
-    TurtleState,
+    ActuatorCommand, AppliedActuation, EStop, GraphControl, NodeStatus, SafetyEvent,
+    SteeringCommand, TrialResult,
 };
 use crate::topic::{Topic, TopicEntry, TopicSpec};
 
 /// Processes that may open one topic: the four nodes, the launcher, a recorder and tools.
-const MAX_NODES: usize = 16;
+pub const MAX_NODES: usize = 16;
 
 /// Launcher → nodes: start, hand-over checkpoints and learner authority. One publisher,
 /// so a second launcher in the same domain is refused. History 1 lets a restarted node see
@@ -68,63 +64,21 @@ pub const WORLD_TRIALS: Topic<TrialResult> = Topic::new(TopicSpec {
 
 /// Per-tick control streams share these limits: one tick in flight in lockstep, a few in
 /// realtime; lossy, because a control loop wants the newest sample, not a queue.
-const CONTROL_BUFFER: usize = 16;
+pub const CONTROL_BUFFER: usize = 16;
 
-/// Trailer simulation → learner, supervisor: the rig's state every tick.
-pub const TRAILER_STATE: Topic<TrailerState> = Topic::new(TopicSpec {
-    name: "trailer/state",
-    max_publishers: 1,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// Navigation simulation → learner, supervisor: the robot's state every tick.
-pub const NAV_STATE: Topic<NavState> = Topic::new(TopicSpec {
-    name: "nav/state",
-    max_publishers: 1,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// Tabular learner → recorder: ε and the last return, once per episode.
-pub const LEARNER_TD: Topic<TdLearnerStatus> = Topic::new(TopicSpec {
-    name: "learner/td",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 256,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// TurtleBot3 simulation → learner, supervisor: odometry, scan and goal every tick.
-pub const TURTLEBOT_STATE: Topic<TurtleState> = Topic::new(TopicSpec {
-    name: "turtlebot/state",
-    max_publishers: 1,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// DQN learner → recorder: ε, loss and Q, once per episode. Two publishers for the
-/// hot-swap.
-pub const LEARNER_DQN: Topic<DqnLearnerStatus> = Topic::new(TopicSpec {
-    name: "learner/dqn",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 256,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
+/// A per-tick control stream named `name` with `max_publishers` publishers: lossy, with
+/// the [`CONTROL_BUFFER`]; what a world's state stream is (one publisher).
+pub const fn control_stream(name: &'static str, max_publishers: usize) -> TopicSpec {
+    TopicSpec {
+        name,
+        max_publishers,
+        max_subscribers: 8,
+        subscriber_buffer: CONTROL_BUFFER,
+        history: 0,
+        lossless: false,
+        max_nodes: MAX_NODES,
+    }
+}
 
 /// Learner → supervisor: the proposed command. Two publishers, so a replacement learner can
 /// run beside the old one during a hot-swap.
@@ -161,18 +115,6 @@ pub const ACTUATOR_APPLIED: Topic<AppliedActuation> = Topic::new(TopicSpec {
     max_nodes: MAX_NODES,
 });
 
-/// Learner → recorder and tools: the input partition after each trial. Two publishers for
-/// the hot-swap, like `learner/command`; lossy, so a slow reader never holds up a learner.
-pub const LEARNER_PARTITION: Topic<LearnerPartition> = Topic::new(TopicSpec {
-    name: "learner/partition",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 64,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
 /// Supervisor and bridge → recorder and tools: every intervention. At most one per rule per
 /// tick, so the buffer rides out a flood from a broken learner; lossy, so no reader can
 /// hold up the safety layer.
@@ -198,20 +140,16 @@ pub const SAFETY_ESTOP: Topic<EStop> = Topic::new(TopicSpec {
     max_nodes: MAX_NODES,
 });
 
-/// Every topic with its sample type, for validation, the recorder and tools.
-pub const ALL: &[TopicEntry] = &[
+/// The framework's own topics: the launcher's, the actuation path's and the safety
+/// layer's. A world's and a learner's topics are declared by their crates and reach the
+/// catalogue through the roles' ports ([`crate::catalogue`]).
+pub const FRAMEWORK: &[TopicEntry] = &[
     GRAPH_CONTROL.entry(),
     GRAPH_STATUS.entry(),
     WORLD_TRIALS.entry(),
-    TRAILER_STATE.entry(),
-    NAV_STATE.entry(),
-    LEARNER_TD.entry(),
-    TURTLEBOT_STATE.entry(),
-    LEARNER_DQN.entry(),
     LEARNER_COMMAND.entry(),
     ACTUATOR_COMMAND.entry(),
     ACTUATOR_APPLIED.entry(),
-    LEARNER_PARTITION.entry(),
     SAFETY_EVENTS.entry(),
     SAFETY_ESTOP.entry(),
 ];
@@ -223,13 +161,13 @@ pub fn spec(name: &str) -> Option<&'static TopicSpec> {
 
 /// Looks a topic and its sample type up by its relative name.
 pub fn entry(name: &str) -> Option<&'static TopicEntry> {
-    ALL.iter().find(|e| e.spec.name == name)
+    FRAMEWORK.iter().find(|e| e.spec.name == name)
 }
 
 /// Every distinct message type of the catalogue's topics, in catalogue order.
 pub fn message_types() -> Vec<&'static reflex_message::MessageType> {
     let mut out: Vec<&'static reflex_message::MessageType> = Vec::new();
-    for e in ALL {
+    for e in FRAMEWORK {
         let t = e.message_type();
         if !out.iter().any(|o| o.type_name == t.type_name) {
             out.push(t);

@@ -13,9 +13,9 @@ use reflex_message::{Message, SampleHeader};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::TrailerState;
 use reflex_runtime::topic::{Topic, TopicSpec};
 use reflex_runtime::topics;
+use reflex_trailer::TrailerState;
 
 /// One IMU reading of the cab: yaw rate and speed over the ground.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
@@ -82,7 +82,11 @@ impl Role for ImuDriver {
 
     fn ports(p: &mut PortSet) -> Result<ImuPorts, NodeError> {
         Ok(ImuPorts {
-            state: p.input("state", topics::TRAILER_STATE, "the rig's true state")?,
+            state: p.input(
+                "state",
+                reflex_trailer::TRAILER_STATE,
+                "the rig's true state",
+            )?,
             imu: p.output("imu", IMU, "one reading per state")?,
         })
     }

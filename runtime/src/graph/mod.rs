@@ -593,7 +593,8 @@ pub fn parse(
         mut clock_node,
         world,
     } = resolve_roles(&file, roles, overrides, &set_by, &loc)?;
-    let topics = topology::check(&file, &resolutions, &loc)?;
+    let catalogue = crate::catalogue::of_roles(roles);
+    let topics = topology::check(&file, &resolutions, &catalogue, &loc)?;
     let mut info: Vec<NodeInfo> = file
         .nodes
         .iter()
@@ -1097,8 +1098,20 @@ mod tests {
     use crate::node::NodeError;
     use crate::ports::{Input, Output, PortSet};
     use crate::role::{ClockRole, Cx, LoopRole, Role, RoleError, RoleKind, Setup};
-    use crate::samples::{ActuatorCommand, AppliedActuation, TrailerState, TrialResult};
+    use crate::samples::{ActuatorCommand, AppliedActuation, SampleHeader, TrialResult};
+    use crate::topic::Topic;
     use crate::topics;
+
+    /// A world's state, as a world crate declares one.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, reflex_message::Message)]
+    #[repr(C)]
+    #[message(type_name = "reflex::TrailerState")]
+    struct TrailerState {
+        header: SampleHeader,
+        goal_angle: f64,
+    }
+    const TRAILER_STATE: Topic<TrailerState> =
+        Topic::new(topics::control_stream("trailer/state", 1));
 
     /// Params that take anything: the tests of overrides set arbitrary keys.
     #[derive(serde::Deserialize, schemars::JsonSchema)]
@@ -1120,7 +1133,7 @@ mod tests {
         );
         fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
             Ok((
-                p.output("state", topics::TRAILER_STATE, "")?,
+                p.output("state", TRAILER_STATE, "")?,
                 p.output("trials", topics::WORLD_TRIALS, "")?,
                 p.input("applied", topics::ACTUATOR_APPLIED, "")?,
             ))
@@ -1183,7 +1196,7 @@ mod tests {
         "supervisor",
         RoleKind::Loop,
         |p| (
-            p.input("state", topics::TRAILER_STATE, "")?,
+            p.input("state", TRAILER_STATE, "")?,
             p.output("command", topics::ACTUATOR_COMMAND, "")?
         ),
         (Input<TrailerState>, Output<ActuatorCommand>)

@@ -8,6 +8,7 @@ use std::ops::Range;
 use reflex_message::{Described, MessageType};
 
 use super::{GraphError, GraphFile, GraphTopic, Locator, NodeSpec, Resolution};
+use crate::catalogue::CatalogueTopic;
 use crate::ports::{Direction, PortDecl, bound_spec};
 use crate::topic::TopicSpec;
 use crate::topics;
@@ -34,6 +35,7 @@ type Uses = BTreeMap<String, Vec<Use>>;
 pub(super) fn check(
     file: &GraphFile,
     nodes: &[Resolution],
+    catalogue: &[CatalogueTopic],
     loc: &Locator,
 ) -> Result<Vec<GraphTopic>, GraphError> {
     let mut uses: Uses = BTreeMap::new();
@@ -43,7 +45,7 @@ pub(super) fn check(
                 port_uses(i, node, spec.name, &(spec.ports)(), loc, &mut uses)?
             }
             Resolution::Described(d) => port_uses(i, node, &d.role, &d.ports, loc, &mut uses)?,
-            Resolution::Listed => exec_uses(i, node, loc, &mut uses)?,
+            Resolution::Listed => exec_uses(i, node, catalogue, loc, &mut uses)?,
         }
     }
     check_types(&uses, loc)?;
@@ -90,15 +92,24 @@ fn table(file: &GraphFile, uses: &Uses) -> Vec<GraphTopic> {
         if publishers.is_empty() && topics::OPERATOR_PUBLISHES.contains(&name.as_str()) {
             publishers.push("operator".into());
         }
+        let declared = declaring(name, list);
         out.push(GraphTopic {
             name: name.clone(),
-            spec: bound_spec(&list[0].spec, Some(name)),
-            message: list[0].message.clone(),
+            spec: bound_spec(&declared.spec, Some(name), |_| None),
+            message: declared.message.clone(),
             publishers,
             subscribers: by(Direction::Input),
         });
     }
     out
+}
+
+/// The use whose port declares `topic` (binds to it by default), which gives the topic's
+/// type and limits; else the first.
+fn declaring<'a>(topic: &str, list: &'a [Use]) -> &'a Use {
+    list.iter()
+        .find(|u| u.spec.name == topic)
+        .unwrap_or(&list[0])
 }
 
 fn describe_ports(decls: &[PortDecl]) -> String {
@@ -179,15 +190,21 @@ fn port_uses(
     Ok(())
 }
 
-fn exec_uses(i: usize, node: &NodeSpec, loc: &Locator, uses: &mut Uses) -> Result<(), GraphError> {
+fn exec_uses(
+    i: usize,
+    node: &NodeSpec,
+    catalogue: &[CatalogueTopic],
+    loc: &Locator,
+    uses: &mut Uses,
+) -> Result<(), GraphError> {
     for (list, direction, key) in [
         (&node.publishes, Direction::Output, "publishes"),
         (&node.subscribes, Direction::Input, "subscribes"),
     ] {
         for (j, t) in list.iter().enumerate() {
             let field = format!("nodes[{i}].{key}[{j}]");
-            let Some(entry) = topics::entry(t.get_ref()) else {
-                let names: Vec<&str> = topics::ALL.iter().map(|e| e.spec.name).collect();
+            let Some(entry) = catalogue.iter().find(|c| c.spec.name == t.get_ref()) else {
+                let names: Vec<&str> = catalogue.iter().map(|e| e.spec.name).collect();
                 return Err(loc.at(
                     t.span(),
                     field,
@@ -201,8 +218,8 @@ fn exec_uses(i: usize, node: &NodeSpec, loc: &Locator, uses: &mut Uses) -> Resul
             uses.entry(t.get_ref().clone()).or_default().push(Use {
                 node: node.name().to_string(),
                 what: format!("{key}[{j}]"),
-                type_name: entry.message_type().type_name.clone(),
-                message: entry.message_type().clone(),
+                type_name: entry.message.type_name.clone(),
+                message: entry.message.clone(),
                 spec: entry.spec,
                 direction,
                 span: t.span(),
@@ -222,10 +239,10 @@ fn check_types(uses: &Uses, loc: &Locator) -> Result<(), GraphError> {
                 e.message_type().type_name.clone(),
                 "the catalogue".to_string(),
             ),
-            None => (
-                list[0].type_name.clone(),
-                format!("node {:?} {}", list[0].node, list[0].what),
-            ),
+            None => {
+                let d = declaring(topic, list);
+                (d.type_name.clone(), format!("node {:?} {}", d.node, d.what))
+            }
         };
         if let Some(u) = list.iter().find(|u| u.type_name != want) {
             return Err(loc.at(
@@ -264,7 +281,11 @@ fn check_publishers(uses: &Uses, loc: &Locator) -> Result<(), GraphError> {
                 ),
             ));
         }
-        let max = topics::spec(topic).map(|s| s.max_publishers);
+        let max = Some(
+            topics::spec(topic).map_or(declaring(topic, list).spec.max_publishers, |s| {
+                s.max_publishers
+            }),
+        );
         if let Some(max) = max.filter(|m| publishers.len() > *m) {
             return Err(loc.nowhere(
                 "nodes",

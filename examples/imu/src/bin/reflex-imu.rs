@@ -4,6 +4,8 @@
 
 fn main() -> std::process::ExitCode {
     let mut registry = reflex::builtin_registry();
-    registry.role(reflex_runtime::role::RoleSpec::of::<reflex_example_imu::ImuDriver>());
+    registry.role(reflex_runtime::role::RoleSpec::of::<
+        reflex_example_imu::ImuDriver,
+    >());
     reflex::main(registry)
 }

@@ -6,11 +6,11 @@ use rand_chacha::ChaCha8Rng;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrailerState, TrialOutcome, TrialResult};
-use reflex_runtime::topics;
+use reflex_runtime::samples::{AppliedActuation, TrialOutcome, TrialResult};
+use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::trailer::{TrailerConfig, TrailerWorld};
-use crate::world_ports::WorldPorts;
+use crate::state::TrailerState;
+use crate::world::{TrailerConfig, TrailerWorld};
 
 impl Params for TrailerConfig {
     fn validate(&self) -> Result<(), String> {
@@ -34,7 +34,7 @@ impl Role for TrailerSim {
     type Ports = WorldPorts<TrailerState>;
 
     fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
-        WorldPorts::declare(p, topics::TRAILER_STATE)
+        WorldPorts::declare(p, TrailerState::TOPIC)
     }
 
     fn new(config: TrailerConfig, setup: &mut Setup) -> Result<Self, RoleError> {

@@ -25,7 +25,9 @@ use glam::DVec2;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{Pose2, TrailerState, TrialOutcome};
+use reflex_runtime::samples::{Pose2, TrialOutcome};
+
+use crate::state::TrailerState;
 
 /// Six feet, the papers' start distance (cab front to goal) and arena radius, in metres.
 pub const SIX_FEET_M: f64 = 6.0 * 0.3048;

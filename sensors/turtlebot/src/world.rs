@@ -23,11 +23,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{
-    Cylinder, LIDAR_MAX_BEAMS, Pose2, TURTLE_MAX_CYLINDERS, TrialOutcome, TurtleState,
-};
+use reflex_runtime::samples::{Pose2, TrialOutcome};
 
 use crate::lidar::{Circle, Scene, Segment};
+use crate::state::{Cylinder, LIDAR_MAX_BEAMS, TURTLE_MAX_CYLINDERS, TurtleState};
 
 /// Half the side of the stage 1–3 arena's walls, m.
 pub const ARENA_HALF: f64 = 1.925;

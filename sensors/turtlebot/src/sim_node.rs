@@ -13,11 +13,11 @@
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrialResult, TurtleState};
-use reflex_runtime::topics;
+use reflex_runtime::samples::{AppliedActuation, TrialResult};
+use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::turtlebot::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
-use crate::world_ports::WorldPorts;
+use crate::state::TurtleState;
+use crate::world::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
 
 impl Params for TurtleConfig {
     fn validate(&self) -> Result<(), String> {
@@ -42,7 +42,7 @@ impl Role for TurtleSim {
     type Ports = WorldPorts<TurtleState>;
 
     fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
-        WorldPorts::declare(p, topics::TURTLEBOT_STATE)
+        WorldPorts::declare(p, TurtleState::TOPIC)
     }
 
     fn new(config: TurtleConfig, setup: &mut Setup) -> Result<Self, RoleError> {

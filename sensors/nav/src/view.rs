@@ -4,8 +4,16 @@
 //! - `nav/signals/reward`, `nav/signals/return`, `nav/signals/epsilon` as scalars;
 //! - `nav/episodes` (a log line per episode).
 
-use reflex_runtime::samples::{NavState, TdLearnerStatus};
-use reflex_sensors::nav::NavConfig;
+use reflex_learners::status::TdLearnerStatus;
+use reflex_recordings::rerun;
+use reflex_recordings::ros::Decoded;
+use reflex_recordings::world_view::{WorldView, role_params};
+use reflex_runtime::graph::Graph;
+use reflex_runtime::role::Role;
+
+use crate::sim_node::NavSim;
+use crate::state::NavState;
+use crate::world::NavConfig;
 
 /// The static scene: arena, obstacles, target, robot size, in mm as configured.
 #[derive(Debug, Clone, PartialEq)]
@@ -203,4 +211,29 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             .with_timeline("tick")
             .with_play_state(rerun::blueprint::components::PlayState::Following),
     )
+}
+
+impl WorldView for NavView {
+    fn for_graph(graph: &Graph) -> Option<Self> {
+        let config: NavConfig = role_params(graph, <NavSim as Role>::NAME)?;
+        NavScene::of(&config).map(Self::new)
+    }
+
+    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+        blueprint()
+    }
+
+    fn log(
+        &mut self,
+        rec: &rerun::RecordingStream,
+        d: &Decoded,
+    ) -> rerun::RecordingStreamResult<()> {
+        if let Some(s) = d.get::<NavState>() {
+            self.log_state(rec, &s)
+        } else if let Some(l) = d.get::<TdLearnerStatus>() {
+            self.log_learner(rec, &l)
+        } else {
+            Ok(())
+        }
+    }
 }

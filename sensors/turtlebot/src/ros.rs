@@ -1,27 +1,15 @@
-//! Standard ROS 2 types a reflex stream is also recorded as, so that tools show it
-//! without reflex's schemas: a TurtleBot3 state as `sensor_msgs/msg/LaserScan` and
-//! `nav_msgs/msg/Odometry`. These are real mappings between different types, so they are
+//! The standard ROS 2 types a TurtleBot3 state is also recorded as, so that tools show it
+//! without reflex's schemas: `sensor_msgs/msg/LaserScan` and `nav_msgs/msg/Odometry`. These are real mappings between different types, so they are
 //! written by hand; every reflex type's own schema and encoding is derived
 //! ([`reflex_message`]).
 
 use serde::{Deserialize, Serialize};
 
+use reflex_recordings::world_view::DerivedChannel;
 use reflex_runtime::message::cdr::CdrError;
 use reflex_runtime::message::{Described, MessageType, SampleHeader};
-use reflex_runtime::samples::TurtleState;
 
-/// A further MCAP channel a stream is also written to, in a standard ROS 2 type.
-#[derive(Debug, Clone, Copy)]
-pub struct DerivedChannel {
-    /// The channel's topic, without the leading `/`.
-    pub topic: &'static str,
-    /// The ROS 2 type name.
-    pub schema_name: &'static str,
-    /// Its `ros2msg` definition.
-    pub definition: &'static str,
-    /// The CDR message for one sample of the source type, given as its bytes.
-    pub encode: fn(&[u8]) -> Result<Vec<u8>, CdrError>,
-}
+use crate::state::TurtleState;
 
 /// The standard-type copies of a stream of type `ty`.
 pub fn derived_channels(ty: &MessageType) -> &'static [DerivedChannel] {

@@ -8,11 +8,11 @@
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, NavState, TrialOutcome, TrialResult};
-use reflex_runtime::topics;
+use reflex_runtime::samples::{AppliedActuation, TrialOutcome, TrialResult};
+use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::nav::{NavAction, NavConfig, NavOutcome, NavWorld};
-use crate::world_ports::WorldPorts;
+use crate::state::NavState;
+use crate::world::{NavAction, NavConfig, NavOutcome, NavWorld};
 
 impl Params for NavConfig {
     fn validate(&self) -> Result<(), String> {
@@ -112,7 +112,7 @@ impl Role for NavSim {
     type Ports = WorldPorts<NavState>;
 
     fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
-        WorldPorts::declare(p, topics::NAV_STATE)
+        WorldPorts::declare(p, NavState::TOPIC)
     }
 
     fn new(config: NavConfig, setup: &mut Setup) -> Result<Self, RoleError> {

@@ -6,8 +6,17 @@
 //! - `turtlebot/signals/{reward,return,epsilon,loss,q}` as scalars;
 //! - `turtlebot/episodes` (a log line per goal attempt).
 
-use reflex_runtime::samples::{DqnLearnerStatus, TurtleState};
-use reflex_sensors::turtlebot::{TurtleConfig, TurtleWorld};
+use reflex_learners::status::DqnLearnerStatus;
+use reflex_recordings::rerun;
+use reflex_recordings::ros::Decoded;
+use reflex_recordings::world_view::{DerivedChannel, WorldView, role_params};
+use reflex_runtime::graph::Graph;
+use reflex_runtime::message::MessageType;
+use reflex_runtime::role::Role;
+
+use crate::sim_node::TurtleSim;
+use crate::state::TurtleState;
+use crate::world::{TurtleConfig, TurtleWorld};
 
 /// The TurtleBot3 burger's footprint radius, m, for drawing.
 const ROBOT_RADIUS: f32 = 0.105;
@@ -233,4 +242,33 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             .with_timeline("tick")
             .with_play_state(rerun::blueprint::components::PlayState::Following),
     )
+}
+
+impl WorldView for TurtleView {
+    fn for_graph(graph: &Graph) -> Option<Self> {
+        let config: TurtleConfig = role_params(graph, <TurtleSim as Role>::NAME)?;
+        TurtleScene::of(&config).map(Self::new)
+    }
+
+    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+        blueprint()
+    }
+
+    fn log(
+        &mut self,
+        rec: &rerun::RecordingStream,
+        d: &Decoded,
+    ) -> rerun::RecordingStreamResult<()> {
+        if let Some(s) = d.get::<TurtleState>() {
+            self.log_state(rec, &s)
+        } else if let Some(l) = d.get::<DqnLearnerStatus>() {
+            self.log_learner(rec, &l)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn derived_channels(ty: &MessageType) -> &'static [DerivedChannel] {
+        crate::ros::derived_channels(ty)
+    }
 }

@@ -1,0 +1,72 @@
+//! A world's part of the Rerun recording: what the generic plots of every scalar field do
+//! not show (the rig, the arena, a LiDAR scan), and the layout the file opens with. A
+//! world crate implements [`WorldView`] and registers `Recorder<ItsView>` for its world;
+//! a graph of a world without one gets the generic recording ([`NoView`]).
+//!
+//! Its standard-type copies of streams ([`DerivedChannel`]: a TurtleBot3 state as
+//! `sensor_msgs/msg/LaserScan`) are declared here too, because they are as much a part of
+//! how the world is seen in tools as its drawing.
+
+use serde::de::DeserializeOwned;
+
+use reflex_runtime::graph::Graph;
+use reflex_runtime::message::MessageType;
+use reflex_runtime::message::cdr::CdrError;
+use reflex_runtime::role::parse_params;
+
+use crate::ros::Decoded;
+
+/// A further MCAP channel a stream is also written to, in a standard ROS 2 type.
+#[derive(Debug, Clone, Copy)]
+pub struct DerivedChannel {
+    /// The channel's topic, without the leading `/`.
+    pub topic: &'static str,
+    /// The ROS 2 type name.
+    pub schema_name: &'static str,
+    /// Its `ros2msg` definition.
+    pub definition: &'static str,
+    /// The CDR message for one sample of the source type, given as its bytes.
+    pub encode: fn(&[u8]) -> Result<Vec<u8>, CdrError>,
+}
+
+/// A world's drawing in the `.rrd` file.
+pub trait WorldView: Send + Sized + 'static {
+    /// The view for `graph`; `None` if the graph does not run this world as expected (its
+    /// simulation's params do not parse), and then the recording is the generic one.
+    fn for_graph(graph: &Graph) -> Option<Self>;
+    /// The layout the file opens with.
+    fn blueprint(&self) -> rerun::blueprint::Blueprint;
+    /// Draws `sample` if it is one of this view's (the clock and time are set already).
+    fn log(
+        &mut self,
+        rec: &rerun::RecordingStream,
+        sample: &Decoded,
+    ) -> rerun::RecordingStreamResult<()>;
+    /// The standard-type copies of a stream of type `ty`.
+    fn derived_channels(_ty: &MessageType) -> &'static [DerivedChannel] {
+        &[]
+    }
+}
+
+/// No world drawing: the generic recording only.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoView;
+
+impl WorldView for NoView {
+    fn for_graph(_: &Graph) -> Option<Self> {
+        None
+    }
+    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+        rerun::blueprint::Blueprint::auto()
+    }
+    fn log(&mut self, _: &rerun::RecordingStream, _: &Decoded) -> rerun::RecordingStreamResult<()> {
+        Ok(())
+    }
+}
+
+/// The params of the graph's node with role `role`, parsed; `None` without such a node or
+/// if they do not parse (the graph check has refused bad params before this runs).
+pub fn role_params<P: DeserializeOwned>(graph: &Graph, role: &str) -> Option<P> {
+    let node = graph.nodes().iter().find(|n| n.role() == Some(role))?;
+    parse_params::<P>(&node.params()).ok()
+}

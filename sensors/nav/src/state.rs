@@ -1,0 +1,133 @@
+//! The navigation world's state stream (`nav/state`), declared once, and what the
+//! framework's generic roles see of it: the supervisor's view, and the tabular learners'
+//! task.
+
+use reflex_actuators::supervisor::WorldView;
+use reflex_actuators::supervisor_node::SupervisedState;
+use reflex_learners::task::{CommandedState, EpisodicTask, TabularTask};
+use reflex_message::{Message, SampleHeader};
+use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
+use reflex_runtime::topic::Topic;
+use reflex_runtime::topics;
+use reflex_runtime::world::WorldState;
+
+use crate::sim_node::action_command;
+use crate::world::{NAV_STATES, NavAction};
+
+/// The turn the learners' commands ask for, degrees: the paper's 10°. The simulation reads
+/// a command's direction, not its size, and turns by its own `turn_deg`.
+pub const COMMAND_TURN_DEG: f64 = 10.0;
+
+/// The navigation world's state at one tick (stream `nav/state`): the robot, the target,
+/// the nearest obstacle in the sensing cone, the paper's discrete state, and what the last
+/// action earned. Units: mm and degrees, as in the navigation paper.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[repr(C)]
+#[message(type_name = "reflex::NavState")]
+pub struct NavState {
+    /// Common header.
+    pub header: SampleHeader,
+    /// Episode number, starting at 1.
+    pub episode: u32,
+    /// Actions taken in this episode (0 on its first tick).
+    pub step: u32,
+    /// A [`TrialOutcome`] code; non-zero on the last tick of an episode.
+    pub outcome: u32,
+    /// The discrete state, 0..81.
+    pub state: u32,
+    /// The action applied to reach this tick (0 forward, 1 left, 2 right, 3 none: the
+    /// safe command held the robot still); 3 on an episode's first tick.
+    pub applied_action: u32,
+    /// 1 when an obstacle is within the sensing cone (then `d_obs_mm`, `theta_obs_deg` hold).
+    pub obstacle_seen: u32,
+    /// Robot position x, mm.
+    pub x_mm: f64,
+    /// Robot position y, mm.
+    pub y_mm: f64,
+    /// Robot heading, degrees counter-clockwise from +x.
+    pub heading_deg: f64,
+    /// Target position, mm.
+    pub target: [f64; 2],
+    /// Distance to the target, mm.
+    pub d_tar_mm: f64,
+    /// Bearing of the target from the heading, degrees, positive to the left.
+    pub theta_tar_deg: f64,
+    /// Gap to the nearest obstacle in the cone, mm.
+    pub d_obs_mm: f64,
+    /// Bearing of that obstacle, degrees.
+    pub theta_obs_deg: f64,
+    /// The reward the last action earned (0 on an episode's first tick).
+    pub reward: f64,
+    /// The episode's cumulative reward so far.
+    pub episode_return: f64,
+}
+
+/// Navigation simulation → learner, supervisor: the robot's state every tick.
+pub const NAV_STATE: Topic<NavState> = Topic::new(topics::control_stream("nav/state", 1));
+
+impl WorldState for NavState {
+    const TOPIC: Topic<Self> = NAV_STATE;
+}
+
+impl SupervisedState for NavState {
+    fn view(&self) -> WorldView<'_> {
+        WorldView {
+            sensor_age_ms: None,
+            hitch_angles: &[],
+            nearest_obstacle_m: (self.obstacle_seen != 0).then_some(self.d_obs_mm / 1000.0),
+        }
+    }
+}
+
+/// The learner's command: forward is throttle 1; a turn is ±[`COMMAND_TURN_DEG`] of
+/// steering with throttle 0 (see [`action_command`]).
+impl CommandedState for NavState {
+    type Command = SteeringCommand;
+    const COMMAND: Topic<SteeringCommand> = topics::LEARNER_COMMAND;
+}
+
+impl EpisodicTask for NavState {
+    fn step(&self) -> u32 {
+        self.step
+    }
+    fn reward(&self) -> f64 {
+        self.reward
+    }
+    fn episode_return(&self) -> f64 {
+        self.episode_return
+    }
+    fn episode_over(&self) -> bool {
+        TrialOutcome::from_code(self.outcome).is_some_and(TrialOutcome::is_terminal)
+    }
+    /// Goal and collision end the value chain; after the step limit the learner
+    /// bootstraps from where the robot stopped.
+    fn terminal(&self) -> bool {
+        matches!(
+            TrialOutcome::from_code(self.outcome),
+            Some(TrialOutcome::Success | TrialOutcome::Failure)
+        )
+    }
+    fn actions(&self) -> usize {
+        NavAction::COUNT
+    }
+    fn command(&self, action: usize) -> SteeringCommand {
+        let (steering, throttle) = action_command(
+            NavAction::from_index(action).unwrap_or(NavAction::Forward),
+            COMMAND_TURN_DEG,
+        );
+        SteeringCommand {
+            steering,
+            throttle,
+            ..SteeringCommand::default()
+        }
+    }
+}
+
+/// The paper's 3⁴ discrete states.
+impl TabularTask for NavState {
+    const STATES: usize = NAV_STATES;
+    const ACTIONS: usize = NavAction::COUNT;
+    fn index(&self) -> usize {
+        self.state as usize
+    }
+}
