@@ -797,6 +797,7 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         },
         topics: args.topics.clone(),
         wait_for_subscribers: Duration::from_secs_f64(args.wait),
+        specs: registry().catalogue().iter().map(|c| c.spec).collect(),
     };
     let summary = replay::replay(&file, &options)?;
     for t in &summary.unsubscribed {

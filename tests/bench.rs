@@ -4,12 +4,19 @@
 
 mod common;
 
+use std::sync::Mutex;
+
 use serde_json::Value;
 
 use common::{reflex, stderr};
 
+/// One benchmark at a time: two side by side would measure each other (the hop
+/// benchmark's pinned peer once missed its 10 s deadline beside a full-speed loop).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
 #[test]
 fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench");
     let o = reflex()
@@ -49,6 +56,7 @@ fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
 
 #[test]
 fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench");
     for name in ["loop", "realtime", "scaling", "recorder", "swap", "dqn"] {

@@ -144,9 +144,21 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
     ] {
         assert!(entities.contains_key(e), "{e} missing from {entities:?}");
     }
-    // One rig drawing per tick, one outcome per trial.
-    assert_eq!(entities["/world/rig"], ticks);
-    assert_eq!(entities["/trials/outcome"], 20);
+    // The rig at each trial's first and last tick (one tick for a trial that ends where it
+    // starts), and between them at most DRAW_HZ
+    // frames a second of sample time (a lockstep run's ticks come far faster): a person's
+    // frame rate, not the loop's. Every tick's numbers are in the plots below.
+    let rigs = entities["/world/rig"];
+    let span_s = s["wall_time_s"].as_f64().unwrap();
+    let most = 2 * 20 + (span_s * reflex_recordings::world_view::DRAW_HZ).ceil() as usize + 1;
+    assert!(
+        rigs >= 20 && rigs <= most.min(ticks),
+        "{rigs} rig drawings, {ticks} ticks, {span_s} s"
+    );
+    // One row per tick, and the static row naming the series.
+    assert_eq!(entities["/signals/goal_angle_deg"], ticks + 1);
+    // One outcome per trial, and the static row naming the series.
+    assert_eq!(entities["/trials/outcome"], 21);
     // The learner's partition at the start and after every trial.
     assert_eq!(entities["/learner/partition/cells"], 21);
     // Every stream's scalar fields as plots under its topic, whatever its type: one row
@@ -250,7 +262,8 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
     let entities = rrd_entities(&out.join("recording.rrd"));
     let rigs = entities.get("/world/rig").copied().unwrap_or(0);
     eprintln!("rrd: {rigs} rig drawings before the kill");
-    assert!(rigs > 1000, "{rigs} rig drawings");
+    // Over 2 s at DRAW_HZ, besides every trial's first and last tick.
+    assert!(rigs > 100, "{rigs} rig drawings");
 }
 
 #[test]
@@ -259,10 +272,21 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     let first = tmp.path().join("first");
     launch(&["--trials", "10"], "replay-src", &first);
 
-    // A lone recorder in another domain, started as the launcher would start it.
+    // The replay starts first and creates the topics, with the limits a graph opens them
+    // with (a learner's status topic included), then waits (bounded) until every topic has
+    // a subscriber: a lone recorder in another domain, started as the launcher would start
+    // it, which must open the same topics.
     let dom = domain("replay-dst");
     let second = tmp.path().join("second");
     std::fs::create_dir_all(&second).unwrap();
+    let replay = reflex()
+        .arg("replay")
+        .arg(&first)
+        .args(["--domain", &dom])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut recorder = reflex()
         .args(["node", "--node", "recorder", "--domain", &dom, "--graph"])
         .arg(first.join("graph.json"))
@@ -272,13 +296,7 @@ fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Replay waits (bounded) until every topic has the recorder subscribed.
-    let o = reflex()
-        .arg("replay")
-        .arg(&first)
-        .args(["--domain", &dom])
-        .output()
-        .unwrap();
+    let o = replay.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("nobody subscribed"), "{}", stderr(&o));

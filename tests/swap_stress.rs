@@ -1,8 +1,10 @@
-//! Hot-swaps under load: 4 realtime graphs in 4 domains side by side, each swapping its
-//! learner 10 times, the whole run 20 times in a row (`REFLEX_STRESS_LOCKSTEP=1`: two of
-//! them lockstep at full speed). Two swapping graphs side by side once stalled
-//! both launchers (commit 7eea4ed); here every swap and every stop must finish within a
-//! bound, or the test fails with where each process was blocked.
+//! Hot-swaps under load: 4 graphs in 4 domains side by side (2 realtime at 200 Hz, 2
+//! lockstep at full speed beside their recorders), each swapping its learner 10 times, the
+//! whole run 20 times in a row. Two swapping graphs side by side once stalled both
+//! launchers (commit 7eea4ed); the stall this test found was a lockstep graph's recorder
+//! falling behind (a Rerun row per drawing per tick) and its stop waiting 30-60 s for the
+//! backlog. Here every swap and every stop must finish within a bound, or the test fails
+//! with where each process was blocked.
 //!
 //! `REFLEX_STRESS_ROUNDS` sets the number of rounds (default 20).
 
@@ -15,6 +17,8 @@ use common::{Running, domain, reflex, summary, where_blocked};
 
 const GRAPHS: usize = 4;
 const SWAPS: usize = 10;
+/// A graph's stop, recorder included, within this (a round takes about 4 s in all).
+const STOP_WITHIN: Duration = Duration::from_secs(30);
 
 /// Runs `cmd` to its end, or fails the test after `limit` with where it was blocked.
 fn output_within(mut cmd: Command, limit: Duration, what: &str) -> (bool, String) {
@@ -48,10 +52,9 @@ fn swapping_graph(round: usize, g: usize) {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain(&format!("stress-{round}-{g}"));
     let out = tmp.path().join("run");
-    // With REFLEX_STRESS_LOCKSTEP=1, half the graphs run lockstep at full speed beside
-    // their busy recorders: stopping one then takes 30-60 s while its recorder drains its
-    // backlog (a known open problem), so the default suite runs realtime graphs only.
-    let lockstep = std::env::var_os("REFLEX_STRESS_LOCKSTEP").is_some() && g % 2 == 1;
+    // Half the graphs run lockstep at full speed beside their recorders, which must keep
+    // up: their stop is bounded like the others'.
+    let lockstep = g % 2 == 1;
     let args: &[&str] = if !lockstep {
         &[
             "trailer",
@@ -78,7 +81,7 @@ fn swapping_graph(round: usize, g: usize) {
             panic!("{what}: {text}\nwhere the graph's processes wait:\n{stuck}");
         }
     }
-    run.stop(Duration::from_secs(60));
+    run.stop(STOP_WITHIN);
     let s = summary(&out);
     let swaps = s["swaps"].as_array().unwrap();
     assert_eq!(swaps.len(), SWAPS, "round {round}, graph {g}: {s}");

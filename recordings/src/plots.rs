@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use reflex_runtime::message::{FieldType, MessageType, Primitive};
+use reflex_runtime::message::{FieldType, MessageType, Primitive, SampleHeader};
 
 use crate::ros::Decoded;
 
@@ -111,6 +111,37 @@ impl StreamPlots {
         }
         if p.ticks.len() >= ROWS_PER_SEND {
             send(rec, &d.topic, p)?;
+        }
+        Ok(())
+    }
+
+    /// Adds one derived number to entity `entity` (a view's `signals/goal_angle_deg`), at
+    /// `h`'s tick and time; buffered and sent in columns like the streams' own numbers.
+    pub fn scalar(
+        &mut self,
+        rec: &rerun::RecordingStream,
+        entity: &str,
+        h: &SampleHeader,
+        value: f64,
+    ) -> rerun::RecordingStreamResult<()> {
+        let first = *self.first_ns.get_or_insert(h.timestamp_ns);
+        let p = self
+            .streams
+            .entry(entity.to_string())
+            .or_insert_with(|| Pending {
+                series: vec![Series {
+                    name: entity.rsplit('/').next().unwrap_or(entity).to_string(),
+                    offset: 0,
+                    kind: Primitive::F64,
+                }],
+                ..Pending::default()
+            });
+        p.ticks.push(h.tick as i64);
+        p.times
+            .push(h.timestamp_ns.saturating_sub(first) as f64 * 1e-9);
+        p.values.push(value);
+        if p.ticks.len() >= ROWS_PER_SEND {
+            send(rec, entity, p)?;
         }
         Ok(())
     }

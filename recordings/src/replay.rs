@@ -18,10 +18,12 @@ use reflex_runtime::topics;
 use crate::recorder_node::MCAP_FILE;
 use crate::ros::{self, Decoded};
 
-/// The limits a replayed topic is opened with: the built-in topic's, or for a topic this
-/// build does not define, a lossy control stream's.
-fn replay_spec(topic: &str) -> TopicSpec {
-    topics::spec(topic).copied().unwrap_or_else(|| {
+/// The limits a replayed topic is opened with: those `known` gives for it (a running
+/// graph opens it with the same), or for a topic this build does not define, a lossy
+/// control stream's.
+fn replay_spec(topic: &str, known: &[TopicSpec]) -> TopicSpec {
+    let known = known.iter().find(|s| s.name == topic).copied();
+    topics::spec(topic).copied().or(known).unwrap_or_else(|| {
         // Leaked once per replayed topic, for the life of the replay process.
         topics::control_stream(Box::leak(topic.to_string().into_boxed_str()), 1)
     })
@@ -47,6 +49,9 @@ pub struct ReplayOptions {
     pub topics: Vec<String>,
     /// How long to wait for every replayed topic to have a subscriber before starting.
     pub wait_for_subscribers: Duration,
+    /// The limits of the topics this binary declares (its catalogue's): a replayed topic
+    /// must be opened with the limits a running graph opens it with.
+    pub specs: Vec<TopicSpec>,
 }
 
 /// What a replay did.
@@ -221,7 +226,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         if !wanted.contains(&d.topic) || publishers.contains_key(&d.topic) {
             continue;
         }
-        let spec = replay_spec(&d.topic);
+        let spec = replay_spec(&d.topic, &options.specs);
         let p = RawPublisher::open(&ipc, &options.domain, &spec, d.message_type())
             .map_err(|e| publish_err(e.to_string()))?;
         publishers.insert(d.topic.clone(), p);

@@ -17,12 +17,12 @@ use std::path::Path;
 
 use reflex_runtime::samples::{
     ActuatorCommand, AppliedActuation, EStop, EStopCommand, GraphControl, NodeStatus, SafetyEvent,
-    SafetyRule, SteeringCommand, TrialOutcome, TrialResult,
+    SafetyRule, SampleHeader, SteeringCommand, TrialOutcome, TrialResult,
 };
 
 use crate::plots::StreamPlots;
 use crate::ros::Decoded;
-use crate::world_view::WorldView;
+use crate::world_view::{ViewOut, WorldView};
 
 /// The Rerun SDK version the files are written with; the viewer of the same minor version
 /// opens them.
@@ -101,10 +101,14 @@ impl<V: WorldView> RerunView<V> {
         );
     }
 
-    fn scalar(&self, entity: &str, value: f64) -> Result<(), RerunError> {
-        self.rec
-            .log(entity, &rerun::Scalars::new([value]))
-            .map_err(|e| self.err(e))
+    /// A number under `entity` at `h`'s tick, sent in columns with the plots.
+    fn scalar(&mut self, entity: &str, h: &SampleHeader, value: f64) -> Result<(), RerunError> {
+        self.plots
+            .scalar(&self.rec, entity, h, value)
+            .map_err(|e| RerunError {
+                path: self.path.clone(),
+                reason: e.to_string(),
+            })
     }
 
     /// Logs one recorded sample.
@@ -112,17 +116,18 @@ impl<V: WorldView> RerunView<V> {
         let h = d.header();
         self.set_time(h.tick, h.timestamp_ns);
         if let Some(w) = self.world.as_mut() {
-            w.log(&self.rec, d).map_err(|e| RerunError {
+            let mut out = ViewOut::new(&self.rec, &mut self.plots, h);
+            w.log(&mut out, d).map_err(|e| RerunError {
                 path: self.path.clone(),
                 reason: e.to_string(),
             })?;
         }
         if let Some(c) = d.get::<SteeringCommand>() {
-            self.scalar("signals/steering_deg/learner", deg(c.steering))?
+            self.scalar("signals/steering_deg/learner", &h, deg(c.steering))?
         } else if let Some(c) = d.get::<ActuatorCommand>() {
-            self.log_command(&c)?
+            self.scalar("signals/steering_deg/approved", &h, deg(c.steering))?
         } else if let Some(a) = d.get::<AppliedActuation>() {
-            self.scalar("signals/speed_mps", a.speed)?
+            self.scalar("signals/speed_mps", &h, a.speed)?
         } else if let Some(t) = d.get::<TrialResult>() {
             self.log_trial(&t)?
         } else if let Some(n) = d.get::<NodeStatus>() {
@@ -154,9 +159,10 @@ impl<V: WorldView> RerunView<V> {
     fn log_trial(&mut self, t: &TrialResult) -> Result<(), RerunError> {
         let outcome = TrialOutcome::from_code(t.outcome).unwrap_or(TrialOutcome::Failure);
         let success = outcome == TrialOutcome::Success;
-        self.scalar("trials/outcome", if success { 1.0 } else { 0.0 })?;
+        self.scalar("trials/outcome", &t.header, if success { 1.0 } else { 0.0 })?;
         self.scalar(
             "trials/success_rate",
+            &t.header,
             t.successes as f64 / t.trial.max(1) as f64,
         )?;
         let level = if success {
@@ -177,10 +183,6 @@ impl<V: WorldView> RerunView<V> {
                 .with_level(level),
             )
             .map_err(|e| self.err(e))
-    }
-
-    fn log_command(&mut self, c: &ActuatorCommand) -> Result<(), RerunError> {
-        self.scalar("signals/steering_deg/approved", deg(c.steering))
     }
 
     fn log_safety_event(&mut self, e: &SafetyEvent) -> Result<(), RerunError> {

@@ -10,11 +10,60 @@
 use serde::de::DeserializeOwned;
 
 use reflex_runtime::graph::Graph;
-use reflex_runtime::message::MessageType;
 use reflex_runtime::message::cdr::CdrError;
+use reflex_runtime::message::{MessageType, SampleHeader};
 use reflex_runtime::role::parse_params;
 
+use crate::plots::StreamPlots;
 use crate::ros::Decoded;
+
+/// The most frames per second of sample time a view draws its scene in. A person sees no
+/// more, and a lockstep run at 30 k ticks/s would otherwise send the viewer 30 k rigs a
+/// second, more than the recorder can write; every sample's numbers are still plotted.
+pub const DRAW_HZ: f64 = 60.0;
+
+/// Which states a view draws: at most [`DRAW_HZ`] a second of sample time, and always a
+/// key state (a trial's last, a new episode's first).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FrameRate {
+    next_ns: Option<u64>,
+}
+
+impl FrameRate {
+    /// Whether to draw the state stamped `timestamp_ns`.
+    pub fn due(&mut self, timestamp_ns: u64, key: bool) -> bool {
+        let due = key || self.next_ns.is_none_or(|n| timestamp_ns >= n);
+        if due {
+            self.next_ns = Some(timestamp_ns.saturating_add((1e9 / DRAW_HZ) as u64));
+        }
+        due
+    }
+}
+
+/// Where a view logs one sample's drawing: the recording, and its buffered plots.
+pub struct ViewOut<'a> {
+    /// The recording, for drawings (points, line strips, text).
+    pub rec: &'a rerun::RecordingStream,
+    plots: &'a mut StreamPlots,
+    header: SampleHeader,
+}
+
+impl<'a> ViewOut<'a> {
+    /// Logging for the sample with header `header`.
+    pub fn new(
+        rec: &'a rerun::RecordingStream,
+        plots: &'a mut StreamPlots,
+        header: SampleHeader,
+    ) -> Self {
+        Self { rec, plots, header }
+    }
+
+    /// A number plotted under `entity` at this sample's tick, sent in columns: what a view
+    /// logs per tick (an angle in degrees), never one Rerun row per sample.
+    pub fn scalar(&mut self, entity: &str, value: f64) -> rerun::RecordingStreamResult<()> {
+        self.plots.scalar(self.rec, entity, &self.header, value)
+    }
+}
 
 /// A further MCAP channel a stream is also written to, in a standard ROS 2 type.
 #[derive(Debug, Clone, Copy)]
@@ -37,11 +86,7 @@ pub trait WorldView: Send + Sized + 'static {
     /// The layout the file opens with.
     fn blueprint(&self) -> rerun::blueprint::Blueprint;
     /// Draws `sample` if it is one of this view's (the clock and time are set already).
-    fn log(
-        &mut self,
-        rec: &rerun::RecordingStream,
-        sample: &Decoded,
-    ) -> rerun::RecordingStreamResult<()>;
+    fn log(&mut self, out: &mut ViewOut<'_>, sample: &Decoded) -> rerun::RecordingStreamResult<()>;
     /// The standard-type copies of a stream of type `ty`.
     fn derived_channels(_ty: &MessageType) -> &'static [DerivedChannel] {
         &[]
@@ -59,7 +104,7 @@ impl WorldView for NoView {
     fn blueprint(&self) -> rerun::blueprint::Blueprint {
         rerun::blueprint::Blueprint::auto()
     }
-    fn log(&mut self, _: &rerun::RecordingStream, _: &Decoded) -> rerun::RecordingStreamResult<()> {
+    fn log(&mut self, _: &mut ViewOut<'_>, _: &Decoded) -> rerun::RecordingStreamResult<()> {
         Ok(())
     }
 }

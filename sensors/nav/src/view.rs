@@ -7,7 +7,7 @@
 use reflex_learners::status::TdLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{WorldView, role_params};
+use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, role_params};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 
@@ -41,9 +41,6 @@ impl NavScene {
     }
 }
 
-/// Ticks between redraws of the path so far (each redraw sends the whole path).
-const PATH_EVERY: u32 = 10;
-
 fn m(mm: f64) -> f32 {
     (mm / 1000.0) as f32
 }
@@ -55,6 +52,7 @@ pub struct NavView {
     scene_logged: bool,
     episode: u32,
     path: Vec<[f32; 2]>,
+    frames: FrameRate,
 }
 
 impl NavView {
@@ -65,6 +63,7 @@ impl NavView {
             scene_logged: false,
             episode: 0,
             path: Vec::new(),
+            frames: FrameRate::default(),
         }
     }
 
@@ -105,9 +104,10 @@ impl NavView {
     /// Logs one `nav/state` sample.
     pub fn log_state(
         &mut self,
-        rec: &rerun::RecordingStream,
+        out: &mut ViewOut<'_>,
         s: &NavState,
     ) -> rerun::RecordingStreamResult<()> {
+        let rec = out.rec;
         if !self.scene_logged {
             self.log_scene(rec, s)?;
         }
@@ -118,18 +118,21 @@ impl NavView {
         let here = [m(s.x_mm), m(s.y_mm)];
         self.path.push(here);
         let r = self.scene.robot_radius_mm;
-        let (sin, cos) = s.heading_deg.to_radians().sin_cos();
-        rec.log(
-            "nav/robot",
-            &rerun::Points2D::new([here])
-                .with_radii([m(r)])
-                .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
-        )?;
-        rec.log(
-            "nav/robot/heading",
-            &rerun::Arrows2D::from_vectors([[m(r * cos), m(r * sin)]]).with_origins([here]),
-        )?;
-        if s.outcome != 0 || s.step.is_multiple_of(PATH_EVERY) {
+        if self
+            .frames
+            .due(s.header.timestamp_ns, s.outcome != 0 || s.step == 0)
+        {
+            let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+            rec.log(
+                "nav/robot",
+                &rerun::Points2D::new([here])
+                    .with_radii([m(r)])
+                    .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+            )?;
+            rec.log(
+                "nav/robot/heading",
+                &rerun::Arrows2D::from_vectors([[m(r * cos), m(r * sin)]]).with_origins([here]),
+            )?;
             rec.log(
                 "nav/path",
                 &rerun::LineStrips2D::new([self.path.clone()])
@@ -137,7 +140,7 @@ impl NavView {
             )?;
         }
         if s.step > 0 {
-            rec.log("nav/signals/reward", &rerun::Scalars::new([s.reward]))?;
+            out.scalar("nav/signals/reward", s.reward)?;
         }
         if s.outcome != 0 {
             let what = match s.outcome {
@@ -223,15 +226,11 @@ impl WorldView for NavView {
         blueprint()
     }
 
-    fn log(
-        &mut self,
-        rec: &rerun::RecordingStream,
-        d: &Decoded,
-    ) -> rerun::RecordingStreamResult<()> {
+    fn log(&mut self, out: &mut ViewOut<'_>, d: &Decoded) -> rerun::RecordingStreamResult<()> {
         if let Some(s) = d.get::<NavState>() {
-            self.log_state(rec, &s)
+            self.log_state(out, &s)
         } else if let Some(l) = d.get::<TdLearnerStatus>() {
-            self.log_learner(rec, &l)
+            self.log_learner(out.rec, &l)
         } else {
             Ok(())
         }

@@ -10,7 +10,7 @@
 use reflex_learners::status::LearnerPartition;
 use reflex_recordings::rerun::{self, RecordingStream, RecordingStreamResult};
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{WorldView, role_params};
+use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, role_params};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 use reflex_runtime::samples::TrialOutcome;
@@ -94,9 +94,6 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         )
 }
 
-/// Ticks between redraws of the trajectory so far (each redraw sends the whole path).
-const TRAJECTORY_EVERY: u32 = 10;
-
 /// The trailer world's part of a recording.
 #[derive(Debug)]
 pub struct TrailerView {
@@ -105,6 +102,7 @@ pub struct TrailerView {
     trial: u32,
     goal_logged: bool,
     partition_seen: bool,
+    frames: FrameRate,
 }
 
 impl TrailerView {
@@ -116,15 +114,17 @@ impl TrailerView {
             trial: 0,
             goal_logged: false,
             partition_seen: false,
+            frames: FrameRate::default(),
         }
     }
 
     /// Draws one state.
     pub fn log_state(
         &mut self,
-        rec: &RecordingStream,
+        out: &mut ViewOut<'_>,
         s: &TrailerState,
     ) -> RecordingStreamResult<()> {
+        let rec = out.rec;
         let p = |x: f64, y: f64| [x as f32, y as f32];
         if !self.goal_logged {
             rec.log_static(
@@ -163,6 +163,37 @@ impl TrailerView {
             strips.push(vec![joint, end]);
             joint = end;
         }
+        if s.trial != self.trial {
+            self.trial = s.trial;
+            self.trajectory.clear();
+        }
+        self.trajectory.push(joint);
+        let terminal = TrialOutcome::from_code(s.outcome).is_some_and(|o| o.is_terminal());
+        if self
+            .frames
+            .due(s.header.timestamp_ns, terminal || s.trial_tick == 0)
+        {
+            self.draw(rec, s, strips, hitch)?;
+        }
+        out.scalar("signals/goal_angle_deg", deg(s.goal_angle))?;
+        out.scalar("signals/hitch_angle_deg/1", deg(s.hitch_angles[0]))?;
+        if n > 1 {
+            out.scalar("signals/hitch_angle_deg/2", deg(s.hitch_angles[1]))?;
+        }
+        Ok(())
+    }
+
+    /// Draws the rig (`strips`: the cab, then each trailer), its hitches, this trial's path
+    /// and the state's point on the partition.
+    fn draw(
+        &mut self,
+        rec: &RecordingStream,
+        s: &TrailerState,
+        strips: Vec<Vec<[f32; 2]>>,
+        hitch: [f32; 2],
+    ) -> RecordingStreamResult<()> {
+        let p = |x: f64, y: f64| [x as f32, y as f32];
+        let n = strips.len() - 1;
         let mut colours = vec![rerun::Color::from_rgb(30, 110, 220)];
         colours.extend((0..n).map(|_| rerun::Color::from_rgb(230, 120, 20)));
         rec.log(
@@ -181,41 +212,18 @@ impl TrailerView {
             "world/hitches",
             &rerun::Points2D::new(joints).with_radii([0.03f32]),
         )?;
-
-        if s.trial != self.trial {
-            self.trial = s.trial;
-            self.trajectory.clear();
-        }
-        self.trajectory.push(joint);
-        let terminal = TrialOutcome::from_code(s.outcome).is_some_and(|o| o.is_terminal());
-        if terminal || s.trial_tick.is_multiple_of(TRAJECTORY_EVERY) {
-            rec.log(
-                "world/trajectory",
-                &rerun::LineStrips2D::new([self.trajectory.clone()])
-                    .with_colors([rerun::Color::from_rgb(120, 120, 120)])
-                    .with_radii([0.008f32]),
-            )?;
-        }
+        rec.log(
+            "world/trajectory",
+            &rerun::LineStrips2D::new([self.trajectory.clone()])
+                .with_colors([rerun::Color::from_rgb(120, 120, 120)])
+                .with_radii([0.008f32]),
+        )?;
         if self.partition_seen {
             rec.log(
                 "learner/partition/input",
                 &rerun::Points2D::new([[deg(s.goal_angle) as f32, deg(s.hitch_angles[0]) as f32]])
                     .with_radii([2.5f32])
                     .with_colors([rerun::Color::from_rgb(230, 120, 20)]),
-            )?;
-        }
-        rec.log(
-            "signals/goal_angle_deg",
-            &rerun::Scalars::new([deg(s.goal_angle)]),
-        )?;
-        rec.log(
-            "signals/hitch_angle_deg/1",
-            &rerun::Scalars::new([deg(s.hitch_angles[0])]),
-        )?;
-        if n > 1 {
-            rec.log(
-                "signals/hitch_angle_deg/2",
-                &rerun::Scalars::new([deg(s.hitch_angles[1])]),
             )?;
         }
         Ok(())
@@ -280,11 +288,11 @@ impl WorldView for TrailerView {
         blueprint()
     }
 
-    fn log(&mut self, rec: &RecordingStream, d: &Decoded) -> RecordingStreamResult<()> {
+    fn log(&mut self, out: &mut ViewOut<'_>, d: &Decoded) -> RecordingStreamResult<()> {
         if let Some(s) = d.get::<TrailerState>() {
-            self.log_state(rec, &s)
+            self.log_state(out, &s)
         } else if let Some(p) = d.get::<LearnerPartition>() {
-            self.log_partition(rec, &p)
+            self.log_partition(out.rec, &p)
         } else {
             Ok(())
         }

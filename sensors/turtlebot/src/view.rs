@@ -9,7 +9,7 @@
 use reflex_learners::status::DqnLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{DerivedChannel, WorldView, role_params};
+use reflex_recordings::world_view::{DerivedChannel, FrameRate, ViewOut, WorldView, role_params};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::message::MessageType;
 use reflex_runtime::role::Role;
@@ -20,9 +20,6 @@ use crate::world::{TurtleConfig, TurtleWorld};
 
 /// The TurtleBot3 burger's footprint radius, m, for drawing.
 const ROBOT_RADIUS: f32 = 0.105;
-
-/// Ticks between redraws of the path so far (each redraw sends the whole path).
-const PATH_EVERY: u32 = 10;
 
 /// The static scene: the walls and the goal radius.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,6 +53,7 @@ pub struct TurtleView {
     episode: u32,
     goal: Option<[f64; 2]>,
     path: Vec<[f32; 2]>,
+    frames: FrameRate,
 }
 
 impl TurtleView {
@@ -67,15 +65,17 @@ impl TurtleView {
             episode: 0,
             goal: None,
             path: Vec::new(),
+            frames: FrameRate::default(),
         }
     }
 
     /// Logs one `turtlebot/state` sample.
     pub fn log_state(
         &mut self,
-        rec: &rerun::RecordingStream,
+        out: &mut ViewOut<'_>,
         s: &TurtleState,
     ) -> rerun::RecordingStreamResult<()> {
+        let rec = out.rec;
         if !self.scene_logged {
             rec.log_static(
                 "turtlebot/arena",
@@ -95,15 +95,6 @@ impl TurtleView {
         }
         let here = [s.pose.x as f32, s.pose.y as f32];
         self.path.push(here);
-        let cylinders = &s.cylinders[..(s.cylinder_count as usize).min(s.cylinders.len())];
-        if !cylinders.is_empty() {
-            rec.log(
-                "turtlebot/cylinders",
-                &rerun::Points2D::new(cylinders.iter().map(|c| [c.x as f32, c.y as f32]))
-                    .with_radii(cylinders.iter().map(|c| c.radius as f32))
-                    .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
-            )?;
-        }
         if self.goal != Some(s.goal) {
             self.goal = Some(s.goal);
             rec.log(
@@ -114,43 +105,55 @@ impl TurtleView {
                     .with_labels(["goal"]),
             )?;
         }
-        let (sin, cos) = s.pose.heading.sin_cos();
-        rec.log(
-            "turtlebot/robot",
-            &rerun::Points2D::new([here])
-                .with_radii([ROBOT_RADIUS])
-                .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
-        )?;
-        rec.log(
-            "turtlebot/robot/heading",
-            &rerun::Arrows2D::from_vectors([[
-                ROBOT_RADIUS * cos as f32,
-                ROBOT_RADIUS * sin as f32,
-            ]])
-            .with_origins([here]),
-        )?;
-        // Returns at the range limit are "nothing there": not drawn.
-        let hits = s
-            .scan()
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| **r < s.range_max);
-        rec.log(
-            "turtlebot/scan",
-            &rerun::Points2D::new(hits.map(|(i, r)| {
-                let a = s.pose.heading
-                    + f64::from(s.angle_min)
-                    + i as f64 * f64::from(s.angle_increment);
-                let r = f64::from(*r);
-                [
-                    (s.pose.x + r * a.cos()) as f32,
-                    (s.pose.y + r * a.sin()) as f32,
-                ]
-            }))
-            .with_radii([0.02])
-            .with_colors([rerun::Color::from_rgb(31, 119, 180)]),
-        )?;
-        if s.outcome != 0 || s.step.is_multiple_of(PATH_EVERY) {
+        if self
+            .frames
+            .due(s.header.timestamp_ns, s.outcome != 0 || s.step == 0)
+        {
+            let cylinders = &s.cylinders[..(s.cylinder_count as usize).min(s.cylinders.len())];
+            if !cylinders.is_empty() {
+                rec.log(
+                    "turtlebot/cylinders",
+                    &rerun::Points2D::new(cylinders.iter().map(|c| [c.x as f32, c.y as f32]))
+                        .with_radii(cylinders.iter().map(|c| c.radius as f32))
+                        .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
+                )?;
+            }
+            let (sin, cos) = s.pose.heading.sin_cos();
+            rec.log(
+                "turtlebot/robot",
+                &rerun::Points2D::new([here])
+                    .with_radii([ROBOT_RADIUS])
+                    .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+            )?;
+            rec.log(
+                "turtlebot/robot/heading",
+                &rerun::Arrows2D::from_vectors([[
+                    ROBOT_RADIUS * cos as f32,
+                    ROBOT_RADIUS * sin as f32,
+                ]])
+                .with_origins([here]),
+            )?;
+            // Returns at the range limit are "nothing there": not drawn.
+            let hits = s
+                .scan()
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| **r < s.range_max);
+            rec.log(
+                "turtlebot/scan",
+                &rerun::Points2D::new(hits.map(|(i, r)| {
+                    let a = s.pose.heading
+                        + f64::from(s.angle_min)
+                        + i as f64 * f64::from(s.angle_increment);
+                    let r = f64::from(*r);
+                    [
+                        (s.pose.x + r * a.cos()) as f32,
+                        (s.pose.y + r * a.sin()) as f32,
+                    ]
+                }))
+                .with_radii([0.02])
+                .with_colors([rerun::Color::from_rgb(31, 119, 180)]),
+            )?;
             rec.log(
                 "turtlebot/path",
                 &rerun::LineStrips2D::new([self.path.clone()])
@@ -158,7 +161,7 @@ impl TurtleView {
             )?;
         }
         if s.step > 0 {
-            rec.log("turtlebot/signals/reward", &rerun::Scalars::new([s.reward]))?;
+            out.scalar("turtlebot/signals/reward", s.reward)?;
         }
         if s.outcome != 0 {
             let what = match s.outcome {
@@ -254,15 +257,11 @@ impl WorldView for TurtleView {
         blueprint()
     }
 
-    fn log(
-        &mut self,
-        rec: &rerun::RecordingStream,
-        d: &Decoded,
-    ) -> rerun::RecordingStreamResult<()> {
+    fn log(&mut self, out: &mut ViewOut<'_>, d: &Decoded) -> rerun::RecordingStreamResult<()> {
         if let Some(s) = d.get::<TurtleState>() {
-            self.log_state(rec, &s)
+            self.log_state(out, &s)
         } else if let Some(l) = d.get::<DqnLearnerStatus>() {
-            self.log_learner(rec, &l)
+            self.log_learner(out.rec, &l)
         } else {
             Ok(())
         }
