@@ -94,7 +94,7 @@ impl TdNodeConfig {
 impl Params for TdNodeConfig {
     fn validate(&self) -> Result<(), String> {
         self.control().validate()?;
-        // The table's dimensions are the world's, checked when the node starts.
+        // The table's dimensions are the world's: `TdNode::check_params`.
         if let Some(path) = &self.checkpoint {
             checkpoint::load::<TdControlState>(path).map_err(|e| e.to_string())?;
         }
@@ -175,6 +175,13 @@ impl<S: TabularTask> Role for TdNode<S> {
             commands: p.output("command", S::COMMAND, "one command per state")?,
             status: p.output("status", LEARNER_TD, "ε and the return, once per episode")?,
         })
+    }
+
+    /// A checkpoint's table must have the world's states and actions.
+    fn check_params(cfg: &TdNodeConfig) -> Result<(), String> {
+        cfg.checkpoint
+            .as_deref()
+            .map_or(Ok(()), |path| load::<S>(path).map(|_| ()))
     }
 
     fn new(cfg: TdNodeConfig, setup: &mut Setup) -> Result<Self, RoleError> {

@@ -105,6 +105,13 @@ pub trait Role: Sized + 'static {
 
     /// Builds the node from its parameters.
     fn new(params: Self::Params, setup: &mut Setup) -> Result<Self, RoleError>;
+
+    /// Checks valid params against what this variant of the role needs (a checkpoint's
+    /// dimensions against its world's), before launch like [`Params::validate`]; the
+    /// error names the field or file.
+    fn check_params(_params: &Self::Params) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// A role woken by its inputs: the framework waits, the role reacts.
@@ -439,7 +446,7 @@ impl RoleSpec {
             kind: R::KIND,
             swappable: R::SWAPPABLE,
             ports: declared_ports::<R>,
-            validate_params: |t| parse_and_validate::<R::Params>(t).map(|_| ()),
+            validate_params: |t| R::check_params(&parse_and_validate::<R::Params>(t)?),
             params_schema: || schemars::schema_for!(R::Params),
             run: crate::serve::serve::<R>,
         }
@@ -458,7 +465,7 @@ impl RoleSpec {
                 kind: RoleKind::Clock,
                 swappable: false,
                 ports: declared_ports::<R>,
-                validate_params: |t| parse_and_validate::<R::Params>(t).map(|_| ()),
+                validate_params: |t| R::check_params(&parse_and_validate::<R::Params>(t)?),
                 params_schema: || schemars::schema_for!(R::Params),
                 run: crate::serve::serve_clock::<R>,
             }

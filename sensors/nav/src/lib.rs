@@ -32,3 +32,35 @@ pub fn register(r: &mut Registry) {
         .role(RoleSpec::of::<Recorder<NavView>>().for_world(WORLD))
         .graph("nav", include_str!("../graphs/nav.toml"));
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reflex_learners::TdControlLearner;
+    use reflex_learners::td_lambda::TdControlConfig;
+
+    /// The tabular learner registered for this world refuses, before launch, a table made
+    /// for another world, naming the file and both shapes.
+    #[test]
+    fn a_checkpoint_of_another_worlds_table_is_refused_before_launch() {
+        let dir = std::env::temp_dir().join(format!("reflex-nav-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (good, bad) = (dir.join("good.json"), dir.join("bad.json"));
+        let learner = |states| TdControlLearner::new(TdControlConfig::default(), states, 3, 1);
+        reflex_runtime::checkpoint::save(&good, &learner(world::NAV_STATES).state()).unwrap();
+        reflex_runtime::checkpoint::save(&bad, &learner(5).state()).unwrap();
+        let spec = RoleSpec::of::<TdNode<NavState>>();
+        let params = |p: &std::path::Path| {
+            let mut t = toml::Table::new();
+            t.insert("checkpoint".into(), p.display().to_string().into());
+            t
+        };
+        assert_eq!((spec.validate_params)(&params(&good)), Ok(()));
+        let e = (spec.validate_params)(&params(&bad)).unwrap_err();
+        assert!(
+            e.contains("bad.json") && e.contains("5×3") && e.contains("81×3"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
