@@ -1066,11 +1066,12 @@ pub fn main(registry: Registry) -> ExitCode {
                     continue;
                 }
                 seen.push(r.name);
-                let worlds: Vec<&str> = roles()
-                    .iter()
-                    .filter(|o| o.name == r.name)
-                    .filter_map(|o| o.world)
-                    .collect();
+                let variants = || roles().iter().filter(|o| o.name == r.name);
+                let mut worlds: Vec<&str> = variants().filter_map(|o| o.world).collect();
+                // A world-free variant serves every other world too.
+                if !worlds.is_empty() && variants().any(|o| o.world.is_none()) {
+                    worlds.push("any other world");
+                }
                 let worlds = if worlds.is_empty() {
                     String::new()
                 } else {

@@ -26,6 +26,29 @@ fn the_roles_reference_is_what_reflex_roles_markdown_prints() {
     assert_generated("docs/roles.md", &["roles", "--markdown"]);
 }
 
+/// `reflex roles` names, per role, the worlds it has a variant for; a world-free variant
+/// (the generic recorder) serves any other world.
+#[test]
+fn reflex_roles_lists_each_role_once_with_its_worlds() {
+    let o = common::reflex().arg("roles").output().unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    let line = |role: &str| {
+        let lines: Vec<&str> = text
+            .lines()
+            .filter(|l| l.split_whitespace().next() == Some(role))
+            .collect();
+        assert_eq!(lines.len(), 1, "{role}: {text}");
+        lines[0].to_string()
+    };
+    assert!(line("dqn-learner").ends_with("[turtlebot]"), "{text}");
+    assert!(
+        line("recorder").ends_with("[trailer, nav, turtlebot, any other world]"),
+        "{text}"
+    );
+    assert!(!line("actuator-bridge").contains('['), "{text}");
+}
+
 #[test]
 fn the_topic_catalogue_is_what_reflex_topic_catalogue_prints() {
     assert_generated("docs/topics.md", &["topic", "catalogue"]);
