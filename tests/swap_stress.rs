@@ -4,7 +4,7 @@
 //! launchers (commit 7eea4ed); the stall this test found was a lockstep graph's recorder
 //! falling behind (a Rerun row per drawing per tick) and its stop waiting 30-60 s for the
 //! backlog. Here every swap and every stop must finish within a bound, or the test fails
-//! with where each process was blocked.
+//! with where each process was blocked; and every recorder must have lost nothing.
 //!
 //! `REFLEX_STRESS_ROUNDS` sets the number of rounds (default 20).
 
@@ -86,6 +86,20 @@ fn swapping_graph(round: usize, g: usize) {
     let swaps = s["swaps"].as_array().unwrap();
     assert_eq!(swaps.len(), SWAPS, "round {round}, graph {g}: {s}");
     assert!(swaps.iter().all(|w| w["outcome"] == "swapped"), "{s}");
+    let recorder = s["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["role"] == "recorder")
+        .expect("a recorder");
+    // Nothing lost: the recorder saw every sample of every publisher, learners swapped in
+    // and out included, beside a full-speed loop.
+    assert_eq!(
+        recorder["sequence_gaps"],
+        0,
+        "round {round}, graph {g} ({}): the recorder lost samples: {recorder}",
+        if lockstep { "lockstep" } else { "realtime" }
+    );
 }
 
 #[test]
