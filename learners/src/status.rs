@@ -6,6 +6,20 @@ use reflex_message::{Message, SampleHeader};
 use reflex_runtime::topic::{Topic, TopicSpec};
 use reflex_runtime::topics::MAX_NODES;
 
+/// A learner's report stream: two publishers (the hot-swap's old and new learner), history
+/// 1 so a late viewer sees the newest, lossy so a slow reader never holds up a learner.
+const fn learner_stream(name: &'static str, subscriber_buffer: usize) -> TopicSpec {
+    TopicSpec {
+        name,
+        max_publishers: 2,
+        max_subscribers: 8,
+        subscriber_buffer,
+        history: 1,
+        lossless: false,
+        max_nodes: MAX_NODES,
+    }
+}
+
 /// A tabular learner's progress, once per episode (stream `learner/td`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
@@ -82,36 +96,13 @@ pub struct LearnerPartition {
 }
 
 /// Tabular learner → recorder: ε and the last return, once per episode.
-pub const LEARNER_TD: Topic<TdLearnerStatus> = Topic::new(TopicSpec {
-    name: "learner/td",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 256,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
+pub const LEARNER_TD: Topic<TdLearnerStatus> = Topic::new(learner_stream("learner/td", 256));
 
 /// DQN learner → recorder: ε, loss and Q, once per episode. Two publishers for the
 /// hot-swap.
-pub const LEARNER_DQN: Topic<DqnLearnerStatus> = Topic::new(TopicSpec {
-    name: "learner/dqn",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 256,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
+pub const LEARNER_DQN: Topic<DqnLearnerStatus> = Topic::new(learner_stream("learner/dqn", 256));
 
 /// Learner → recorder and tools: the input partition after each trial. Two publishers for
 /// the hot-swap, like `learner/command`; lossy, so a slow reader never holds up a learner.
-pub const LEARNER_PARTITION: Topic<LearnerPartition> = Topic::new(TopicSpec {
-    name: "learner/partition",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 64,
-    history: 1,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
+pub const LEARNER_PARTITION: Topic<LearnerPartition> =
+    Topic::new(learner_stream("learner/partition", 64));

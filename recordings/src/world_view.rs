@@ -109,6 +109,22 @@ impl WorldView for NoView {
     }
 }
 
+/// A world's layout with the panels every reflex recording opens with: the side panels
+/// collapsed (the views are what a person opens the file for) and the time cursor
+/// following the newest tick.
+pub fn layout(root: impl Into<rerun::blueprint::ContainerLike>) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::components::{PanelState, PlayState};
+    use rerun::blueprint::{Blueprint, BlueprintPanel, SelectionPanel, TimePanel};
+    Blueprint::new(root)
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(
+            TimePanel::new()
+                .with_timeline("tick")
+                .with_play_state(PlayState::Following),
+        )
+}
+
 /// The params of the graph's node with role `role`, parsed; `None` without such a node or
 /// if they do not parse (the graph check has refused bad params before this runs).
 pub fn role_params<P: DeserializeOwned>(graph: &Graph, role: &str) -> Option<P> {

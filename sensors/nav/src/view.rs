@@ -7,7 +7,7 @@
 use reflex_learners::status::TdLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, role_params};
+use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, layout, role_params};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 
@@ -176,11 +176,7 @@ impl NavView {
 /// The layout for navigation graphs: the arena on the left, reward, return and ε on the
 /// right, the episode log under them.
 pub fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::components::PanelState;
-    use rerun::blueprint::{
-        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
-        TimePanel, TimeSeriesView, Vertical,
-    };
+    use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
     let right = Vertical::new([
         TimeSeriesView::new("Cumulative reward per episode")
             .with_origin("/nav/signals/return")
@@ -198,7 +194,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             .with_origin("/supervisor")
             .into(),
     ]);
-    Blueprint::new(
+    layout(
         Horizontal::new([
             Spatial2DView::new("Arena, obstacles, target and this episode's path (m)")
                 .with_origin("/nav")
@@ -206,13 +202,6 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             right.into(),
         ])
         .with_column_shares([1.3, 1.0]),
-    )
-    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
-    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-    .with_time_panel(
-        TimePanel::new()
-            .with_timeline("tick")
-            .with_play_state(rerun::blueprint::components::PlayState::Following),
     )
 }
 

@@ -10,7 +10,7 @@
 use reflex_learners::status::LearnerPartition;
 use reflex_recordings::rerun::{self, RecordingStream, RecordingStreamResult};
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, role_params};
+use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, layout, role_params};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 use reflex_runtime::samples::TrialOutcome;
@@ -49,10 +49,7 @@ impl From<&TrailerConfig> for RigGeometry {
 /// interventions; the time cursor following the newest data.
 /// The layout the viewer opens with.
 pub fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{
-        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
-        TimePanel, TimeSeriesView, Vertical,
-    };
+    use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
     let top = Horizontal::new([
         Spatial2DView::new("Rig, goal and this trial's path")
             .with_origin("/world")
@@ -82,16 +79,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             .with_origin("/supervisor")
             .into(),
     ]);
-    // The side panels start collapsed: the views are what a person opens the file for.
-    use rerun::blueprint::components::PanelState;
-    Blueprint::new(Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]))
-        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
-        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-        .with_time_panel(
-            TimePanel::new()
-                .with_timeline("tick")
-                .with_play_state(rerun::blueprint::components::PlayState::Following),
-        )
+    layout(Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]))
 }
 
 /// The trailer world's part of a recording.

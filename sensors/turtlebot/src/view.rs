@@ -9,7 +9,9 @@
 use reflex_learners::status::DqnLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{DerivedChannel, FrameRate, ViewOut, WorldView, role_params};
+use reflex_recordings::world_view::{
+    DerivedChannel, FrameRate, ViewOut, WorldView, layout, role_params,
+};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::message::MessageType;
 use reflex_runtime::role::Role;
@@ -204,11 +206,7 @@ impl TurtleView {
 /// The layout for TurtleBot3 graphs: the arena on the left, the learning signals on the
 /// right, the episode log under them.
 pub fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::components::PanelState;
-    use rerun::blueprint::{
-        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextLogView,
-        TimePanel, TimeSeriesView, Vertical,
-    };
+    use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
     let right = Vertical::new([
         TimeSeriesView::new("Return per episode")
             .with_origin("/turtlebot/signals/return")
@@ -229,7 +227,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             .with_origin("/turtlebot/episodes")
             .into(),
     ]);
-    Blueprint::new(
+    layout(
         Horizontal::new([
             Spatial2DView::new("Arena, cylinders, LiDAR returns, goal and path (m)")
                 .with_origin("/turtlebot")
@@ -237,13 +235,6 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             right.into(),
         ])
         .with_column_shares([1.3, 1.0]),
-    )
-    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
-    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-    .with_time_panel(
-        TimePanel::new()
-            .with_timeline("tick")
-            .with_play_state(rerun::blueprint::components::PlayState::Following),
     )
 }
 
