@@ -119,21 +119,22 @@ impl Scene {
     }
 }
 
+/// The four walls of a square of half-side `h`, m, centred on the origin.
+pub fn square(h: f64) -> Vec<Segment> {
+    vec![
+        Segment::new(-h, -h, h, -h),
+        Segment::new(h, -h, h, h),
+        Segment::new(h, h, -h, h),
+        Segment::new(-h, h, -h, -h),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
     const EPS: f64 = 1e-12;
-
-    fn square(h: f64) -> Vec<Segment> {
-        vec![
-            Segment::new(-h, -h, h, -h),
-            Segment::new(h, -h, h, h),
-            Segment::new(h, h, -h, h),
-            Segment::new(-h, h, -h, -h),
-        ]
-    }
 
     #[test]
     fn beams_from_the_centre_of_a_square_hit_the_walls_where_trigonometry_says() {

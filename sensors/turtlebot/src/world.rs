@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 
-use crate::lidar::{Circle, Scene, Segment};
+use crate::lidar::{Circle, Scene, Segment, square};
 use crate::state::{Cylinder, LIDAR_MAX_BEAMS, TURTLE_MAX_CYLINDERS, TurtleState};
 
 /// Half the side of the stage 1–3 arena's walls, m.
@@ -453,15 +453,6 @@ pub struct TurtleWorld {
     goals: u32,
     trial: u32,
     scan: Vec<f32>,
-}
-
-fn square(h: f64) -> Vec<Segment> {
-    vec![
-        Segment::new(-h, -h, h, -h),
-        Segment::new(h, -h, h, h),
-        Segment::new(h, h, -h, h),
-        Segment::new(-h, h, -h, -h),
-    ]
 }
 
 fn wrap(a: f64) -> f64 {
