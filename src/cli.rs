@@ -948,30 +948,12 @@ fn estop(args: EStopArgs) -> anyhow::Result<ExitCode> {
             args.domain
         );
     }
-    // Confirmation end to end: the supervisor's next actuator commands carry (or no longer
-    // carry) the e-stop bit. This process, and so the message, stays until then.
-    let commands = reflex_runtime::topic::TopicSubscriber::open(
-        &ipc,
-        &args.domain,
-        &reflex_runtime::topics::ACTUATOR_COMMAND,
-    )?;
+    // Confirmation end to end: the supervisor's next actuator commands are decided under the
+    // e-stop (each has its `estop` event, published before the command) or no longer are.
+    // This process, and so the message, stays until then.
+    let confirm = EStopConfirmation::open(&ipc, &args.domain)?;
     publisher.publish(0, msg)?;
-    let bit = reflex_runtime::samples::SafetyRule::EStop.code();
-    let ws = reflex_runtime::node::waitset()?;
-    let _guard = ws
-        .attach_notification(commands.listener())
-        .map_err(reflex_runtime::node::ipc_err)?;
-    let deadline = std::time::Instant::now() + ESTOP_CONFIRM_WITHIN;
-    let mut confirmed = false;
-    while !confirmed && std::time::Instant::now() < deadline {
-        let left = deadline.saturating_duration_since(std::time::Instant::now());
-        ws.wait_and_process_once_with_timeout(
-            |_| reflex_runtime::iceoryx2::prelude::CallbackProgression::Continue,
-            left,
-        )
-        .map_err(reflex_runtime::node::ipc_err)?;
-        commands.drain(|c| confirmed |= (c.interventions & bit != 0) != args.release)?;
-    }
+    let confirmed = confirm.wait(!args.release, ESTOP_CONFIRM_WITHIN)?;
     let state = if args.release { "released" } else { "ENGAGED" };
     if confirmed {
         println!(
@@ -985,6 +967,80 @@ fn estop(args: EStopArgs) -> anyhow::Result<ExitCode> {
             args.domain,
             ESTOP_CONFIRM_WITHIN.as_secs()
         )
+    }
+}
+
+/// What `reflex estop` watches to confirm the change: the supervisor's approved commands
+/// (in the world's type, so by their headers) and its `estop` events.
+struct EStopConfirmation {
+    commands: reflex_runtime::raw_topic::RawSubscriber,
+    events: reflex_runtime::topic::TopicSubscriber<reflex_runtime::samples::SafetyEvent>,
+}
+
+impl EStopConfirmation {
+    fn open(
+        ipc: &reflex_runtime::iceoryx2::prelude::Node<
+            reflex_runtime::iceoryx2::prelude::ipc::Service,
+        >,
+        domain: &str,
+    ) -> anyhow::Result<Self> {
+        let name = reflex_runtime::actuation::ACTUATOR_COMMAND.name;
+        let graph = crate::topic_cmd::graph_topics(domain)?;
+        let approved = graph.iter().find(|t| t.name == name).with_context(|| {
+            format!("the graph running in domain {domain:?} has no {name} topic")
+        })?;
+        Ok(Self {
+            commands: reflex_runtime::raw_topic::RawSubscriber::open_described(
+                ipc,
+                domain,
+                &approved.spec,
+                &approved.message,
+                64,
+                false,
+            )?,
+            events: reflex_runtime::topic::TopicSubscriber::open(
+                ipc,
+                domain,
+                &reflex_runtime::topics::SAFETY_EVENTS,
+            )?,
+        })
+    }
+
+    /// Waits up to `within` for a command decided with the e-stop `engaged` (or not).
+    fn wait(&self, engaged: bool, within: Duration) -> anyhow::Result<bool> {
+        let bit = reflex_runtime::samples::SafetyRule::EStop.code();
+        let ws = reflex_runtime::node::waitset()?;
+        let listener = self
+            .commands
+            .listener()
+            .context("the actuator command subscriber has no listener")?;
+        let _guard = ws
+            .attach_notification(listener)
+            .map_err(reflex_runtime::node::ipc_err)?;
+        let mut stopped_ticks = std::collections::BTreeSet::new();
+        let deadline = std::time::Instant::now() + within;
+        while std::time::Instant::now() < deadline {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            ws.wait_and_process_once_with_timeout(
+                |_| reflex_runtime::iceoryx2::prelude::CallbackProgression::Continue,
+                left,
+            )
+            .map_err(reflex_runtime::node::ipc_err)?;
+            let mut ticks = Vec::new();
+            self.commands.drain(|b| {
+                ticks.extend(reflex_runtime::raw_topic::read_header(b).map(|h| h.tick));
+            })?;
+            // After the commands: a tick's events are published before its command.
+            self.events.drain(|e| {
+                if e.rule & bit != 0 {
+                    stopped_ticks.insert(e.header.tick);
+                }
+            })?;
+            if ticks.iter().any(|t| stopped_ticks.contains(t) == engaged) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 }
 

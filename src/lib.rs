@@ -26,7 +26,6 @@ pub use reflex_runtime::registry::Registry;
 /// world.
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::new();
-    reflex_actuators::register(&mut r);
     reflex_recordings::register(&mut r);
     reflex_trailer::register(&mut r);
     reflex_nav::register(&mut r);

@@ -170,7 +170,9 @@ pub(crate) fn topics_markdown(roles: &[RoleSpec]) -> String {
          roles use, its message type and limits, and the ports bound to it by default. The \
          iceoryx2 service is `reflex/<domain>/<topic>`. A running graph's own table (remapped \
          names and its exec nodes' types included) is `topics.json` in its run directory, and \
-         `reflex topic list` shows it live.\n\n\
+         `reflex topic list` shows it live. The actuation path's three topics (`learner/command`, \
+         `actuator/command`, `actuator/applied`) carry the world's own command type, so they \
+         have one row per world.\n\n\
          | topic | type | bytes | publishers | subscribers | limits |\n|---|---|---|---|---|---|\n"
     );
     for e in reflex_runtime::catalogue::of_roles(roles) {
@@ -180,7 +182,9 @@ pub(crate) fn topics_markdown(roles: &[RoleSpec]) -> String {
             for r in roles {
                 for p in (r.ports)() {
                     let who = format!("`{}`", r.name);
-                    if p.direction == dir && p.default_topic() == name && !v.contains(&who) {
+                    let here =
+                        p.default_topic() == name && p.message.type_name == e.message.type_name;
+                    if p.direction == dir && here && !v.contains(&who) {
                         v.push(who);
                     }
                 }

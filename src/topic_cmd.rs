@@ -85,7 +85,7 @@ pub struct HzArgs {
 /// The running graph's topics with their types, from the table its launcher wrote to
 /// the run directory; errors unless a launcher answers in `domain` (the error says how to
 /// start one). Streams of types this binary was not built with read the same.
-fn graph_topics(domain: &str) -> anyhow::Result<Vec<GraphTopic>> {
+pub(crate) fn graph_topics(domain: &str) -> anyhow::Result<Vec<GraphTopic>> {
     let table = reflex_runtime::ps::request_table(domain, Duration::from_secs(3))?;
     let path = table.run_dir.join(reflex_runtime::launcher::TOPICS_FILE);
     let text = std::fs::read_to_string(&path).with_context(|| {

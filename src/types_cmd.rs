@@ -42,7 +42,11 @@ impl TypeTable {
         }
     }
     fn add_topic(&mut self, name: &str, t: &MessageType) {
-        if !self.topics.iter().any(|(n, _)| n == name) {
+        if !self
+            .topics
+            .iter()
+            .any(|(n, o)| n == name && o.type_name == t.type_name)
+        {
             self.topics.push((name.to_string(), t.clone()));
         }
         self.add_type(t);
@@ -80,8 +84,15 @@ impl TypeTable {
             ),
         };
         let types: Vec<&MessageType> = self.types.iter().collect();
-        let topics: Vec<(&str, &MessageType)> =
-            self.topics.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        // A topic whose type is the world's (the actuation path's, across all of a binary's
+        // worlds) has no one type: it stays out of the table, and a caller names the type.
+        let once = |name: &str| self.topics.iter().filter(|(n, _)| n == name).count() == 1;
+        let topics: Vec<(&str, &MessageType)> = self
+            .topics
+            .iter()
+            .filter(|(n, _)| once(n))
+            .map(|(n, t)| (n.as_str(), t))
+            .collect();
         python::module(
             &format!(
                 "{header}\n\n\

@@ -46,7 +46,10 @@ fn reflex_roles_lists_each_role_once_with_its_worlds() {
         line("recorder").ends_with("[trailer, nav, turtlebot, any other world]"),
         "{text}"
     );
-    assert!(!line("actuator-bridge").contains('['), "{text}");
+    // The actuation path's roles take each world's command type.
+    for role in ["actuator-bridge", "safety-supervisor", "chaos-learner"] {
+        assert!(line(role).ends_with("[trailer, nav, turtlebot]"), "{text}");
+    }
 }
 
 #[test]
@@ -88,4 +91,69 @@ fn every_relative_link_of_the_docs_leads_to_a_file() {
     assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
     // The README alone links to a dozen pages: a parser that found none is broken.
     assert!(checked > 20, "only {checked} links found");
+}
+
+/// The rows of `docs/safety.md`'s table of each world's controls for command type `C`.
+fn control_rows<C: reflex_runtime::actuation::Actuation>(world: &str, short: &str) -> Vec<String> {
+    C::CONTROLS
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let drive = if i == C::DRIVE { "yes" } else { "" };
+            format!(
+                "| {world} | `{short}` | `{}` | {} | {} |{}|",
+                c.name,
+                c.unit,
+                format!("{:.4}", c.limit)
+                    .trim_end_matches('0')
+                    .trim_end_matches('.'),
+                if drive.is_empty() {
+                    " ".into()
+                } else {
+                    format!(" {drive} ")
+                }
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_safety_docs_list_every_worlds_controls_as_declared() {
+    let text = std::fs::read_to_string(repo().join("docs/safety.md")).unwrap();
+    // A row's bound is followed by a note in parentheses; compare up to it.
+    let rows: Vec<String> = text
+        .lines()
+        .filter(|l| {
+            l.starts_with("| trailer |")
+                || l.starts_with("| nav |")
+                || l.starts_with("| turtlebot |")
+        })
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            let bound = cells[5].split(' ').next().unwrap_or("");
+            format!(
+                "| {} | {} | {} | {} | {} |{}|",
+                cells[1],
+                cells[2],
+                cells[3],
+                cells[4],
+                bound,
+                if cells[6].is_empty() {
+                    " ".to_string()
+                } else {
+                    format!(" {} ", cells[6])
+                }
+            )
+        })
+        .collect();
+    let want: Vec<String> = [
+        control_rows::<reflex_trailer::TrailerCommand>("trailer", "TrailerCommand"),
+        control_rows::<reflex_nav::NavCommand>("nav", "NavCommand"),
+        control_rows::<reflex_turtlebot::TurtleCommand>("turtlebot", "TurtleCommand"),
+    ]
+    .concat();
+    assert_eq!(
+        rows, want,
+        "docs/safety.md's table of controls is out of date"
+    );
 }

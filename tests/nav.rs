@@ -4,8 +4,7 @@
 mod common;
 
 use reflex_learners::status::TdLearnerStatus;
-use reflex_nav::NavState;
-use reflex_runtime::samples::SteeringCommand;
+use reflex_nav::{NavCommand, NavState};
 use serde_json::Value;
 
 use common::{domain, launch, node, read_mcap, reflex, rrd_entities, stderr, summary};
@@ -38,10 +37,10 @@ fn the_nav_graph_learns_through_the_processes_and_is_recorded() {
     // The world saw the actions the learner chose, through the supervisor and the bridge:
     // each applied action is the one proposed for the tick before, unless the supervisor
     // stepped in (proximity) and the robot was held.
-    let proposals: std::collections::BTreeMap<u64, (f64, f64)> =
-        common::all::<SteeringCommand>(&rec["/learner/command"])
+    let proposals: std::collections::BTreeMap<u64, NavCommand> =
+        common::all::<NavCommand>(&rec["/learner/command"])
             .iter()
-            .map(|c| (c.header.tick, (c.steering, c.throttle)))
+            .map(|c| (c.header.tick, *c))
             .collect();
     let mut checked = 0;
     let mut episodes = std::collections::BTreeSet::new();
@@ -51,15 +50,14 @@ fn the_nav_graph_learns_through_the_processes_and_is_recorded() {
         if st.step == 0 || st.applied_action == 3 {
             continue;
         }
-        let (steering, throttle) = proposals[&(st.header.tick - 1)];
-        let proposed = if throttle > 0.0 {
-            0
-        } else if steering > 0.0 {
-            1
-        } else {
-            2
-        };
-        assert_eq!(st.applied_action, proposed, "tick {}", st.header.tick);
+        let proposed = proposals[&(st.header.tick - 1)]
+            .action()
+            .expect("an action");
+        assert_eq!(
+            st.applied_action, proposed as u32,
+            "tick {}",
+            st.header.tick
+        );
         checked += 1;
     }
     assert!(checked as u64 > ticks / 2, "{checked} of {ticks}");

@@ -93,6 +93,18 @@ fn every_schema_and_message_reflex_writes_reads_with_the_official_ros2_parser() 
         odom["twist"]["twist"]["angular"]["z"], turtle["angular_velocity"],
         "{odom}"
     );
+    // The approved TurtleBot3 command as the base's `cmd_vel`.
+    let twist = &channels["/turtlebot/cmd_vel"];
+    assert_eq!(twist["schema"], "geometry_msgs/msg/Twist", "{twist}");
+    let approved = &channels["/actuator/command/TurtleCommand"]["first"];
+    assert_eq!(
+        twist["first"]["angular"]["z"], approved["angular_velocity"],
+        "{twist}"
+    );
+    assert_eq!(
+        twist["first"]["linear"]["x"], approved["linear_velocity"],
+        "{twist}"
+    );
     // The header is a nested message: no field of a body can clash with it.
     let command = &channels["/learner/command"]["first"];
     assert!(command["header"]["incarnation"].is_u64(), "{command}");

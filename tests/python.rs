@@ -13,6 +13,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use reflex_runtime::samples::*;
+use reflex_trailer::TrailerCommand;
 use serde_json::Value;
 
 use common::{Running, domain};
@@ -43,13 +44,26 @@ fn rust_layouts() -> std::collections::BTreeMap<String, Value> {
     out
 }
 
-/// Every topic and the Rust type name of its samples.
+/// Every topic of one type and the Rust type name of its samples (the actuation path's
+/// topics carry each world's command type, so Python names the type itself).
 fn rust_topics() -> Vec<(String, String)> {
-    reflex::builtin_registry()
-        .catalogue()
+    let catalogue = reflex::builtin_registry().catalogue();
+    let once = |name: &str| catalogue.iter().filter(|e| e.spec.name == name).count() == 1;
+    let topics: Vec<(String, String)> = catalogue
         .iter()
+        .filter(|e| once(e.spec.name))
         .map(|e| (e.spec.name.to_string(), e.message.type_name.clone()))
-        .collect()
+        .collect();
+    assert!(!topics.iter().any(|(n, _)| n == "learner/command"));
+    assert_eq!(
+        catalogue
+            .iter()
+            .filter(|e| e.spec.name == "learner/command")
+            .count(),
+        3,
+        "one command type per world"
+    );
+    topics
 }
 
 fn python(exe: &Path, code: &str) -> Value {
@@ -281,9 +295,16 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
     let rec = common::read_mcap(&out.join("recording.mcap"), true);
     let python_commands: std::collections::BTreeMap<u64, f64> = rec["/learner/command"]
         .iter()
-        .filter_map(|m| m.get::<SteeringCommand>())
+        .filter_map(|m| m.get::<TrailerCommand>())
         .filter(|c| c.header.incarnation == 1)
-        .map(|c| (c.header.tick, c.steering))
+        .map(|c| (c.header.tick, c.steering_angle))
+        .collect();
+    let intervened: std::collections::BTreeSet<u64> = rec
+        .get("/safety/events")
+        .into_iter()
+        .flatten()
+        .filter_map(|m| m.get::<SafetyEvent>())
+        .map(|e| e.header.tick)
         .collect();
     assert!(python_commands.len() > 200, "{}", python_commands.len());
     let switch = s["swaps"][0]["message"]
@@ -296,12 +317,12 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
         .unwrap();
     let mut followed = 0;
     for m in &rec["/actuator/command"] {
-        let Some(c) = m.get::<ActuatorCommand>() else {
+        let Some(c) = m.get::<TrailerCommand>() else {
             continue;
         };
-        if c.header.tick >= switch && c.interventions == 0 {
+        if c.header.tick >= switch && !intervened.contains(&c.header.tick) {
             assert_eq!(
-                Some(&c.steering),
+                Some(&c.steering_angle),
                 python_commands.get(&c.header.tick),
                 "tick {}",
                 c.header.tick

@@ -7,10 +7,11 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use reflex_runtime::samples::{ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule};
+use reflex_runtime::actuation::{self, Actuation};
+use reflex_runtime::samples::{SafetyEvent, SafetyRule};
 use reflex_runtime::topic::{TopicError, TopicPublisher};
 use reflex_runtime::topics;
-use reflex_trailer::TrailerState;
+use reflex_trailer::{TrailerCommand, TrailerState};
 
 use common::{Running, domain, kill, node, read_mcap, reflex, stderr, summary};
 
@@ -75,22 +76,33 @@ fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
     }
 
     let rec = read_mcap(&out.join("recording.mcap"), true);
-    let max = 30f64.to_radians() + 1e-12;
     let commands = &rec["/actuator/command"];
     assert_eq!(commands.len() as u64, ticks, "one command per tick");
+    let mut approved = std::collections::BTreeMap::new();
     for m in commands {
-        let Some(c) = m.get::<ActuatorCommand>() else {
+        let Some(c) = m.get::<TrailerCommand>() else {
             panic!("{m:?}")
         };
-        assert!(
-            c.steering.is_finite() && c.steering.abs() <= max && c.throttle.abs() <= 1.0,
-            "escaped the supervisor: {c:?}"
-        );
+        // Within the trailer's default bounds: ±30° of steering, ±0.2 m/s.
+        for (v, control) in c.values().iter().zip(TrailerCommand::CONTROLS) {
+            assert!(
+                v.is_finite() && v.abs() <= control.limit + 1e-12,
+                "escaped the supervisor: {c:?}"
+            );
+        }
+        approved.insert(c.header.tick, c);
     }
-    // Every counted intervention is on safety/events, with the rule and the command before.
+    // Every counted intervention is on safety/events; a NaN proposal of that tick (on
+    // learner/command) went out as the safe command.
     let events = &rec["/safety/events"];
     let total: u64 = c.values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(events.len() as u64, total);
+    let nan_proposed: std::collections::BTreeSet<u64> = rec["/learner/command"]
+        .iter()
+        .filter_map(|m| m.get::<TrailerCommand>())
+        .filter(|c| c.steering_angle.is_nan())
+        .map(|c| c.header.tick)
+        .collect();
     let mut nan_seen = 0;
     for m in events {
         let Some(e) = m.get::<SafetyEvent>() else {
@@ -98,8 +110,9 @@ fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
         };
         let rule = SafetyRule::from_code(e.rule).expect("a known rule");
         if rule == SafetyRule::NonFinite {
-            assert!(e.before_steering.is_nan() && e.had_command == 1, "{e:?}");
-            assert_eq!((e.after_steering, e.after_throttle), (0.0, 0.0));
+            let tick = e.header.tick;
+            assert!(nan_proposed.contains(&tick) && e.had_command == 1, "{e:?}");
+            assert_eq!(approved[&tick].values(), [0.0, 0.0], "tick {tick}");
             nan_seen += 1;
         }
         if rule == SafetyRule::StaleCommand {
@@ -107,6 +120,8 @@ fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
         }
     }
     assert_eq!(nan_seen, c["non_finite"].as_u64().unwrap());
+    // (A proposal that arrived after its deadline counts as stale instead.)
+    assert!(nan_seen > 0 && nan_seen as usize <= nan_proposed.len());
 }
 
 #[test]
@@ -134,7 +149,8 @@ fn only_the_supervisor_can_command_the_actuators() {
         reflex_runtime::iceoryx2::prelude::LogLevel::Error,
     );
     let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/rogue")).unwrap();
-    let refused = TopicPublisher::open(&ipc, &dom, &topics::ACTUATOR_COMMAND, 7).unwrap_err();
+    let refused =
+        TopicPublisher::open(&ipc, &dom, &actuation::approved::<TrailerCommand>(), 7).unwrap_err();
     assert!(
         matches!(refused, TopicError::PublisherLimit { max: 1, .. }),
         "{refused:?}"
@@ -145,7 +161,8 @@ fn only_the_supervisor_can_command_the_actuators() {
         "{text}"
     );
     // Other topics still admit a second publisher (the hot-swap relies on it).
-    TopicPublisher::open(&ipc, &dom, &topics::LEARNER_COMMAND, 7).expect("learner/command");
+    TopicPublisher::open(&ipc, &dom, &actuation::proposed::<TrailerCommand>(), 7)
+        .expect("learner/command");
     drop(ipc);
 
     run.stop(Duration::from_secs(30));
@@ -228,10 +245,10 @@ fn the_estop_latches_until_released() {
     // Latched: it holds with no further message. Let 50 ticks pass under it.
     common::wait_for_samples(
         &dom,
-        &topics::ACTUATOR_COMMAND,
+        &topics::SAFETY_EVENTS,
         50,
         Duration::from_secs(10),
-        |c| c.interventions & SafetyRule::EStop.code() != 0,
+        |e| e.rule == SafetyRule::EStop.code(),
     );
     assert!(estop(&["--release"]).contains("released"));
     wait_for_file(&log, "e-stop released", Duration::from_secs(10));
@@ -248,20 +265,26 @@ fn the_estop_latches_until_released() {
     let msgs = &rec["/safety/estop"];
     assert_eq!(msgs.len(), 2, "{msgs:?}");
     let (on, off) = (msgs[0].header().timestamp_ns, msgs[1].header().timestamp_ns);
+    let stopped: std::collections::BTreeSet<u64> = rec["/safety/events"]
+        .iter()
+        .filter_map(|m| m.get::<SafetyEvent>())
+        .filter(|e| e.rule == SafetyRule::EStop.code())
+        .map(|e| e.header.tick)
+        .collect();
     let mut during = 0;
     let mut moving_after = 0;
     for m in &rec["/actuator/command"] {
-        let Some(c) = m.get::<ActuatorCommand>() else {
+        let Some(c) = m.get::<TrailerCommand>() else {
             panic!("{m:?}")
         };
         let t = c.header.timestamp_ns;
         // A small margin on each side: the supervisor acts on the message it has received.
         if t > on + 20_000_000 && t + 20_000_000 < off {
-            assert_eq!((c.steering, c.throttle), (0.0, 0.0), "{c:?}");
-            assert_ne!(c.interventions & SafetyRule::EStop.code(), 0, "{c:?}");
+            assert_eq!((c.steering_angle, c.speed), (0.0, 0.0), "{c:?}");
+            assert!(stopped.contains(&c.header.tick), "{c:?}");
             during += 1;
         }
-        if t > off + 20_000_000 && c.throttle != 0.0 {
+        if t > off + 20_000_000 && c.speed != 0.0 {
             moving_after += 1;
         }
     }
@@ -336,11 +359,15 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
     // still: no state changed position between the first and the last trip.
     let neutral: Vec<_> = rec["/actuator/applied"]
         .iter()
-        .filter_map(|m| m.get::<AppliedActuation>())
+        .filter_map(|m| m.get::<TrailerCommand>())
         .filter(|a| watchdog.contains(&a.header.tick))
         .collect();
     assert!(!neutral.is_empty());
-    assert!(neutral.iter().all(|a| a.speed == 0.0 && a.steering == 0.0));
+    assert!(
+        neutral
+            .iter()
+            .all(|a| a.speed == 0.0 && a.steering_angle == 0.0)
+    );
     // From one period after the first trip to the last one, the rig did not move.
     let trip_times: Vec<u64> = rec["/safety/events"]
         .iter()
@@ -389,22 +416,22 @@ fn a_hung_learner_is_covered_by_the_supervisor_and_resumes_after_sigcont() {
     let learner = run.node_pid("learner");
     kill(learner, Signal::SIGSTOP);
     // The supervisor covers every tick with the safe command while the learner hangs.
-    let stale = SafetyRule::StaleCommand.code();
     common::wait_for_samples(
         &dom,
-        &topics::ACTUATOR_COMMAND,
+        &topics::SAFETY_EVENTS,
         40,
         Duration::from_secs(10),
-        |c| c.interventions & stale != 0 && (c.steering, c.throttle) == (0.0, 0.0),
+        |e| e.rule == SafetyRule::StaleCommand.code() && e.had_command == 0,
     );
     kill(learner, Signal::SIGCONT);
-    // Control resumes: commands pass without intervention again.
+    // Control resumes: the learner's commands drive the rig again (the safe command stops
+    // it).
     common::wait_for_samples(
         &dom,
-        &topics::ACTUATOR_COMMAND,
+        &actuation::approved::<TrailerCommand>(),
         40,
         Duration::from_secs(10),
-        |c| c.interventions == 0 && c.throttle != 0.0,
+        |c| c.speed != 0.0,
     );
     kill(run.child.id() as i32, Signal::SIGTERM);
     assert!(run.wait(Duration::from_secs(30)).success());

@@ -6,7 +6,7 @@ mod common;
 
 use std::time::Duration;
 
-use reflex_runtime::samples::SteeringCommand;
+use reflex_trailer::TrailerCommand;
 use serde_json::Value;
 
 use common::{Running, domain, read_mcap, reflex, summary};
@@ -131,7 +131,7 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     let (first, second) = (switch_tick(&swaps[0]), switch_tick(&swaps[1]));
     let mut by_incarnation = [0u64; 3];
     for m in &rec["/learner/command"] {
-        let Some(c) = m.get::<SteeringCommand>() else {
+        let Some(c) = m.get::<TrailerCommand>() else {
             panic!("{m:?}")
         };
         by_incarnation[c.header.incarnation as usize] += 1;
@@ -215,7 +215,7 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
     let rec = read_mcap(&out.join("recording.mcap"), true);
     assert!(
         rec["/learner/command"].iter().all(|m| m
-            .get::<SteeringCommand>()
+            .get::<TrailerCommand>()
             .is_some_and(|c| c.header.incarnation != 1)),
         "the failed incarnation 1 published commands"
     );

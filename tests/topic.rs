@@ -58,7 +58,8 @@ fn topic_commands_see_a_running_graph() {
     assert!((150.0..250.0).contains(&rate), "{state}");
     let commands = row("actuator/command");
     assert_eq!(commands["publishers"], 1);
-    assert_eq!(commands["type_name"], "reflex::ActuatorCommand");
+    // The world's own command type.
+    assert_eq!(commands["type_name"], "reflex::TrailerCommand");
     // Only the graph's own topics: no other world's streams.
     assert!(
         rows.as_array()
@@ -117,7 +118,7 @@ fn topic_commands_see_a_running_graph() {
     assert!(samples[0]["cab"]["heading"].as_f64().is_some());
     let o = topic(&["echo", "learner/command", "--domain", &dom, "--count", "1"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("\"steering\"") && stdout(&o).trim_end().ends_with("---"));
+    assert!(stdout(&o).contains("\"steering_angle\"") && stdout(&o).trim_end().ends_with("---"));
 
     // Hz: the 200 Hz clock, with little jitter in sample time.
     let o = topic(&[

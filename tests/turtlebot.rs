@@ -9,9 +9,9 @@ use std::time::Duration;
 use rand::{Rng, SeedableRng};
 use reflex_experiments::turtlebot::{evaluate, graph_supervisor};
 use reflex_learners::status::DqnLearnerStatus;
-use reflex_turtlebot::TurtleState;
-use reflex_turtlebot::ros::{RosLaserScan, RosOdometry};
+use reflex_turtlebot::ros::{RosLaserScan, RosOdometry, RosTwist};
 use reflex_turtlebot::world::TurtleConfig;
+use reflex_turtlebot::{TurtleCommand, TurtleState};
 use serde_json::Value;
 
 use common::{
@@ -82,6 +82,18 @@ fn stage_1_trains_through_the_graph_beats_random_frozen_and_is_recorded() {
         let odom: RosOdometry = cdr::deserialize(&odoms[i].1).unwrap();
         assert_eq!(&odom.position[..2], &[t.pose.x, t.pose.y]);
         assert_eq!(odom.header.frame_id, "odom");
+    }
+    // Every approved command also as `geometry_msgs/Twist` on `cmd_vel`.
+    let approved = common::all::<TurtleCommand>(&rec["/actuator/command"]);
+    let twists = read_channel(&mcap, "/turtlebot/cmd_vel");
+    assert_eq!(twists.len(), approved.len());
+    assert_eq!(twists[0].0, "geometry_msgs/msg/Twist");
+    for (i, c) in approved.iter().enumerate().step_by(997) {
+        let t: RosTwist = cdr::deserialize(&twists[i].1).unwrap();
+        assert_eq!(
+            (t.linear[0], t.angular[2]),
+            (c.linear_velocity, c.angular_velocity)
+        );
     }
 
     // The proximity rule is on: its interventions are counted and recorded alike.

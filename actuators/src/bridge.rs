@@ -1,15 +1,15 @@
-//! The actuator bridge: turns approved commands into what the vehicle's actuators do.
+//! The actuator bridge: hands approved commands to the vehicle's actuators and reports
+//! what was applied. In simulation the vehicle takes the world's command as it is; on a
+//! robot, a bridge of the user's own writes it to the motor controllers.
 
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{ActuatorCommand, AppliedActuation};
+use reflex_runtime::actuation::Actuation;
 
-/// Bridge parameters: the vehicle's actuator limits.
+/// Bridge parameters: its watchdog.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BridgeConfig {
-    /// Speed at throttle ±1, m/s.
-    pub max_speed_mps: f64,
     /// Watchdog, realtime mode: with no command for this many tick periods the bridge
     /// goes to the neutral output on its own, even if the supervisor is dead.
     pub watchdog_ticks: u32,
@@ -21,7 +21,6 @@ pub struct BridgeConfig {
 impl Default for BridgeConfig {
     fn default() -> Self {
         Self {
-            max_speed_mps: 0.2,
             watchdog_ticks: 3,
             watchdog_ms: 2000.0,
         }
@@ -31,12 +30,6 @@ impl Default for BridgeConfig {
 impl BridgeConfig {
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.max_speed_mps.is_finite() && self.max_speed_mps > 0.0) {
-            return Err(format!(
-                "max_speed_mps = {}: must be a positive number",
-                self.max_speed_mps
-            ));
-        }
         if !(1..=10_000).contains(&self.watchdog_ticks) {
             return Err(format!(
                 "watchdog_ticks = {}: must be in 1..=10000",
@@ -53,57 +46,38 @@ impl BridgeConfig {
     }
 }
 
-/// Maps approved commands to wheel angle and speed.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ActuatorBridge {
-    max_speed: f64,
+/// The neutral output: every control zero, stopped.
+pub fn neutral<C: Actuation>() -> C {
+    C::default()
 }
 
-impl ActuatorBridge {
-    /// A bridge for a vehicle with the given limits.
-    pub fn new(config: &BridgeConfig) -> Self {
-        Self {
-            max_speed: config.max_speed_mps,
-        }
-    }
-
-    /// The neutral output: wheels straight, stopped.
-    pub fn neutral() -> AppliedActuation {
-        AppliedActuation::default()
-    }
-
-    /// The actuation for an approved command. Defensive: a non-finite value (which the
-    /// supervisor never lets through) still gives a stopped vehicle.
-    pub fn apply(&self, cmd: &ActuatorCommand) -> AppliedActuation {
-        if !(cmd.steering.is_finite() && cmd.throttle.is_finite()) {
-            return AppliedActuation::default();
-        }
-        AppliedActuation {
-            steering: cmd.steering,
-            speed: cmd.throttle.clamp(-1.0, 1.0) * self.max_speed,
-            ..AppliedActuation::default()
-        }
+/// What the vehicle applies for an approved command. Defensive: a non-finite value (which
+/// the supervisor never lets through) still gives the neutral output.
+pub fn apply<C: Actuation>(cmd: &C) -> C {
+    if cmd.values().iter().all(|v| v.is_finite()) {
+        *cmd
+    } else {
+        neutral()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rig::RigCommand;
 
     #[test]
-    fn throttle_scales_to_speed() {
-        let b = ActuatorBridge::new(&BridgeConfig::default());
-        let a = b.apply(&ActuatorCommand {
+    fn applies_finite_commands_and_neutral_for_the_rest() {
+        let c = RigCommand {
             steering: 0.1,
             throttle: -1.0,
-            ..ActuatorCommand::default()
-        });
-        assert_eq!((a.steering, a.speed), (0.1, -0.2));
-        let a = b.apply(&ActuatorCommand {
+            ..RigCommand::default()
+        };
+        assert_eq!(apply(&c), c);
+        let bad = RigCommand {
             steering: f64::INFINITY,
-            throttle: -1.0,
-            ..ActuatorCommand::default()
-        });
-        assert_eq!((a.steering, a.speed), (0.0, 0.0));
+            ..c
+        };
+        assert_eq!(apply(&bad), RigCommand::default());
     }
 }

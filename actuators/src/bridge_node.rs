@@ -1,21 +1,26 @@
-//! The `actuator-bridge` role: applies every approved command and reports what was applied,
-//! which the simulation reads as its actuator input.
+//! The `actuator-bridge` role, one for every world: applies every approved command (the
+//! world's command type) and reports what was applied, which the simulation reads as its
+//! actuator input.
 //!
 //! Its watchdog is independent of the supervisor: with no command for `watchdog_ticks`
 //! periods (realtime) or `watchdog_ms` (lockstep), it applies the neutral output on its
 //! own, reports a `watchdog` event on `safety/events`, and repeats that every watchdog
 //! period until commands come back.
 
+use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
+use reflex_runtime::actuation;
 use reflex_runtime::clock::ClockMode;
+use reflex_runtime::message::Stamped;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{ActuatorCommand, AppliedActuation, SafetyEvent, SafetyRule};
+use reflex_runtime::samples::{SafetyEvent, SafetyRule};
 use reflex_runtime::topics;
+use reflex_runtime::world::WorldState;
 
-use crate::bridge::{ActuatorBridge, BridgeConfig};
+use crate::bridge::{self, BridgeConfig};
 
 impl Params for BridgeConfig {
     fn validate(&self) -> Result<(), String> {
@@ -23,42 +28,42 @@ impl Params for BridgeConfig {
     }
 }
 
-/// The bridge node.
+/// The bridge node of the world whose state is `S`.
 #[derive(Debug)]
-pub struct BridgeNode {
-    bridge: ActuatorBridge,
+pub struct BridgeNode<S> {
     watchdog: Duration,
     /// The last command's tick and when it came (or when the watchdog last fired).
     /// Unarmed until the first command: before the loop starts, silence is normal.
     last: Option<(u64, Instant)>,
     trips: u64,
     stopping: bool,
+    _world: PhantomData<S>,
 }
 
 /// The bridge's ports.
 #[derive(Debug)]
-pub struct BridgePorts {
-    commands: Input<ActuatorCommand>,
-    applied: Output<AppliedActuation>,
+pub struct BridgePorts<S: WorldState> {
+    commands: Input<S::Command>,
+    applied: Output<S::Command>,
     events: Output<SafetyEvent>,
 }
 
-impl Role for BridgeNode {
+impl<S: WorldState> Role for BridgeNode<S> {
     const NAME: &'static str = "actuator-bridge";
     const SUMMARY: &'static str = "applies approved actuator commands to the (simulated) vehicle; its own watchdog stops it when commands stop";
     type Params = BridgeConfig;
-    type Ports = BridgePorts;
+    type Ports = BridgePorts<S>;
 
-    fn ports(p: &mut PortSet) -> Result<BridgePorts, NodeError> {
+    fn ports(p: &mut PortSet) -> Result<BridgePorts<S>, NodeError> {
         Ok(BridgePorts {
             commands: p.input(
                 "commands",
-                topics::ACTUATOR_COMMAND,
+                actuation::approved(),
                 "the supervisor's approved commands",
             )?,
             applied: p.output(
                 "applied",
-                topics::ACTUATOR_APPLIED,
+                actuation::applied(),
                 "what was applied, one per command (and per watchdog trip)",
             )?,
             events: p.output("events", topics::SAFETY_EVENTS, "watchdog trips")?,
@@ -73,23 +78,24 @@ impl Role for BridgeNode {
             ClockMode::Lockstep => Duration::from_secs_f64(config.watchdog_ms / 1000.0),
         };
         Ok(Self {
-            bridge: ActuatorBridge::new(&config),
             watchdog,
             last: None,
             trips: 0,
             stopping: false,
+            _world: PhantomData,
         })
     }
 }
 
-impl LoopRole for BridgeNode {
-    fn on_wake(&mut self, p: &mut BridgePorts, cx: &mut Cx) -> Result<(), RoleError> {
+impl<S: WorldState> LoopRole for BridgeNode<S> {
+    fn on_wake(&mut self, p: &mut BridgePorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         // At the end of a run the commands stop before the bridge does; not a fault.
         self.stopping = cx.stopping();
         for c in p.commands.take()? {
-            p.applied.publish(c.header.tick, self.bridge.apply(&c))?;
-            cx.tick(c.header.tick);
-            self.last = Some((c.header.tick, Instant::now()));
+            let tick = c.header().tick;
+            p.applied.publish(tick, bridge::apply(&c))?;
+            cx.tick(tick);
+            self.last = Some((tick, Instant::now()));
         }
         if let Some((tick, at)) = self.last.filter(|_| !self.stopping) {
             if at.elapsed() >= self.watchdog {
@@ -103,7 +109,7 @@ impl LoopRole for BridgeNode {
                     );
                 }
                 self.trips += 1;
-                p.applied.publish(next, ActuatorBridge::neutral())?;
+                p.applied.publish(next, bridge::neutral::<S::Command>())?;
                 let event = SafetyEvent {
                     rule: SafetyRule::Watchdog.code(),
                     ..SafetyEvent::default()
@@ -121,7 +127,7 @@ impl LoopRole for BridgeNode {
             .map(|(_, at)| at + self.watchdog)
     }
 
-    fn finish(&mut self, _: &mut BridgePorts, cx: &mut Cx) -> Result<(), RoleError> {
+    fn finish(&mut self, _: &mut BridgePorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
         cx.counter("interventions.watchdog", self.trips);
         Ok(())
     }

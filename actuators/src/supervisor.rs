@@ -2,38 +2,42 @@
 //!
 //! For each tick [`SafetySupervisor::decide`] takes the learner's proposal (or its absence)
 //! and what the world's sensors say, and returns the command that goes out and one
-//! [`SafetyEvent`] per rule that changed it. Rules, in the order they apply:
+//! [`SafetyEvent`] per rule that changed it. The command is the world's own type
+//! ([`Actuation`]); the rules see it as its named controls. Rules, in the order they apply:
 //!
 //! 1. `estop`: a latched e-stop gives the safe command;
 //! 2. `stale_sensor`: sensor data older than the limit gives the safe command;
 //! 3. `stale_command`: no fresh proposal: the last command is held for up to
 //!    `stale_command_ticks − 1` ticks, then the safe command goes out;
 //! 4. `non_finite`: a NaN or infinite value gives the safe command;
-//! 5. `clamp`: steering and throttle are clamped to range;
-//! 6. `rate_limit`: the change from the last command is limited per tick;
-//! 7. `jackknife`: a hitch angle beyond the limit gives the safe command (stop);
-//! 8. `proximity`: an obstacle nearer than the limit removes forward motion.
+//! 5. `clamp`: every control is clamped to ±its bound (`max`, else the world's default);
+//! 6. `rate_limit`: a control's change from the last command is limited per tick
+//!    (`max_step`; unlimited unless set);
+//! 7. `jackknife`: a hitch angle beyond the limit while the drive control moves gives the
+//!    safe command (stop);
+//! 8. `proximity`: an obstacle nearer than the limit removes forward drive.
 //!
-//! The safe command is wheels straight, stopped. It bypasses the rate limit: stopping is
-//! never too fast.
+//! The safe command is every control at zero: stopped. It bypasses the rate limit:
+//! stopping is never too fast.
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{ActuatorCommand, SafetyEvent, SafetyRule, SteeringCommand};
+use reflex_runtime::actuation::Actuation;
+use reflex_runtime::samples::{SafetyEvent, SafetyRule};
 
 /// Supervisor parameters (the node's `params`); every field has a default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SupervisorConfig {
-    /// Steering is clamped to ±this, degrees.
-    pub max_steering_deg: f64,
-    /// Throttle is clamped to ±this (1 = full).
-    pub max_throttle: f64,
-    /// Largest steering change per tick, degrees. The default, 60, lets the papers'
-    /// bang-bang learners switch from +30° to −30° in one tick.
-    pub max_steering_step_deg: f64,
-    /// Largest throttle change per tick. The default, 2, never limits.
-    pub max_throttle_step: f64,
+    /// Bounds by control name, in the control's unit (`max = { angular_velocity = 1.0 }`): the
+    /// control is clamped to ±this. A control left out keeps its world's default bound;
+    /// the world's command type lists its controls (docs/safety.md).
+    pub max: BTreeMap<String, f64>,
+    /// Largest change per tick by control name, in the control's unit. A control left out
+    /// is not rate-limited, so the papers' bang-bang learners switch in one tick.
+    pub max_step: BTreeMap<String, f64>,
     /// Ticks without a fresh learner command before the safe command goes out; before
     /// that the last command is held. 1 (the default): the safe command on the first
     /// missing tick.
@@ -50,18 +54,16 @@ pub struct SupervisorConfig {
     /// is the trailer world's failure angle, so the guard never changes the papers'
     /// learning problem; set it tighter on a real rig. `0` turns the rule off.
     pub jackknife_deg: f64,
-    /// Proximity stop for LiDAR worlds: the nearest return under this, metres, removes
-    /// forward motion. Unset: off.
+    /// Proximity stop for worlds with range sensors: the nearest return under this,
+    /// metres, removes forward drive. Unset: off.
     pub proximity_stop_m: Option<f64>,
 }
 
 impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
-            max_steering_deg: 30.0,
-            max_throttle: 1.0,
-            max_steering_step_deg: 60.0,
-            max_throttle_step: 2.0,
+            max: BTreeMap::new(),
+            max_step: BTreeMap::new(),
             stale_command_ticks: 1,
             command_timeout_ms: None,
             stale_sensor_ms: None,
@@ -82,23 +84,11 @@ fn positive(name: &str, v: f64) -> Result<(), String> {
 impl SupervisorConfig {
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.max_steering_deg.is_finite()
-            && self.max_steering_deg > 0.0
-            && self.max_steering_deg <= 90.0)
-        {
-            return Err(format!(
-                "max_steering_deg = {}: must be in (0, 90]",
-                self.max_steering_deg
-            ));
+        for (table, bounds) in [("max", &self.max), ("max_step", &self.max_step)] {
+            for (name, v) in bounds {
+                positive(&format!("{table}.{name}"), *v)?;
+            }
         }
-        if !(self.max_throttle.is_finite() && self.max_throttle > 0.0 && self.max_throttle <= 1.0) {
-            return Err(format!(
-                "max_throttle = {}: must be in (0, 1]",
-                self.max_throttle
-            ));
-        }
-        positive("max_steering_step_deg", self.max_steering_step_deg)?;
-        positive("max_throttle_step", self.max_throttle_step)?;
         if !(1..=10_000).contains(&self.stale_command_ticks) {
             return Err(format!(
                 "stale_command_ticks = {}: must be in 1..=10000",
@@ -122,6 +112,20 @@ impl SupervisorConfig {
         }
         Ok(())
     }
+
+    /// Checks that `max` and `max_step` name controls of the command type `C`.
+    pub fn check_controls<C: Actuation>(&self) -> Result<(), String> {
+        for (table, bounds) in [("max", &self.max), ("max_step", &self.max_step)] {
+            if let Some(name) = bounds.keys().find(|n| C::control(n).is_none()) {
+                return Err(format!(
+                    "{table}.{name}: {} has no control {name:?}; its controls are {}",
+                    C::message_type().type_name,
+                    C::describe_controls()
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// What the world's sensors say at the tick being decided.
@@ -131,51 +135,69 @@ pub struct WorldView<'a> {
     pub sensor_age_ms: Option<f64>,
     /// Hitch angles, rad (trailer worlds).
     pub hitch_angles: &'a [f64],
-    /// Nearest obstacle return, m (LiDAR worlds).
+    /// Nearest obstacle return, m (worlds with range sensors).
     pub nearest_obstacle_m: Option<f64>,
 }
 
 /// The command for one tick and the interventions that shaped it (headers unset; the
 /// publisher stamps them).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Decision {
-    /// What goes to the actuators; `interventions` holds the rules' bits.
-    pub command: ActuatorCommand,
+pub struct Decision<C> {
+    /// What goes to the actuators.
+    pub command: C,
     /// One event per rule that changed the command.
     pub events: Vec<SafetyEvent>,
 }
 
-/// Turns the learner's proposals into approved actuator commands.
+impl<C> Decision<C> {
+    /// The rules that changed the command, as one bit set ([`SafetyRule::code`]s).
+    pub fn interventions(&self) -> u32 {
+        self.events.iter().fold(0, |bits, e| bits | e.rule)
+    }
+}
+
+/// Turns the learner's proposals of command type `C` into approved commands.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SafetySupervisor {
+pub struct SafetySupervisor<C> {
     config: SupervisorConfig,
-    max_steering: f64,
-    max_steering_step: f64,
+    /// Per control: its bound, and its largest step per tick.
+    bounds: Vec<f64>,
+    steps: Vec<Option<f64>>,
     jackknife: Option<f64>,
-    last: ActuatorCommand,
+    last: C,
     missing_streak: u32,
     estop: bool,
     counts: [u64; SafetyRule::ALL.len()],
 }
 
-impl SafetySupervisor {
-    /// A supervisor with the given rules.
+impl<C: Actuation> SafetySupervisor<C> {
+    /// A supervisor with the given rules; `max` and `max_step` keys that name no control
+    /// of `C` are ignored here ([`SupervisorConfig::check_controls`] refuses them before
+    /// launch).
     pub fn new(config: &SupervisorConfig) -> Self {
+        let bounds = C::CONTROLS
+            .iter()
+            .map(|c| config.max.get(c.name).copied().unwrap_or(c.limit))
+            .collect();
+        let steps = C::CONTROLS
+            .iter()
+            .map(|c| config.max_step.get(c.name).copied())
+            .collect();
         Self {
             config: config.clone(),
-            max_steering: config.max_steering_deg.to_radians(),
-            max_steering_step: config.max_steering_step_deg.to_radians(),
+            bounds,
+            steps,
             jackknife: (config.jackknife_deg > 0.0).then(|| config.jackknife_deg.to_radians()),
-            last: Self::safe(),
+            last: C::default(),
             missing_streak: 0,
             estop: false,
             counts: [0; SafetyRule::ALL.len()],
         }
     }
 
-    /// The command that is always safe: wheels straight, stopped.
-    pub fn safe() -> ActuatorCommand {
-        ActuatorCommand::default()
+    /// The command that is always safe: every control zero, stopped.
+    pub fn safe() -> C {
+        C::default()
     }
 
     /// Engages (latches) or releases the e-stop.
@@ -190,20 +212,20 @@ impl SafetySupervisor {
 
     /// The command for one tick: `proposal` is the learner's command for it, `None` if it
     /// is missing or stale.
-    pub fn decide(&mut self, proposal: Option<&SteeringCommand>, world: &WorldView) -> Decision {
-        let before = proposal.map(|p| (p.steering, p.throttle));
+    pub fn decide(&mut self, proposal: Option<&C>, world: &WorldView) -> Decision<C> {
         let mut d = Decision {
             command: Self::safe(),
             events: Vec::new(),
         };
+        let had = proposal.is_some();
         let stale_sensor = matches!(
             (world.sensor_age_ms, self.config.stale_sensor_ms),
             (Some(age), Some(limit)) if age > limit
         );
         if self.estop {
-            self.fire(&mut d, SafetyRule::EStop, before, Self::safe());
+            self.fire(&mut d, SafetyRule::EStop, had, Self::safe());
         } else if stale_sensor {
-            self.fire(&mut d, SafetyRule::StaleSensor, before, Self::safe());
+            self.fire(&mut d, SafetyRule::StaleSensor, had, Self::safe());
         } else if let Some(p) = proposal {
             self.missing_streak = 0;
             self.approve(&mut d, p, world);
@@ -214,79 +236,62 @@ impl SafetySupervisor {
             } else {
                 Self::safe()
             };
-            self.fire(&mut d, SafetyRule::StaleCommand, None, out);
+            self.fire(&mut d, SafetyRule::StaleCommand, false, out);
         }
         self.last = d.command;
         d
     }
 
-    fn approve(&mut self, d: &mut Decision, p: &SteeringCommand, world: &WorldView) {
-        let before = Some((p.steering, p.throttle));
-        if !(p.steering.is_finite() && p.throttle.is_finite()) {
-            self.fire(d, SafetyRule::NonFinite, before, Self::safe());
+    fn approve(&mut self, d: &mut Decision<C>, p: &C, world: &WorldView) {
+        let proposed = p.values();
+        if !proposed.iter().all(|v| v.is_finite()) {
+            self.fire(d, SafetyRule::NonFinite, true, Self::safe());
             return;
         }
-        let mut cmd = ActuatorCommand {
-            steering: p.steering.clamp(-self.max_steering, self.max_steering),
-            throttle: p
-                .throttle
-                .clamp(-self.config.max_throttle, self.config.max_throttle),
-            ..ActuatorCommand::default()
-        };
-        if (cmd.steering, cmd.throttle) != (p.steering, p.throttle) {
-            self.fire(d, SafetyRule::Clamp, before, cmd);
+        let clamped: Vec<f64> = proposed
+            .iter()
+            .zip(&self.bounds)
+            .map(|(v, b)| v.clamp(-b, *b))
+            .collect();
+        let mut cmd = C::from_values(&clamped);
+        if clamped != proposed {
+            self.fire(d, SafetyRule::Clamp, true, cmd);
         }
-        let limited = ActuatorCommand {
-            steering: step_towards(self.last.steering, cmd.steering, self.max_steering_step),
-            throttle: step_towards(
-                self.last.throttle,
-                cmd.throttle,
-                self.config.max_throttle_step,
-            ),
-            ..cmd
-        };
-        if (limited.steering, limited.throttle) != (cmd.steering, cmd.throttle) {
-            cmd = limited;
-            self.fire(d, SafetyRule::RateLimit, before, cmd);
+        let limited: Vec<f64> = clamped
+            .iter()
+            .zip(self.last.values())
+            .zip(&self.steps)
+            .map(|((to, from), step)| step.map_or(*to, |s| from + (to - from).clamp(-s, s)))
+            .collect();
+        if limited != clamped {
+            cmd = C::from_values(&limited);
+            self.fire(d, SafetyRule::RateLimit, true, cmd);
         }
+        let drive = cmd.get(C::DRIVE);
         if let Some(limit) = self.jackknife {
             // Only a moving rig needs stopping: on a failed trial's last tick the learner
             // already sends the stop, and that is no intervention.
-            if cmd.throttle != 0.0 && world.hitch_angles.iter().any(|h| h.abs() > limit) {
+            if drive != 0.0 && world.hitch_angles.iter().any(|h| h.abs() > limit) {
                 cmd = Self::safe();
-                self.fire(d, SafetyRule::Jackknife, before, cmd);
+                self.fire(d, SafetyRule::Jackknife, true, cmd);
             }
         }
         if let (Some(near), Some(limit)) = (world.nearest_obstacle_m, self.config.proximity_stop_m)
         {
-            if near < limit && cmd.throttle > 0.0 {
-                cmd.throttle = 0.0;
-                self.fire(d, SafetyRule::Proximity, before, cmd);
+            if near < limit && cmd.get(C::DRIVE) > 0.0 {
+                cmd.set(C::DRIVE, 0.0);
+                self.fire(d, SafetyRule::Proximity, true, cmd);
             }
         }
-        d.command.steering = cmd.steering;
-        d.command.throttle = cmd.throttle;
+        d.command = cmd;
     }
 
     /// Records that `rule` set the command to `after`.
-    fn fire(
-        &mut self,
-        d: &mut Decision,
-        rule: SafetyRule,
-        before: Option<(f64, f64)>,
-        after: ActuatorCommand,
-    ) {
-        d.command.steering = after.steering;
-        d.command.throttle = after.throttle;
-        d.command.interventions |= rule.code();
-        let (bs, bt) = before.unwrap_or((0.0, 0.0));
+    fn fire(&mut self, d: &mut Decision<C>, rule: SafetyRule, had_command: bool, after: C) {
+        d.command = after;
         d.events.push(SafetyEvent {
             rule: rule.code(),
-            had_command: u32::from(before.is_some()),
-            before_steering: bs,
-            before_throttle: bt,
-            after_steering: after.steering,
-            after_throttle: after.throttle,
+            had_command: u32::from(had_command),
             ..SafetyEvent::default()
         });
         if let Some(i) = SafetyRule::ALL.iter().position(|r| *r == rule) {
@@ -304,24 +309,22 @@ impl SafetySupervisor {
     }
 }
 
-/// `from` moved towards `to` by at most `step`.
-fn step_towards(from: f64, to: f64, step: f64) -> f64 {
-    from + (to - from).clamp(-step, step)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rig::RigCommand;
 
-    fn cmd(steering: f64, throttle: f64) -> SteeringCommand {
-        SteeringCommand {
+    type SafetySupervisor = super::SafetySupervisor<RigCommand>;
+
+    fn cmd(steering: f64, throttle: f64) -> RigCommand {
+        RigCommand {
             steering,
             throttle,
-            ..SteeringCommand::default()
+            ..RigCommand::default()
         }
     }
 
-    fn rules(d: &Decision) -> Vec<&'static str> {
+    fn rules(d: &Decision<RigCommand>) -> Vec<&'static str> {
         d.events
             .iter()
             .map(|e| SafetyRule::from_code(e.rule).unwrap().name())
@@ -339,21 +342,22 @@ mod tests {
         let mut s = SafetySupervisor::new(&SupervisorConfig::default());
         let ok = s.decide(Some(&cmd(0.3, -1.0)), &CALM);
         assert_eq!(
-            (
-                ok.command.steering,
-                ok.command.throttle,
-                ok.command.interventions
-            ),
+            (ok.command.steering, ok.command.throttle, ok.interventions()),
             (0.3, -1.0, 0)
         );
         assert!(ok.events.is_empty());
         let c = s.decide(Some(&cmd(2.0, -3.0)), &CALM);
         assert!((c.command.steering - 30f64.to_radians()).abs() < 1e-12);
         assert_eq!(c.command.throttle, -1.0);
-        assert_eq!(c.command.interventions, SafetyRule::Clamp.code());
-        let e = c.events[0];
-        assert_eq!((e.before_steering, e.before_throttle), (2.0, -3.0));
-        assert_eq!(e.after_throttle, -1.0);
+        assert_eq!(c.interventions(), SafetyRule::Clamp.code());
+        assert_eq!(c.events[0].had_command, 1);
+        // A bound set by name replaces the world's default.
+        let mut s = SafetySupervisor::new(&SupervisorConfig {
+            max: [("throttle".to_string(), 0.5)].into(),
+            ..SupervisorConfig::default()
+        });
+        let c = s.decide(Some(&cmd(0.1, -3.0)), &CALM);
+        assert_eq!((c.command.steering, c.command.throttle), (0.1, -0.5));
     }
 
     #[test]
@@ -369,8 +373,11 @@ mod tests {
             );
         }
         let mut s = SafetySupervisor::new(&SupervisorConfig {
-            max_steering_step_deg: 10.0,
-            max_throttle_step: 0.5,
+            max_step: [
+                ("steering".to_string(), 10f64.to_radians()),
+                ("throttle".to_string(), 0.5),
+            ]
+            .into(),
             ..SupervisorConfig::default()
         });
         let d = s.decide(Some(&cmd(r, -1.0)), &CALM);
@@ -388,7 +395,6 @@ mod tests {
         let d = s.decide(Some(&cmd(f64::NAN, -1.0)), &CALM);
         assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
         assert_eq!(rules(&d), ["non_finite"]);
-        assert!(d.events[0].before_steering.is_nan());
         let d = s.decide(None, &CALM);
         assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
         assert_eq!(rules(&d), ["stale_command"]);
@@ -479,10 +485,21 @@ mod tests {
         );
         assert!(
             bad(SupervisorConfig {
-                max_throttle: 2.0,
+                max: [("throttle".to_string(), -2.0)].into(),
                 ..d()
             })
-            .contains("max_throttle")
+            .contains("max.throttle")
+        );
+        let unknown = SupervisorConfig {
+            max_step: [("yaw_rate".to_string(), 1.0)].into(),
+            ..d()
+        }
+        .check_controls::<RigCommand>()
+        .unwrap_err();
+        assert!(
+            unknown.contains("max_step.yaw_rate")
+                && unknown.contains("steering (rad), throttle (1)"),
+            "{unknown}"
         );
         assert!(
             bad(SupervisorConfig {

@@ -1,23 +1,23 @@
 //! The `safety-supervisor` role, one for every world: the same loop over the world's
-//! state stream ([`SupervisedState`]); each world registers its variant.
-//! For every world-state tick it publishes exactly one
-//! `actuator/command`: the learner's command for that tick, checked by the
+//! state stream and command type ([`SupervisedState`]); each world registers its variant.
+//! For every world-state tick it publishes exactly one `actuator/command`, in the world's
+//! command type: the learner's command for that tick, checked by the
 //! [`SafetySupervisor`]'s rules, or the safe command if the learner's does not arrive
-//! within the timeout. Every intervention also goes out on `safety/events`. It follows the
+//! within the timeout. Every intervention goes out on `safety/events` first, so a reader
+//! that sees a tick's command has its events already. It follows the
 //! e-stop on `safety/estop`, and in realtime mode, if the sensor stream stops, it sends the
 //! safe command on its own.
 
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
+use reflex_runtime::actuation;
 use reflex_runtime::clock::{ClockMode, monotonic_ns};
+use reflex_runtime::message::Stamped;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{
-    ActuatorCommand, ControlCommand, EStop, EStopCommand, LifecycleState, SafetyEvent,
-    SteeringCommand,
-};
+use reflex_runtime::samples::{ControlCommand, EStop, EStopCommand, LifecycleState, SafetyEvent};
 use reflex_runtime::topics;
 use reflex_runtime::world::WorldState;
 
@@ -44,10 +44,10 @@ impl Params for SupervisorConfig {
 #[derive(Debug)]
 pub struct SupervisorPorts<S: SupervisedState> {
     states: Input<S>,
-    proposals: Input<SteeringCommand>,
+    proposals: Input<S::Command>,
     estop: Input<EStop>,
     // Single-publisher topic: a second publisher (say, a learner that opens it) is refused.
-    commands: Output<ActuatorCommand>,
+    commands: Output<S::Command>,
     events: Output<SafetyEvent>,
 }
 
@@ -74,7 +74,7 @@ pub fn estop_latch_path(run_dir: &std::path::Path) -> std::path::PathBuf {
 /// The supervisor node over state stream `S`.
 #[derive(Debug)]
 pub struct SupervisorNode<S: SupervisedState> {
-    supervisor: SafetySupervisor,
+    supervisor: SafetySupervisor<S::Command>,
     timeout: Duration,
     stale_sensor: Option<Duration>,
     check_age: bool,
@@ -87,7 +87,7 @@ pub struct SupervisorNode<S: SupervisedState> {
     /// The newest command per publisher (node, incarnation), so that the command an
     /// incoming learner already sent for the pending tick counts the moment it is
     /// authorized: the switch costs no tick.
-    newest: Vec<SteeringCommand>,
+    newest: Vec<S::Command>,
     /// The last tick a state arrived for, and when: the sensor watchdog's reference.
     last_state: Option<(u64, Instant)>,
     _state: PhantomData<S>,
@@ -104,17 +104,21 @@ impl<S: SupervisedState> Role for SupervisorNode<S> {
             states: p.input("state", S::TOPIC, "the world's state every tick")?,
             proposals: p.input(
                 "proposals",
-                topics::LEARNER_COMMAND,
+                actuation::proposed(),
                 "the learner's proposed commands",
             )?,
             estop: p.input("estop", topics::SAFETY_ESTOP, "operators' e-stop")?,
             commands: p.output(
                 "commands",
-                topics::ACTUATOR_COMMAND,
+                actuation::approved(),
                 "the approved command, one per tick",
             )?,
             events: p.output("events", topics::SAFETY_EVENTS, "every intervention")?,
         })
+    }
+
+    fn check_params(config: &SupervisorConfig) -> Result<(), String> {
+        config.check_controls::<S::Command>()
     }
 
     fn new(mut config: SupervisorConfig, setup: &mut Setup) -> Result<Self, RoleError> {
@@ -215,14 +219,11 @@ impl<S: SupervisedState> SupervisorNode<S> {
     }
 
     /// The newest command of the learner in authority.
-    fn latest(
-        &mut self,
-        proposals: &Input<SteeringCommand>,
-    ) -> Result<Option<SteeringCommand>, RoleError> {
-        let from = |x: &SteeringCommand| (x.header.source_node, x.header.incarnation);
+    fn latest(&mut self, proposals: &Input<S::Command>) -> Result<Option<S::Command>, RoleError> {
+        let from = |x: &S::Command| (x.header().source_node, x.header().incarnation);
         for c in proposals.take()? {
             match self.newest.iter_mut().find(|n| from(n) == from(&c)) {
-                Some(n) if c.header.tick >= n.header.tick => *n = c,
+                Some(n) if c.header().tick >= n.header().tick => *n = c,
                 Some(_) => {}
                 None => self.newest.push(c),
             }
@@ -230,7 +231,7 @@ impl<S: SupervisedState> SupervisorNode<S> {
         // Publishers come and go with swaps and restarts; a handful is all there can be.
         if self.newest.len() > 8 {
             self.newest
-                .sort_by_key(|n| std::cmp::Reverse(n.header.tick));
+                .sort_by_key(|n| std::cmp::Reverse(n.header().tick));
             self.newest.truncate(4);
         }
         let authority = self.authority;
@@ -238,20 +239,20 @@ impl<S: SupervisedState> SupervisorNode<S> {
             .newest
             .iter()
             .filter(|c| authority.is_none_or(|a| from(c) == a))
-            .max_by_key(|c| c.header.tick)
+            .max_by_key(|c| c.header().tick)
             .copied())
     }
 
     fn send(
         p: &mut SupervisorPorts<S>,
         tick: u64,
-        d: Decision,
+        d: Decision<S::Command>,
         cx: &mut Cx,
     ) -> Result<(), RoleError> {
-        p.commands.publish(tick, d.command)?;
         for e in d.events {
             p.events.publish(tick, e)?;
         }
+        p.commands.publish(tick, d.command)?;
         cx.tick(tick);
         Ok(())
     }
@@ -279,7 +280,7 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
             });
         }
         if let Some(pending) = self.pending {
-            let answered = latest.filter(|c| c.header.tick == pending.state.header().tick);
+            let answered = latest.filter(|c| c.header().tick == pending.state.header().tick);
             if answered.is_some() || Instant::now() >= pending.deadline {
                 let view = world_view(&pending.state, self.check_age);
                 let d = self.supervisor.decide(answered.as_ref(), &view);
@@ -294,13 +295,13 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
         {
             // At the end of a run the simulation stops first; that silence is not a fault.
             if at.elapsed() >= limit && !self.stopping {
-                let before = latest.filter(|c| c.header.tick > tick);
+                let before = latest.filter(|c| c.header().tick > tick);
                 let view = WorldView {
                     sensor_age_ms: Some(at.elapsed().as_secs_f64() * 1000.0),
                     ..WorldView::default()
                 };
                 let d = self.supervisor.decide(before.as_ref(), &view);
-                debug_assert!(d.command.interventions != 0);
+                debug_assert!(d.interventions() != 0);
                 Self::send(p, tick + 1, d, cx)?;
                 self.last_state = Some((tick + 1, Instant::now()));
             }

@@ -350,8 +350,7 @@ pub struct RealtimeResult {
 
 /// Reads the run's MCAP: tick period jitter and sensor→actuator latency.
 fn timing_from_recording(mcap: &Path, rate_hz: f64) -> Result<(Spread, Spread), BenchError> {
-    use reflex_runtime::samples::AppliedActuation;
-    use reflex_trailer::TrailerState;
+    use reflex_trailer::{TrailerCommand, TrailerState};
     let rec = reflex_recordings::replay::read_recording(mcap)
         .map_err(|e| BenchError::Argument(e.to_string()))?;
     let mut state_ns = std::collections::BTreeMap::new();
@@ -359,7 +358,10 @@ fn timing_from_recording(mcap: &Path, rate_hz: f64) -> Result<(Spread, Spread), 
     for m in &rec.messages {
         if let Some(s) = m.get::<TrailerState>() {
             state_ns.insert(s.header.tick, s.header.timestamp_ns);
-        } else if let Some(a) = m.get::<AppliedActuation>() {
+        } else if let Some(a) = m
+            .get::<TrailerCommand>()
+            .filter(|_| m.topic == "actuator/applied")
+        {
             applied_ns
                 .entry(a.header.tick)
                 .or_insert(a.header.timestamp_ns);

@@ -2,8 +2,8 @@
 //! types the process graph runs, called in the graph's order without IPC.
 //!
 //! Per tick, as in the lockstep graph: the world's state goes to the learner, its proposal
-//! through [`SafetySupervisor::approve`] and [`ActuatorBridge::apply`], and the applied
-//! actuation steps the world. On a trial's last tick the learner learns and the world
+//! through [`SafetySupervisor::decide`] and [`bridge::apply`], and the applied command
+//! steps the world. On a trial's last tick the learner learns and the world
 //! starts the next trial from its own random stream. With the graph's node seeds
 //! ([`reflex_runtime::node::node_seed`]) the outcomes equal a lockstep graph run's.
 
@@ -12,9 +12,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use reflex_actuators::supervisor::WorldView;
-use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
+use reflex_actuators::{SafetySupervisor, SupervisorConfig, bridge};
 use reflex_learners::TrailerLearner;
-use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
+use reflex_runtime::samples::TrialOutcome;
+use reflex_trailer::state::{FULL_SPEED_MPS, TrailerCommand};
 use reflex_trailer::world::{TrailerConfig, TrailerWorld};
 
 /// One finished trial.
@@ -43,20 +44,18 @@ impl TrialRecord {
 #[derive(Debug, Clone)]
 pub struct TrailerLoop {
     world: TrailerWorld,
-    supervisor: SafetySupervisor,
-    bridge: ActuatorBridge,
+    supervisor: SafetySupervisor<TrailerCommand>,
     rng: ChaCha8Rng,
     throttle: f64,
 }
 
 impl TrailerLoop {
     /// A loop over `world` whose starts come from `world_seed`, driving at `throttle`
-    /// (the learner's drive command) through default supervisor and bridge limits.
+    /// (the learner's drive, a fraction of full speed) through the default supervisor.
     pub fn new(world: TrailerConfig, world_seed: u64, throttle: f64) -> Self {
         Self {
             world: TrailerWorld::new(world),
             supervisor: SafetySupervisor::new(&SupervisorConfig::default()),
-            bridge: ActuatorBridge::new(&BridgeConfig::default()),
             rng: ChaCha8Rng::seed_from_u64(world_seed),
             throttle,
         }
@@ -89,15 +88,15 @@ impl TrailerLoop {
                 ..WorldView::default()
             };
             let approved = self.supervisor.decide(
-                Some(&SteeringCommand {
-                    steering,
-                    throttle: self.throttle,
-                    ..SteeringCommand::default()
+                Some(&TrailerCommand {
+                    steering_angle: steering,
+                    speed: self.throttle * FULL_SPEED_MPS,
+                    ..TrailerCommand::default()
                 }),
                 &view,
             );
-            let applied = self.bridge.apply(&approved.command);
-            self.world.step(applied.steering, applied.speed);
+            let applied = bridge::apply(&approved.command);
+            self.world.step(applied.steering_angle, applied.speed);
             on_tick(&self.world);
         }
         let outcome = self.world.outcome();

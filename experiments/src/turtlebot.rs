@@ -7,38 +7,27 @@ use serde::Serialize;
 
 use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::PROXIMITY_SECTOR_DEG;
-use reflex_actuators::{ActuatorBridge, BridgeConfig, SafetySupervisor, SupervisorConfig};
+use reflex_actuators::{SafetySupervisor, SupervisorConfig, bridge};
 use reflex_learners::dqn::DqnAgent;
 use reflex_learners::dqn_node::{DqnLearner, DqnNodeConfig, input_width};
 use reflex_learners::task::EpisodicTask;
-use reflex_runtime::samples::SteeringCommand;
-use reflex_turtlebot::TurtleState;
 use reflex_turtlebot::world::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
+use reflex_turtlebot::{TurtleCommand, TurtleState};
 
 /// World + supervisor + bridge.
 #[derive(Debug, Clone)]
 pub struct TurtleLoop {
     run: TurtleEpisodes,
-    supervisor: SafetySupervisor,
-    bridge: ActuatorBridge,
+    supervisor: SafetySupervisor<TurtleCommand>,
     state: Box<TurtleState>,
 }
 
-/// The supervisor parameters the `turtlebot-stage*` graphs use.
+/// The supervisor parameters the `turtlebot-stage*` graphs use: the burger's own velocity
+/// bounds, and the proximity stop.
 pub fn graph_supervisor(proximity_stop_m: Option<f64>) -> SupervisorConfig {
     SupervisorConfig {
-        max_steering_deg: 90.0,
-        max_steering_step_deg: 180.0,
         proximity_stop_m,
         ..SupervisorConfig::default()
-    }
-}
-
-/// The bridge parameters the graphs use: throttle 1 is ROBOTIS's 0.15 m/s.
-pub fn graph_bridge() -> BridgeConfig {
-    BridgeConfig {
-        max_speed_mps: 0.15,
-        ..BridgeConfig::default()
     }
 }
 
@@ -83,7 +72,6 @@ impl TurtleLoop {
         Ok(Self {
             run: TurtleEpisodes::new(world),
             supervisor: SafetySupervisor::new(supervisor),
-            bridge: ActuatorBridge::new(&graph_bridge()),
             state: Box::default(),
         })
     }
@@ -119,21 +107,22 @@ impl TurtleLoop {
             if self.run.episode_over() {
                 tally.episodes += 1;
             }
-            let proposal = action.map_or_else(SteeringCommand::default, |a| s.command(a));
+            let proposal = action.map_or_else(TurtleCommand::default, |a| s.command(a));
             let view = WorldView {
                 nearest_obstacle_m: s.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
                 ..WorldView::default()
             };
             let d = self.supervisor.decide(Some(&proposal), &view);
-            if d.command.interventions != 0 {
+            if d.interventions() != 0 {
                 tally.interventions += 1;
             }
-            let applied = self.bridge.apply(&d.command);
+            let applied = bridge::apply(&d.command);
             tally.steps += 1;
             if trials.is_some_and(|n| tally.trials >= n) {
                 break;
             }
-            self.run.advance(Some((applied.speed, applied.steering)));
+            self.run
+                .advance(Some((applied.linear_velocity, applied.angular_velocity)));
         }
         Ok(tally)
     }

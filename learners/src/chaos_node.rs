@@ -1,10 +1,10 @@
 //! The `chaos-learner` role: a deliberately broken learner for exercising the safety layer
-//! (fault-injection drills, tests, demos), over any world whose command is a
-//! [`SteeringCommand`] (the trailer world's). It answers every state like a learner,
-//! with straight-back steering, except on the ticks its `fault` picks:
+//! (fault-injection drills, tests, demos), over any world. It answers every state like a
+//! learner, with every control zero but the drive (`drive` × its default bound), except on
+//! the ticks its `fault` picks:
 //!
-//! - `nan`: NaN steering;
-//! - `out-of-range`: steering of 5 rad and throttle of −4;
+//! - `nan`: NaN in the world command's first control;
+//! - `out-of-range`: every control at −5 times its default bound;
 //! - `flood`: 20 commands for the tick, of random size, instead of one;
 //! - `silent`: no command at all;
 //! - `mixed`: the four in turn, tick by tick, with one good tick between.
@@ -16,12 +16,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
+use reflex_runtime::actuation::{self, Actuation};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::SteeringCommand;
-
-use crate::task::CommandedState;
+use reflex_runtime::world::WorldState;
 
 /// Which fault to inject.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
@@ -29,9 +28,9 @@ use crate::task::CommandedState;
 pub enum Fault {
     /// No fault: a (useless but well-behaved) learner.
     None,
-    /// NaN steering.
+    /// A NaN control.
     Nan,
-    /// Steering and throttle far out of range.
+    /// Every control far out of range.
     OutOfRange,
     /// Many commands per tick.
     Flood,
@@ -51,8 +50,9 @@ pub struct ChaosConfig {
     pub every: u64,
     /// No fault before this tick.
     pub from_tick: u64,
-    /// Throttle of the good commands (−1 = full reverse, as the trailer learners).
-    pub throttle: f64,
+    /// The drive of the good commands, as a fraction of the drive control's default bound
+    /// (−1 = full reverse, as the trailer learners back up).
+    pub drive: f64,
 }
 
 impl Default for ChaosConfig {
@@ -61,7 +61,7 @@ impl Default for ChaosConfig {
             fault: Fault::Mixed,
             every: 1,
             from_tick: 0,
-            throttle: -1.0,
+            drive: -1.0,
         }
     }
 }
@@ -104,12 +104,12 @@ pub struct ChaosNode<S> {
 
 /// Its ports.
 #[derive(Debug)]
-pub struct ChaosPorts<S: CommandedState> {
+pub struct ChaosPorts<S: WorldState> {
     states: Input<S>,
-    commands: Output<SteeringCommand>,
+    commands: Output<S::Command>,
 }
 
-impl<S: CommandedState<Command = SteeringCommand>> Role for ChaosNode<S> {
+impl<S: WorldState> Role for ChaosNode<S> {
     const NAME: &'static str = "chaos-learner";
     const SUMMARY: &'static str = "a deliberately faulty learner (NaN, out-of-range, flooding or silent commands) for safety drills";
     type Params = ChaosConfig;
@@ -118,7 +118,7 @@ impl<S: CommandedState<Command = SteeringCommand>> Role for ChaosNode<S> {
     fn ports(p: &mut PortSet) -> Result<ChaosPorts<S>, NodeError> {
         Ok(ChaosPorts {
             states: p.input("state", S::TOPIC, "the world's state every tick")?,
-            commands: p.output("command", S::COMMAND, "faulty commands")?,
+            commands: p.output("command", actuation::proposed(), "faulty commands")?,
         })
     }
 
@@ -131,29 +131,36 @@ impl<S: CommandedState<Command = SteeringCommand>> Role for ChaosNode<S> {
     }
 }
 
-impl<S> ChaosNode<S> {
-    fn commands(&mut self, tick: u64) -> Vec<SteeringCommand> {
-        let good = SteeringCommand {
-            steering: 0.0,
-            throttle: self.config.throttle,
-            ..SteeringCommand::default()
-        };
+impl<S: WorldState> ChaosNode<S> {
+    fn commands(&mut self, tick: u64) -> Vec<S::Command> {
+        let bounds: Vec<f64> = <S::Command as Actuation>::CONTROLS
+            .iter()
+            .map(|c| c.limit)
+            .collect();
+        let drive = <S::Command as Actuation>::DRIVE;
+        let mut good = S::Command::default();
+        good.set(
+            drive,
+            self.config.drive * bounds.get(drive).copied().unwrap_or(0.0),
+        );
         match self.config.fault_at(tick) {
             Fault::None | Fault::Mixed => vec![good],
-            Fault::Nan => vec![SteeringCommand {
-                steering: f64::NAN,
-                ..good
-            }],
-            Fault::OutOfRange => vec![SteeringCommand {
-                steering: 5.0,
-                throttle: -4.0,
-                ..SteeringCommand::default()
-            }],
+            Fault::Nan => {
+                let mut c = good;
+                c.set(0, f64::NAN);
+                vec![c]
+            }
+            Fault::OutOfRange => {
+                let far: Vec<f64> = bounds.iter().map(|b| -5.0 * b).collect();
+                vec![S::Command::from_values(&far)]
+            }
             Fault::Flood => (0..20)
-                .map(|_| SteeringCommand {
-                    steering: self.rng.random_range(-3.0..3.0),
-                    throttle: self.rng.random_range(-3.0..3.0),
-                    ..SteeringCommand::default()
+                .map(|_| {
+                    let v: Vec<f64> = bounds
+                        .iter()
+                        .map(|b| self.rng.random_range(-3.0..3.0) * b)
+                        .collect();
+                    S::Command::from_values(&v)
                 })
                 .collect(),
             Fault::Silent => Vec::new(),
@@ -161,7 +168,7 @@ impl<S> ChaosNode<S> {
     }
 }
 
-impl<S: CommandedState<Command = SteeringCommand>> LoopRole for ChaosNode<S> {
+impl<S: WorldState> LoopRole for ChaosNode<S> {
     // A learner as far as the supervisor's authority and `reflex swap` go.
     const SWAPPABLE: bool = true;
 

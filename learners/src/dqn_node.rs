@@ -16,6 +16,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use reflex_runtime::actuation;
 use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
@@ -315,7 +316,7 @@ impl<S: FeatureTask> Role for DqnNode<S> {
     fn ports(p: &mut PortSet) -> Result<DqnPorts<S>, NodeError> {
         Ok(DqnPorts {
             states: p.input("state", S::TOPIC, "the world's state every step")?,
-            commands: p.output("command", S::COMMAND, "one command per state")?,
+            commands: p.output("command", actuation::proposed(), "one command per state")?,
             status: p.output(
                 "status",
                 LEARNER_DQN,

@@ -17,6 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
+use reflex_runtime::actuation;
 use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
@@ -156,7 +157,7 @@ impl<S: TrialTask> Role for HougenNode<S> {
     fn ports(p: &mut PortSet) -> Result<HougenPorts<S>, NodeError> {
         Ok(HougenPorts {
             states: p.input("state", S::TOPIC, "the world's state every tick")?,
-            commands: p.output("command", S::COMMAND, "one command per state")?,
+            commands: p.output("command", actuation::proposed(), "one command per state")?,
             partitions: p.output(
                 "partition",
                 LEARNER_PARTITION,

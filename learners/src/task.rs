@@ -3,25 +3,16 @@
 //! runs on any [`FeatureTask`], the tabular learners on any [`TabularTask`], Hougen's
 //! learner on any [`TrialTask`]; each world registers the variants it supports.
 //!
-//! Every learner publishes its world's command type, on the world's command stream, so the
-//! meaning of a command's fields is the world's to state (see its type's docs).
+//! Every learner answers each state with one command of its world's type
+//! ([`WorldState::Command`]) on `learner/command`, so the meaning of a command's fields is
+//! the world's to state (see its type's docs).
 
-use reflex_runtime::message::Message;
 use reflex_runtime::samples::TrialOutcome;
-use reflex_runtime::topic::Topic;
 use reflex_runtime::world::WorldState;
-
-/// A world state a learner answers with one command per tick.
-pub trait CommandedState: WorldState {
-    /// The command the world takes.
-    type Command: Message + Copy + Default + Send + 'static;
-    /// The stream the learner publishes it on, unless remapped.
-    const COMMAND: Topic<Self::Command>;
-}
 
 /// An episodic world with a discrete action set, as the action-value learners see it:
 /// one state per step, the reward the last action earned, and how the episode stands.
-pub trait EpisodicTask: CommandedState {
+pub trait EpisodicTask: WorldState {
     /// Steps taken in this episode (0 on its first state).
     fn step(&self) -> u32;
     /// The reward the last action earned (0 on an episode's first state).
@@ -88,7 +79,7 @@ pub const MAX_TRIAL_INPUTS: usize = crate::status::PARTITION_MAX_DIMS;
 
 /// A world in trials, each ending in an outcome, whose learner maps a few real inputs to
 /// one continuous control (Hougen's trailer-backing learner).
-pub trait TrialTask: CommandedState {
+pub trait TrialTask: WorldState {
     /// The learner's inputs now, and how many of them are in use (the world's count: a
     /// second trailer adds one).
     fn inputs(&self) -> ([f64; MAX_TRIAL_INPUTS], usize);

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use reflex_runtime::actuation;
 use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
@@ -172,7 +173,7 @@ impl<S: TabularTask> Role for TdNode<S> {
     fn ports(p: &mut PortSet) -> Result<TdPorts<S>, NodeError> {
         Ok(TdPorts {
             states: p.input("state", S::TOPIC, "the world's state every tick")?,
-            commands: p.output("command", S::COMMAND, "one command per state")?,
+            commands: p.output("command", actuation::proposed(), "one command per state")?,
             status: p.output("status", LEARNER_TD, "ε and the return, once per episode")?,
         })
     }

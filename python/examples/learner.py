@@ -36,19 +36,23 @@ SHADOW_STATES = 10
 MAX_STEERING = math.radians(30.0)
 
 
+#: Backing up at the trailer world's full speed, m/s.
+BACKING_SPEED = -0.2
+
+
 def policy(state):
-    """Steering (rad) and throttle (−1 backs up) for a trailer state."""
+    """Steering angle (rad) and speed (m/s, negative backs up) for a trailer state."""
     hitch = state.hitch_angles[0]
     steering = 2.0 * hitch + 1.0 * state.goal_angle
-    return max(-MAX_STEERING, min(MAX_STEERING, steering)), -1.0
+    return max(-MAX_STEERING, min(MAX_STEERING, steering)), BACKING_SPEED
 
 
 class Port:
     """A publisher and its event notifier: how a reflex topic is written."""
 
-    def __init__(self, node, domain, topic):
+    def __init__(self, node, domain, topic, message_type):
         name = iox2.ServiceName.new(rt.service_name(domain, topic))
-        self.type = rt.TOPICS[topic]
+        self.type = message_type
         self.publisher = node.service_builder(name).publish_subscribe(self.type).open().publisher_builder().create()
         self.notifier = node.service_builder(name).event().open().notifier_builder().create()
         self.sequence = 0
@@ -75,8 +79,9 @@ def main():
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     node = rt.node()
     states = rt.subscriber(node, domain, "trailer/state")
-    commands = Port(node, domain, "learner/command")
-    status = Port(node, domain, "graph/status")
+    # The actuation path carries the world's own command type: the trailer's here.
+    commands = Port(node, domain, "learner/command", rt.TrailerCommand)
+    status = Port(node, domain, "graph/status", rt.NodeStatus)
     answered = 0
     print(f"learner.py: domain {domain}, node {node_index}, incarnation {incarnation}", flush=True)
     while not stop:
@@ -88,9 +93,8 @@ def main():
                 break  # iceoryx2 saw SIGTERM/SIGINT
             continue
         state = sample.payload().contents
-        steering, throttle = policy(state)
-        cmd = rt.SteeringCommand()
-        cmd.steering, cmd.throttle = steering, throttle
+        cmd = rt.TrailerCommand()
+        cmd.steering_angle, cmd.speed = policy(state)
         commands.send(cmd, state.header.tick, node_index, incarnation)
         answered += 1
         if answered == SHADOW_STATES:

@@ -68,12 +68,21 @@ def node(name=None):
 def open_service(node, domain, topic, topics=None):
     """Opens the publish-subscribe service of a running graph's topic (never creates it).
 
-    ``topics`` maps topic names to message classes: a module generated for a graph of
-    your own (``reflex types --python --graph <graph>``) has one as its ``TOPICS``; the
-    default is reflex's own."""
+    ``topics`` maps topic names to message classes: a module generated for a graph
+    (``reflex types --python --graph <graph>``) has one as its ``TOPICS``; the default is
+    reflex's own, which leaves out the actuation path's topics (``learner/command``,
+    ``actuator/command``, ``actuator/applied``): they carry the world's own command type,
+    so name it (``{"learner/command": TrailerCommand}``)."""
     import iceoryx2 as iox2
 
-    t = (TOPICS if topics is None else topics)[topic]
+    table = TOPICS if topics is None else topics
+    if topic not in table:
+        raise KeyError(
+            f"topic {topic!r} is not in the topic table; the actuation path's topics carry "
+            "the world's command type: pass topics={topic: <its class>}, or the TOPICS of "
+            "`reflex types --python --graph <graph>`"
+        )
+    t = table[topic]
     return node.service_builder(iox2.ServiceName.new(service_name(domain, topic))).publish_subscribe(t).open()
 
 

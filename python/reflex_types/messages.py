@@ -99,56 +99,12 @@ class TrialResult(Message):
     ]
 
 
-class SteeringCommand(Message):
-    """The learner's proposed command for one tick (stream `learner/command`)."""
-
-    _rust_name = "reflex::SteeringCommand"
-    _fields_ = [
-        # Common header; `tick` is the state tick this command answers.
-        ("header", SampleHeader),
-        # Front-wheel steering angle, rad, positive to the left.
-        ("steering", ctypes.c_double),
-        # Normalized drive, -1 (full reverse) to +1 (full forward).
-        ("throttle", ctypes.c_double),
-    ]
-
-
-class ActuatorCommand(Message):
-    """The command approved by the safety supervisor (stream `actuator/command`)."""
-
-    _rust_name = "reflex::ActuatorCommand"
-    _fields_ = [
-        # Common header; `tick` is the state tick this command answers.
-        ("header", SampleHeader),
-        # Approved steering angle, rad.
-        ("steering", ctypes.c_double),
-        # Approved normalized drive, -1 to +1.
-        ("throttle", ctypes.c_double),
-        # Bit set of the supervisor rules that changed this command (see `actuators`).
-        ("interventions", ctypes.c_uint32),
-        # Reserved; always 0.
-        ("reserved", ctypes.c_uint32),
-    ]
-
-
-class AppliedActuation(Message):
-    """What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`)."""
-
-    _rust_name = "reflex::AppliedActuation"
-    _fields_ = [
-        # Common header; `tick` is the state tick this actuation answers.
-        ("header", SampleHeader),
-        # Steering angle at the wheels, rad.
-        ("steering", ctypes.c_double),
-        # Signed longitudinal speed, m/s (negative is reverse).
-        ("speed", ctypes.c_double),
-    ]
-
-
 class SafetyEvent(Message):
-    """One intervention of the safety layer (stream `safety/events`): which rule changed which
-    command at which tick. Published by the safety supervisor, and by the actuator bridge
-    when its watchdog fires.
+    """One intervention of the safety layer (stream `safety/events`): which rule changed the
+    command of which tick. Published by the safety supervisor, and by the actuator bridge
+    when its watchdog fires. The command itself, as proposed and as approved, is on
+    `learner/command` and `actuator/command` under the same tick, in the world's own type
+    (the supervisor publishes a tick's events before its command).
     """
 
     _rust_name = "reflex::SafetyEvent"
@@ -157,16 +113,8 @@ class SafetyEvent(Message):
         ("header", SampleHeader),
         # A [`SafetyRule`] code.
         ("rule", ctypes.c_uint32),
-        # 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
+        # 1 if there was a learner command to check, 0 if it was missing.
         ("had_command", ctypes.c_uint32),
-        # The command as proposed: steering, rad.
-        ("before_steering", ctypes.c_double),
-        # The command as proposed: throttle.
-        ("before_throttle", ctypes.c_double),
-        # The command that went out: steering, rad.
-        ("after_steering", ctypes.c_double),
-        # The command that went out: throttle.
-        ("after_throttle", ctypes.c_double),
     ]
 
 
@@ -228,6 +176,20 @@ class TrailerState(Message):
         ("trailers", (Pose2) * 2),
         # Goal position, m.
         ("goal", (ctypes.c_double) * 2),
+    ]
+
+
+class TrailerCommand(Message):
+    """The rig's command for one tick: front-wheel angle and speed."""
+
+    _rust_name = "reflex::TrailerCommand"
+    _fields_ = [
+        # Common header; `tick` is the state tick this command answers.
+        ("header", SampleHeader),
+        # Front-wheel steering angle, rad, positive to the left.
+        ("steering_angle", ctypes.c_double),
+        # Signed speed of the cab's rear axle, m/s; negative backs up.
+        ("speed", ctypes.c_double),
     ]
 
 
@@ -304,6 +266,23 @@ class NavState(Message):
     ]
 
 
+class NavCommand(Message):
+    """The navigation robot's command for one step: one of the paper's three actions, as two
+    controls. Forward wins when both are set; neither (the safe command) holds the robot
+    still for the step.
+    """
+
+    _rust_name = "reflex::NavCommand"
+    _fields_ = [
+        # Common header; `tick` is the state tick this command answers.
+        ("header", SampleHeader),
+        # Above 0: step ahead by the world's `step_mm`.
+        ("forward", ctypes.c_double),
+        # Above 0: turn left (counter-clockwise) by the world's `turn_deg`; below 0: right.
+        ("turn", ctypes.c_double),
+    ]
+
+
 class TdLearnerStatus(Message):
     """A tabular learner's progress, once per episode (stream `learner/td`)."""
 
@@ -375,6 +354,8 @@ class TurtleState(Message):
         ("action_count", ctypes.c_uint32),
         # The outer actions' yaw rate, rad/s.
         ("max_angular_speed", ctypes.c_float),
+        # The forward speed every action asks for, m/s.
+        ("linear_speed", ctypes.c_double),
         # Robot pose: position, m, and heading, rad counter-clockwise from +x.
         ("pose", Pose2),
         # Linear velocity applied over the last step, m/s.
@@ -408,6 +389,22 @@ class TurtleState(Message):
         # The scan, m: beam i points `angle_min + i * angle_increment` from the heading;
         # entries past `beam_count` are zero.
         ("ranges", (ctypes.c_float) * 360),
+    ]
+
+
+class TurtleCommand(Message):
+    """The robot's velocity command for one step: a differential drive's two velocities, as
+    in ROS 2's `geometry_msgs/Twist` (`linear.x`, `angular.z`).
+    """
+
+    _rust_name = "reflex::TurtleCommand"
+    _fields_ = [
+        # Common header; `tick` is the state tick this command answers.
+        ("header", SampleHeader),
+        # Forward speed, m/s; negative backs up.
+        ("linear_velocity", ctypes.c_double),
+        # Yaw rate, rad/s, positive to the left (counter-clockwise).
+        ("angular_velocity", ctypes.c_double),
     ]
 
 
@@ -445,18 +442,18 @@ MESSAGE_TYPES = [
     GraphControl,
     NodeStatus,
     TrialResult,
-    SteeringCommand,
-    ActuatorCommand,
-    AppliedActuation,
     SafetyEvent,
     EStop,
     Pose2,
     TrailerState,
+    TrailerCommand,
     LearnerPartition,
     NavState,
+    NavCommand,
     TdLearnerStatus,
     Cylinder,
     TurtleState,
+    TurtleCommand,
     DqnLearnerStatus,
 ]
 
@@ -465,9 +462,6 @@ TOPICS = {
     "graph/control": GraphControl,
     "graph/status": NodeStatus,
     "world/trials": TrialResult,
-    "learner/command": SteeringCommand,
-    "actuator/command": ActuatorCommand,
-    "actuator/applied": AppliedActuation,
     "safety/events": SafetyEvent,
     "safety/estop": EStop,
     "trailer/state": TrailerState,

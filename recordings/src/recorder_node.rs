@@ -82,7 +82,7 @@ impl RecordedTopic {
         setup: &Setup,
         mcap: &mut McapRecording,
         topic: &GraphTopic,
-        derived_channels: fn(&MessageType) -> &'static [DerivedChannel],
+        derived_channels: fn(&str, &MessageType) -> &'static [DerivedChannel],
     ) -> Result<Self, BoxError> {
         let ty = &topic.message;
         let subscriber = RawSubscriber::open_described(
@@ -95,7 +95,7 @@ impl RecordedTopic {
         )?;
         let channel = crate::ros::add_channel(mcap, &topic.name, ty)?;
         let mut derived = Vec::new();
-        for d in derived_channels(ty) {
+        for d in derived_channels(&topic.name, ty) {
             let ch = mcap.add_topic(
                 &format!("/{}", d.topic),
                 d.schema_name,

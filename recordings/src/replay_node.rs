@@ -18,7 +18,7 @@ use serde::Deserialize;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrialResult};
+use reflex_runtime::samples::TrialResult;
 use reflex_runtime::world::{WorldPorts, WorldState};
 
 use crate::replay::{read_recording, recording_path};
@@ -123,9 +123,9 @@ impl<S: WorldState + core::fmt::Debug> Role for ReplayNode<S> {
 }
 
 impl<S: WorldState + core::fmt::Debug> ClockRole for ReplayNode<S> {
-    type Actuation = AppliedActuation;
+    type Actuation = S::Command;
 
-    fn actuation(p: &WorldPorts<S>) -> &Input<AppliedActuation> {
+    fn actuation(p: &WorldPorts<S>) -> &Input<S::Command> {
         &p.applied
     }
 
@@ -151,5 +151,5 @@ impl<S: WorldState + core::fmt::Debug> ClockRole for ReplayNode<S> {
     }
 
     /// The actuations do not steer a recorded rig: the next tick is the next recorded one.
-    fn advance(&mut self, _: Option<&AppliedActuation>) {}
+    fn advance(&mut self, _: Option<&S::Command>) {}
 }

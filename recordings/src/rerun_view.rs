@@ -4,10 +4,10 @@
 //! Timelines: `tick` (the control tick) and `sample_time` (seconds since the first sample).
 //! Entities every recording has:
 //! - `/<topic>/<field>`: every scalar field of every stream, as plots ([`crate::plots`]);
-//! - `signals/*`: the learner's and the supervisor's steering, the applied speed;
 //! - `trials/*`: each trial's outcome, the running success rate, and a log line per trial;
-//! - `supervisor/interventions`: every `safety/events` intervention (rule, tick, command
-//!   before and after) as a warning text entry, and e-stop changes;
+//! - `supervisor/interventions`: every `safety/events` intervention (rule, tick, whether
+//!   there was a command) as a warning text entry, and e-stop changes; the commands
+//!   themselves are plotted under their topics;
 //! - `graph/events`: lifecycle messages.
 //!
 //! The world's own drawing and the layout come from its [`WorldView`] (the trailer rig,
@@ -16,8 +16,8 @@
 use std::path::Path;
 
 use reflex_runtime::samples::{
-    ActuatorCommand, AppliedActuation, EStop, EStopCommand, GraphControl, NodeStatus, SafetyEvent,
-    SafetyRule, SampleHeader, SteeringCommand, TrialOutcome, TrialResult,
+    EStop, EStopCommand, GraphControl, NodeStatus, SafetyEvent, SafetyRule, SampleHeader,
+    TrialOutcome, TrialResult,
 };
 
 use crate::plots::StreamPlots;
@@ -53,10 +53,6 @@ impl<V> core::fmt::Debug for RerunView<V> {
             .field("path", &self.path)
             .finish()
     }
-}
-
-fn deg(rad: f64) -> f64 {
-    rad.to_degrees()
 }
 
 impl<V: WorldView> RerunView<V> {
@@ -122,13 +118,7 @@ impl<V: WorldView> RerunView<V> {
                 reason: e.to_string(),
             })?;
         }
-        if let Some(c) = d.get::<SteeringCommand>() {
-            self.scalar("signals/steering_deg/learner", &h, deg(c.steering))?
-        } else if let Some(c) = d.get::<ActuatorCommand>() {
-            self.scalar("signals/steering_deg/approved", &h, deg(c.steering))?
-        } else if let Some(a) = d.get::<AppliedActuation>() {
-            self.scalar("signals/speed_mps", &h, a.speed)?
-        } else if let Some(t) = d.get::<TrialResult>() {
+        if let Some(t) = d.get::<TrialResult>() {
             self.log_trial(&t)?
         } else if let Some(n) = d.get::<NodeStatus>() {
             self.rec
@@ -187,25 +177,16 @@ impl<V: WorldView> RerunView<V> {
 
     fn log_safety_event(&mut self, e: &SafetyEvent) -> Result<(), RerunError> {
         let rule = SafetyRule::from_code(e.rule).map_or("unknown rule", SafetyRule::name);
-        let before = if e.had_command != 0 {
-            format!(
-                "steering {:.1}°, throttle {:.2}",
-                deg(e.before_steering),
-                e.before_throttle
-            )
+        let had = if e.had_command != 0 {
+            ""
         } else {
-            "no command".to_string()
+            " (no learner command)"
         };
         self.rec
             .log(
                 "supervisor/interventions",
-                &rerun::TextLog::new(format!(
-                    "tick {}: {rule}: {before} → steering {:.1}°, throttle {:.2}",
-                    e.header.tick,
-                    deg(e.after_steering),
-                    e.after_throttle
-                ))
-                .with_level(rerun::TextLogLevel::WARN),
+                &rerun::TextLog::new(format!("tick {}: {rule}{had}", e.header.tick))
+                    .with_level(rerun::TextLogLevel::WARN),
             )
             .map_err(|e| self.err(e))
     }

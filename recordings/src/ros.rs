@@ -114,22 +114,29 @@ pub fn add_channel(
 /// One example of every message kind of `catalogue`, every field set to a distinct value
 /// ([`MessageType::example_bytes`]), written to an MCAP file at `path` under the topics
 /// they are recorded on, with the standard-type copies `derived` gives: what format checks
-/// against other readers decode. Returns, per topic, the message's ROS 2 fields in JSON.
+/// against other readers decode. A topic that carries several types (the actuation path's,
+/// one per world) has its first under its name and each further one under
+/// `<topic>/<short type name>`, so every channel has one schema. Returns, per channel
+/// topic, the message's ROS 2 fields in JSON.
 pub fn write_every_message_kind(
     path: &Path,
     catalogue: &[CatalogueTopic],
-    derived: &dyn Fn(&MessageType) -> &'static [DerivedChannel],
+    derived: &dyn Fn(&str, &MessageType) -> &'static [DerivedChannel],
 ) -> Result<BTreeMap<String, serde_json::Value>, Box<dyn std::error::Error>> {
     let mut file = McapRecording::create(path)?;
     let mut expected = BTreeMap::new();
     for (i, entry) in catalogue.iter().enumerate() {
         let ty = &entry.message;
         let bytes = ty.example_bytes();
-        let channel = add_channel(&mut file, entry.spec.name, ty)?;
+        let mut topic = entry.spec.name.to_string();
+        if expected.contains_key(&format!("/{topic}")) {
+            topic = format!("{topic}/{}", ty.short_name());
+        }
+        let channel = add_channel(&mut file, &topic, ty)?;
         let log_time = read_header(&bytes).map_or(i as u64, |h| h.timestamp_ns);
         file.write(channel, i as u64, log_time, &cdr::encode(ty, &bytes)?)?;
-        expected.insert(format!("/{}", entry.spec.name), json::to_json(ty, &bytes));
-        for d in derived(ty) {
+        expected.insert(format!("/{topic}"), json::to_json(ty, &bytes));
+        for d in derived(entry.spec.name, ty) {
             let channel = file.add_topic(
                 &format!("/{}", d.topic),
                 d.schema_name,

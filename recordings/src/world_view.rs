@@ -87,8 +87,8 @@ pub trait WorldView: Send + Sized + 'static {
     fn blueprint(&self) -> rerun::blueprint::Blueprint;
     /// Draws `sample` if it is one of this view's (the clock and time are set already).
     fn log(&mut self, out: &mut ViewOut<'_>, sample: &Decoded) -> rerun::RecordingStreamResult<()>;
-    /// The standard-type copies of a stream of type `ty`.
-    fn derived_channels(_ty: &MessageType) -> &'static [DerivedChannel] {
+    /// The standard-type copies of stream `topic`, of type `ty`.
+    fn derived_channels(_topic: &str, _ty: &MessageType) -> &'static [DerivedChannel] {
         &[]
     }
 }

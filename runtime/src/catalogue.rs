@@ -19,7 +19,8 @@ pub struct CatalogueTopic {
 }
 
 /// The catalogue of a binary whose roles are `roles`: the framework's topics first, then
-/// the roles' in registration order, each name once.
+/// the roles' in registration order, each topic once per message type. A name can carry
+/// several types: the actuation path's topics carry each world's command type.
 pub fn of_roles(roles: &[RoleSpec]) -> Vec<CatalogueTopic> {
     let mut out: Vec<CatalogueTopic> = topics::FRAMEWORK
         .iter()
@@ -29,7 +30,10 @@ pub fn of_roles(roles: &[RoleSpec]) -> Vec<CatalogueTopic> {
         })
         .collect();
     for port in roles.iter().flat_map(|r| (r.ports)()) {
-        if !out.iter().any(|c| c.spec.name == port.default_topic()) {
+        let known = |c: &CatalogueTopic| {
+            c.spec.name == port.default_topic() && c.message.type_name == port.message.type_name
+        };
+        if !out.iter().any(known) {
             out.push(CatalogueTopic {
                 spec: port.spec,
                 message: port.message,

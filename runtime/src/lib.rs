@@ -5,6 +5,7 @@
 //! register their roles ([`role::Role`], [`registry::Registry`]); the `reflex` binary, or
 //! a user's binary, puts them together.
 
+pub mod actuation;
 pub mod catalogue;
 pub mod checkpoint;
 pub mod clock;

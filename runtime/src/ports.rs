@@ -6,7 +6,7 @@
 //! fn ports(p: &mut PortSet) -> Result<Self::Ports, NodeError> {
 //!     Ok(LearnerPorts {
 //!         state: p.input("state", TRAILER_STATE, "the world's state every tick")?,
-//!         command: p.output("command", topics::LEARNER_COMMAND, "the proposed command")?,
+//!         command: p.output("command", actuation::proposed(), "the proposed command")?,
 //!     })
 //! }
 //! ```

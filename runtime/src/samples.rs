@@ -69,49 +69,6 @@ impl TrialOutcome {
     }
 }
 
-/// The learner's proposed command for one tick (stream `learner/command`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
-#[repr(C)]
-#[message(type_name = "reflex::SteeringCommand")]
-pub struct SteeringCommand {
-    /// Common header; `tick` is the state tick this command answers.
-    pub header: SampleHeader,
-    /// Front-wheel steering angle, rad, positive to the left.
-    pub steering: f64,
-    /// Normalized drive, -1 (full reverse) to +1 (full forward).
-    pub throttle: f64,
-}
-
-/// The command approved by the safety supervisor (stream `actuator/command`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
-#[repr(C)]
-#[message(type_name = "reflex::ActuatorCommand")]
-pub struct ActuatorCommand {
-    /// Common header; `tick` is the state tick this command answers.
-    pub header: SampleHeader,
-    /// Approved steering angle, rad.
-    pub steering: f64,
-    /// Approved normalized drive, -1 to +1.
-    pub throttle: f64,
-    /// Bit set of the supervisor rules that changed this command (see `actuators`).
-    pub interventions: u32,
-    /// Reserved; always 0.
-    pub reserved: u32,
-}
-
-/// What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
-#[repr(C)]
-#[message(type_name = "reflex::AppliedActuation")]
-pub struct AppliedActuation {
-    /// Common header; `tick` is the state tick this actuation answers.
-    pub header: SampleHeader,
-    /// Steering angle at the wheels, rad.
-    pub steering: f64,
-    /// Signed longitudinal speed, m/s (negative is reverse).
-    pub speed: f64,
-}
-
 /// One finished trial (stream `world/trials`), published by the world simulation.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
@@ -198,8 +155,8 @@ pub struct GraphControl {
     pub reserved: u32,
 }
 
-/// The safety rules, as carried in [`SafetyEvent::rule`] and as bits of
-/// [`ActuatorCommand::interventions`]. The codes and names are part of the wire contract.
+/// The safety rules, as carried in [`SafetyEvent::rule`]; each code is one bit, so a set
+/// of rules is their OR. The codes and names are part of the wire contract.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum SafetyRule {
@@ -264,9 +221,11 @@ impl SafetyRule {
     }
 }
 
-/// One intervention of the safety layer (stream `safety/events`): which rule changed which
-/// command at which tick. Published by the safety supervisor, and by the actuator bridge
-/// when its watchdog fires.
+/// One intervention of the safety layer (stream `safety/events`): which rule changed the
+/// command of which tick. Published by the safety supervisor, and by the actuator bridge
+/// when its watchdog fires. The command itself, as proposed and as approved, is on
+/// `learner/command` and `actuator/command` under the same tick, in the world's own type
+/// (the supervisor publishes a tick's events before its command).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
 #[repr(C)]
 #[message(type_name = "reflex::SafetyEvent")]
@@ -275,16 +234,8 @@ pub struct SafetyEvent {
     pub header: SampleHeader,
     /// A [`SafetyRule`] code.
     pub rule: u32,
-    /// 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
+    /// 1 if there was a learner command to check, 0 if it was missing.
     pub had_command: u32,
-    /// The command as proposed: steering, rad.
-    pub before_steering: f64,
-    /// The command as proposed: throttle.
-    pub before_throttle: f64,
-    /// The command that went out: steering, rad.
-    pub after_steering: f64,
-    /// The command that went out: throttle.
-    pub after_throttle: f64,
 }
 
 /// E-stop commands in [`EStop::engage`].
@@ -342,13 +293,10 @@ mod tests {
     fn layouts_are_fixed_and_padding_free() {
         // These sizes are part of the cross-language contract; a change here is breaking.
         assert_eq!(size_of::<SampleHeader>(), 32);
-        assert_eq!(size_of::<SteeringCommand>(), 48);
-        assert_eq!(size_of::<ActuatorCommand>(), 56);
-        assert_eq!(size_of::<AppliedActuation>(), 48);
         assert_eq!(size_of::<TrialResult>(), 48);
         assert_eq!(size_of::<NodeStatus>(), 48);
         assert_eq!(size_of::<GraphControl>(), 48);
-        assert_eq!(size_of::<SafetyEvent>(), 32 + 8 + 32);
+        assert_eq!(size_of::<SafetyEvent>(), 32 + 8);
         assert_eq!(size_of::<EStop>(), 32 + 8 + 32);
     }
 
@@ -358,9 +306,6 @@ mod tests {
         // type checks; reading it is harmless.
         let names = unsafe {
             [
-                <SteeringCommand as ZeroCopySend>::type_name(),
-                <ActuatorCommand as ZeroCopySend>::type_name(),
-                <AppliedActuation as ZeroCopySend>::type_name(),
                 <TrialResult as ZeroCopySend>::type_name(),
                 <NodeStatus as ZeroCopySend>::type_name(),
                 <GraphControl as ZeroCopySend>::type_name(),
@@ -371,9 +316,6 @@ mod tests {
         assert_eq!(
             names,
             [
-                "reflex::SteeringCommand",
-                "reflex::ActuatorCommand",
-                "reflex::AppliedActuation",
                 "reflex::TrialResult",
                 "reflex::NodeStatus",
                 "reflex::GraphControl",

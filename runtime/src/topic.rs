@@ -293,7 +293,7 @@ pub(crate) fn publisher_error(
             TopicError::PublisherLimit {
                 topic: full.to_string(),
                 max: spec.max_publishers,
-                hint: if spec.name == crate::topics::ACTUATOR_COMMAND.spec.name {
+                hint: if spec.name == crate::actuation::ACTUATOR_COMMAND.name {
                     ": only the safety supervisor may command the actuators"
                 } else {
                     ""

@@ -6,19 +6,20 @@
 //! | `graph/control` | [`GraphControl`] | launcher | every node | once per run |
 //! | `graph/status` | [`NodeStatus`] | every node | launcher | on lifecycle changes |
 //! | `world/trials` | [`TrialResult`] | world simulation | launcher | once per trial |
-//! | `learner/command` | [`SteeringCommand`] | learner | supervisor | every tick |
-//! | `actuator/command` | [`ActuatorCommand`] | safety supervisor (only) | actuator bridge | every tick |
-//! | `actuator/applied` | [`AppliedActuation`] | actuator bridge | trailer simulation | every tick |
+//! | `learner/command` | the world's command | learner | supervisor | every tick |
+//! | `actuator/command` | the world's command | safety supervisor (only) | actuator bridge | every tick |
+//! | `actuator/applied` | the world's command | actuator bridge | world simulation | every tick |
 //! | `safety/events` | [`SafetyEvent`] | supervisor, bridge | recorder, tools | per intervention |
 //! | `safety/estop` | [`EStop`] | operators (`reflex estop`) | supervisor | on demand |
+//!
+//! The actuation path's three topics carry each world's own command type, so they are
+//! declared with it, in [`crate::actuation`].
 //!
 //! The iceoryx2 service name is `reflex/<domain>/<topic>`; the domain defaults to the graph
 //! name.
 
-use crate::samples::{
-    ActuatorCommand, AppliedActuation, EStop, GraphControl, NodeStatus, SafetyEvent,
-    SteeringCommand, TrialResult,
-};
+use crate::actuation;
+use crate::samples::{EStop, GraphControl, NodeStatus, SafetyEvent, TrialResult};
 use crate::topic::{Topic, TopicEntry, TopicSpec};
 
 /// Processes that may open one topic: the four nodes, the launcher, a recorder and tools.
@@ -80,41 +81,6 @@ pub const fn control_stream(name: &'static str, max_publishers: usize) -> TopicS
     }
 }
 
-/// Learner → supervisor: the proposed command. Two publishers, so a replacement learner can
-/// run beside the old one during a hot-swap.
-pub const LEARNER_COMMAND: Topic<SteeringCommand> = Topic::new(TopicSpec {
-    name: "learner/command",
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// Supervisor → bridge: the approved command. Exactly one publisher: only the safety
-/// supervisor can command the actuators.
-pub const ACTUATOR_COMMAND: Topic<ActuatorCommand> = Topic::new(TopicSpec {
-    name: "actuator/command",
-    max_publishers: 1,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
-/// Bridge → simulation: what was applied at the wheels.
-pub const ACTUATOR_APPLIED: Topic<AppliedActuation> = Topic::new(TopicSpec {
-    name: "actuator/applied",
-    max_publishers: 1,
-    max_subscribers: 8,
-    subscriber_buffer: CONTROL_BUFFER,
-    history: 0,
-    lossless: false,
-    max_nodes: MAX_NODES,
-});
-
 /// Supervisor and bridge → recorder and tools: every intervention. At most one per rule per
 /// tick, so the buffer rides out a flood from a broken learner; lossy, so no reader can
 /// hold up the safety layer.
@@ -147,16 +113,22 @@ pub const FRAMEWORK: &[TopicEntry] = &[
     GRAPH_CONTROL.entry(),
     GRAPH_STATUS.entry(),
     WORLD_TRIALS.entry(),
-    LEARNER_COMMAND.entry(),
-    ACTUATOR_COMMAND.entry(),
-    ACTUATOR_APPLIED.entry(),
     SAFETY_EVENTS.entry(),
     SAFETY_ESTOP.entry(),
 ];
 
-/// Looks a topic up by its relative name.
+/// The actuation path's topics, whose type is the world's.
+pub static ACTUATION: [TopicSpec; 3] = [
+    actuation::LEARNER_COMMAND,
+    actuation::ACTUATOR_COMMAND,
+    actuation::ACTUATOR_APPLIED,
+];
+
+/// Looks a framework topic (typed or the actuation path's) up by its relative name.
 pub fn spec(name: &str) -> Option<&'static TopicSpec> {
-    entry(name).map(|e| &e.spec)
+    entry(name)
+        .map(|e| &e.spec)
+        .or_else(|| ACTUATION.iter().find(|s| s.name == name))
 }
 
 /// Looks a topic and its sample type up by its relative name.

@@ -81,35 +81,17 @@ class NodeStatus(Message):
     ]
 
 
-class AppliedActuation(Message):
-    """What the actuator bridge applied to the simulated vehicle (stream `actuator/applied`)."""
+class TrailerCommand(Message):
+    """The rig's command for one tick: front-wheel angle and speed."""
 
-    _rust_name = "reflex::AppliedActuation"
-    _fields_ = [
-        # Common header; `tick` is the state tick this actuation answers.
-        ("header", SampleHeader),
-        # Steering angle at the wheels, rad.
-        ("steering", ctypes.c_double),
-        # Signed longitudinal speed, m/s (negative is reverse).
-        ("speed", ctypes.c_double),
-    ]
-
-
-class ActuatorCommand(Message):
-    """The command approved by the safety supervisor (stream `actuator/command`)."""
-
-    _rust_name = "reflex::ActuatorCommand"
+    _rust_name = "reflex::TrailerCommand"
     _fields_ = [
         # Common header; `tick` is the state tick this command answers.
         ("header", SampleHeader),
-        # Approved steering angle, rad.
-        ("steering", ctypes.c_double),
-        # Approved normalized drive, -1 to +1.
-        ("throttle", ctypes.c_double),
-        # Bit set of the supervisor rules that changed this command (see `actuators`).
-        ("interventions", ctypes.c_uint32),
-        # Reserved; always 0.
-        ("reserved", ctypes.c_uint32),
+        # Front-wheel steering angle, rad, positive to the left.
+        ("steering_angle", ctypes.c_double),
+        # Signed speed of the cab's rear axle, m/s; negative backs up.
+        ("speed", ctypes.c_double),
     ]
 
 
@@ -124,20 +106,6 @@ class ImuSample(Message):
         ("yaw_rate", ctypes.c_double),
         # Speed of the cab's rear axle, m/s.
         ("speed", ctypes.c_double),
-    ]
-
-
-class SteeringCommand(Message):
-    """The learner's proposed command for one tick (stream `learner/command`)."""
-
-    _rust_name = "reflex::SteeringCommand"
-    _fields_ = [
-        # Common header; `tick` is the state tick this command answers.
-        ("header", SampleHeader),
-        # Front-wheel steering angle, rad, positive to the left.
-        ("steering", ctypes.c_double),
-        # Normalized drive, -1 (full reverse) to +1 (full forward).
-        ("throttle", ctypes.c_double),
     ]
 
 
@@ -188,9 +156,11 @@ class EStop(Message):
 
 
 class SafetyEvent(Message):
-    """One intervention of the safety layer (stream `safety/events`): which rule changed which
-    command at which tick. Published by the safety supervisor, and by the actuator bridge
-    when its watchdog fires.
+    """One intervention of the safety layer (stream `safety/events`): which rule changed the
+    command of which tick. Published by the safety supervisor, and by the actuator bridge
+    when its watchdog fires. The command itself, as proposed and as approved, is on
+    `learner/command` and `actuator/command` under the same tick, in the world's own type
+    (the supervisor publishes a tick's events before its command).
     """
 
     _rust_name = "reflex::SafetyEvent"
@@ -199,16 +169,8 @@ class SafetyEvent(Message):
         ("header", SampleHeader),
         # A [`SafetyRule`] code.
         ("rule", ctypes.c_uint32),
-        # 1 if there was a command to check (`before_*` hold it), 0 if it was missing.
+        # 1 if there was a learner command to check, 0 if it was missing.
         ("had_command", ctypes.c_uint32),
-        # The command as proposed: steering, rad.
-        ("before_steering", ctypes.c_double),
-        # The command as proposed: throttle.
-        ("before_throttle", ctypes.c_double),
-        # The command that went out: steering, rad.
-        ("after_steering", ctypes.c_double),
-        # The command that went out: throttle.
-        ("after_throttle", ctypes.c_double),
     ]
 
 
@@ -277,10 +239,8 @@ MESSAGE_TYPES = [
     SampleHeader,
     GraphControl,
     NodeStatus,
-    AppliedActuation,
-    ActuatorCommand,
+    TrailerCommand,
     ImuSample,
-    SteeringCommand,
     LearnerPartition,
     EStop,
     SafetyEvent,
@@ -293,10 +253,10 @@ MESSAGE_TYPES = [
 TOPICS = {
     "graph/control": GraphControl,
     "graph/status": NodeStatus,
-    "actuator/applied": AppliedActuation,
-    "actuator/command": ActuatorCommand,
+    "actuator/applied": TrailerCommand,
+    "actuator/command": TrailerCommand,
     "imu/sample": ImuSample,
-    "learner/command": SteeringCommand,
+    "learner/command": TrailerCommand,
     "learner/partition": LearnerPartition,
     "safety/estop": EStop,
     "safety/events": SafetyEvent,

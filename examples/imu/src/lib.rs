@@ -14,7 +14,6 @@ use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::topic::{Topic, TopicSpec};
-use reflex_runtime::topics;
 use reflex_trailer::TrailerState;
 
 /// One IMU reading of the cab: yaw rate and speed over the ground.

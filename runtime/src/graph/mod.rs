@@ -451,7 +451,7 @@ impl Graph {
             None => self.file.nodes.get(index).is_some_and(|n| {
                 n.publishes
                     .iter()
-                    .any(|t| t.get_ref() == crate::topics::LEARNER_COMMAND.name())
+                    .any(|t| t.get_ref() == crate::actuation::LEARNER_COMMAND.name)
             }),
         }
     }
@@ -860,7 +860,7 @@ impl Resolution {
                 swappable: node
                     .publishes
                     .iter()
-                    .any(|t| t.get_ref() == crate::topics::LEARNER_COMMAND.name()),
+                    .any(|t| t.get_ref() == crate::actuation::LEARNER_COMMAND.name),
             },
         }
     }
@@ -1095,12 +1095,38 @@ fn check_cpus(file: &GraphFile, available_cpus: usize, loc: &Locator) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::actuation::{self, Actuation, Control};
     use crate::node::NodeError;
     use crate::ports::{Input, Output, PortSet};
     use crate::role::{ClockRole, Cx, LoopRole, Role, RoleError, RoleKind, Setup};
-    use crate::samples::{ActuatorCommand, AppliedActuation, SampleHeader, TrialResult};
+    use crate::samples::{SampleHeader, TrialResult};
     use crate::topic::Topic;
     use crate::topics;
+
+    /// A world's command, as a world crate declares one.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, reflex_message::Message)]
+    #[repr(C)]
+    #[message(type_name = "reflex::RigCommand")]
+    struct RigCommand {
+        header: SampleHeader,
+        speed: f64,
+    }
+    impl Actuation for RigCommand {
+        const CONTROLS: &'static [Control] = &[Control {
+            name: "speed",
+            unit: "m/s",
+            limit: 1.0,
+        }];
+        const DRIVE: usize = 0;
+        fn get(&self, _: usize) -> f64 {
+            self.speed
+        }
+        fn set(&mut self, _: usize, v: f64) {
+            self.speed = v;
+        }
+    }
+    type AppliedActuation = RigCommand;
+    type ActuatorCommand = RigCommand;
 
     /// A world's state, as a world crate declares one.
     #[derive(Debug, Clone, Copy, Default, PartialEq, reflex_message::Message)]
@@ -1135,7 +1161,7 @@ mod tests {
             Ok((
                 p.output("state", TRAILER_STATE, "")?,
                 p.output("trials", topics::WORLD_TRIALS, "")?,
-                p.input("applied", topics::ACTUATOR_APPLIED, "")?,
+                p.input("applied", actuation::applied(), "")?,
             ))
         }
         fn new(_: AnyParams, _: &mut Setup) -> Result<Self, RoleError> {
@@ -1186,8 +1212,8 @@ mod tests {
         "bridge",
         RoleKind::Loop,
         |p| (
-            p.input("command", topics::ACTUATOR_COMMAND, "")?,
-            p.output("applied", topics::ACTUATOR_APPLIED, "")?
+            p.input("command", actuation::approved(), "")?,
+            p.output("applied", actuation::applied(), "")?
         ),
         (Input<ActuatorCommand>, Output<AppliedActuation>)
     );
@@ -1197,7 +1223,7 @@ mod tests {
         RoleKind::Loop,
         |p| (
             p.input("state", TRAILER_STATE, "")?,
-            p.output("command", topics::ACTUATOR_COMMAND, "")?
+            p.output("command", actuation::approved(), "")?
         ),
         (Input<TrailerState>, Output<ActuatorCommand>)
     );
@@ -1403,8 +1429,7 @@ role = "bridge"
         .unwrap_err();
         assert_eq!(e.field, "nodes[1].remap.state");
         assert!(
-            e.message.contains("reflex::TrailerState")
-                && e.message.contains("reflex::AppliedActuation"),
+            e.message.contains("reflex::TrailerState") && e.message.contains("reflex::RigCommand"),
             "{e}"
         );
         // A new topic name is fine once someone publishes it.

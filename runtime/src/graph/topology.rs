@@ -45,7 +45,14 @@ pub(super) fn check(
                 port_uses(i, node, spec.name, &(spec.ports)(), loc, &mut uses)?
             }
             Resolution::Described(d) => port_uses(i, node, &d.role, &d.ports, loc, &mut uses)?,
-            Resolution::Listed => exec_uses(i, node, catalogue, loc, &mut uses)?,
+            Resolution::Listed => {}
+        }
+    }
+    // Exec nodes last: a topic whose type depends on the world takes the type the graph's
+    // roles give it.
+    for (i, (node, r)) in file.nodes.iter().zip(nodes).enumerate() {
+        if matches!(r, Resolution::Listed) {
+            exec_uses(i, node, catalogue, loc, &mut uses)?;
         }
     }
     check_types(&uses, loc)?;
@@ -203,18 +210,8 @@ fn exec_uses(
     ] {
         for (j, t) in list.iter().enumerate() {
             let field = format!("nodes[{i}].{key}[{j}]");
-            let Some(entry) = catalogue.iter().find(|c| c.spec.name == t.get_ref()) else {
-                let names: Vec<&str> = catalogue.iter().map(|e| e.spec.name).collect();
-                return Err(loc.at(
-                    t.span(),
-                    field,
-                    format!(
-                        "unknown topic {:?}; an exec node's topics are catalogue topics: {}",
-                        t.get_ref(),
-                        names.join(", ")
-                    ),
-                ));
-            };
+            let entry = exec_topic(t.get_ref(), catalogue, uses)
+                .map_err(|why| loc.at(t.span(), field.clone(), why))?;
             uses.entry(t.get_ref().clone()).or_default().push(Use {
                 node: node.name().to_string(),
                 what: format!("{key}[{j}]"),
@@ -228,6 +225,49 @@ fn exec_uses(
         }
     }
     Ok(())
+}
+
+/// The catalogue entry an exec node's topic `name` is: the only one of that name, or, for
+/// a name that carries several types (the actuation path's), the one the graph's roles
+/// use.
+fn exec_topic<'a>(
+    name: &str,
+    catalogue: &'a [CatalogueTopic],
+    uses: &Uses,
+) -> Result<&'a CatalogueTopic, String> {
+    let named: Vec<&CatalogueTopic> = catalogue.iter().filter(|c| c.spec.name == name).collect();
+    let types = || {
+        let t: Vec<&str> = named.iter().map(|c| c.message.type_name.as_str()).collect();
+        t.join(", ")
+    };
+    match named.as_slice() {
+        [] => {
+            let mut names: Vec<&str> = Vec::new();
+            for c in catalogue {
+                if !names.contains(&c.spec.name) {
+                    names.push(c.spec.name);
+                }
+            }
+            Err(format!(
+                "unknown topic {name:?}; an exec node's topics are catalogue topics: {}",
+                names.join(", ")
+            ))
+        }
+        [one] => Ok(one),
+        _ => {
+            let used = uses.get(name).and_then(|l| l.first());
+            named
+                .iter()
+                .find(|c| used.is_some_and(|u| u.type_name == c.message.type_name))
+                .copied()
+                .ok_or_else(|| {
+                    format!(
+                        "topic {name:?} carries the world's type ({}), and no role of this graph uses it to say which",
+                        types()
+                    )
+                })
+        }
+    }
 }
 
 /// One message type per topic: the catalogue's, if the topic is in it, else the first

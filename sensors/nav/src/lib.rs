@@ -10,12 +10,12 @@ pub mod view;
 pub mod world;
 
 pub use sim_node::NavSim;
-pub use state::{NAV_STATE, NavState};
+pub use state::{NAV_STATE, NavCommand, NavState};
 pub use view::NavView;
 pub use world::{NavAction, NavConfig, NavWorld};
 
-use reflex_actuators::SupervisorNode;
-use reflex_learners::TdNode;
+use reflex_actuators::{BridgeNode, SupervisorNode};
+use reflex_learners::{ChaosNode, TdNode};
 use reflex_recordings::Recorder;
 use reflex_runtime::registry::Registry;
 use reflex_runtime::role::RoleSpec;
@@ -23,11 +23,13 @@ use reflex_runtime::role::RoleSpec;
 /// The world's name, what its roles' variants are registered for.
 pub const WORLD: &str = "nav";
 
-/// Adds the navigation world: its simulation, the supervisor, the tabular learner and the
+/// Adds the navigation world: its simulation, the supervisor and bridge, the tabular learner and the
 /// recorder for its state, and its graph.
 pub fn register(r: &mut Registry) {
     r.role(RoleSpec::clock::<NavSim>().for_world(WORLD))
         .role(RoleSpec::of::<SupervisorNode<NavState>>().for_world(WORLD))
+        .role(RoleSpec::of::<BridgeNode<NavState>>().for_world(WORLD))
+        .role(RoleSpec::of::<ChaosNode<NavState>>().for_world(WORLD))
         .role(RoleSpec::of::<TdNode<NavState>>().for_world(WORLD))
         .role(RoleSpec::of::<Recorder<NavView>>().for_world(WORLD))
         .graph("nav", include_str!("../graphs/nav.toml"));

@@ -1,18 +1,17 @@
 //! The `nav-sim` role: runs [`NavWorld`] as the graph's clock. One tick is one action.
 //!
-//! The actuator path carries the discrete action as a steering/throttle pair (see
-//! [`action_command`]); the bridge's applied actuation is read back into an action here.
-//! Neutral (the supervisor's safe command, or the bridge's watchdog) holds the robot still
-//! for the tick, which costs the paper's −2.
+//! The actuator path carries the discrete action as a [`NavCommand`]; the applied one is
+//! read back into an action here. Neutral (the supervisor's safe command, or the bridge's
+//! watchdog) holds the robot still for the tick, which costs the paper's −2.
 
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrialOutcome, TrialResult};
+use reflex_runtime::samples::{TrialOutcome, TrialResult};
 use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::state::NavState;
-use crate::world::{NavAction, NavConfig, NavOutcome, NavWorld};
+use crate::state::{NavCommand, NavState};
+use crate::world::{NavConfig, NavOutcome, NavWorld};
 
 impl Params for NavConfig {
     fn validate(&self) -> Result<(), String> {
@@ -24,29 +23,6 @@ impl Params for NavConfig {
 
 /// `applied_action` when the robot was held still.
 pub const HELD: u32 = 3;
-
-/// The steering (rad) and throttle a learner sends for `action`: forward is throttle 1,
-/// a turn is ±`turn_deg` of steering with throttle 0.
-pub fn action_command(action: NavAction, turn_deg: f64) -> (f64, f64) {
-    match action {
-        NavAction::Forward => (0.0, 1.0),
-        NavAction::Left => (turn_deg.to_radians(), 0.0),
-        NavAction::Right => (-turn_deg.to_radians(), 0.0),
-    }
-}
-
-/// The action an applied actuation stands for; `None` for neutral (hold still).
-pub fn applied_action(a: &AppliedActuation) -> Option<NavAction> {
-    if a.speed > 1e-9 {
-        Some(NavAction::Forward)
-    } else if a.steering > 1e-9 {
-        Some(NavAction::Left)
-    } else if a.steering < -1e-9 {
-        Some(NavAction::Right)
-    } else {
-        None
-    }
-}
 
 /// The nav-sim node.
 #[derive(Debug)]
@@ -129,9 +105,9 @@ impl Role for NavSim {
 }
 
 impl ClockRole for NavSim {
-    type Actuation = AppliedActuation;
+    type Actuation = NavCommand;
 
-    fn actuation(p: &Self::Ports) -> &Input<AppliedActuation> {
+    fn actuation(p: &Self::Ports) -> &Input<NavCommand> {
         &p.applied
     }
 
@@ -163,12 +139,12 @@ impl ClockRole for NavSim {
         self.outcome.is_over() && self.budget.is_some_and(|b| self.world.episode() >= b)
     }
 
-    fn advance(&mut self, applied: Option<&AppliedActuation>) {
+    fn advance(&mut self, applied: Option<&NavCommand>) {
         if self.outcome.is_over() {
             self.new_episode();
             return;
         }
-        let step = match applied.and_then(applied_action) {
+        let step = match applied.and_then(NavCommand::action) {
             Some(action) => {
                 self.last_action = action as u32;
                 self.world.step(action)
@@ -187,18 +163,14 @@ impl ClockRole for NavSim {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::world::NavAction;
 
     #[test]
     fn actions_survive_the_actuator_path() {
         for action in [NavAction::Forward, NavAction::Left, NavAction::Right] {
-            let (steering, throttle) = action_command(action, 10.0);
-            let applied = AppliedActuation {
-                steering,
-                speed: throttle * 0.2,
-                ..AppliedActuation::default()
-            };
-            assert_eq!(applied_action(&applied), Some(action));
+            let applied = reflex_actuators::bridge::apply(&NavCommand::of(action));
+            assert_eq!(applied.action(), Some(action));
         }
-        assert_eq!(applied_action(&AppliedActuation::default()), None);
+        assert_eq!(NavCommand::default().action(), None);
     }
 }

@@ -4,19 +4,81 @@
 
 use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::SupervisedState;
-use reflex_learners::task::{CommandedState, EpisodicTask, TabularTask};
+use reflex_learners::task::{EpisodicTask, TabularTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::samples::{SteeringCommand, TrialOutcome};
+use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::samples::TrialOutcome;
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
 use reflex_runtime::world::WorldState;
 
-use crate::sim_node::action_command;
 use crate::world::{NAV_STATES, NavAction};
 
-/// The turn the learners' commands ask for, degrees: the paper's 10°. The simulation reads
-/// a command's direction, not its size, and turns by its own `turn_deg`.
-pub const COMMAND_TURN_DEG: f64 = 10.0;
+/// The navigation robot's command for one step: one of the paper's three actions, as two
+/// controls. Forward wins when both are set; neither (the safe command) holds the robot
+/// still for the step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[repr(C)]
+#[message(type_name = "reflex::NavCommand")]
+pub struct NavCommand {
+    /// Common header; `tick` is the state tick this command answers.
+    pub header: SampleHeader,
+    /// Above 0: step ahead by the world's `step_mm`.
+    pub forward: f64,
+    /// Above 0: turn left (counter-clockwise) by the world's `turn_deg`; below 0: right.
+    pub turn: f64,
+}
+
+impl Actuation for NavCommand {
+    const CONTROLS: &'static [Control] = &[
+        Control {
+            name: "forward",
+            unit: "1",
+            limit: 1.0,
+        },
+        Control {
+            name: "turn",
+            unit: "1",
+            limit: 1.0,
+        },
+    ];
+    const DRIVE: usize = 0;
+    fn get(&self, i: usize) -> f64 {
+        [self.forward, self.turn][i]
+    }
+    fn set(&mut self, i: usize, value: f64) {
+        *[&mut self.forward, &mut self.turn][i] = value;
+    }
+}
+
+impl NavCommand {
+    /// The command for `action`.
+    pub fn of(action: NavAction) -> Self {
+        let (forward, turn) = match action {
+            NavAction::Forward => (1.0, 0.0),
+            NavAction::Left => (0.0, 1.0),
+            NavAction::Right => (0.0, -1.0),
+        };
+        Self {
+            forward,
+            turn,
+            ..Self::default()
+        }
+    }
+
+    /// The action this command stands for; `None` for neutral (hold still).
+    pub fn action(&self) -> Option<NavAction> {
+        if self.forward > 0.0 {
+            Some(NavAction::Forward)
+        } else if self.turn > 0.0 {
+            Some(NavAction::Left)
+        } else if self.turn < 0.0 {
+            Some(NavAction::Right)
+        } else {
+            None
+        }
+    }
+}
 
 /// The navigation world's state at one tick (stream `nav/state`): the robot, the target,
 /// the nearest obstacle in the sensing cone, the paper's discrete state, and what the last
@@ -67,6 +129,7 @@ pub const NAV_STATE: Topic<NavState> = Topic::new(topics::control_stream("nav/st
 
 impl WorldState for NavState {
     const TOPIC: Topic<Self> = NAV_STATE;
+    type Command = NavCommand;
 }
 
 impl SupervisedState for NavState {
@@ -77,13 +140,6 @@ impl SupervisedState for NavState {
             nearest_obstacle_m: (self.obstacle_seen != 0).then_some(self.d_obs_mm / 1000.0),
         }
     }
-}
-
-/// The learner's command: forward is throttle 1; a turn is ±[`COMMAND_TURN_DEG`] of
-/// steering with throttle 0 (see [`action_command`]).
-impl CommandedState for NavState {
-    type Command = SteeringCommand;
-    const COMMAND: Topic<SteeringCommand> = topics::LEARNER_COMMAND;
 }
 
 impl EpisodicTask for NavState {
@@ -110,16 +166,8 @@ impl EpisodicTask for NavState {
     fn actions(&self) -> usize {
         NavAction::COUNT
     }
-    fn command(&self, action: usize) -> SteeringCommand {
-        let (steering, throttle) = action_command(
-            NavAction::from_index(action).unwrap_or(NavAction::Forward),
-            COMMAND_TURN_DEG,
-        );
-        SteeringCommand {
-            steering,
-            throttle,
-            ..SteeringCommand::default()
-        }
+    fn command(&self, action: usize) -> NavCommand {
+        NavCommand::of(NavAction::from_index(action).unwrap_or(NavAction::Forward))
     }
 }
 

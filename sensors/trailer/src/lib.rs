@@ -10,11 +10,11 @@ pub mod view;
 pub mod world;
 
 pub use sim_node::TrailerSim;
-pub use state::{TRAILER_STATE, TrailerState};
+pub use state::{TRAILER_STATE, TrailerCommand, TrailerState};
 pub use view::TrailerView;
 pub use world::{StartDistribution, TrailerConfig, TrailerWorld};
 
-use reflex_actuators::SupervisorNode;
+use reflex_actuators::{BridgeNode, SupervisorNode};
 use reflex_learners::{ChaosNode, HougenNode};
 use reflex_recordings::{Recorder, ReplayNode};
 use reflex_runtime::registry::Registry;
@@ -23,12 +23,13 @@ use reflex_runtime::role::RoleSpec;
 /// The world's name, what its roles' variants are registered for.
 pub const WORLD: &str = "trailer";
 
-/// Adds the trailer world: its simulation, the supervisor, learners, recorder and replay
+/// Adds the trailer world: its simulation, the supervisor and bridge, learners, recorder and replay
 /// for its state, and its graphs.
 pub fn register(r: &mut Registry) {
     r.role(RoleSpec::clock::<TrailerSim>().for_world(WORLD))
         .role(RoleSpec::clock::<ReplayNode<TrailerState>>().for_world(WORLD))
         .role(RoleSpec::of::<SupervisorNode<TrailerState>>().for_world(WORLD))
+        .role(RoleSpec::of::<BridgeNode<TrailerState>>().for_world(WORLD))
         .role(RoleSpec::of::<HougenNode<TrailerState>>().for_world(WORLD))
         .role(RoleSpec::of::<ChaosNode<TrailerState>>().for_world(WORLD))
         .role(RoleSpec::of::<Recorder<TrailerView>>().for_world(WORLD))

@@ -6,10 +6,10 @@ use rand_chacha::ChaCha8Rng;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrialOutcome, TrialResult};
+use reflex_runtime::samples::{TrialOutcome, TrialResult};
 use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::state::TrailerState;
+use crate::state::{TrailerCommand, TrailerState};
 use crate::world::{TrailerConfig, TrailerWorld};
 
 impl Params for TrailerConfig {
@@ -48,9 +48,9 @@ impl Role for TrailerSim {
 }
 
 impl ClockRole for TrailerSim {
-    type Actuation = AppliedActuation;
+    type Actuation = TrailerCommand;
 
-    fn actuation(p: &Self::Ports) -> &Input<AppliedActuation> {
+    fn actuation(p: &Self::Ports) -> &Input<TrailerCommand> {
         &p.applied
     }
 
@@ -83,11 +83,11 @@ impl ClockRole for TrailerSim {
     }
 
     /// Moves to the next tick: a new trial after a terminal tick, otherwise one step.
-    fn advance(&mut self, applied: Option<&AppliedActuation>) {
+    fn advance(&mut self, applied: Option<&TrailerCommand>) {
         if self.world.outcome().is_terminal() {
             self.world.start_trial(&mut self.rng);
         } else {
-            let (steering, speed) = applied.map(|a| (a.steering, a.speed)).unwrap_or((0.0, 0.0));
+            let (steering, speed) = applied.map_or((0.0, 0.0), |a| (a.steering_angle, a.speed));
             self.world.step(steering, speed);
         }
     }

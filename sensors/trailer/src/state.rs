@@ -3,9 +3,10 @@
 
 use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::SupervisedState;
-use reflex_learners::task::{CommandedState, MAX_TRIAL_INPUTS, TrialTask};
+use reflex_learners::task::{MAX_TRIAL_INPUTS, TrialTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::samples::{Pose2, SteeringCommand, TrialOutcome};
+use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
 use reflex_runtime::world::WorldState;
@@ -43,6 +44,51 @@ pub const TRAILER_STATE: Topic<TrailerState> =
 
 impl WorldState for TrailerState {
     const TOPIC: Topic<Self> = TRAILER_STATE;
+    type Command = TrailerCommand;
+}
+
+/// The rig's speed at full drive, m/s: what a learner's drive of ±1 asks for, and the
+/// supervisor's default speed bound. It equals the world's pull-forward speed
+/// ([`crate::TrailerConfig::pull_forward_speed_mps`]'s default), so backing and pulling
+/// forward take the same time per metre.
+pub const FULL_SPEED_MPS: f64 = 0.2;
+
+/// The steering angle the supervisor bounds by default, degrees: Hougen's ±30°.
+pub const MAX_STEERING_DEG: f64 = 30.0;
+
+/// The rig's command for one tick: front-wheel angle and speed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[repr(C)]
+#[message(type_name = "reflex::TrailerCommand")]
+pub struct TrailerCommand {
+    /// Common header; `tick` is the state tick this command answers.
+    pub header: SampleHeader,
+    /// Front-wheel steering angle, rad, positive to the left.
+    pub steering_angle: f64,
+    /// Signed speed of the cab's rear axle, m/s; negative backs up.
+    pub speed: f64,
+}
+
+impl Actuation for TrailerCommand {
+    const CONTROLS: &'static [Control] = &[
+        Control {
+            name: "steering_angle",
+            unit: "rad",
+            limit: MAX_STEERING_DEG.to_radians(),
+        },
+        Control {
+            name: "speed",
+            unit: "m/s",
+            limit: FULL_SPEED_MPS,
+        },
+    ];
+    const DRIVE: usize = 1;
+    fn get(&self, i: usize) -> f64 {
+        [self.steering_angle, self.speed][i]
+    }
+    fn set(&mut self, i: usize, value: f64) {
+        *[&mut self.steering_angle, &mut self.speed][i] = value;
+    }
 }
 
 impl SupervisedState for TrailerState {
@@ -54,12 +100,6 @@ impl SupervisedState for TrailerState {
             nearest_obstacle_m: None,
         }
     }
-}
-
-/// The learner's command: [`SteeringCommand::steering`] is the front-wheel angle, rad.
-impl CommandedState for TrailerState {
-    type Command = SteeringCommand;
-    const COMMAND: Topic<SteeringCommand> = topics::LEARNER_COMMAND;
 }
 
 /// Hougen's inputs: the goal angle and the hitch angles, one per trailer; the control is
@@ -77,11 +117,12 @@ impl TrialTask for TrailerState {
         TrialOutcome::from_code(self.outcome)
     }
 
-    fn command(&self, u: f64, drive: f64) -> SteeringCommand {
-        SteeringCommand {
-            steering: u,
-            throttle: drive,
-            ..SteeringCommand::default()
+    /// `u` is the wheel angle, rad; `drive` the fraction of [`FULL_SPEED_MPS`].
+    fn command(&self, u: f64, drive: f64) -> TrailerCommand {
+        TrailerCommand {
+            steering_angle: u,
+            speed: drive * FULL_SPEED_MPS,
+            ..TrailerCommand::default()
         }
     }
 

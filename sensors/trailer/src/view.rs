@@ -2,7 +2,9 @@
 //! - `world/rig`: the cab and trailers drawn in 2-D as line segments, `world/hitches` the
 //!   joints, `world/goal` the goal with its success radius, `world/arena` the ring;
 //! - `world/trajectory`: the path of the last trailer's rear in the current trial;
-//! - `signals/*`: goal and hitch angles, as scalars;
+//! - `signals/*`: goal and hitch angles, and the steering angle the learner proposed
+//!   (`signals/steering_deg/learner`) beside the one the supervisor approved
+//!   (`…/approved`), in degrees;
 //! - `learner/partition`: the learner's input partition over the (goal angle, hitch angle)
 //!   plane in degrees, redrawn after every trial: `cells` the cell boundaries inside the
 //!   expected range, `units` the unit weights, `input` the current state's point.
@@ -16,7 +18,7 @@ use reflex_runtime::role::Role;
 use reflex_runtime::samples::TrialOutcome;
 
 use crate::sim_node::TrailerSim;
-use crate::state::TrailerState;
+use crate::state::{TrailerCommand, TrailerState};
 use crate::world::TrailerConfig;
 
 fn deg(rad: f64) -> f64 {
@@ -281,6 +283,13 @@ impl WorldView for TrailerView {
             self.log_state(out, &s)
         } else if let Some(p) = d.get::<LearnerPartition>() {
             self.log_partition(out.rec, &p)
+        } else if let Some(c) = d.get::<TrailerCommand>() {
+            let by = match d.topic.as_str() {
+                "learner/command" => "learner",
+                "actuator/command" => "approved",
+                _ => return Ok(()),
+            };
+            out.scalar(&format!("signals/steering_deg/{by}"), deg(c.steering_angle))
         } else {
             Ok(())
         }

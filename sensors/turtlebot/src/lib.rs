@@ -13,12 +13,12 @@ pub mod view;
 pub mod world;
 
 pub use sim_node::TurtleSim;
-pub use state::{TURTLEBOT_STATE, TurtleState};
+pub use state::{TURTLEBOT_STATE, TurtleCommand, TurtleState};
 pub use view::TurtleView;
 pub use world::{TurtleConfig, TurtleWorld};
 
-use reflex_actuators::SupervisorNode;
-use reflex_learners::DqnNode;
+use reflex_actuators::{BridgeNode, SupervisorNode};
+use reflex_learners::{ChaosNode, DqnNode};
 use reflex_recordings::Recorder;
 use reflex_runtime::registry::Registry;
 use reflex_runtime::role::RoleSpec;
@@ -26,11 +26,13 @@ use reflex_runtime::role::RoleSpec;
 /// The world's name, what its roles' variants are registered for.
 pub const WORLD: &str = "turtlebot";
 
-/// Adds the TurtleBot3 worlds: the simulation, the supervisor, the DQN and the recorder
+/// Adds the TurtleBot3 worlds: the simulation, the supervisor and bridge, the DQN and the recorder
 /// for its state, and the four stages' graphs.
 pub fn register(r: &mut Registry) {
     r.role(RoleSpec::clock::<TurtleSim>().for_world(WORLD))
         .role(RoleSpec::of::<SupervisorNode<TurtleState>>().for_world(WORLD))
+        .role(RoleSpec::of::<BridgeNode<TurtleState>>().for_world(WORLD))
+        .role(RoleSpec::of::<ChaosNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<DqnNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<Recorder<TurtleView>>().for_world(WORLD))
         .graph(

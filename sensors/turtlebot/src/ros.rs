@@ -1,7 +1,8 @@
-//! The standard ROS 2 types a TurtleBot3 state is also recorded as, so that tools show it
-//! without reflex's schemas: `sensor_msgs/msg/LaserScan` and `nav_msgs/msg/Odometry`. These are real mappings between different types, so they are
-//! written by hand; every reflex type's own schema and encoding is derived
-//! ([`reflex_message`]).
+//! The standard ROS 2 types TurtleBot3 streams are also recorded as, so that tools show
+//! them without reflex's schemas: the state as `sensor_msgs/msg/LaserScan` and
+//! `nav_msgs/msg/Odometry`, the approved command as `geometry_msgs/msg/Twist` (the robot's
+//! `cmd_vel`). These are real mappings between different types, so they are written by
+//! hand; every reflex type's own schema and encoding is derived ([`reflex_message`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -9,14 +10,62 @@ use reflex_recordings::world_view::DerivedChannel;
 use reflex_runtime::message::cdr::CdrError;
 use reflex_runtime::message::{Described, MessageType, SampleHeader};
 
-use crate::state::TurtleState;
+use crate::state::{TurtleCommand, TurtleState};
 
-/// The standard-type copies of a stream of type `ty`.
-pub fn derived_channels(ty: &MessageType) -> &'static [DerivedChannel] {
+/// The standard-type copies of stream `topic`, of type `ty`.
+pub fn derived_channels(topic: &str, ty: &MessageType) -> &'static [DerivedChannel] {
     if ty.type_name == TurtleState::message_type().type_name {
         TURTLE_CHANNELS
+    } else if ty.type_name == TurtleCommand::message_type().type_name
+        && topic == reflex_runtime::actuation::ACTUATOR_COMMAND.name
+    {
+        CMD_VEL_CHANNELS
     } else {
         &[]
+    }
+}
+
+/// What the supervisor approved, as the velocity command a ROS 2 base takes.
+const CMD_VEL_CHANNELS: &[DerivedChannel] = &[DerivedChannel {
+    topic: "turtlebot/cmd_vel",
+    schema_name: "geometry_msgs/msg/Twist",
+    definition: TWIST_DEFINITION,
+    encode: |b| {
+        TurtleCommand::message_type()
+            .read::<TurtleCommand>(b)
+            .ok_or_else(|| CdrError {
+                what: "encoding",
+                type_name: "reflex::TurtleCommand".into(),
+                reason: format!("{} bytes are not a TurtleCommand", b.len()),
+            })
+            .and_then(|c| encode_cdr("geometry_msgs/msg/Twist", &twist(&c)))
+    },
+}];
+
+/// `geometry_msgs/msg/Twist`, with its dependency.
+pub const TWIST_DEFINITION: &str = "geometry_msgs/Vector3 linear
+geometry_msgs/Vector3 angular
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+";
+
+/// `geometry_msgs/msg/Twist`: linear and angular velocity (x, y, z).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RosTwist {
+    /// m/s.
+    pub linear: [f64; 3],
+    /// rad/s.
+    pub angular: [f64; 3],
+}
+
+/// A TurtleBot3 command as ROS 2's: forward along x, yaw about z.
+pub fn twist(c: &TurtleCommand) -> RosTwist {
+    RosTwist {
+        linear: [c.linear_velocity, 0.0, 0.0],
+        angular: [0.0, 0.0, c.angular_velocity],
     }
 }
 
@@ -282,7 +331,7 @@ mod tests {
                 size_of::<TurtleState>(),
             )
         };
-        let channels = derived_channels(TurtleState::message_type());
+        let channels = derived_channels("turtlebot/state", TurtleState::message_type());
         let cdr = (channels[0].encode)(bytes).unwrap();
         let scan: RosLaserScan = cdr::deserialize(&cdr).unwrap();
         assert_eq!(scan.header.frame_id, "base_scan");
@@ -300,5 +349,26 @@ mod tests {
         assert!(LASER_SCAN_DEFINITION.starts_with("std_msgs/Header header"));
         assert!(ODOMETRY_DEFINITION.contains("MSG: geometry_msgs/Quaternion"));
         assert!((channels[0].encode)(&bytes[1..]).is_err());
+    }
+
+    #[test]
+    fn the_approved_command_maps_to_twist_and_the_proposed_one_does_not() {
+        let c = TurtleCommand {
+            linear_velocity: 0.15,
+            angular_velocity: -0.75,
+            ..TurtleCommand::default()
+        };
+        // SAFETY: a derived message is plain bytes.
+        let bytes = unsafe {
+            core::slice::from_raw_parts(
+                (&c as *const TurtleCommand).cast::<u8>(),
+                size_of::<TurtleCommand>(),
+            )
+        };
+        let ty = TurtleCommand::message_type();
+        let channels = derived_channels("actuator/command", ty);
+        let t: RosTwist = cdr::deserialize(&(channels[0].encode)(bytes).unwrap()).unwrap();
+        assert_eq!((t.linear, t.angular), ([0.15, 0.0, 0.0], [0.0, 0.0, -0.75]));
+        assert!(derived_channels("learner/command", ty).is_empty());
     }
 }

@@ -1,11 +1,9 @@
 //! The `turtlebot-sim` role: runs a [`TurtleWorld`] stage as the graph's clock. One tick is one 0.2 s agent step.
 //!
-//! The actuator path carries a differential drive's two velocities: the bridge's applied
-//! `speed` is the forward speed, m/s, and its `steering` the yaw rate, rad/s. A learner
-//! asks for the ROBOTIS constant 0.15 m/s with throttle 1 (the graph's bridge has
-//! `max_speed_mps = 0.15`) and puts the action's yaw rate in `steering`; the supervisor's
-//! proximity rule takes the throttle away, and the robot turns on the spot. Neutral holds
-//! the robot still for the step.
+//! The actuator path carries a differential drive's two velocities, a [`TurtleCommand`].
+//! A learner asks for the ROBOTIS constant 0.15 m/s (the state's `linear_speed`) and the
+//! action's yaw rate; the supervisor's proximity rule takes the forward speed away, and
+//! the robot turns on the spot. Neutral holds the robot still for the step.
 //!
 //! Every goal attempt is a trial on `world/trials`: it ends with the goal (success), a
 //! collision (failure) or the episode's step limit (timeout).
@@ -13,10 +11,10 @@
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::{AppliedActuation, TrialResult};
+use reflex_runtime::samples::TrialResult;
 use reflex_runtime::world::{WorldPorts, WorldState};
 
-use crate::state::TurtleState;
+use crate::state::{TurtleCommand, TurtleState};
 use crate::world::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
 
 impl Params for TurtleConfig {
@@ -57,9 +55,9 @@ impl Role for TurtleSim {
 }
 
 impl ClockRole for TurtleSim {
-    type Actuation = AppliedActuation;
+    type Actuation = TurtleCommand;
 
-    fn actuation(p: &Self::Ports) -> &Input<AppliedActuation> {
+    fn actuation(p: &Self::Ports) -> &Input<TurtleCommand> {
         &p.applied
     }
 
@@ -91,7 +89,8 @@ impl ClockRole for TurtleSim {
         self.run.ended_trial().is_some() && self.budget.is_some_and(|b| self.trials_done >= b)
     }
 
-    fn advance(&mut self, applied: Option<&AppliedActuation>) {
-        self.run.advance(applied.map(|a| (a.speed, a.steering)));
+    fn advance(&mut self, applied: Option<&TurtleCommand>) {
+        self.run
+            .advance(applied.map(|a| (a.linear_velocity, a.angular_velocity)));
     }
 }

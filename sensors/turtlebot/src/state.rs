@@ -4,9 +4,10 @@
 
 use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::{PROXIMITY_SECTOR_DEG, SupervisedState};
-use reflex_learners::task::{CommandedState, EpisodicTask, FeatureOptions, FeatureTask};
+use reflex_learners::task::{EpisodicTask, FeatureOptions, FeatureTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::samples::{Pose2, SteeringCommand, TrialOutcome};
+use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
 use reflex_runtime::world::WorldState;
@@ -68,6 +69,8 @@ pub struct TurtleState {
     pub action_count: u32,
     /// The outer actions' yaw rate, rad/s.
     pub max_angular_speed: f32,
+    /// The forward speed every action asks for, m/s.
+    pub linear_speed: f64,
     /// Robot pose: position, m, and heading, rad counter-clockwise from +x.
     pub pose: Pose2,
     /// Linear velocity applied over the last step, m/s.
@@ -121,6 +124,7 @@ impl Default for TurtleState {
             nearest_index: 0,
             action_count: 0,
             max_angular_speed: 0.0,
+            linear_speed: 0.0,
             pose: Pose2::default(),
             linear_velocity: 0.0,
             angular_velocity: 0.0,
@@ -144,7 +148,8 @@ impl Default for TurtleState {
 impl TurtleState {
     /// The yaw rate of discrete action `action` of `count`, rad/s: evenly spread from +`max`
     /// (action 0, the leftmost turn) to −`max`, ROBOTIS's order; for 5 actions at 1.5 rad/s
-    /// +1.5, +0.75, 0, −0.75, −1.5. A learner sends it as the command's `steering`.
+    /// +1.5, +0.75, 0, −0.75, −1.5. A learner sends it as the command's
+    /// `angular_velocity`.
     pub fn action_yaw_rate(action: usize, count: usize, max: f64) -> f64 {
         if count < 2 {
             return 0.0;
@@ -180,6 +185,50 @@ pub const TURTLEBOT_STATE: Topic<TurtleState> =
 
 impl WorldState for TurtleState {
     const TOPIC: Topic<Self> = TURTLEBOT_STATE;
+    type Command = TurtleCommand;
+}
+
+/// The TurtleBot3 burger's top speed, m/s: ROBOTIS's `BURGER_MAX_LIN_VEL`
+/// (turtlebot3_teleop), the supervisor's default bound.
+pub const BURGER_MAX_LIN_VEL: f64 = 0.22;
+
+/// The burger's top yaw rate, rad/s: ROBOTIS's `BURGER_MAX_ANG_VEL` (turtlebot3_teleop).
+pub const BURGER_MAX_ANG_VEL: f64 = 2.84;
+
+/// The robot's velocity command for one step: a differential drive's two velocities, as
+/// in ROS 2's `geometry_msgs/Twist` (`linear.x`, `angular.z`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[repr(C)]
+#[message(type_name = "reflex::TurtleCommand")]
+pub struct TurtleCommand {
+    /// Common header; `tick` is the state tick this command answers.
+    pub header: SampleHeader,
+    /// Forward speed, m/s; negative backs up.
+    pub linear_velocity: f64,
+    /// Yaw rate, rad/s, positive to the left (counter-clockwise).
+    pub angular_velocity: f64,
+}
+
+impl Actuation for TurtleCommand {
+    const CONTROLS: &'static [Control] = &[
+        Control {
+            name: "linear_velocity",
+            unit: "m/s",
+            limit: BURGER_MAX_LIN_VEL,
+        },
+        Control {
+            name: "angular_velocity",
+            unit: "rad/s",
+            limit: BURGER_MAX_ANG_VEL,
+        },
+    ];
+    const DRIVE: usize = 0;
+    fn get(&self, i: usize) -> f64 {
+        [self.linear_velocity, self.angular_velocity][i]
+    }
+    fn set(&mut self, i: usize, value: f64) {
+        *[&mut self.linear_velocity, &mut self.angular_velocity][i] = value;
+    }
 }
 
 impl SupervisedState for TurtleState {
@@ -190,13 +239,6 @@ impl SupervisedState for TurtleState {
             nearest_obstacle_m: self.nearest_ahead(PROXIMITY_SECTOR_DEG.to_radians()),
         }
     }
-}
-
-/// The learner's command: throttle 1 (the constant forward speed; the graph's bridge has
-/// `max_speed_mps = 0.15`) and the action's yaw rate, rad/s, as `steering`.
-impl CommandedState for TurtleState {
-    type Command = SteeringCommand;
-    const COMMAND: Topic<SteeringCommand> = topics::LEARNER_COMMAND;
 }
 
 impl EpisodicTask for TurtleState {
@@ -220,15 +262,16 @@ impl EpisodicTask for TurtleState {
     fn actions(&self) -> usize {
         self.action_count as usize
     }
-    fn command(&self, action: usize) -> SteeringCommand {
-        SteeringCommand {
-            steering: Self::action_yaw_rate(
+    /// The world's constant forward speed and the action's yaw rate.
+    fn command(&self, action: usize) -> TurtleCommand {
+        TurtleCommand {
+            linear_velocity: self.linear_speed,
+            angular_velocity: Self::action_yaw_rate(
                 action,
                 self.action_count as usize,
                 f64::from(self.max_angular_speed),
             ),
-            throttle: 1.0,
-            ..SteeringCommand::default()
+            ..TurtleCommand::default()
         }
     }
 }
@@ -292,7 +335,7 @@ mod tests {
     fn the_layout_and_type_name_are_fixed() {
         assert_eq!(
             core::mem::size_of::<TurtleState>(),
-            32 + 48 + 24 + 16 + 16 + 16 + 32 + 96 + 16 + 1440
+            32 + 48 + 8 + 24 + 16 + 16 + 16 + 32 + 96 + 16 + 1440
         );
         // SAFETY: reading the name is harmless.
         assert_eq!(
@@ -313,6 +356,7 @@ mod tests {
             nearest_index: 6,
             action_count: 5,
             max_angular_speed: 1.5,
+            linear_speed: 0.15,
             ..TurtleState::default()
         };
         s.ranges[..24].fill(3.5);
@@ -342,8 +386,8 @@ mod tests {
         before[0] = 1.75;
         fill_inputs(&s, with, Some(&before), &mut x);
         assert_eq!((x[26], x[27]), (0.5, 0.0));
-        assert_eq!(s.command(0).steering, 1.5);
-        assert_eq!(s.command(3).steering, -0.75);
-        assert_eq!(s.command(2).throttle, 1.0);
+        assert_eq!(s.command(0).angular_velocity, 1.5);
+        assert_eq!(s.command(3).angular_velocity, -0.75);
+        assert_eq!(s.command(2).linear_velocity, 0.15);
     }
 }

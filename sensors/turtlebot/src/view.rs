@@ -258,7 +258,7 @@ impl WorldView for TurtleView {
         }
     }
 
-    fn derived_channels(ty: &MessageType) -> &'static [DerivedChannel] {
-        crate::ros::derived_channels(ty)
+    fn derived_channels(topic: &str, ty: &MessageType) -> &'static [DerivedChannel] {
+        crate::ros::derived_channels(topic, ty)
     }
 }

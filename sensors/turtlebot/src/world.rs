@@ -116,8 +116,8 @@ pub struct TurtleConfig {
     pub range_noise_m: f64,
     /// Simulated time per agent step, s (0.2: the 5 Hz scan).
     pub step_s: f64,
-    /// Forward speed of every action, m/s (0.15), for in-process stepping; in a graph the
-    /// actuator bridge's `max_speed_mps` sets it.
+    /// Forward speed of every action, m/s (0.15, ROBOTIS's DQN environment); the state
+    /// carries it, and a learner commands it.
     pub linear_speed: f64,
     /// Fastest yaw rate, m/s (1.5): the outer actions, and the reward's turn scale.
     pub max_angular_speed: f64,
@@ -801,6 +801,7 @@ impl TurtleWorld {
         s.nearest_index = ni as u32;
         s.action_count = self.config.actions as u32;
         s.max_angular_speed = self.config.max_angular_speed as f32;
+        s.linear_speed = self.config.linear_speed;
         s.nearest_range = nr;
         s.pose = Pose2 {
             x: self.position.x,
