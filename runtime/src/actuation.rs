@@ -4,11 +4,14 @@
 //! the actuator bridge reports it as applied on `actuator/applied`. A field means the same
 //! thing in every world, because every world has its own type (the trailer's steering
 //! angle, the TurtleBot3's yaw rate); the framework's nodes reach the values through
-//! [`Actuation`], never through field names.
+//! [`Actuation`], never through field names. A world declares its controls on the
+//! fields, once: `#[derive(Actuation)]` with `#[control(unit = "m/s", limit = 0.5,
+//! drive)]` on each control field (see `reflex_derive`).
 
 use crate::message::Message;
 use crate::topic::{Topic, TopicSpec};
 use crate::topics;
+pub use reflex_derive::Actuation;
 
 /// One control of a world's command.
 #[derive(Debug, Clone, Copy, PartialEq)]

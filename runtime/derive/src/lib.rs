@@ -29,6 +29,11 @@
 //! ROS 2 and JSON.
 //!
 //! [`MessageType`]: ../reflex_message/struct.MessageType.html
+//!
+//! `#[derive(Actuation)]` ([`actuation`]) declares a world's command type's controls on
+//! its fields.
+
+mod actuation;
 
 use proc_macro::TokenStream;
 use proc_macro2::{Span, TokenStream as Tokens};
@@ -40,6 +45,17 @@ use syn::{Data, DeriveInput, Fields, LitStr, Type, parse_macro_input};
 pub fn derive_message(input: TokenStream) -> TokenStream {
     let input = parse_macro_input!(input as DeriveInput);
     match expand(&input) {
+        Ok(t) => t.into(),
+        Err(e) => e.to_compile_error().into(),
+    }
+}
+
+/// Derives `reflex_runtime::actuation::Actuation` from `#[control]` fields; see
+/// [`actuation`].
+#[proc_macro_derive(Actuation, attributes(control))]
+pub fn derive_actuation(input: TokenStream) -> TokenStream {
+    let input = parse_macro_input!(input as DeriveInput);
+    match actuation::expand(&input) {
         Ok(t) => t.into(),
         Err(e) => e.to_compile_error().into(),
     }

@@ -6,7 +6,7 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::SupervisedState;
 use reflex_learners::task::{EpisodicTask, TabularTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::TrialOutcome;
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
@@ -17,38 +17,18 @@ use crate::world::{NAV_STATES, NavAction};
 /// The navigation robot's command for one step: one of the paper's three actions, as two
 /// controls. Forward wins when both are set; neither (the safe command) holds the robot
 /// still for the step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message, Actuation)]
 #[repr(C)]
 #[message(type_name = "reflex::NavCommand")]
 pub struct NavCommand {
     /// Common header; `tick` is the state tick this command answers.
     pub header: SampleHeader,
     /// Above 0: step ahead by the world's `step_mm`.
+    #[control(unit = "1", limit = 1.0, drive)]
     pub forward: f64,
     /// Above 0: turn left (counter-clockwise) by the world's `turn_deg`; below 0: right.
+    #[control(unit = "1", limit = 1.0)]
     pub turn: f64,
-}
-
-impl Actuation for NavCommand {
-    const CONTROLS: &'static [Control] = &[
-        Control {
-            name: "forward",
-            unit: "1",
-            limit: 1.0,
-        },
-        Control {
-            name: "turn",
-            unit: "1",
-            limit: 1.0,
-        },
-    ];
-    const DRIVE: usize = 0;
-    fn get(&self, i: usize) -> f64 {
-        [self.forward, self.turn][i]
-    }
-    fn set(&mut self, i: usize, value: f64) {
-        *[&mut self.forward, &mut self.turn][i] = value;
-    }
 }
 
 impl NavCommand {

@@ -5,7 +5,7 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::SupervisedState;
 use reflex_learners::task::{MAX_TRIAL_INPUTS, TrialTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
@@ -57,38 +57,18 @@ pub const FULL_SPEED_MPS: f64 = 0.2;
 pub const MAX_STEERING_DEG: f64 = 30.0;
 
 /// The rig's command for one tick: front-wheel angle and speed.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message, Actuation)]
 #[repr(C)]
 #[message(type_name = "reflex::TrailerCommand")]
 pub struct TrailerCommand {
     /// Common header; `tick` is the state tick this command answers.
     pub header: SampleHeader,
     /// Front-wheel steering angle, rad, positive to the left.
+    #[control(unit = "rad", limit = MAX_STEERING_DEG.to_radians())]
     pub steering_angle: f64,
     /// Signed speed of the cab's rear axle, m/s; negative backs up.
+    #[control(unit = "m/s", limit = FULL_SPEED_MPS, drive)]
     pub speed: f64,
-}
-
-impl Actuation for TrailerCommand {
-    const CONTROLS: &'static [Control] = &[
-        Control {
-            name: "steering_angle",
-            unit: "rad",
-            limit: MAX_STEERING_DEG.to_radians(),
-        },
-        Control {
-            name: "speed",
-            unit: "m/s",
-            limit: FULL_SPEED_MPS,
-        },
-    ];
-    const DRIVE: usize = 1;
-    fn get(&self, i: usize) -> f64 {
-        [self.steering_angle, self.speed][i]
-    }
-    fn set(&mut self, i: usize, value: f64) {
-        *[&mut self.steering_angle, &mut self.speed][i] = value;
-    }
 }
 
 impl SupervisedState for TrailerState {

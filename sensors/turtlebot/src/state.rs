@@ -6,7 +6,7 @@ use reflex_actuators::supervisor::WorldView;
 use reflex_actuators::supervisor_node::{PROXIMITY_SECTOR_DEG, SupervisedState};
 use reflex_learners::task::{EpisodicTask, FeatureOptions, FeatureTask};
 use reflex_message::{Message, SampleHeader};
-use reflex_runtime::actuation::{Actuation, Control};
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
@@ -197,38 +197,18 @@ pub const BURGER_MAX_ANG_VEL: f64 = 2.84;
 
 /// The robot's velocity command for one step: a differential drive's two velocities, as
 /// in ROS 2's `geometry_msgs/Twist` (`linear.x`, `angular.z`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message, Actuation)]
 #[repr(C)]
 #[message(type_name = "reflex::TurtleCommand")]
 pub struct TurtleCommand {
     /// Common header; `tick` is the state tick this command answers.
     pub header: SampleHeader,
     /// Forward speed, m/s; negative backs up.
+    #[control(unit = "m/s", limit = BURGER_MAX_LIN_VEL, drive)]
     pub linear_velocity: f64,
     /// Yaw rate, rad/s, positive to the left (counter-clockwise).
+    #[control(unit = "rad/s", limit = BURGER_MAX_ANG_VEL)]
     pub angular_velocity: f64,
-}
-
-impl Actuation for TurtleCommand {
-    const CONTROLS: &'static [Control] = &[
-        Control {
-            name: "linear_velocity",
-            unit: "m/s",
-            limit: BURGER_MAX_LIN_VEL,
-        },
-        Control {
-            name: "angular_velocity",
-            unit: "rad/s",
-            limit: BURGER_MAX_ANG_VEL,
-        },
-    ];
-    const DRIVE: usize = 0;
-    fn get(&self, i: usize) -> f64 {
-        [self.linear_velocity, self.angular_velocity][i]
-    }
-    fn set(&mut self, i: usize, value: f64) {
-        *[&mut self.linear_velocity, &mut self.angular_velocity][i] = value;
-    }
 }
 
 impl SupervisedState for TurtleState {
