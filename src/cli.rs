@@ -136,6 +136,10 @@ struct ReplayArgs {
     /// Seconds to wait for every replayed topic to have a subscriber.
     #[arg(long, default_value_t = 10.0)]
     wait: f64,
+    /// Replay even into a domain where a graph is running; its `graph/*`,
+    /// `actuator/command` and `safety/estop` are still never replayed.
+    #[arg(long)]
+    into_running_graph: bool,
 }
 
 #[derive(clap::Args, Clone)]
@@ -798,8 +802,16 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         topics: args.topics.clone(),
         wait_for_subscribers: Duration::from_secs_f64(args.wait),
         specs: registry().catalogue().iter().map(|c| c.spec).collect(),
+        into_running_graph: args.into_running_graph,
     };
     let summary = replay::replay(&file, &options)?;
+    if !summary.withheld.is_empty() {
+        eprintln!(
+            "reflex replay: a graph is running in domain {:?}: not replaying {}",
+            args.domain,
+            summary.withheld.join(", ")
+        );
+    }
     for t in &summary.unsubscribed {
         eprintln!(
             "reflex replay: warning: nobody subscribed to {t} in domain {:?}",
@@ -1100,6 +1112,7 @@ pub fn main(registry: Registry) -> ExitCode {
                 g.nodes().len(),
                 g.mode().as_str()
             );
+            println!("{}", reflex_runtime::ipc_config::who_may_connect());
             ExitCode::SUCCESS
         }),
         Some(Cmd::Graphs) => {

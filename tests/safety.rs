@@ -160,9 +160,15 @@ fn only_the_supervisor_can_command_the_actuators() {
         text.contains("actuator/command") && text.contains("only the safety supervisor"),
         "{text}"
     );
-    // Other topics still admit a second publisher (the hot-swap relies on it).
-    TopicPublisher::open(&ipc, &dom, &actuation::proposed::<TrailerCommand>(), 7)
-        .expect("learner/command");
+    // learner/command admits one publisher more than the graph's learner, for a hot-swap's
+    // incoming learner; the launcher holds that slot while no swap needs it, so a process
+    // outside the graph cannot flood the supervisor with commands either.
+    let refused =
+        TopicPublisher::open(&ipc, &dom, &actuation::proposed::<TrailerCommand>(), 7).unwrap_err();
+    assert!(
+        matches!(refused, TopicError::PublisherLimit { max: 2, .. }),
+        "{refused:?}"
+    );
     drop(ipc);
 
     run.stop(Duration::from_secs(30));
@@ -170,6 +176,7 @@ fn only_the_supervisor_can_command_the_actuators() {
     let s = summary(&out);
     let sup = node(&s, "supervisor");
     assert_eq!(sup["exit_status"], "exit 0", "{sup}");
+    assert_eq!(counts(&s)["foreign_command"], 0);
 
     // A graph that declares a second publisher is refused before anything starts.
     let g = graph(
@@ -177,12 +184,85 @@ fn only_the_supervisor_can_command_the_actuators() {
         "exec = \"/bin/true\"\npublishes = [\"learner/command\", \"actuator/command\"]\nsubscribes = [\"trailer/state\"]",
         "",
     );
+    // `reflex check` says who can reach a graph at all.
+    let ok = reflex().args(["check", "trailer"]).output().unwrap();
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        text.contains("who may connect: any process of user") && text.contains("mode 0600"),
+        "{text}"
+    );
     let o = reflex().arg("check").arg(&g).output().unwrap();
     assert!(!o.status.success());
     let e = stderr(&o);
     assert!(
         e.contains("actuator/command") && e.contains("admits 1"),
         "{e}"
+    );
+}
+
+#[test]
+fn a_replay_into_a_running_graph_is_refused_unless_asked_for_and_never_for_its_control_topics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let recorded = tmp.path().join("recorded");
+    let o = common::launch(&["--trials", "2", "-q"], &domain("replay-rec"), &recorded);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dom = domain("replay-live");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "30",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let replay = |extra: &[&str]| {
+        reflex()
+            .arg("replay")
+            .arg(&recorded)
+            .args(["--domain", &dom, "--as-fast-as-possible", "--wait", "0"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // Not asked for: refused, saying how.
+    let o = replay(&["--topics", "learner/command"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("a graph is running in domain") && e.contains("--into-running-graph"),
+        "{e}"
+    );
+    // Asked for: still never the launcher's, the actuators' or the e-stop's topics.
+    for topic in [
+        "actuator/command",
+        "graph/status",
+        "graph/control",
+        "safety/estop",
+    ] {
+        let o = replay(&["--into-running-graph", "--topics", topic]);
+        assert!(!o.status.success(), "{topic}");
+        let e = stderr(&o);
+        assert!(
+            e.contains(topic) && e.contains("never replayed into a running graph"),
+            "{e}"
+        );
+    }
+    run.stop(Duration::from_secs(30));
+    // Nothing reached the graph: no more commands than its learner answered states with.
+    let s = summary(&out);
+    assert_eq!(node(&s, "supervisor")["exit_status"], "exit 0");
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    let (commands, states) = (rec["/learner/command"].len(), rec["/trailer/state"].len());
+    assert!(
+        commands <= states,
+        "{commands} commands for {states} states"
     );
 }
 

@@ -168,6 +168,8 @@ pub struct SafetySupervisor<C> {
     missing_streak: u32,
     estop: bool,
     counts: [u64; SafetyRule::ALL.len()],
+    /// Publishers whose commands were refused as foreign (their first one has an event).
+    foreign: Vec<(u32, u32)>,
 }
 
 impl<C: Actuation> SafetySupervisor<C> {
@@ -192,6 +194,7 @@ impl<C: Actuation> SafetySupervisor<C> {
             missing_streak: 0,
             estop: false,
             counts: [0; SafetyRule::ALL.len()],
+            foreign: Vec::new(),
         }
     }
 
@@ -297,6 +300,31 @@ impl<C: Actuation> SafetySupervisor<C> {
         if let Some(i) = SafetyRule::ALL.iter().position(|r| *r == rule) {
             self.counts[i] += 1;
         }
+    }
+
+    /// Records a dropped command from a publisher outside the graph's learners; returns
+    /// the event to publish if it is the first from `publisher` (node index,
+    /// incarnation), else `None`.
+    pub fn refuse_foreign(&mut self, publisher: (u32, u32)) -> Option<SafetyEvent> {
+        if let Some(i) = SafetyRule::ALL
+            .iter()
+            .position(|r| *r == SafetyRule::ForeignCommand)
+        {
+            self.counts[i] += 1;
+        }
+        if self.foreign.contains(&publisher) {
+            return None;
+        }
+        // A handful of identities is worth remembering; a forger cycling through them is
+        // still counted, and its events are bounded by this.
+        if self.foreign.len() < 16 {
+            self.foreign.push(publisher);
+        }
+        Some(SafetyEvent {
+            rule: SafetyRule::ForeignCommand.code(),
+            had_command: 1,
+            ..SafetyEvent::default()
+        })
     }
 
     /// Interventions so far, by rule name (every rule, zeros included).
@@ -462,6 +490,24 @@ mod tests {
             assert_eq!((d.command.steering, d.command.throttle), (0.0, 0.0));
         }
         s.set_estop(false);
+        assert!(s.decide(Some(&cmd(0.1, -1.0)), &CALM).events.is_empty());
+    }
+
+    #[test]
+    fn foreign_commands_are_counted_each_and_reported_once_per_publisher() {
+        let mut s = SafetySupervisor::new(&SupervisorConfig::default());
+        let first = s
+            .refuse_foreign((7, 0))
+            .expect("the first from node 7 is reported");
+        assert_eq!(first.rule, SafetyRule::ForeignCommand.code());
+        assert!(s.refuse_foreign((7, 0)).is_none());
+        assert!(s.refuse_foreign((9, 1)).is_some());
+        let foreign: Vec<_> = s
+            .interventions()
+            .filter(|(r, _)| *r == "foreign_command")
+            .collect();
+        assert_eq!(foreign, [("foreign_command", 3)]);
+        // Nothing about the commands that count changed.
         assert!(s.decide(Some(&cmd(0.1, -1.0)), &CALM).events.is_empty());
     }
 

@@ -80,8 +80,11 @@ pub struct SupervisorNode<S: SupervisedState> {
     check_age: bool,
     latch: std::path::PathBuf,
     pending: Option<Pending<S>>,
+    /// The graph's learner nodes: the only publishers whose commands count at all.
+    learners: Vec<u32>,
     /// Learner authority: whose commands count, as (node index, incarnation). `None`
-    /// until the launcher first authorizes one: any learner's newest command counts.
+    /// until the launcher first authorizes one: any of the graph's learners' newest
+    /// command counts.
     authority: Option<(u32, u32)>,
     stopping: bool,
     /// The newest command per publisher (node, incarnation), so that the command an
@@ -155,6 +158,10 @@ impl<S: SupervisedState> Role for SupervisorNode<S> {
             check_age: config.stale_sensor_ms.is_some(),
             latch,
             pending: None,
+            learners: (0..setup.graph().nodes().len())
+                .filter(|i| setup.graph().is_learner(*i))
+                .map(|i| i as u32)
+                .collect(),
             authority: None,
             stopping: false,
             newest: Vec::new(),
@@ -218,10 +225,26 @@ impl<S: SupervisedState> SupervisorNode<S> {
         Ok(())
     }
 
-    /// The newest command of the learner in authority.
-    fn latest(&mut self, proposals: &Input<S::Command>) -> Result<Option<S::Command>, RoleError> {
+    /// The newest command of the learner in authority; commands from publishers that are
+    /// not the graph's learners are dropped, counted, and reported once per publisher.
+    fn latest(
+        &mut self,
+        proposals: &Input<S::Command>,
+        events: &mut Output<SafetyEvent>,
+        name: &str,
+    ) -> Result<Option<S::Command>, RoleError> {
         let from = |x: &S::Command| (x.header().source_node, x.header().incarnation);
         for c in proposals.take()? {
+            if !self.learners.contains(&c.header().source_node) {
+                let (node, incarnation) = from(&c);
+                if let Some(e) = self.supervisor.refuse_foreign((node, incarnation)) {
+                    eprintln!(
+                        "{name}: dropping learner/command samples from node {node} incarnation {incarnation}: not a learner of this graph"
+                    );
+                    events.publish(c.header().tick, e)?;
+                }
+                continue;
+            }
             match self.newest.iter_mut().find(|n| from(n) == from(&c)) {
                 Some(n) if c.header().tick >= n.header().tick => *n = c,
                 Some(_) => {}
@@ -264,7 +287,7 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
         let new_states = p.states.take()?;
         self.stopping |= cx.stopping();
         self.follow_authority(cx)?;
-        let latest = self.latest(&p.proposals)?;
+        let latest = self.latest(&p.proposals, &mut p.events, cx.name())?;
         for state in new_states {
             // A newer state supersedes a tick still waiting: that tick's command is stale.
             if let Some(old) = self.pending.take() {

@@ -52,7 +52,21 @@ pub struct ReplayOptions {
     /// The limits of the topics this binary declares (its catalogue's): a replayed topic
     /// must be opened with the limits a running graph opens it with.
     pub specs: Vec<TopicSpec>,
+    /// Replay even into a domain where a graph is running. Its control and safety topics
+    /// ([`never_into_a_running_graph`]) are still never replayed there.
+    pub into_running_graph: bool,
 }
+
+/// Topics a replay never publishes into a running graph: the launcher's (`graph/*`), the
+/// one only the supervisor may command the actuators on, and the operators' e-stop.
+pub fn never_into_a_running_graph(topic: &str) -> bool {
+    topic.starts_with("graph/")
+        || topic == reflex_runtime::actuation::ACTUATOR_COMMAND.name
+        || topic == reflex_runtime::topics::SAFETY_ESTOP.name()
+}
+
+/// How long a replay waits for a running graph's launcher to answer.
+const RUNNING_GRAPH_PROBE: Duration = Duration::from_secs(1);
 
 /// What a replay did.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -70,6 +84,9 @@ pub struct ReplaySummary {
     pub truncated: bool,
     /// Schemas recorded with another version's definition (see [`Recording`]).
     pub other_definitions: Vec<String>,
+    /// Recorded topics left out because a graph is running in the domain
+    /// ([`never_into_a_running_graph`]).
+    pub withheld: Vec<String>,
 }
 
 /// Why a replay failed.
@@ -92,6 +109,24 @@ pub enum ReplayError {
         topic: String,
         /// What the file has.
         available: Vec<String>,
+    },
+    /// A graph is running in the domain, and the replay was not asked to go into it.
+    #[error(
+        "a graph is running in domain {domain:?} (see `reflex ps --domain {domain}`): its nodes would take recorded samples for their own; replay into another domain, or pass --into-running-graph"
+    )]
+    GraphRunning {
+        /// The domain.
+        domain: String,
+    },
+    /// A topic asked for is one a replay never publishes into a running graph.
+    #[error(
+        "{topic:?} is never replayed into a running graph (domain {domain:?}): only the launcher, the safety supervisor and operators publish the graph's control, actuator command and e-stop topics"
+    )]
+    Protected {
+        /// The domain.
+        domain: String,
+        /// The topic asked for.
+        topic: String,
     },
     /// Publishing failed.
     #[error("replay into domain {domain:?}: {reason}")]
@@ -198,8 +233,22 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     } = read_recording(file)?;
 
     let available: BTreeSet<String> = messages.iter().map(|d| d.topic.clone()).collect();
+    let running = reflex_runtime::ps::request_table(&options.domain, RUNNING_GRAPH_PROBE).is_ok();
+    if running && !options.into_running_graph {
+        return Err(ReplayError::GraphRunning {
+            domain: options.domain.clone(),
+        });
+    }
+    let guarded = |t: &str| running && never_into_a_running_graph(t);
+    if let Some(t) = options.topics.iter().find(|t| guarded(t)) {
+        return Err(ReplayError::Protected {
+            domain: options.domain.clone(),
+            topic: t.clone(),
+        });
+    }
+    let withheld: Vec<String> = available.iter().filter(|t| guarded(t)).cloned().collect();
     let wanted: BTreeSet<String> = if options.topics.is_empty() {
-        available.clone()
+        available.iter().filter(|t| !guarded(t)).cloned().collect()
     } else {
         let mut w = BTreeSet::new();
         for t in &options.topics {
@@ -273,6 +322,11 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         unsubscribed,
         truncated,
         other_definitions,
+        withheld: if options.topics.is_empty() {
+            withheld
+        } else {
+            Vec::new()
+        },
     })
 }
 

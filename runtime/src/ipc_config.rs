@@ -72,6 +72,26 @@ pub fn ipc_config() -> Result<&'static Config, IpcConfigError> {
         .map_err(Clone::clone)
 }
 
+/// Who can reach a graph's topics, for `reflex check` and the safety docs: every process
+/// of the Unix user the graph runs as (iceoryx2's files are that user's, mode 0600), and
+/// nobody else. What such a process may publish is bounded by the topics' publisher
+/// limits: `actuator/command` admits only the supervisor, and the launcher holds the
+/// spare slot of `learner/command` while no hot-swap needs it.
+pub fn who_may_connect() -> String {
+    // SAFETY: getuid has no preconditions and cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let user = nix::unistd::User::from_uid(nix::unistd::Uid::from_raw(uid))
+        .ok()
+        .flatten()
+        .map_or_else(
+            || format!("uid {uid}"),
+            |u| format!("{} (uid {uid})", u.name),
+        );
+    format!(
+        "who may connect: any process of user {user} can subscribe to this graph's topics and publish where a publisher slot is free (actuator/command admits only the supervisor; the launcher holds learner/command's spare slot between swaps); other users cannot (iceoryx2's files are mode 0600); to keep your other processes out, run the graph as a Unix user of its own (docs/safety.md)"
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

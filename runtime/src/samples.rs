@@ -179,11 +179,14 @@ pub enum SafetyRule {
     EStop = 1 << 7,
     /// The actuator bridge had no command for too long and went to neutral on its own.
     Watchdog = 1 << 8,
+    /// A command from a publisher that is not one of the graph's learners: dropped.
+    /// Counted per sample, with one event per such publisher.
+    ForeignCommand = 1 << 9,
 }
 
 impl SafetyRule {
     /// Every rule, in code order.
-    pub const ALL: [SafetyRule; 9] = [
+    pub const ALL: [SafetyRule; 10] = [
         Self::Clamp,
         Self::StaleCommand,
         Self::NonFinite,
@@ -193,6 +196,7 @@ impl SafetyRule {
         Self::Proximity,
         Self::EStop,
         Self::Watchdog,
+        Self::ForeignCommand,
     ];
 
     /// The wire code (one bit).
@@ -217,6 +221,7 @@ impl SafetyRule {
             Self::Proximity => "proximity",
             Self::EStop => "estop",
             Self::Watchdog => "watchdog",
+            Self::ForeignCommand => "foreign_command",
         }
     }
 }

@@ -11,6 +11,7 @@ mod process;
 mod progress;
 mod report;
 mod run;
+mod spare_slots;
 
 use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};

@@ -16,6 +16,7 @@ use super::hot_swap::{
 use super::process::{NodeProcess, Spawner, check_realtime_priority, describe, log_tail};
 use super::progress::Progress;
 use super::report::build_summary;
+use super::spare_slots::SpareSlots;
 use super::{GRAPH_IMAGE_FILE, LAUNCHER_SOURCE, LaunchError, LaunchOptions, RunEnd, make_run_dir};
 use crate::graph::{Graph, RestartKind};
 use crate::node::{self, NodeStats};
@@ -84,6 +85,8 @@ pub(super) struct Run<'a> {
     live_ticks: Vec<u64>,
     trials: Trials,
     active: Option<ActiveSwap>,
+    /// The learner command topic's spare publisher slots, held while nobody needs them.
+    spare_slots: SpareSlots,
     progress: Progress,
     started: Instant,
 }
@@ -156,6 +159,9 @@ impl<'a> Run<'a> {
             })
             .collect();
         let n = procs.len();
+        // Before any node starts: no process outside the graph gets the spare slot.
+        let mut spare_slots = SpareSlots::of(graph);
+        spare_slots.take(&ipc, &domain);
         let spawner = Spawner {
             graph,
             node_exe: &opts.node_exe,
@@ -185,6 +191,7 @@ impl<'a> Run<'a> {
             live_ticks: vec![0; n],
             trials: Trials::default(),
             active: None,
+            spare_slots,
             progress: Progress::new(graph.trials(), opts.quiet),
             started: Instant::now(),
         })
@@ -349,6 +356,7 @@ impl<'a> Run<'a> {
         self.advance_swap(&statuses);
         let timeout = self.opts.stop_timeout;
         self.retiring.retain_mut(|p| !p.poll_stop(timeout));
+        self.hold_spare_slots();
         self.progress.update(
             self.trials.records.len() as u32,
             self.graph.trials(),
@@ -499,6 +507,8 @@ impl<'a> Run<'a> {
             }
         };
         self.next_incarnation[a.node] = a.to;
+        // The incoming learner needs the spare slot.
+        self.spare_slots.release();
         self.progress.println(&format!(
             "reflex: swapping {:?}: incarnation {} -> {} ({})",
             self.procs[a.node].name, a.from, a.to, a.to_label
@@ -592,6 +602,17 @@ impl<'a> Run<'a> {
         failure
     }
 
+    /// Takes the learner command topic's spare slots back once no swap is under way and
+    /// every learner is in place (none retiring, waiting for a restart or for its Ready).
+    fn hold_spare_slots(&mut self) {
+        let learner_pending = (0..self.procs.len()).any(|i| {
+            self.graph.is_learner(i) && (self.procs[i].respawn_at.is_some() || self.reauthorize[i])
+        });
+        if self.active.is_none() && self.retiring.is_empty() && !learner_pending {
+            self.spare_slots.take(&self.ipc, &self.domain);
+        }
+    }
+
     /// Restarts the nodes whose back-off is over; returns why one could not be started.
     fn respawn_due(&mut self) -> Option<String> {
         let now = Instant::now();
@@ -608,6 +629,8 @@ impl<'a> Run<'a> {
             p.incarnation = self.next_incarnation[i];
             if self.graph.is_learner(i) {
                 self.reauthorize[i] = true;
+                // The dead incarnation's slot may not be free yet: give the new one ours.
+                self.spare_slots.release();
             }
             if let Err(e) = self.spawner.spawn(i, p, None) {
                 return Some(e.to_string());
