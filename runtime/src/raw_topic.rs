@@ -161,7 +161,8 @@ impl RawSubscriber {
                 core::slice::from_raw_parts(payload.as_ptr().cast::<u8>(), payload.len())
             };
             if let Some(h) = read_header(bytes) {
-                self.accounting.borrow_mut().account(&h);
+                let publisher = sample.header().publisher_id().value();
+                self.accounting.borrow_mut().account(&h, publisher);
             }
             on_sample(bytes);
             n += 1;

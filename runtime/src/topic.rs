@@ -445,20 +445,30 @@ pub struct SubscriberCounters {
 /// it missed.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SequenceAccounting {
-    /// Next expected sequence per publisher (source node, incarnation): a handful at most.
-    expected: Vec<((u32, u32), u64)>,
+    /// Next expected sequence per publisher, by iceoryx2's id of the publisher port (not
+    /// the header's node and incarnation, which another process can copy, as a replay
+    /// does): so each publisher's gaps are its own, never more than it sent.
+    expected: Vec<(u128, u64)>,
     /// The totals.
     pub counters: SubscriberCounters,
 }
 
+/// Publishers a subscriber tracks at once; swaps and restarts bring new ones, and the
+/// oldest is forgotten.
+const TRACKED_PUBLISHERS: usize = 32;
+
 impl SequenceAccounting {
-    /// Counts one received sample.
-    pub fn account(&mut self, header: &SampleHeader) {
+    /// Counts one sample received from the publisher port `publisher` (iceoryx2's id).
+    pub fn account(&mut self, header: &SampleHeader, publisher: u128) {
         let c = &mut self.counters;
         c.received += 1;
         // Launcher and tool publishers (index >= 1024) are not sequence-tracked.
         if header.source_node < 1024 {
-            let publisher = (header.source_node, header.incarnation);
+            if self.expected.len() >= TRACKED_PUBLISHERS
+                && !self.expected.iter().any(|(p, _)| *p == publisher)
+            {
+                self.expected.remove(0);
+            }
             match self.expected.iter_mut().find(|(p, _)| *p == publisher) {
                 Some((_, next)) => {
                     // A smaller sequence means the publisher restarted; counting starts
@@ -595,15 +605,15 @@ impl<T: Stamped> TopicSubscriber<T> {
                 .map_err(|e| io_err(&self.topic, "receive", e))?;
             let Some(sample) = sample else { break };
             let value: &T = sample.payload();
-            self.account(value.header());
+            self.account(value.header(), sample.header().publisher_id().value());
             on_sample(value);
             n += 1;
         }
         Ok(n)
     }
 
-    fn account(&self, header: &SampleHeader) {
-        self.accounting.borrow_mut().account(header);
+    fn account(&self, header: &SampleHeader, publisher: u128) {
+        self.accounting.borrow_mut().account(header, publisher);
     }
 
     /// Publishers on the topic now (every process's, across the domain).
@@ -637,5 +647,53 @@ impl<T: Stamped> TopicSubscriber<T> {
     /// The topic name relative to the domain.
     pub fn topic(&self) -> &'static str {
         self.relative
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(node: u32, sequence: u64) -> SampleHeader {
+        SampleHeader {
+            source_node: node,
+            sequence,
+            ..SampleHeader::default()
+        }
+    }
+
+    #[test]
+    fn gaps_are_counted_per_publisher_port_not_per_header_identity() {
+        let mut a = SequenceAccounting::default();
+        // The live learner (port 1) and a replay of its recording (port 2) carry the same
+        // node and incarnation, with their own sequences interleaved: nothing is lost.
+        for s in 0..100 {
+            a.account(&header(1, s), 1);
+            a.account(&header(1, 5_000_000 + s), 2);
+        }
+        assert_eq!(
+            a.counters,
+            SubscriberCounters {
+                received: 200,
+                gaps: 0
+            }
+        );
+        // A real gap in one publisher's sequence is counted, once.
+        a.account(&header(1, 103), 1);
+        assert_eq!(a.counters.gaps, 3);
+        // Tools' publishers (index >= 1024) are not tracked.
+        a.account(&header(2000, 9), 3);
+        a.account(&header(2000, 90), 3);
+        assert_eq!(a.counters.gaps, 3);
+    }
+
+    #[test]
+    fn a_churn_of_publishers_is_bounded() {
+        let mut a = SequenceAccounting::default();
+        for port in 0..1000u128 {
+            a.account(&header(1, 0), port);
+        }
+        assert!(a.expected.len() <= TRACKED_PUBLISHERS);
+        assert_eq!(a.counters.gaps, 0);
     }
 }
