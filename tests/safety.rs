@@ -560,3 +560,71 @@ fn killing_the_simulation_or_the_recorder_ends_the_run_and_the_next_launch_start
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(summary(&out)["trials"], 3);
 }
+
+/// Whether process `pid` is gone (or a zombie nobody has reaped yet: it runs no code).
+fn gone(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| {
+        s.rsplit(')')
+            .next()
+            .is_some_and(|r| r.trim_start().starts_with('Z'))
+    })
+}
+
+#[test]
+fn a_sigkilled_launcher_takes_its_nodes_with_it_and_the_next_launch_starts_cleanly() {
+    use nix::sys::signal::Signal;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("killlauncher");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "60",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let launcher = run.child.id() as i32;
+    let nodes: Vec<i32> =
+        std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children"))
+            .unwrap()
+            .split_whitespace()
+            .map(|p| p.parse().unwrap())
+            .collect();
+    assert_eq!(
+        nodes.len(),
+        5,
+        "sim, learner, supervisor, bridge, recorder: {nodes:?}"
+    );
+    kill(launcher, Signal::SIGKILL);
+    let killed = Instant::now();
+    // Polled against a deadline: the nodes are no longer our children to wait for.
+    while !nodes.iter().all(|p| gone(*p)) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(3),
+            "nodes still running 3 s after the launcher was killed: {:?}",
+            nodes.iter().filter(|p| !gone(**p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    eprintln!(
+        "all {} nodes gone {:.0} ms after the launcher's SIGKILL",
+        nodes.len(),
+        killed.elapsed().as_secs_f64() * 1000.0
+    );
+    let _ = run.wait(Duration::from_secs(10));
+    // The recorder stopped as on SIGTERM: its recording reads up to the end.
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    assert!(!rec["/trailer/state"].is_empty());
+    // The same domain again: the dead launcher's and nodes' resources are cleaned up.
+    let again = tmp.path().join("again");
+    let o = common::launch(&["trailer", "--trials", "3", "-q"], &dom, &again);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&again)["trials"], 3);
+}
