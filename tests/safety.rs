@@ -628,3 +628,61 @@ fn a_sigkilled_launcher_takes_its_nodes_with_it_and_the_next_launch_starts_clean
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(summary(&again)["trials"], 3);
 }
+
+#[test]
+fn a_flood_on_the_lossless_status_topic_never_blocks_the_launcher() {
+    use reflex_runtime::samples::NodeStatus;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("statusflood");
+    let out = tmp.path().join("run");
+    let mut run = Running::start(
+        &[
+            "trailer",
+            "--mode",
+            "realtime",
+            "--rate",
+            "100",
+            "--duration",
+            "60",
+        ],
+        &dom,
+        &out,
+    );
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    // A process of the same user floods graph/status (lossless: its publisher waits for
+    // the launcher to drain) with heartbeats of a node the graph does not have.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flood = {
+        let (dom, stop) = (dom.clone(), stop.clone());
+        std::thread::spawn(move || {
+            reflex_runtime::iceoryx2::prelude::set_log_level(
+                reflex_runtime::iceoryx2::prelude::LogLevel::Error,
+            );
+            let ipc = reflex_runtime::node::create_ipc_node(&format!("{dom}/flood")).unwrap();
+            let mut p = TopicPublisher::open(&ipc, &dom, &topics::GRAPH_STATUS, 99).unwrap();
+            let junk = NodeStatus {
+                node_index: 99,
+                state: 5,
+                ..NodeStatus::default()
+            };
+            let mut sent = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                p.publish(sent, junk).unwrap();
+                sent += 1;
+            }
+            sent
+        })
+    };
+    // Meanwhile the launcher answers `reflex ps` (its own 3 s limit) and keeps the run.
+    for _ in 0..3 {
+        let o = reflex().args(["ps", "--domain", &dom]).output().unwrap();
+        assert!(o.status.success(), "ps during the flood: {}", stderr(&o));
+    }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = flood.join().unwrap();
+    eprintln!("{sent} junk status samples sent");
+    assert!(sent > 1000, "{sent}");
+    run.stop(Duration::from_secs(30));
+    let s = summary(&out);
+    assert_eq!(node(&s, "supervisor")["exit_status"], "exit 0");
+}

@@ -591,14 +591,25 @@ impl<T: Stamped> TopicSubscriber<T> {
     /// Consumes pending wake-ups, then hands every available sample to `on_sample`, oldest
     /// first. Wake-ups are consumed before reading so that a sample published meanwhile
     /// leaves its wake-up pending for the next wait.
-    pub fn drain(&self, mut on_sample: impl FnMut(&T)) -> Result<usize, TopicError> {
+    pub fn drain(&self, on_sample: impl FnMut(&T)) -> Result<usize, TopicError> {
+        self.drain_at_most(usize::MAX, on_sample)
+    }
+
+    /// Like [`TopicSubscriber::drain`], but takes at most `max` samples: what a reader that
+    /// must never be held up by a flooding publisher (the launcher) calls; the rest stay
+    /// queued for the next call.
+    pub fn drain_at_most(
+        &self,
+        max: usize,
+        mut on_sample: impl FnMut(&T),
+    ) -> Result<usize, TopicError> {
         if let Some(listener) = &self.listener {
             listener
                 .try_wait(|_| {})
                 .map_err(|e| io_err(&self.topic, "listener wait", e))?;
         }
         let mut n = 0;
-        loop {
+        while n < max {
             let sample = self
                 .subscriber
                 .receive()

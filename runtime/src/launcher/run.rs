@@ -91,6 +91,10 @@ pub(super) struct Run<'a> {
     started: Instant,
 }
 
+/// Most status samples the launcher takes in one supervision step: four times the topic's
+/// buffer, far more than a graph's nodes report in 50 ms.
+const STATUS_PER_STEP: usize = 4 * topics::GRAPH_STATUS.spec.subscriber_buffer;
+
 fn ipc_error(e: impl std::fmt::Display) -> LaunchError {
     LaunchError::Ipc(e.to_string())
 }
@@ -375,7 +379,11 @@ impl<'a> Run<'a> {
     /// clock). Returns them, for a swap in progress, and whether the clock is done.
     fn take_statuses(&mut self) -> (Vec<NodeStatus>, bool) {
         let mut statuses: Vec<NodeStatus> = Vec::new();
-        let _ = self.status.drain(|s: &NodeStatus| statuses.push(*s));
+        // Bounded: a node (or any process of the user) flooding this lossless topic must
+        // never hold the launcher in one step; what is left is read in the next.
+        let _ = self
+            .status
+            .drain_at_most(STATUS_PER_STEP, |s: &NodeStatus| statuses.push(*s));
         let mut clock_done = false;
         for s in &statuses {
             let i = s.node_index as usize;
