@@ -251,19 +251,7 @@ fn a_python_learner_is_hot_swapped_in_with_exec_and_the_supervisor_follows_it() 
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("pyswap");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "100",
-            "--duration",
-            "12",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "100", "12"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     let o = common::reflex()
         .args([

@@ -129,19 +129,7 @@ fn only_the_supervisor_can_command_the_actuators() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("authority");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "100",
-            "--duration",
-            "30",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "100", "30"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
 
     // A buggy learner that opens the actuator command service is refused, by name.
@@ -208,19 +196,7 @@ fn a_replay_into_a_running_graph_is_refused_unless_asked_for_and_never_for_its_c
     assert!(o.status.success(), "{}", stderr(&o));
     let dom = domain("replay-live");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "100",
-            "--duration",
-            "30",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "100", "30"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     let replay = |extra: &[&str]| {
         reflex()
@@ -291,19 +267,7 @@ fn the_estop_latches_until_released() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("estop");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "200",
-            "--duration",
-            "30",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "200", "30"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     let estop = |args: &[&str]| {
         let o = reflex()
@@ -479,19 +443,7 @@ fn a_hung_learner_is_covered_by_the_supervisor_and_resumes_after_sigcont() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("hang");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "200",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "200", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     let learner = run.node_pid("learner");
     kill(learner, Signal::SIGSTOP);
@@ -576,19 +528,7 @@ fn a_sigkilled_launcher_takes_its_nodes_with_it_and_the_next_launch_starts_clean
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("killlauncher");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "100",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "100", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     let launcher = run.child.id() as i32;
     let nodes: Vec<i32> =
@@ -635,19 +575,7 @@ fn a_flood_on_the_lossless_status_topic_never_blocks_the_launcher() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("statusflood");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "100",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "100", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
     // A process of the same user floods graph/status (lossless: its publisher waits for
     // the launcher to drain) with heartbeats of a node the graph does not have.

@@ -35,19 +35,7 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("swap");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "500",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "500", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
 
     // The same learner, from the outgoing one's hand-over checkpoint.
@@ -150,19 +138,7 @@ fn a_failing_incoming_learner_is_rolled_back_and_bad_requests_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("rollback");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "200",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "200", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
 
     // An incoming learner that dies at once: the old one keeps control.

@@ -56,15 +56,7 @@ fn swapping_graph(round: usize, g: usize) {
     // up: their stop is bounded like the others'.
     let lockstep = g % 2 == 1;
     let args: &[&str] = if !lockstep {
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "200",
-            "--duration",
-            "300",
-        ]
+        &common::realtime("trailer", "200", "300")
     } else {
         &["trailer", "--trials", "1000000", "--duration", "300"]
     };

@@ -23,19 +23,7 @@ fn topic_commands_see_a_running_graph() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("topic");
     let out = tmp.path().join("run");
-    let mut run = Running::start(
-        &[
-            "trailer",
-            "--mode",
-            "realtime",
-            "--rate",
-            "200",
-            "--duration",
-            "60",
-        ],
-        &dom,
-        &out,
-    );
+    let mut run = Running::start(&common::realtime("trailer", "200", "60"), &dom, &out);
     run.wait_for("reflex: trials", Duration::from_secs(30));
 
     let o = topic(&["list", "--domain", &dom, "--json"]);

@@ -29,6 +29,19 @@ pub fn summary(dir: &Path) -> Value {
     serde_json::from_str(&text).expect("summary.json is JSON")
 }
 
+/// `launch` arguments for `graph` in realtime at `rate` Hz for `secs` seconds.
+pub fn realtime<'a>(graph: &'a str, rate: &'a str, secs: &'a str) -> Vec<&'a str> {
+    vec![
+        graph,
+        "--mode",
+        "realtime",
+        "--rate",
+        rate,
+        "--duration",
+        secs,
+    ]
+}
+
 pub fn launch(args: &[&str], dom: &str, out: &Path) -> Output {
     reflex()
         .arg("launch")

@@ -42,16 +42,6 @@ const CMD_VEL_CHANNELS: &[DerivedChannel] = &[DerivedChannel {
     },
 }];
 
-/// `geometry_msgs/msg/Twist`, with its dependency.
-pub const TWIST_DEFINITION: &str = "geometry_msgs/Vector3 linear
-geometry_msgs/Vector3 angular
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-";
-
 /// `geometry_msgs/msg/Twist`: linear and angular velocity (x, y, z).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RosTwist {
@@ -124,6 +114,25 @@ impl RosTime {
     }
 }
 
+macro_rules! twist_fields {
+    () => {
+        "geometry_msgs/Vector3 linear
+geometry_msgs/Vector3 angular
+"
+    };
+}
+
+macro_rules! vector3_msg {
+    () => {
+        "================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"
+    };
+}
+
 macro_rules! std_header_msg {
     () => {
         "================================================================================
@@ -185,15 +194,13 @@ geometry_msgs/Twist twist
 float64[36] covariance
 ================================================================================
 MSG: geometry_msgs/Twist
-geometry_msgs/Vector3 linear
-geometry_msgs/Vector3 angular
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-"
+",
+    twist_fields!(),
+    vector3_msg!()
 );
+
+/// `geometry_msgs/msg/Twist`, with its dependency.
+pub const TWIST_DEFINITION: &str = concat!(twist_fields!(), vector3_msg!());
 
 /// `std_msgs/Header`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
