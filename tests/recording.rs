@@ -433,3 +433,95 @@ fn a_graph_runs_its_learner_against_a_recording_in_place_of_the_simulation() {
         stderr(&o)
     );
 }
+
+/// Runs `reflex launch <args> --out <disk>/run` with `disk` a fresh tmpfs of `size`,
+/// mounted in a user and mount namespace of its own (no root needed, gone with the
+/// process); the run directory is copied to `kept` before the tmpfs goes.
+fn launch_on_small_disk(size: &str, args: &[&str], kept: &Path) -> Output {
+    let disk = kept.with_extension("disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let script = r#"mount -t tmpfs -o "size=$1" tmpfs "$2" || exit 99
+        bin="$3"; disk="$2"; kept="$4"; shift 4
+        "$bin" launch --out "$disk/run" "$@"; rc=$?
+        cp -a "$disk/run" "$kept"; df -B1 "$disk" >&2; exit $rc"#;
+    let o = Command::new("unshare")
+        .args([
+            "--user",
+            "--map-root-user",
+            "--mount",
+            "sh",
+            "-c",
+            script,
+            "sh",
+        ])
+        .args([size, disk.to_str().unwrap(), env!("CARGO_BIN_EXE_reflex")])
+        .arg(kept)
+        .args(args)
+        .output()
+        .expect("unshare runs");
+    assert_ne!(o.status.code(), Some(99), "no tmpfs: {}", stderr(&o));
+    o
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_closed_and_indexed_and_the_run_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let kept = tmp.path().join("run");
+    let dom = domain("diskfull");
+    // The default graph records far more than 3 MiB: the disk fills mid-run.
+    let o = launch_on_small_disk("3m", &["trailer", "--domain", &dom], &kept);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "reflex fails the run:\n{err}");
+    assert!(
+        err.contains("recording stopped") && err.contains("the disk is full"),
+        "the recorder says the disk is full:\n{err}"
+    );
+    assert!(
+        err.contains("bytes free"),
+        "the launcher says so too:\n{err}"
+    );
+
+    // summary.json is whole, with the reason.
+    let s = summary(&kept);
+    assert_eq!(s["end_reason"], "node-failed");
+    assert!(
+        s["end_message"]
+            .as_str()
+            .unwrap()
+            .contains("the disk is full"),
+        "{}",
+        s["end_message"]
+    );
+    assert!(s["ticks"].as_u64().unwrap() > 0);
+
+    // The official reader reads the MCAP through its summary section, every message of
+    // it: as many as the recorder said it kept.
+    let report = common::official_report(&kept.join("recording.mcap"), &[]);
+    let channels = report["channels"].as_object().unwrap();
+    let read: u64 = channels
+        .values()
+        .map(|c| c["count"].as_u64().unwrap())
+        .sum();
+    let kept_figure: u64 = err
+        .split("indexed, with ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no message count in:\n{err}"));
+    assert_eq!(read, kept_figure, "{report}");
+    assert!(channels["/trailer/state"]["count"].as_u64().unwrap() > 100);
+}
+
+#[test]
+fn a_run_directory_without_room_for_the_summary_is_refused_before_anything_starts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let kept = tmp.path().join("run");
+    let o = launch_on_small_disk("512k", &["trailer", "--trials", "1"], &kept);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "refused like a bad graph:\n{err}");
+    assert!(
+        err.contains("summary.json") && err.contains("bytes free"),
+        "a located refusal:\n{err}"
+    );
+    assert!(!kept.join("logs/sim.log").exists(), "no node started");
+}

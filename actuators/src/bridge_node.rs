@@ -102,7 +102,7 @@ impl<S: WorldState> LoopRole for BridgeNode<S> {
                 // The tick the simulation waits for next: lockstep moves on at neutral.
                 let next = tick + 1;
                 if self.trips == 0 {
-                    eprintln!(
+                    reflex_runtime::log_line!(
                         "{}: watchdog: no command for {} ms after tick {tick}; neutral output",
                         cx.name(),
                         at.elapsed().as_millis()

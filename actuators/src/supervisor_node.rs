@@ -141,7 +141,7 @@ impl<S: SupervisedState> Role for SupervisorNode<S> {
         // back engaged (the `reflex estop` that engaged it may be long gone).
         let latch = estop_latch_path(setup.run_dir());
         if latch.exists() {
-            eprintln!(
+            reflex_runtime::log_line!(
                 "{}: e-stop still ENGAGED ({}); release it with `reflex estop --release`",
                 setup.name(),
                 latch.display()
@@ -177,7 +177,7 @@ impl<S: SupervisedState> SupervisorNode<S> {
             let engage = e.engage == EStopCommand::Engage as u32;
             let reason = e.reason_text();
             if engage != self.supervisor.estop_engaged() {
-                eprintln!(
+                reflex_runtime::log_line!(
                     "{name}: e-stop {} ({reason})",
                     if engage { "ENGAGED" } else { "released" }
                 );
@@ -191,7 +191,10 @@ impl<S: SupervisedState> SupervisorNode<S> {
                 };
                 if let Err(e) = persisted {
                     // The in-memory latch still holds; only a restart would forget it.
-                    eprintln!("{name}: cannot update {}: {e}", self.latch.display());
+                    reflex_runtime::log_line!(
+                        "{name}: cannot update {}: {e}",
+                        self.latch.display()
+                    );
                 }
             }
             self.supervisor.set_estop(engage);
@@ -214,7 +217,7 @@ impl<S: SupervisedState> SupervisorNode<S> {
                 || self.last_state.map_or(0, |(t, _)| t + 1),
                 |p| p.state.header().tick,
             );
-            eprintln!(
+            reflex_runtime::log_line!(
                 "{}: learner authority to node {} incarnation {} from tick {first}",
                 cx.name(),
                 a.0,
@@ -238,7 +241,7 @@ impl<S: SupervisedState> SupervisorNode<S> {
             if !self.learners.contains(&c.header().source_node) {
                 let (node, incarnation) = from(&c);
                 if let Some(e) = self.supervisor.refuse_foreign((node, incarnation)) {
-                    eprintln!(
+                    reflex_runtime::log_line!(
                         "{name}: dropping learner/command samples from node {node} incarnation {incarnation}: not a learner of this graph"
                     );
                     events.publish(c.header().tick, e)?;

@@ -344,7 +344,7 @@ impl<S: FeatureTask> DqnNode<S> {
         match &self.source {
             Some((path, how)) => {
                 let state: DqnState = checkpoint::load(path).map_err(|e| e.to_string())?;
-                eprintln!(
+                reflex_runtime::log_line!(
                     "{}: incarnation {}: {how} {} after {} episodes",
                     self.name,
                     self.incarnation,

@@ -128,7 +128,7 @@ fn build<S: TabularTask>(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlL
     match from {
         Some((path, how)) => {
             let state = load::<S>(&path)?;
-            eprintln!(
+            reflex_runtime::log_line!(
                 "{}: incarnation {}: {how} {} after {} episodes",
                 setup.name(),
                 setup.incarnation(),

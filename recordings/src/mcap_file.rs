@@ -5,6 +5,12 @@
 //! a chunk is self-contained, so a recorder killed mid-run leaves a file whose every
 //! flushed chunk reads with a streaming MCAP reader (`mcap::MessageStream`); only the
 //! summary section, which indexes the file, is missing.
+//!
+//! Full disk: the file always owns enough space past its end to be closed — the open
+//! chunk, the summary section and the footer ([`disk_space::hold`], grown at every
+//! flush). When the disk cannot give that any more, the next flush fails with
+//! [`McapError::disk_full`] and [`McapRecording::finish`] closes the file in the space it
+//! holds: a complete, indexed MCAP of everything up to that point.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -12,8 +18,16 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use reflex_runtime::disk_space;
+
 /// How long written messages may wait in memory before they reach the file.
 pub const FLUSH_INTERVAL: Duration = Duration::from_millis(200);
+
+/// Uncompressed bytes after which the writer starts a new chunk.
+const CHUNK_SIZE: u64 = 1 << 20;
+
+/// The least space a recording holds past its end: a chunk's worth, and an index.
+pub const MIN_RESERVE: u64 = 1 << 20;
 
 /// Why the MCAP file could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -23,14 +37,29 @@ pub struct McapError {
     pub path: PathBuf,
     /// What failed.
     pub reason: String,
+    /// Whether it failed because the disk is full.
+    pub disk_full: bool,
 }
 
 /// An MCAP file being written.
 pub struct McapRecording {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
+    /// The same open file, for holding space and reading its length.
+    space: File,
     last_flush: Instant,
     messages: u64,
+    /// The first and last messages' log times, ns.
+    log_times: Option<(u64, u64)>,
+    /// The file's length after the last flush: where its last complete chunk ends.
+    flushed_len: u64,
+    /// The most the file grew between two flushes.
+    max_growth: u64,
+    flushes: u64,
+    /// Message bytes written (uncompressed), and schema and channel bytes.
+    message_bytes: u64,
+    schema_bytes: u64,
+    channels: u64,
 }
 
 impl core::fmt::Debug for McapRecording {
@@ -42,32 +71,82 @@ impl core::fmt::Debug for McapRecording {
     }
 }
 
+fn io_disk_full(e: &mcap::McapError) -> bool {
+    matches!(e, mcap::McapError::Io(io) if disk_space::is_disk_full(io))
+}
+
 impl McapRecording {
-    /// Creates `path`.
+    /// Creates `path`, holding [`MIN_RESERVE`] for closing it.
     pub fn create(path: &Path) -> Result<Self, McapError> {
-        let err = |reason: String| McapError {
+        let err = |reason: String, disk_full: bool| McapError {
             path: path.to_path_buf(),
             reason,
+            disk_full,
         };
-        let file = File::create(path).map_err(|e| err(e.to_string()))?;
+        let io_err = |e: std::io::Error| err(e.to_string(), disk_space::is_disk_full(&e));
+        let file = File::create(path).map_err(io_err)?;
+        let space = file.try_clone().map_err(io_err)?;
+        disk_space::hold(&space, 0, MIN_RESERVE).map_err(|e| {
+            let free = disk_space::free_bytes(path.parent().unwrap_or(Path::new(".")));
+            err(
+                format!(
+                    "no room to start a recording ({e}): {} bytes free, {MIN_RESERVE} needed",
+                    free.map_or("?".to_string(), |f| f.to_string())
+                ),
+                true,
+            )
+        })?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
-            .chunk_size(Some(1 << 20))
+            .chunk_size(Some(CHUNK_SIZE))
             .profile("ros2")
             .create(BufWriter::new(file))
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| err(e.to_string(), io_disk_full(&e)))?;
         Ok(Self {
             path: path.to_path_buf(),
             writer,
+            space,
             last_flush: Instant::now(),
             messages: 0,
+            log_times: None,
+            flushed_len: 0,
+            max_growth: 0,
+            flushes: 0,
+            message_bytes: 0,
+            schema_bytes: 0,
+            channels: 0,
         })
+    }
+
+    /// The space the file must hold past its end to be closed: the most it grew between
+    /// two flushes, twice, and its summary section (chunk indexes and statistics grow
+    /// with the chunks and channels), with margin.
+    fn reserve_needed(&self) -> u64 {
+        let chunks = self.flushes + self.message_bytes / CHUNK_SIZE + 1;
+        let summary = 4096 + 2 * self.schema_bytes + chunks * (128 + 16 * self.channels);
+        MIN_RESERVE.max(2 * self.max_growth + 2 * summary)
+    }
+
+    /// After a write failed: cuts the file back to its last complete chunk, so that a
+    /// streaming reader reads everything before the failure.
+    fn cut_to_last_chunk(&self, e: mcap::McapError) -> McapError {
+        let cut = self.space.set_len(self.flushed_len);
+        McapError {
+            path: self.path.clone(),
+            reason: format!(
+                "{e}; the file ends at its last complete chunk (byte {}{}), without an index",
+                self.flushed_len,
+                if cut.is_err() { ", not cut" } else { "" }
+            ),
+            disk_full: io_disk_full(&e),
+        }
     }
 
     fn err(&self, e: impl std::fmt::Display) -> McapError {
         McapError {
             path: self.path.clone(),
             reason: e.to_string(),
+            disk_full: false,
         }
     }
 
@@ -80,6 +159,8 @@ impl McapRecording {
         definition: &str,
         metadata: &BTreeMap<String, String>,
     ) -> Result<u16, McapError> {
+        self.schema_bytes += (topic.len() + schema_name.len() + definition.len() + 64) as u64;
+        self.channels += 1;
         let schema = self
             .writer
             .add_schema(schema_name, "ros2msg", definition.as_bytes())
@@ -104,19 +185,45 @@ impl McapRecording {
             log_time,
             publish_time: log_time,
         };
-        self.writer
-            .write_to_known_channel(&header, cdr)
-            .map_err(|e| self.err(e))?;
+        if let Err(e) = self.writer.write_to_known_channel(&header, cdr) {
+            return Err(self.cut_to_last_chunk(e));
+        }
         self.messages += 1;
+        self.message_bytes += cdr.len() as u64;
+        let first = self.log_times.map_or(log_time, |(f, _)| f);
+        self.log_times = Some((first, log_time));
         Ok(())
     }
 
-    /// Flushes the open chunk if [`FLUSH_INTERVAL`] has passed since the last flush.
+    /// Flushes the open chunk if [`FLUSH_INTERVAL`] has passed since the last flush, and
+    /// holds the space to close the file. Fails with [`McapError::disk_full`] when the
+    /// disk cannot give that space: [`finish`](Self::finish) then closes the file in the
+    /// space it still holds.
     pub fn flush_if_due(&mut self) -> Result<(), McapError> {
-        if self.last_flush.elapsed() >= FLUSH_INTERVAL {
-            self.writer.flush().map_err(|e| self.err(e))?;
-            self.last_flush = Instant::now();
+        if self.last_flush.elapsed() < FLUSH_INTERVAL {
+            return Ok(());
         }
+        if let Err(e) = self.writer.flush() {
+            return Err(self.cut_to_last_chunk(e));
+        }
+        self.last_flush = Instant::now();
+        self.flushes += 1;
+        let len = self.space.metadata().map_err(|e| self.err(e))?.len();
+        self.max_growth = self.max_growth.max(len.saturating_sub(self.flushed_len));
+        self.flushed_len = len;
+        let need = self.reserve_needed();
+        disk_space::hold(&self.space, len, need).map_err(|e| McapError {
+            path: self.path.clone(),
+            reason: format!(
+                "the disk is full ({e}): {need} bytes are needed to keep closing the \
+                 recording safely; it was closed, complete and indexed, with {} messages \
+                 covering {:.1} s",
+                self.messages,
+                self.log_times
+                    .map_or(0.0, |(f, l)| l.saturating_sub(f) as f64 * 1e-9)
+            ),
+            disk_full: true,
+        })?;
         Ok(())
     }
 
@@ -152,9 +259,13 @@ impl McapRecording {
         self.messages
     }
 
-    /// Writes the summary and footer and closes the file.
+    /// Writes the summary and footer, closes the file and gives back the space it held.
     pub fn finish(mut self) -> Result<u64, McapError> {
-        self.writer.finish().map_err(|e| self.err(e))?;
-        Ok(self.messages)
+        let finished = self.writer.finish();
+        let _ = disk_space::release(&self.space);
+        match finished {
+            Ok(_) => Ok(self.messages),
+            Err(e) => Err(self.cut_to_last_chunk(e)),
+        }
     }
 }

@@ -194,7 +194,8 @@ fn open_mcap(setup: &Setup) -> Result<McapRecording, McapError> {
 }
 
 /// The writer thread: owns both files, so a slow disk grows the channel, not the loop's
-/// latency.
+/// latency. However writing ends, both files are closed: after a failure (a full disk)
+/// the MCAP keeps everything written before it, indexed.
 fn spawn_writer<V: WorldView>(
     mut mcap: McapRecording,
     mut rerun: RerunView<V>,
@@ -203,22 +204,37 @@ fn spawn_writer<V: WorldView>(
     std::thread::Builder::new()
         .name("recording-writer".into())
         .spawn(move || -> Result<u64, WriteError> {
-            loop {
-                match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
-                    Ok(m) => {
-                        mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?;
-                        if let Some(sample) = &m.sample {
-                            rerun.log(sample)?;
-                        }
-                    }
-                    Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
-                    Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
-                }
-                mcap.flush_if_due()?;
-            }
-            rerun.finish()?;
-            Ok(mcap.finish()?)
+            let wrote = write_until_done(&mut mcap, &mut rerun, &rx);
+            // Nothing more is written: drop what is queued, and with the receiver gone
+            // the recorder sees the writer stopped.
+            drop(rx);
+            let rerun_closed = rerun.finish();
+            let mcap_closed = mcap.finish();
+            wrote?;
+            rerun_closed?;
+            Ok(mcap_closed?)
         })
+}
+
+/// Writes what arrives until the recorder hangs up, or a write fails.
+fn write_until_done<V: WorldView>(
+    mcap: &mut McapRecording,
+    rerun: &mut RerunView<V>,
+    rx: &crossbeam_channel::Receiver<Encoded>,
+) -> Result<(), WriteError> {
+    loop {
+        match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
+            Ok(m) => {
+                mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?;
+                if let Some(sample) = &m.sample {
+                    rerun.log(sample)?;
+                }
+            }
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return Ok(()),
+        }
+        mcap.flush_if_due()?;
+    }
 }
 
 impl<V: WorldView> Role for Recorder<V> {
@@ -288,7 +304,15 @@ impl<V: WorldView> LoopRole for Recorder<V> {
             self.drain_all()?;
         }
         if self.writer.as_ref().is_none_or(|w| w.is_finished()) {
-            return Err("the recording writer stopped".into());
+            self.tx = None;
+            let why = match self.writer.take().map(JoinHandle::join) {
+                Some(Ok(Err(e))) => e.to_string(),
+                Some(Ok(Ok(_))) => "it ended early".to_string(),
+                Some(Err(_)) | None => "it panicked".to_string(),
+            };
+            // Said at once: this node's exit ends the run, and the launcher repeats it
+            // with the disk's free space (the log may be on the full disk).
+            return Err(format!("recording stopped: {why}").into());
         }
         Ok(())
     }
@@ -301,21 +325,25 @@ impl<V: WorldView> LoopRole for Recorder<V> {
         // Whatever arrived before the stop is still written.
         let drained = self.drain_all();
         if let Some(queued) = self.tx.as_ref().map(|tx| tx.len()).filter(|n| *n > 10_000) {
-            eprintln!(
+            reflex_runtime::log_line!(
                 "{}: finishing the recording: {queued} messages still to write",
                 cx.name()
             );
         }
         self.tx = None;
-        let written = match self.writer.take().map(JoinHandle::join) {
-            Some(Ok(Ok(n))) => Ok(n),
-            Some(Ok(Err(e))) => Err(RoleError::from(e)),
-            Some(Err(_)) | None => Err("the recording writer thread panicked".into()),
-        };
         for r in &self.recorded {
             r.record_stats(cx);
         }
-        cx.counter("mcap_messages", *written.as_ref().unwrap_or(&0));
-        drained.and(written.map(|_| ()))
+        let written = match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(Ok(n))) => {
+                cx.counter("mcap_messages", n);
+                Ok(())
+            }
+            Some(Ok(Err(e))) => Err(RoleError::from(e)),
+            Some(Err(_)) => Err("the recording writer thread panicked".into()),
+            // It stopped earlier, and `on_wake` said why.
+            None => Ok(()),
+        };
+        drained.and(written)
     }
 }

@@ -107,7 +107,7 @@ impl<S: WorldState + core::fmt::Debug> Role for ReplayNode<S> {
 
     fn new(config: ReplayConfig, setup: &mut Setup) -> Result<Self, RoleError> {
         let ticks = load::<S>(&config)?;
-        eprintln!(
+        reflex_runtime::log_line!(
             "{}: replaying {} ticks from {}",
             setup.name(),
             ticks.len(),

@@ -194,7 +194,7 @@ fn run(describe: impl Fn() -> ExecDescription, serve: fn(NodeContext) -> RoleRes
     match started {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            crate::log_line!("error: {e}");
             ExitCode::FAILURE
         }
     }

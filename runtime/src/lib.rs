@@ -9,6 +9,7 @@ pub mod actuation;
 pub mod catalogue;
 pub mod checkpoint;
 pub mod clock;
+pub mod disk_space;
 pub mod exec;
 pub mod graph;
 pub mod ipc_config;
@@ -31,3 +32,14 @@ pub mod world;
 pub use iceoryx2;
 pub use reflex_message as message;
 pub use reflex_message::Message;
+
+/// Writes one line to this process's standard error, which for a node is its log file.
+/// Unlike `eprintln!` it never panics: a node whose log is on a full disk keeps running
+/// (and says what it has to say through its exit status and the launcher).
+#[macro_export]
+macro_rules! log_line {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stderr(), $($arg)*);
+    }};
+}

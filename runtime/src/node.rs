@@ -235,7 +235,7 @@ impl NodeContext {
             && match crate::realtime::lock_memory() {
                 Ok(()) => true,
                 Err(e) => {
-                    eprintln!(
+                    crate::log_line!(
                         "{}: warning: cannot lock memory ({e}); page faults may delay ticks",
                         args.node
                     );
@@ -351,7 +351,7 @@ impl NodeContext {
     pub fn report_ready(&mut self) -> Result<(), NodeError> {
         if let Some(p) = self.graph.realtime_priority(self.index as usize) {
             if let Err(e) = crate::realtime::set_fifo(0, p) {
-                eprintln!(
+                crate::log_line!(
                     "{}: warning: SCHED_FIFO priority {p} refused ({e}); running under the normal scheduler",
                     self.name()
                 );

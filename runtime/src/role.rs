@@ -219,12 +219,12 @@ impl Resume {
         let (name, inc) = (setup.name(), setup.incarnation());
         match self {
             Self::Fresh => {}
-            Self::Handover(p) => eprintln!(
+            Self::Handover(p) => crate::log_line!(
                 "{name}: incarnation {inc}: taking over from {} {what}",
                 p.display()
             ),
             Self::Restart(p) => {
-                eprintln!(
+                crate::log_line!(
                     "{name}: restart {inc}: resuming from {} {what}",
                     p.display()
                 )

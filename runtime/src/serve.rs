@@ -119,7 +119,7 @@ impl Succession {
                 } else if !self.superseded {
                     self.superseded = true;
                     self.owns_checkpoint = false;
-                    eprintln!(
+                    crate::log_line!(
                         "{}: incarnation {} hands over to incarnation {}",
                         ctx.name(),
                         ctx.incarnation,
@@ -136,7 +136,7 @@ impl Succession {
 type Handover = JoinHandle<Result<u32, String>>;
 
 fn write_handover(name: &str, tick: u64, state: Box<dyn SavedState>, path: PathBuf) -> Handover {
-    eprintln!("{name}: hand-over checkpoint requested at tick {tick}");
+    crate::log_line!("{name}: hand-over checkpoint requested at tick {tick}");
     let asked = Instant::now();
     std::thread::spawn(move || {
         crate::realtime::set_normal_for_this_thread();
@@ -144,7 +144,7 @@ fn write_handover(name: &str, tick: u64, state: Box<dyn SavedState>, path: PathB
             .save_to(&path)
             .map(|()| state.trials())
             .map_err(|e| e.to_string());
-        eprintln!(
+        crate::log_line!(
             "hand-over checkpoint {} written in {:.1} ms",
             path.display(),
             asked.elapsed().as_secs_f64() * 1e3
@@ -165,8 +165,8 @@ fn finish_handover(
         Some(Ok(Ok(trials))) => {
             ctx.report_state(LifecycleState::CheckpointWritten, u64::from(trials))?
         }
-        Some(Ok(Err(e))) => eprintln!("{}: hand-over checkpoint failed: {e}", ctx.name()),
-        Some(Err(_)) => eprintln!("{}: hand-over checkpoint writer panicked", ctx.name()),
+        Some(Ok(Err(e))) => crate::log_line!("{}: hand-over checkpoint failed: {e}", ctx.name()),
+        Some(Err(_)) => crate::log_line!("{}: hand-over checkpoint writer panicked", ctx.name()),
         None => {}
     }
     Ok(())
@@ -431,7 +431,7 @@ fn realtime<R: ClockRole>(
         // Expirations beyond the first are whole periods the loop slept through.
         let missed = expirations - 1 + u64::from(answer.is_none());
         if missed > 0 && ctx.stats.deadline_misses < MISSES_LOGGED {
-            eprintln!(
+            crate::log_line!(
                 "{}: tick {published}: deadline missed ({}){}",
                 ctx.name(),
                 if answer.is_none() {

@@ -93,6 +93,9 @@ pub struct RunSummary {
     pub loop_steps_per_s: f64,
     /// `completed`, `interrupted` or `node-failed`.
     pub end_reason: String,
+    /// What failed, for `node-failed` (the launcher's message, a full disk included).
+    #[serde(default)]
+    pub end_message: String,
     /// Wall time from tick 0 to the end, seconds.
     pub wall_time_s: f64,
     /// The run directory.

@@ -25,6 +25,9 @@ pub const GRAPH_IMAGE_FILE: &str = "graph.json";
 /// The run directory's topic table (the graph's [`crate::graph::GraphTopic`]s, JSON).
 pub const TOPICS_FILE: &str = "topics.json";
 
+/// What a run did, written into the run directory at its end.
+pub const SUMMARY_FILE: &str = "summary.json";
+
 /// Source index the launcher stamps on its samples.
 pub const LAUNCHER_SOURCE: u32 = u32::MAX;
 

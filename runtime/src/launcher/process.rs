@@ -366,11 +366,31 @@ pub(super) fn log_tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
     let start = all.len().saturating_sub(lines);
-    all[start..]
+    let tail = all[start..]
         .iter()
         .map(|l| format!("    {l}"))
         .collect::<Vec<_>>()
-        .join("\n")
+        .join("\n");
+    match disk_full_note(path) {
+        Some(note) => format!("    ({note})\n{tail}"),
+        None => tail,
+    }
+}
+
+/// Free space below which a node's failure is blamed on a full disk in the message.
+const NEARLY_FULL_BYTES: u64 = 1 << 20;
+
+/// "the disk holding <dir> is full", when it nearly is: a node's log on that disk may
+/// have lost the lines that would have said so.
+pub(super) fn disk_full_note(path: &Path) -> Option<String> {
+    let dir = path.parent()?;
+    let free = crate::disk_space::free_bytes(dir)?;
+    (free < NEARLY_FULL_BYTES).then(|| {
+        format!(
+            "the disk holding {} is full: {free} bytes free; the log may have lost its last lines",
+            dir.display()
+        )
+    })
 }
 
 /// Checks, when a node reports ready, that it runs at its `SCHED_FIFO` priority, setting it

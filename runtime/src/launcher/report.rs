@@ -106,6 +106,10 @@ pub(super) fn build_summary(
             RunEnd::NodeFailed(_) => "node-failed",
         }
         .to_string(),
+        end_message: match end {
+            RunEnd::NodeFailed(msg) => msg.clone(),
+            _ => String::new(),
+        },
         wall_time_s: wall,
         run_dir: run_dir.display().to_string(),
         trial_outcomes,

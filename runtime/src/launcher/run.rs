@@ -3,7 +3,7 @@
 //! nodes and waits for their Ready, [`Run::supervise`] runs the graph (trials, restarts,
 //! swaps, `reflex ps`) and [`Run::finish`] stops it and writes the summary.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
@@ -17,7 +17,11 @@ use super::process::{NodeProcess, Spawner, check_realtime_priority, describe, lo
 use super::progress::Progress;
 use super::report::build_summary;
 use super::spare_slots::SpareSlots;
-use super::{GRAPH_IMAGE_FILE, LAUNCHER_SOURCE, LaunchError, LaunchOptions, RunEnd, make_run_dir};
+use super::{
+    GRAPH_IMAGE_FILE, LAUNCHER_SOURCE, LaunchError, LaunchOptions, RunEnd, SUMMARY_FILE,
+    make_run_dir,
+};
+use crate::disk_space::ReservedFile;
 use crate::graph::{Graph, RestartKind};
 use crate::node::{self, NodeStats};
 use crate::ps::PsServer;
@@ -89,11 +93,33 @@ pub(super) struct Run<'a> {
     spare_slots: SpareSlots,
     progress: Progress,
     started: Instant,
+    /// The space `summary.json` is written into at the end, held from the start.
+    summary_file: Option<ReservedFile>,
 }
 
 /// Most status samples the launcher takes in one supervision step: four times the topic's
 /// buffer, far more than a graph's nodes report in 50 ms.
 const STATUS_PER_STEP: usize = 4 * topics::GRAPH_STATUS.spec.subscriber_buffer;
+
+/// Space held for `summary.json`: far more than a graph's nodes and topics take, and a
+/// few thousand trial records.
+const SUMMARY_RESERVE: u64 = 1 << 20;
+
+/// Holds the space `summary.json` is written into at the end, so that a disk filled
+/// during the run (by the recording, say) still takes the run's record. A run directory
+/// without that much room is refused before anything starts.
+fn reserve_summary(run_dir: &Path) -> Result<ReservedFile, LaunchError> {
+    let path = run_dir.join(SUMMARY_FILE);
+    // An earlier run's summary in the same --out directory would be misread as this one's.
+    let _ = std::fs::remove_file(&path);
+    ReservedFile::create(&path, SUMMARY_RESERVE).map_err(|e| LaunchError::RunDir {
+        path: path.display().to_string(),
+        reason: format!(
+            "cannot hold {SUMMARY_RESERVE} bytes for the run's summary: {e} ({} bytes free)",
+            crate::disk_space::free_bytes(run_dir).map_or("?".into(), |f| f.to_string())
+        ),
+    })
+}
 
 fn ipc_error(e: impl std::fmt::Display) -> LaunchError {
     LaunchError::Ipc(e.to_string())
@@ -109,6 +135,7 @@ impl<'a> Run<'a> {
             .unwrap_or_else(|| graph.name().to_string());
         let cleaned = node::remove_dead_nodes();
         let run_dir = make_run_dir(opts)?;
+        let summary_file = reserve_summary(&run_dir)?;
         if cleaned > 0 && !opts.quiet {
             eprintln!("reflex: removed stale iceoryx2 resources of {cleaned} dead node(s)");
         }
@@ -198,6 +225,7 @@ impl<'a> Run<'a> {
             spare_slots,
             progress: Progress::new(graph.trials(), opts.quiet),
             started: Instant::now(),
+            summary_file: Some(summary_file),
         })
     }
 
@@ -740,9 +768,13 @@ impl<'a> Run<'a> {
             &end,
         );
         summary.swaps = std::mem::take(&mut self.swap_records);
-        let path = self.run_dir.join("summary.json");
+        let path = self.run_dir.join(SUMMARY_FILE);
         let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-        std::fs::write(&path, text).map_err(|e| LaunchError::RunDir {
+        let written = match self.summary_file.take() {
+            Some(reserved) => reserved.commit(text.as_bytes()),
+            None => std::fs::write(&path, text),
+        };
+        written.map_err(|e| LaunchError::RunDir {
             path: path.display().to_string(),
             reason: e.to_string(),
         })?;
