@@ -259,11 +259,16 @@ struct ExperimentArgs {
 
 #[derive(clap::Args, Clone)]
 struct BenchArgs {
-    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap, dqn or all.
+    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap, dqn, all (those), or
+    /// soak (not in all: it runs for minutes).
     name: String,
-    /// A few sizes and iterations (seconds), instead of the full sweep.
+    /// A few sizes and iterations (seconds), instead of the full sweep; for the soak, one
+    /// minute with three swaps and two kills.
     #[arg(long)]
     quick: bool,
+    /// The soak's length, minutes.
+    #[arg(long, default_value_t = 30.0)]
+    minutes: f64,
     /// Directory for the JSON and Markdown output (default: runs/bench-<name>-<timestamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -565,9 +570,11 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         "all" => vec![
             "hop", "loop", "realtime", "scaling", "recorder", "swap", "dqn",
         ],
-        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap" | "dqn") => vec![n],
+        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap" | "dqn" | "soak") => {
+            vec![n]
+        }
         other => bail!(
-            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap, dqn or all"
+            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap, dqn, all or soak"
         ),
     };
     reflex_runtime::iceoryx2::prelude::set_log_level(
@@ -674,6 +681,28 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     "recorder",
                     serde_json::to_string_pretty(&report)?,
                     &reflex_benchmarks::recorder_bench::markdown(&report),
+                )?;
+            }
+            "soak" => {
+                use reflex_benchmarks::soak;
+                if !(args.minutes > 0.1 && args.minutes.is_finite()) {
+                    bail!("--minutes {}: expected more than 0.1", args.minutes);
+                }
+                let plan = if args.quick {
+                    soak::SoakPlan::quick()
+                } else {
+                    soak::SoakPlan::full(args.minutes)
+                };
+                say(&format!(
+                    "soak: {:.0} min at {} Hz; progress below",
+                    plan.duration_s / 60.0,
+                    plan.rate_hz
+                ));
+                let report = soak::run(&graph_bench, &plan, say)?;
+                write(
+                    "soak",
+                    serde_json::to_string_pretty(&report)?,
+                    &soak::markdown(&report),
                 )?;
             }
             "swap" => {

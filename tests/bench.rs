@@ -139,3 +139,77 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     assert!(dqn["training_steps"].as_u64().unwrap() > 0);
     assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");
 }
+
+#[test]
+fn the_quick_soak_swaps_kills_and_accounts_for_every_message() {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("bench");
+    let o = reflex()
+        .args(["bench", "soak", "--quick", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("soak.json")).unwrap()).unwrap();
+    assert_eq!(r["end_reason"], "completed", "{r}");
+    // One minute: swaps at 10, 30 and 50 s, kills at 25 and 45 s, all of them done.
+    assert_eq!(r["swaps_requested"], 3, "{r}");
+    assert_eq!(r["swaps_completed"], 3, "{r}");
+    let kills = r["kills"].as_array().unwrap();
+    assert_eq!(kills.len(), 2, "{r}");
+    assert_eq!(
+        r["restarts"].as_u64().unwrap(),
+        2,
+        "every kill restarted: {r}"
+    );
+    // Memory of every process at both ends; the killed ones in a later incarnation.
+    let memory = r["memory"].as_array().unwrap();
+    for name in [
+        "launcher",
+        "sim",
+        "learner",
+        "supervisor",
+        "bridge",
+        "recorder",
+    ] {
+        let m = memory
+            .iter()
+            .find(|m| m["name"] == name)
+            .unwrap_or_else(|| panic!("no memory figures for {name}: {r}"));
+        assert!(m["start"][1].as_u64().unwrap() > 0 && m["end"][1].as_u64().unwrap() > 0);
+    }
+    for k in kills {
+        let m = memory.iter().find(|m| m["name"] == k["node"]).unwrap();
+        assert!(
+            m["end"][0].as_u64() > k["incarnation"].as_u64(),
+            "{m} after {k}"
+        );
+    }
+    assert!(r["shm_bytes"][0].as_u64().unwrap() > 0);
+    // The recording against summary.json: a killed process's counters are its last
+    // snapshot (at most a second old), so they may be short by that much per kill.
+    let slack = 2 * 1000;
+    let counts = r["counts"].as_array().unwrap();
+    for topic in [
+        "trailer/state",
+        "learner/command",
+        "actuator/command",
+        "actuator/applied",
+    ] {
+        let c = counts.iter().find(|c| c["topic"] == topic).unwrap();
+        let (mcap, published, lost) = (
+            c["mcap"].as_u64().unwrap(),
+            c["published"].as_u64().unwrap(),
+            c["lost"].as_u64().unwrap(),
+        );
+        assert!(mcap > 10_000, "{c}");
+        assert!(
+            mcap <= published + slack && mcap + lost + slack >= published,
+            "{topic}: {c}"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("soak.md")).unwrap();
+    assert!(md.contains("messages in the MCAP"), "{md}");
+}

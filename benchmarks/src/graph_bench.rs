@@ -87,6 +87,25 @@ impl GraphBench<'_> {
         record: bool,
         overrides: Overrides,
     ) -> Result<RunSummary, BenchError> {
+        let summary = self.launch_text(label, text, placement, record, overrides)?;
+        if summary.end_reason != "completed" {
+            return Err(BenchError::Argument(format!(
+                "run {label} ended {}; see {}",
+                summary.end_reason, summary.run_dir
+            )));
+        }
+        Ok(summary)
+    }
+
+    /// [`run_text`](Self::run_text), returning the summary however the run ended.
+    pub fn launch_text(
+        &self,
+        label: &str,
+        text: &str,
+        placement: Placement,
+        record: bool,
+        overrides: Overrides,
+    ) -> Result<RunSummary, BenchError> {
         let mut file: GraphFile = toml::from_str(text)
             .map_err(|e| BenchError::Argument(format!("graph {label}: {e}")))?;
         for (i, node) in file.nodes.iter_mut().enumerate() {
@@ -118,14 +137,7 @@ impl GraphBench<'_> {
             stop_timeout: Duration::from_secs(5),
             quiet: true,
         };
-        let summary = launch(&opts).map_err(|e| BenchError::Argument(e.to_string()))?;
-        if summary.end_reason != "completed" {
-            return Err(BenchError::Argument(format!(
-                "run {label} ended {}; see {}",
-                summary.end_reason, summary.run_dir
-            )));
-        }
-        Ok(summary)
+        launch(&opts).map_err(|e| BenchError::Argument(e.to_string()))
     }
 }
 

@@ -5,11 +5,13 @@
 //! Unix-domain socket across payload sizes and core placements, and the reflex topic API
 //! against raw iceoryx2 for the runtime's overhead. [`graph_bench`]: the trailer graph's
 //! lockstep throughput by placement and its realtime jitter and latency. [`fanout`]: how a
-//! tick scales with payload size and subscriber count.
+//! tick scales with payload size and subscriber count. [`soak`]: many minutes at 1 kHz
+//! with hot-swaps and SIGKILLs, and what they leave behind.
 
 pub mod dqn_bench;
 pub mod fanout;
 pub mod graph_bench;
 pub mod hop;
 pub mod recorder_bench;
+pub mod soak;
 pub mod suite;

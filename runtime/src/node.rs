@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -190,6 +190,8 @@ pub struct NodeContext {
     status: TopicPublisher<NodeStatus>,
     started: Instant,
     last_heartbeat: Instant,
+    last_snapshot: Instant,
+    snapshots: Option<StatsSnapshots>,
 }
 
 impl core::fmt::Debug for NodeContext {
@@ -272,6 +274,8 @@ impl NodeContext {
             status,
             started: Instant::now(),
             last_heartbeat: Instant::now(),
+            last_snapshot: Instant::now(),
+            snapshots: None,
         })
     }
 
@@ -453,8 +457,32 @@ impl NodeContext {
         }
     }
 
+    /// About every [`STATS_EVERY`]: hands a copy of the statistics, completed by `fill`
+    /// (the ports' counters), to a thread that writes it as the stats file, off the loop.
+    /// A process that is SIGKILLed never writes its last; the launcher then reads this.
+    pub(crate) fn snapshot_stats(&mut self, fill: impl FnOnce(&mut NodeStats)) {
+        if self.last_snapshot.elapsed() < STATS_EVERY {
+            return;
+        }
+        self.last_snapshot = Instant::now();
+        let mut stats = self.stats.clone();
+        stats.record_publisher(&self.status);
+        fill(&mut stats);
+        if self.snapshots.is_none() {
+            let free = cpus_left_free(&self.graph);
+            self.snapshots = StatsSnapshots::spawn(self.run_dir.clone(), free);
+        }
+        if let Some(s) = &self.snapshots {
+            s.offer(stats);
+        }
+    }
+
     /// Writes the stats file (atomically: a reader never sees half a file), at exit.
     pub fn write_stats(&mut self) -> Result<(), NodeError> {
+        // The last snapshot lands first, so this file is the one that stays.
+        if let Some(s) = self.snapshots.take() {
+            s.close();
+        }
         self.leave_loop();
         let s = &self.status;
         self.stats.record_publisher(s);
@@ -547,7 +575,61 @@ pub fn read_incarnation_stats(run_dir: &Path, node: &str) -> Vec<NodeStats> {
     all
 }
 
+/// How often a running node's stats file is brought up to date: the counters of a process
+/// that was SIGKILLed are at most this old.
+pub const STATS_EVERY: Duration = Duration::from_secs(1);
+
+/// The thread that writes a running node's stats snapshots, at the normal scheduler and
+/// off the loop's CPUs.
+struct StatsSnapshots {
+    tx: std::sync::mpsc::SyncSender<NodeStats>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl StatsSnapshots {
+    fn spawn(run_dir: PathBuf, free_cpus: Option<Vec<usize>>) -> Option<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<NodeStats>(1);
+        let thread = std::thread::Builder::new()
+            .name("stats-snapshots".into())
+            .spawn(move || {
+                crate::realtime::set_normal_for_this_thread();
+                if let Some(free) = free_cpus {
+                    let _ = pin_to_cpus(&free);
+                }
+                let mut failed = false;
+                for mut stats in rx {
+                    stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
+                    // A full disk costs the snapshot, never the node; said once.
+                    if let Err(e) = write_stats_file_via(&run_dir, &stats, "snapshot.tmp") {
+                        if !failed {
+                            crate::log_line!("{}: stats snapshot not written: {e}", stats.name);
+                        }
+                        failed = true;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Self { tx, thread })
+    }
+
+    /// Queues `stats` unless the previous snapshot is still being written.
+    fn offer(&self, stats: NodeStats) {
+        let _ = self.tx.try_send(stats);
+    }
+
+    /// Waits for the queued snapshot to be written.
+    fn close(self) {
+        drop(self.tx);
+        let _ = self.thread.join();
+    }
+}
+
 fn write_stats_file(run_dir: &Path, stats: &NodeStats) -> Result<(), NodeError> {
+    write_stats_file_via(run_dir, stats, "json.tmp")
+}
+
+/// Writes the stats file through a temporary file with extension `tmp`, renamed over it.
+fn write_stats_file_via(run_dir: &Path, stats: &NodeStats, tmp: &str) -> Result<(), NodeError> {
     let path = incarnation_stats_path(run_dir, &stats.name, stats.incarnation);
     let err = |e: &dyn core::fmt::Display| NodeError::Stats {
         path: path.display().to_string(),
@@ -556,7 +638,7 @@ fn write_stats_file(run_dir: &Path, stats: &NodeStats) -> Result<(), NodeError> 
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
     }
-    let tmp = path.with_extension("json.tmp");
+    let tmp = path.with_extension(tmp);
     let text = serde_json::to_string_pretty(stats).map_err(|e| err(&e))?;
     std::fs::write(&tmp, text).map_err(|e| err(&e))?;
     std::fs::rename(&tmp, &path).map_err(|e| err(&e))

@@ -220,6 +220,10 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             break;
         }
         let wants_checkpoint = c.checkpoint_requested;
+        ctx.snapshot_stats(|s| {
+            opened.record(s);
+            s.record_subscriber(&control);
+        });
         if let (true, true, Some(w)) = (wants_checkpoint, succession.owns_checkpoint, &mut writer) {
             if let Some(state) = role.checkpoint() {
                 if let Err(e) = w.submit(state) {
@@ -327,10 +331,15 @@ fn publish_tick<R: ClockRole>(
     ctx: &mut NodeContext,
     world: &mut R,
     ports: &mut R::Ports,
+    (opened, control): (&Opened, &TopicSubscriber<GraphControl>),
     tick: u64,
 ) -> Result<u64, RoleError> {
     let published = world.publish(ports, tick)?;
     ctx.tick(published);
+    ctx.snapshot_stats(|s| {
+        opened.record(s);
+        s.record_subscriber(control);
+    });
     Ok(published)
 }
 
@@ -351,7 +360,7 @@ fn lockstep<R: ClockRole>(
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
         control.drain(|_| {})?;
-        let published = publish_tick(ctx, world, ports, tick)?;
+        let published = publish_tick(ctx, world, ports, (opened, control), tick)?;
         let mut answer = None;
         loop {
             opened.consume_wakeups()?;
@@ -395,7 +404,7 @@ fn realtime<R: ClockRole>(
     let mut tick = 0u64;
     let mut answer: Option<R::Actuation> = None;
     let mut last: Option<R::Actuation> = None;
-    let mut published = publish_tick(ctx, world, ports, tick)?;
+    let mut published = publish_tick(ctx, world, ports, (opened, control), tick)?;
     loop {
         control.drain(|_| {})?;
         let mut fired = false;
@@ -453,6 +462,6 @@ fn realtime<R: ClockRole>(
         world.advance(answer.as_ref().or(last.as_ref()));
         answer = None;
         tick += 1;
-        published = publish_tick(ctx, world, ports, tick)?;
+        published = publish_tick(ctx, world, ports, (opened, control), tick)?;
     }
 }
