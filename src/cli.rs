@@ -853,10 +853,11 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             file.display()
         );
     }
-    if summary.truncated {
+    if let Some(why) = &summary.truncated {
         eprintln!(
-            "reflex replay: {} ends early (a killed recorder); replayed what was readable",
-            file.display()
+            "reflex replay: {} stops being readable at {why}; replayed the {} messages before",
+            file.display(),
+            summary.published
         );
     }
     println!(

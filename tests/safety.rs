@@ -614,3 +614,100 @@ fn a_flood_on_the_lossless_status_topic_never_blocks_the_launcher() {
     let s = summary(&out);
     assert_eq!(node(&s, "supervisor")["exit_status"], "exit 0");
 }
+
+/// `s` with one of four kinds of nonsense in it: a NaN angle, an infinite one, an
+/// outcome code no world has, more trailers than the sample holds.
+fn insane(mut s: TrailerState, kind: usize) -> TrailerState {
+    match kind % 4 {
+        0 => s.goal_angle = f64::NAN,
+        1 => s.hitch_angles[0] = f64::INFINITY,
+        2 => s.outcome = 77,
+        _ => s.trailer_count = 9,
+    }
+    s
+}
+
+/// The bytes of a derived message.
+fn bytes_of<T: reflex_runtime::message::Message>(s: &T) -> &[u8] {
+    // SAFETY: a derived message is `repr(C)` plain data of its type's size.
+    unsafe { core::slice::from_raw_parts((s as *const T).cast::<u8>(), T::message_type().size) }
+}
+
+#[test]
+fn insane_states_are_answered_safely_and_counted_and_the_graph_keeps_running() {
+    use reflex_recordings::{mcap_file::McapRecording, replay::read_recording, ros};
+    use reflex_runtime::message::cdr;
+    let tmp = tempfile::tempdir().unwrap();
+    let first = tmp.path().join("first");
+    let o = common::launch(
+        &["trailer", "--trials", "6", "-q"],
+        &domain("insane-src"),
+        &first,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // The same recording, every 7th state made insane.
+    let recorded = read_recording(&first.join("recording.mcap")).unwrap();
+    let file = tmp.path().join("insane.mcap");
+    let mut out = McapRecording::create(&file).unwrap();
+    let mut channels = std::collections::BTreeMap::new();
+    let mut made_insane = 0u64;
+    for (i, m) in recorded.messages.iter().enumerate() {
+        let ty = m.message_type();
+        let channel = *channels
+            .entry(m.topic.clone())
+            .or_insert_with(|| ros::add_channel(&mut out, &m.topic, ty).unwrap());
+        let mut bytes = m.bytes().to_vec();
+        if m.topic == "trailer/state" {
+            let s: TrailerState = m.get().unwrap();
+            if s.header.tick % 7 == 3 {
+                bytes = bytes_of(&insane(s, made_insane as usize)).to_vec();
+                made_insane += 1;
+            }
+        }
+        let h = m.header();
+        out.write(
+            channel,
+            i as u64,
+            h.timestamp_ns,
+            &cdr::encode(ty, &bytes).unwrap(),
+        )
+        .unwrap();
+    }
+    out.finish().unwrap();
+    assert!(made_insane > 20, "{made_insane}");
+
+    // A graph learns and supervises against it: nobody fails, and every insane state
+    // is counted by both the learner and the supervisor.
+    let second = tmp.path().join("second");
+    let o = reflex()
+        .args(["launch", "trailer-replay", "-q", "--set"])
+        .arg(format!("replay.recording={}", file.display()))
+        .args(["--domain", &domain("insane"), "--out"])
+        .arg(&second)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&second);
+    assert_eq!(s["end_reason"], "completed");
+    for n in ["learner", "supervisor"] {
+        let stats = reflex_runtime::node::read_incarnation_stats(&second, n);
+        assert_eq!(stats.len(), 1, "{n} never restarted");
+        assert_eq!(
+            stats[0].counters.get("insane_inputs").copied(),
+            Some(made_insane),
+            "{n}: {:?}",
+            stats[0].counters
+        );
+    }
+    // What reached the actuators is a command every tick, finite and in bounds.
+    let rec = read_mcap(&second.join("recording.mcap"), true);
+    let commands = common::all::<TrailerCommand>(&rec["/actuator/command"]);
+    assert_eq!(commands.len() as u64, s["ticks"].as_u64().unwrap());
+    for c in &commands {
+        for (i, control) in TrailerCommand::CONTROLS.iter().enumerate() {
+            let v = c.get(i);
+            assert!(v.is_finite() && v.abs() <= control.limit, "{c:?}");
+        }
+    }
+}

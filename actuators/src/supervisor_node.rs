@@ -19,7 +19,7 @@ use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{ControlCommand, EStop, EStopCommand, LifecycleState, SafetyEvent};
 use reflex_runtime::topics;
-use reflex_runtime::world::WorldState;
+use reflex_runtime::world::{Checked, WorldState, sane_states};
 
 use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView};
 
@@ -291,7 +291,7 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
         self.stopping |= cx.stopping();
         self.follow_authority(cx)?;
         let latest = self.latest(&p.proposals, &mut p.events, cx.name())?;
-        for state in new_states {
+        for state in sane_states(new_states, cx) {
             // A newer state supersedes a tick still waiting: that tick's command is stale.
             if let Some(old) = self.pending.take() {
                 let d = self
@@ -299,6 +299,15 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
                     .decide(None, &world_view(&old.state, self.check_age));
                 Self::send(p, old.state.header().tick, d, cx)?;
             }
+            let state = match state {
+                Checked::Sane(s) => s,
+                // A state no rule can read: the safe command answers its tick at once.
+                Checked::Insane(s) => {
+                    let d = self.supervisor.decide(None, &WorldView::default());
+                    Self::send(p, s.header().tick, d, cx)?;
+                    continue;
+                }
+            };
             self.last_state = Some((state.header().tick, Instant::now()));
             self.pending = Some(Pending {
                 state,

@@ -321,6 +321,20 @@ impl DqnAgent {
                 actions,
             });
         }
+        for (name, params) in [("online", &state.online), ("target", &state.target)] {
+            if let Some(i) = params.iter().position(|v| !v.is_finite()) {
+                return Err(DqnError::Config(format!(
+                    "{name} network parameter {i} is {}",
+                    params[i]
+                )));
+            }
+        }
+        if !(0.0..=1.0).contains(&state.epsilon) {
+            return Err(DqnError::Config(format!(
+                "epsilon = {}: must be in [0, 1]",
+                state.epsilon
+            )));
+        }
         let online = Mlp::from_params(&state.sizes, state.online)?;
         let target = Mlp::from_params(&state.sizes, state.target)?;
         if !state.optimizer.fits(online.params().len()) {

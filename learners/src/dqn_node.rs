@@ -21,6 +21,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
+use reflex_runtime::world::{Checked, sane_states};
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
 use crate::status::{DqnLearnerStatus, LEARNER_DQN};
@@ -379,7 +380,16 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
     const SWAPPABLE: bool = true;
 
     fn on_wake(&mut self, p: &mut DqnPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in p.states.take()? {
+        for s in sane_states(p.states.take()?, cx) {
+            let s = match s {
+                Checked::Sane(s) => s,
+                // Nothing learned from it; the neutral command answers its tick.
+                Checked::Insane(s) => {
+                    p.commands.publish(s.header().tick, S::Command::default())?;
+                    cx.tick(s.header().tick);
+                    continue;
+                }
+            };
             if self.learner.is_none() {
                 let agent = self.build(&s).map_err(|e| format!("params: {e}"))?;
                 self.learner = Some(DqnLearner::new(agent, self.cfg.inputs(), self.cfg.learning));

@@ -22,6 +22,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup, parse_params};
+use reflex_runtime::world::{Checked, sane_states};
 
 use crate::status::{LEARNER_PARTITION, LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS};
 use crate::task::TrialTask;
@@ -73,7 +74,9 @@ impl Params for HougenParams {
     }
 }
 
-fn load_checkpoint(path: &Path) -> Result<HougenLearner, String> {
+/// Reads a Hougen checkpoint as a learner would start from it: the file checked, then the
+/// state's consistency; the error names the file.
+pub fn load_checkpoint(path: &Path) -> Result<HougenLearner, String> {
     let mut learner: HougenLearner = checkpoint::load(path).map_err(|e| e.to_string())?;
     learner
         .validate()
@@ -239,9 +242,15 @@ impl<S: TrialTask> LoopRole for HougenNode<S> {
     }
 
     fn on_wake(&mut self, p: &mut HougenPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in p.states.take()? {
-            self.check_inputs(&s)?;
-            let command = self.answer(&s, p, cx)?;
+        for s in sane_states(p.states.take()?, cx) {
+            let (s, command) = match s {
+                Checked::Sane(s) => {
+                    self.check_inputs(&s)?;
+                    (s, self.answer(&s, p, cx)?)
+                }
+                // Nothing learned from it; the neutral command answers its tick.
+                Checked::Insane(s) => (s, S::Command::default()),
+            };
             p.commands.publish(s.header().tick, command)?;
             cx.tick(s.header().tick);
         }

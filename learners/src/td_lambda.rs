@@ -292,6 +292,30 @@ pub struct TdControlState {
     pub episodes: u32,
 }
 
+impl TdControlState {
+    /// Checks that a loaded state is self-consistent: the configuration, a table with one
+    /// finite value per state and action, and ε in [0, 1].
+    pub fn validate(&self) -> Result<(), String> {
+        self.config.validate().map_err(|e| format!("config: {e}"))?;
+        let q = &self.q;
+        if q.states.checked_mul(q.actions) != Some(q.values.len()) || q.actions == 0 {
+            return Err(format!(
+                "the table is {} × {} but holds {} values",
+                q.states,
+                q.actions,
+                q.values.len()
+            ));
+        }
+        if let Some(i) = q.values.iter().position(|v| !v.is_finite()) {
+            return Err(format!("Q value {i} is {}", q.values[i]));
+        }
+        if !(0.0..=1.0).contains(&self.epsilon) {
+            return Err(format!("epsilon = {}: must be in [0, 1]", self.epsilon));
+        }
+        Ok(())
+    }
+}
+
 impl reflex_runtime::checkpoint::Checkpointable for TdControlState {
     const KIND: &'static str = "td-lambda";
     const VERSION: u32 = 1;

@@ -20,6 +20,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
+use reflex_runtime::world::{Checked, sane_states};
 
 use crate::status::{LEARNER_TD, TdLearnerStatus};
 use crate::task::TabularTask;
@@ -103,8 +104,13 @@ impl Params for TdNodeConfig {
     }
 }
 
-fn load<S: TabularTask>(path: &Path) -> Result<TdControlState, String> {
+/// Reads a TD checkpoint for world `S`, as a learner would start from it: the file
+/// checked, the table whole and finite, and its size the world's; the error names the file.
+pub fn load_checkpoint<S: TabularTask>(path: &Path) -> Result<TdControlState, String> {
     let state: TdControlState = checkpoint::load(path).map_err(|e| e.to_string())?;
+    state
+        .validate()
+        .map_err(|e| format!("checkpoint {}: {e}", path.display()))?;
     if state.q.states() != S::STATES || state.q.actions() != S::ACTIONS {
         return Err(format!(
             "checkpoint {}: a {}×{} table, the world needs {}×{}",
@@ -127,7 +133,7 @@ fn build<S: TabularTask>(setup: &Setup, cfg: &TdNodeConfig) -> Result<TdControlL
     };
     match from {
         Some((path, how)) => {
-            let state = load::<S>(&path)?;
+            let state = load_checkpoint::<S>(&path)?;
             reflex_runtime::log_line!(
                 "{}: incarnation {}: {how} {} after {} episodes",
                 setup.name(),
@@ -182,7 +188,7 @@ impl<S: TabularTask> Role for TdNode<S> {
     fn check_params(cfg: &TdNodeConfig) -> Result<(), String> {
         cfg.checkpoint
             .as_deref()
-            .map_or(Ok(()), |path| load::<S>(path).map(|_| ()))
+            .map_or(Ok(()), |path| load_checkpoint::<S>(path).map(|_| ()))
     }
 
     fn new(cfg: TdNodeConfig, setup: &mut Setup) -> Result<Self, RoleError> {
@@ -237,8 +243,12 @@ impl<S: TabularTask> LoopRole for TdNode<S> {
     const SWAPPABLE: bool = true;
 
     fn on_wake(&mut self, p: &mut TdPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in p.states.take()? {
-            let action = self.act(&s, p, cx)?;
+        for s in sane_states(p.states.take()?, cx) {
+            // An insane state: nothing learned from it, the neutral command answers it.
+            let (s, action) = match s {
+                Checked::Sane(s) => (s, self.act(&s, p, cx)?),
+                Checked::Insane(s) => (s, None),
+            };
             let c = action.map_or_else(S::Command::default, |a| s.command(a));
             p.commands.publish(s.header().tick, c)?;
             cx.tick(s.header().tick);

@@ -79,9 +79,9 @@ pub struct ReplaySummary {
     pub topics: Vec<String>,
     /// Replayed topics that had no subscriber when the replay started.
     pub unsubscribed: Vec<String>,
-    /// Whether the file ended early (a recorder that was killed); what was readable was
-    /// replayed.
-    pub truncated: bool,
+    /// Where and why the file stopped being readable (cut short by a killed recorder,
+    /// a corrupted chunk), if it did; what was readable before was replayed.
+    pub truncated: Option<String>,
     /// Schemas recorded with another version's definition (see [`Recording`]).
     pub other_definitions: Vec<String>,
     /// Recorded topics left out because a graph is running in the domain
@@ -152,8 +152,9 @@ pub fn recording_path(target: &Path) -> PathBuf {
 pub struct Recording {
     /// The messages, each with its topic (relative: `trailer/state`) and type.
     pub messages: Vec<Decoded>,
-    /// Whether the file ended early (a recorder that was killed); what was readable is here.
-    pub truncated: bool,
+    /// Where and why the file stopped being readable (cut short by a killed recorder, a
+    /// corrupted chunk), if it did; what was readable before is here.
+    pub truncated: Option<String>,
     /// Schemas whose recorded definition is not this reflex's (a recording made by another
     /// version): their messages were decoded with this version's layout.
     pub other_definitions: Vec<String>,
@@ -164,26 +165,59 @@ fn other_layout(schema_name: &str, recorded: &MessageType) -> bool {
     ros::known_type(schema_name).is_some_and(|t| t.layout_hash() != recorded.layout_hash())
 }
 
+/// Records at least this long are read from any file; past it (and 64 times the file's
+/// size) a record's length is taken as corruption.
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
 /// Reads and decodes every message of an MCAP recording, tolerating a file cut short.
 pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     let read_err = |reason: String| ReplayError::Read {
         path: file.to_path_buf(),
         reason,
     };
-    let bytes = std::fs::read(file).map_err(|e| read_err(e.to_string()))?;
-    let stream =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| read_err(format!("not an MCAP file ({e})")))?;
+    // A device or a directory given by mistake is refused, not read until memory runs out.
+    let len = match std::fs::metadata(file) {
+        Ok(m) if m.is_file() => m.len(),
+        Ok(_) => return Err(read_err("not a regular file".into())),
+        Err(e) => return Err(read_err(e.to_string())),
+    };
+    let source = std::fs::File::open(file).map_err(|e| read_err(e.to_string()))?;
+    // Streamed, chunk CRCs checked first, and no record longer than the file could hold even
+    // compressed: a corrupted length is an error, never an allocation of exabytes (as
+    // `mcap::MessageStream`, which sets no such limit inside chunks, tried when fuzzed).
+    let limit = usize::try_from(len.saturating_mul(64).max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX);
+    let stream = mcap::io::MessageReader::new_with_options(
+        std::io::BufReader::new(source),
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            // Before any of a chunk's messages is handed out: a corrupted chunk yields
+            // none, rather than made-up messages and then the error.
+            .with_validate_chunk_crcs(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(limit),
+    );
     let mut messages: Vec<Decoded> = Vec::new();
-    let mut truncated = false;
+    let mut truncated = None;
     let mut other_definitions: Vec<String> = Vec::new();
     let mut types: BTreeMap<u16, Arc<MessageType>> = BTreeMap::new();
     for m in stream {
+        // Whatever stops the reading (a cut, a corrupted chunk or message), everything
+        // before it is replayed, and the summary says where it stopped.
+        let stop = |why: String| {
+            let last = messages.last().map(|d: &Decoded| d.header().timestamp_ns);
+            Some(format!(
+                "message {}{}: {why}",
+                messages.len() + 1,
+                last.map_or(String::new(), |t| format!(" (after sample time {t} ns)"))
+            ))
+        };
         let m = match m {
             Ok(m) => m,
-            Err(_) => {
-                // A recorder killed mid-run: everything before the cut is replayed.
-                truncated = true;
+            Err(e @ mcap::McapError::BadMagic) if messages.is_empty() => {
+                return Err(read_err(format!("not an MCAP file ({e})")));
+            }
+            Err(e) => {
+                truncated = stop(e.to_string());
                 break;
             }
         };
@@ -199,18 +233,27 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
         }
         let ty = match types.get(&m.channel.id) {
             Some(t) => t.clone(),
-            None => {
-                let t = ros::channel_type(&schema.name, &m.channel.metadata)
-                    .map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
-                if other_layout(&schema.name, &t) && !other_definitions.contains(&schema.name) {
-                    other_definitions.push(schema.name.clone());
+            None => match ros::channel_type(&schema.name, &m.channel.metadata) {
+                Ok(t) => {
+                    if other_layout(&schema.name, &t) && !other_definitions.contains(&schema.name) {
+                        other_definitions.push(schema.name.clone());
+                    }
+                    types.insert(m.channel.id, t.clone());
+                    t
                 }
-                types.insert(m.channel.id, t.clone());
-                t
+                Err(e) => {
+                    truncated = stop(format!("{}: {e}", m.channel.topic));
+                    break;
+                }
+            },
+        };
+        let bytes = match cdr::decode(&ty, &m.data) {
+            Ok(b) => b,
+            Err(e) => {
+                truncated = stop(format!("{}: {e}", m.channel.topic));
+                break;
             }
         };
-        let bytes =
-            cdr::decode(&ty, &m.data).map_err(|e| read_err(format!("{}: {e}", m.channel.topic)))?;
         let topic = m.channel.topic.trim_start_matches('/').to_string();
         messages.push(Decoded::new(topic, ty, bytes));
     }

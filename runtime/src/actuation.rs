@@ -51,6 +51,25 @@ pub trait Actuation: Message + Copy + Default + Send + 'static {
         c
     }
 
+    /// This command as a world may apply it: a non-finite control is 0 (the safe value),
+    /// the rest clamped to ±their limit. Simulations apply commands through it, whoever
+    /// published them.
+    fn within_limits(&self) -> Self {
+        let mut c = *self;
+        for (i, control) in Self::CONTROLS.iter().enumerate() {
+            let v = self.get(i);
+            c.set(
+                i,
+                if v.is_finite() {
+                    v.clamp(-control.limit, control.limit)
+                } else {
+                    0.0
+                },
+            );
+        }
+        c
+    }
+
     /// The index of the control named `name`.
     fn control(name: &str) -> Option<usize> {
         Self::CONTROLS.iter().position(|c| c.name == name)

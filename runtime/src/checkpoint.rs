@@ -4,12 +4,18 @@
 //!
 //! ```json
 //! { "format": "reflex-checkpoint", "learner": "hougen", "version": 1,
-//!   "written_by": "reflex 0.1.0", "trials": 500, "state": { ... } }
+//!   "written_by": "reflex 0.1.0", "trials": 500, "state_crc32": 1234567890,
+//!   "state": { ... } }
 //! ```
 //!
 //! `learner` names the state's type and `version` its layout. A build reads the versions it
 //! knows and rejects the rest with a message that says which version the file has and which
 //! this build reads, instead of guessing at a layout it does not understand.
+//!
+//! `state_crc32` is the CRC-32 of the state in canonical form (compact JSON, keys sorted):
+//! a flipped bit or an edited number is refused, not read as a slightly different learner.
+//! A file without it (written before it existed) is read unchecked. Whether the state fits
+//! the graph (a table's size, a network's widths) is the learner's check, after this.
 
 use std::path::{Path, PathBuf};
 
@@ -90,14 +96,27 @@ pub enum CheckpointError {
     },
 }
 
+/// The most a checkpoint file may hold: far beyond any learner's state, short of a
+/// device or a stray file that would exhaust memory.
+pub const MAX_CHECKPOINT_BYTES: u64 = 1 << 30;
+
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Envelope<S> {
     format: String,
     learner: String,
     version: u32,
     written_by: String,
     trials: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    state_crc32: Option<u32>,
     state: S,
+}
+
+/// The CRC-32 of `state` in canonical form: compact JSON of the parsed value, whose maps
+/// are sorted by key (and whose numbers print back exactly as they were read).
+fn state_crc32(state: &serde_json::Value) -> u32 {
+    crc32fast::hash(&serde_json::to_vec(state).unwrap_or_default())
 }
 
 /// What a checkpoint file says about itself, without decoding the state.
@@ -120,13 +139,16 @@ pub fn save<T: Checkpointable>(path: &Path, state: &T) -> Result<(), CheckpointE
         path: path.to_path_buf(),
         source,
     };
+    let state_value =
+        serde_json::to_value(state).map_err(|e| io(std::io::Error::other(e.to_string())))?;
     let envelope = Envelope {
         format: CHECKPOINT_FORMAT.into(),
         learner: T::KIND.into(),
         version: T::VERSION,
         written_by: concat!("reflex ", env!("CARGO_PKG_VERSION")).into(),
         trials: state.trials_learned(),
-        state,
+        state_crc32: Some(state_crc32(&state_value)),
+        state: state_value,
     };
     let text = serde_json::to_string_pretty(&envelope)
         .map_err(|e| io(std::io::Error::other(e.to_string())))?;
@@ -139,10 +161,22 @@ pub fn save<T: Checkpointable>(path: &Path, state: &T) -> Result<(), CheckpointE
 }
 
 fn read_envelope(path: &Path) -> Result<Envelope<serde_json::Value>, CheckpointError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CheckpointError::Io {
+    let io = |source| CheckpointError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() || meta.len() > MAX_CHECKPOINT_BYTES {
+        return Err(CheckpointError::NotACheckpoint {
+            path: path.to_path_buf(),
+            reason: if meta.is_file() {
+                format!("{} bytes, more than {MAX_CHECKPOINT_BYTES}", meta.len())
+            } else {
+                "not a regular file".into()
+            },
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(io)?;
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| CheckpointError::NotACheckpoint {
             path: path.to_path_buf(),
@@ -154,10 +188,25 @@ fn read_envelope(path: &Path) -> Result<Envelope<serde_json::Value>, CheckpointE
             reason: format!("no \"format\": \"{CHECKPOINT_FORMAT}\" field"),
         });
     }
-    serde_json::from_value(value).map_err(|e| CheckpointError::NotACheckpoint {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })
+    let envelope: Envelope<serde_json::Value> =
+        serde_json::from_value(value).map_err(|e| CheckpointError::NotACheckpoint {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    if let Some(written) = envelope.state_crc32 {
+        let found = state_crc32(&envelope.state);
+        if found != written {
+            return Err(CheckpointError::Corrupt {
+                path: path.to_path_buf(),
+                learner: envelope.learner,
+                version: envelope.version,
+                reason: format!(
+                    "the state's CRC-32 is {found}, the file says {written}: it changed after it was written"
+                ),
+            });
+        }
+    }
+    Ok(envelope)
 }
 
 /// Reads a checkpoint's envelope.

@@ -364,6 +364,13 @@ impl Cx<'_> {
         self.ctx.stats.counters.insert(name.into(), value);
     }
 
+    /// Adds `by` to a role-specific counter; returns its new value.
+    pub fn add_to_counter(&mut self, name: &str, by: u64) -> u64 {
+        let c = self.ctx.stats.counters.entry(name.to_string()).or_insert(0);
+        *c += by;
+        *c
+    }
+
     /// Records what a port the role opened itself received, in the node's statistics.
     pub fn received(&mut self, topic: &str, counters: crate::topic::SubscriberCounters) {
         self.ctx.stats.received.insert(

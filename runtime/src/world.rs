@@ -23,6 +23,23 @@ pub trait WorldState: Message + Copy + Send + 'static {
     /// The command the world takes, on the actuation path's topics
     /// ([`crate::actuation`]).
     type Command: Actuation;
+
+    /// Whether a received sample can be acted on: its codes known, its counts within
+    /// their arrays, its numbers finite where they must be. A sample of the right size can
+    /// still hold anything (a buggy or foreign publisher); roles take their states through
+    /// [`sane_states`], which drops the ones this refuses.
+    fn check(&self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Finite, or the error naming `field`: a helper for [`WorldState::check`].
+pub fn finite(field: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{field} is {v}"))
+    }
 }
 
 /// A world's ports, over its state type `S`.
@@ -53,4 +70,37 @@ impl<S: WorldState> WorldPorts<S> {
             )?,
         })
     }
+}
+
+/// A received state, checked ([`WorldState::check`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Checked<S> {
+    /// It can be acted on.
+    Sane(S),
+    /// It cannot; the role answers its tick safely.
+    Insane(S),
+}
+
+/// Checks each of `states`: the ones a role cannot act on are counted in the node's
+/// `insane_inputs` counter, and the first of the run is described in its log. The role
+/// answers those (a learner with the world's neutral command, the supervisor with the safe
+/// one) and keeps running.
+pub fn sane_states<S: WorldState>(states: Vec<S>, cx: &mut crate::role::Cx) -> Vec<Checked<S>> {
+    states
+        .into_iter()
+        .map(|s| match s.check() {
+            Ok(()) => Checked::Sane(s),
+            Err(why) => {
+                if cx.add_to_counter("insane_inputs", 1) == 1 {
+                    crate::log_line!(
+                        "{}: tick {}: a {} it cannot act on ({why}); answered safely, counted in insane_inputs",
+                        cx.name(),
+                        s.header().tick,
+                        S::TOPIC.name()
+                    );
+                }
+                Checked::Insane(s)
+            }
+        })
+        .collect()
 }

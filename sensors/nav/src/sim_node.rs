@@ -4,6 +4,7 @@
 //! read back into an action here. Neutral (the supervisor's safe command, or the bridge's
 //! watchdog) holds the robot still for the tick, which costs the paper's −2.
 
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
@@ -144,7 +145,9 @@ impl ClockRole for NavSim {
             self.new_episode();
             return;
         }
-        let step = match applied.and_then(NavCommand::action) {
+        // Whoever published it, the robot gets a command it can take.
+        let applied = applied.map(Actuation::within_limits);
+        let step = match applied.as_ref().and_then(NavCommand::action) {
             Some(action) => {
                 self.last_action = action as u32;
                 self.world.step(action)

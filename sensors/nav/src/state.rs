@@ -10,7 +10,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::TrialOutcome;
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::WorldState;
+use reflex_runtime::world::{WorldState, finite};
 
 use crate::world::{NAV_STATES, NavAction};
 
@@ -110,6 +110,28 @@ pub const NAV_STATE: Topic<NavState> = Topic::new(topics::control_stream("nav/st
 impl WorldState for NavState {
     const TOPIC: Topic<Self> = NAV_STATE;
     type Command = NavCommand;
+
+    fn check(&self) -> Result<(), String> {
+        if TrialOutcome::from_code(self.outcome).is_none() {
+            return Err(format!("outcome code {}", self.outcome));
+        }
+        if self.state as usize >= NAV_STATES {
+            return Err(format!("state {} of {NAV_STATES}", self.state));
+        }
+        if self.applied_action as usize > NavAction::COUNT {
+            return Err(format!("applied_action {}", self.applied_action));
+        }
+        for (field, v) in [
+            ("x_mm", self.x_mm),
+            ("y_mm", self.y_mm),
+            ("heading_deg", self.heading_deg),
+            ("d_tar_mm", self.d_tar_mm),
+            ("theta_tar_deg", self.theta_tar_deg),
+        ] {
+            finite(field, v)?;
+        }
+        Ok(())
+    }
 }
 
 impl SupervisedState for NavState {

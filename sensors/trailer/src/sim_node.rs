@@ -3,6 +3,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
@@ -87,6 +88,8 @@ impl ClockRole for TrailerSim {
         if self.world.outcome().is_terminal() {
             self.world.start_trial(&mut self.rng);
         } else {
+            // Whoever published it, the rig gets a command it can take.
+            let applied = applied.map(Actuation::within_limits);
             let (steering, speed) = applied.map_or((0.0, 0.0), |a| (a.steering_angle, a.speed));
             self.world.step(steering, speed);
         }

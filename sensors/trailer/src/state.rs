@@ -9,7 +9,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::WorldState;
+use reflex_runtime::world::{WorldState, finite};
 
 /// The trailer simulation's state at one tick (stream `trailer/state`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
@@ -45,6 +45,20 @@ pub const TRAILER_STATE: Topic<TrailerState> =
 impl WorldState for TrailerState {
     const TOPIC: Topic<Self> = TRAILER_STATE;
     type Command = TrailerCommand;
+
+    fn check(&self) -> Result<(), String> {
+        if TrialOutcome::from_code(self.outcome).is_none() {
+            return Err(format!("outcome code {}", self.outcome));
+        }
+        if !(1..=self.hitch_angles.len() as u32).contains(&self.trailer_count) {
+            return Err(format!("trailer_count {}", self.trailer_count));
+        }
+        finite("goal_angle", self.goal_angle)?;
+        for (i, a) in self.hitch_angles.iter().enumerate() {
+            finite(&format!("hitch_angles[{i}]"), *a)?;
+        }
+        Ok(())
+    }
 }
 
 /// The rig's speed at full drive, m/s: what a learner's drive of ±1 asks for, and the

@@ -8,6 +8,7 @@
 //! Every goal attempt is a trial on `world/trials`: it ends with the goal (success), a
 //! collision (failure) or the episode's step limit (timeout).
 
+use reflex_runtime::actuation::Actuation;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
@@ -90,7 +91,11 @@ impl ClockRole for TurtleSim {
     }
 
     fn advance(&mut self, applied: Option<&TurtleCommand>) {
-        self.run
-            .advance(applied.map(|a| (a.linear_velocity, a.angular_velocity)));
+        // Whoever published it, the robot gets a command it can take.
+        self.run.advance(
+            applied
+                .map(Actuation::within_limits)
+                .map(|a| (a.linear_velocity, a.angular_velocity)),
+        );
     }
 }

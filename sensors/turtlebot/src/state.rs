@@ -10,7 +10,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::WorldState;
+use reflex_runtime::world::{WorldState, finite};
 
 /// Most LiDAR beams a [`TurtleState`] carries (a full-resolution 1° scan).
 pub const LIDAR_MAX_BEAMS: usize = 360;
@@ -186,6 +186,41 @@ pub const TURTLEBOT_STATE: Topic<TurtleState> =
 impl WorldState for TurtleState {
     const TOPIC: Topic<Self> = TURTLEBOT_STATE;
     type Command = TurtleCommand;
+
+    fn check(&self) -> Result<(), String> {
+        if TrialOutcome::from_code(self.outcome).is_none() {
+            return Err(format!("outcome code {}", self.outcome));
+        }
+        let beams = self.beam_count as usize;
+        if !(1..=LIDAR_MAX_BEAMS).contains(&beams) {
+            return Err(format!("beam_count {beams} of at most {LIDAR_MAX_BEAMS}"));
+        }
+        if self.cylinder_count as usize > TURTLE_MAX_CYLINDERS {
+            return Err(format!("cylinder_count {}", self.cylinder_count));
+        }
+        if self.nearest_index as usize >= beams {
+            return Err(format!(
+                "nearest_index {} of {beams} beams",
+                self.nearest_index
+            ));
+        }
+        if !(1..=5).contains(&self.action_count) {
+            return Err(format!("action_count {}", self.action_count));
+        }
+        for (field, v) in [
+            ("goal_heading", self.goal_heading),
+            ("goal_distance", self.goal_distance),
+            ("reward", self.reward),
+            ("max_angular_speed", f64::from(self.max_angular_speed)),
+            ("range_max", f64::from(self.range_max)),
+        ] {
+            finite(field, v)?;
+        }
+        if let Some(i) = self.scan().iter().position(|r| !r.is_finite()) {
+            return Err(format!("ranges[{i}] is {}", self.ranges[i]));
+        }
+        Ok(())
+    }
 }
 
 /// The TurtleBot3 burger's top speed, m/s: ROBOTIS's `BURGER_MAX_LIN_VEL`
