@@ -187,5 +187,32 @@ fn every_built_in_graph_records_what_ros2_tools_and_the_rerun_viewer_read() {
                 entities.keys().collect::<Vec<_>>()
             );
         }
+
+        // The recorder's own .rrd (written without the footer, so that a long run's
+        // recorder does not grow) loads in the pinned CLI, and `rerun rrd optimize`, as
+        // docs/recordings.md says, makes one with a manifest that `rerun rrd verify` passes.
+        let rerun = |args: &[&str]| {
+            let o = Command::new(rerun_cli())
+                .args(args)
+                .env("RERUN_TELEMETRY_ENABLED", "false")
+                .output()
+                .unwrap();
+            assert!(
+                o.status.success(),
+                "{graph}: rerun {args:?}: {}",
+                stderr(&o)
+            );
+        };
+        let own = out.join("recording.rrd");
+        let optimized = out.join("optimized.rrd");
+        rerun(&["rrd", "stats", own.to_str().unwrap()]);
+        rerun(&[
+            "rrd",
+            "optimize",
+            own.to_str().unwrap(),
+            "-o",
+            optimized.to_str().unwrap(),
+        ]);
+        rerun(&["rrd", "verify", optimized.to_str().unwrap()]);
     }
 }

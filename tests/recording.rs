@@ -155,8 +155,23 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
         rigs >= 20 && rigs <= most.min(ticks),
         "{rigs} rig drawings, {ticks} ticks, {span_s} s"
     );
-    // One row per tick, and the static row naming the series.
-    assert_eq!(entities["/signals/goal_angle_deg"], ticks + 1);
+    // One row per state the recorder received (every tick, unless it was starved of CPU
+    // and lost some, which the summary then reports), and the static row naming the series.
+    let recorder = reflex_runtime::node::read_incarnation_stats(&out, "recorder");
+    let received = |topic: &str| recorder[0].received[topic].received as usize;
+    let lost: u64 = s["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["lost"].as_u64().unwrap())
+        .sum();
+    if lost == 0 {
+        assert_eq!(received("trailer/state"), ticks);
+    }
+    assert_eq!(
+        entities["/signals/goal_angle_deg"],
+        received("trailer/state") + 1
+    );
     // One outcome per trial, and the static row naming the series.
     assert_eq!(entities["/trials/outcome"], 21);
     // The learner's partition at the start and after every trial.
@@ -168,11 +183,10 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
             .unwrap();
     for t in summary["topics"].as_array().unwrap() {
         let name = t["name"].as_str().unwrap();
-        let published = t["published"].as_u64().unwrap() as usize;
-        if published > 0 {
+        if t["published"].as_u64().unwrap() > 0 {
             assert_eq!(
                 entities.get(&format!("/{name}")),
-                Some(&(published + 1)),
+                Some(&(received(name) + 1)),
                 "{name}"
             );
         }

@@ -68,10 +68,24 @@ impl<V: WorldView> RerunView<V> {
         let blueprint = world
             .as_ref()
             .map_or_else(rerun::blueprint::Blueprint::auto, V::blueprint);
+        // Without the RRD footer: to write it, the SDK keeps an entry per chunk and
+        // component in memory until the file closes, and a long recording grows the
+        // recorder without bound (30.7 -> 135.8 MiB over `reflex bench soak`'s 30 min at
+        // 1 kHz). The file is a valid stream the viewer opens; `rerun rrd optimize` writes
+        // one with a manifest, for faster random access, afterwards.
+        let sink = rerun::sink::FileSink::with_options(
+            path,
+            rerun::sink::FileSinkOptions {
+                write_footer: false,
+            },
+        )
+        .map_err(|e| err(e.to_string()))?;
         let rec = rerun::RecordingStreamBuilder::new(app_id)
             .with_blueprint(blueprint)
-            .save(path)
+            .buffered()
             .map_err(|e| err(e.to_string()))?;
+        // The blueprint sent to the buffer goes to the file first.
+        rec.set_sink(Box::new(sink));
         Ok(Self {
             rec,
             path: path.display().to_string(),
