@@ -1195,7 +1195,9 @@ pub fn main(registry: Registry) -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("reflex: error: {e:#}");
+            // Never a panic, even with stderr on a full disk (a node's log).
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stderr(), "reflex: error: {e:#}");
             ExitCode::from(2)
         }
     }

@@ -3,8 +3,10 @@
 //! and shrunk by proptest; a failure's seed is kept in `proptest-regressions/fuzz.txt`
 //! and replayed first by every run (the regression corpus).
 //!
-//! The suite runs each target for proptest's default 256 cases. For a long run:
-//! `PROPTEST_CASES=100000 cargo test --release --test fuzz -- <target>` (docs/testing.md).
+//! The suite runs each target for proptest's 256 cases (`PROPTEST_CASES` changes that).
+//! For a long run, each target as many times over as fits in a time budget:
+//! `REFLEX_FUZZ_SECONDS=600 cargo test --release --test fuzz -- <target> --test-threads=1`
+//! (docs/testing.md).
 
 mod common;
 
@@ -24,6 +26,59 @@ use reflex_runtime::graph::{self, Overrides, ParamOverride};
 use reflex_runtime::samples::TrialOutcome;
 
 const LABEL: &str = "fuzzed.toml";
+
+/// Runs `property` over `strategy`'s inputs: proptest's cases once, or, with
+/// `REFLEX_FUZZ_SECONDS` set, round after round until that much time has passed. The
+/// seeds of failures are kept in `tests/fuzz.proptest-regressions` and replayed first.
+fn run_target<S: Strategy>(
+    name: &str,
+    strategy: S,
+    property: impl Fn(S::Value) -> Result<(), TestCaseError>,
+) {
+    use proptest::test_runner::{FileFailurePersistence, TestRunner};
+    let budget: Option<f64> = std::env::var("REFLEX_FUZZ_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok());
+    let config = ProptestConfig {
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fuzz.proptest-regressions"
+        )))),
+        source_file: Some(file!()),
+        ..ProptestConfig::default()
+    };
+    let started = std::time::Instant::now();
+    let mut cases = 0u64;
+    loop {
+        let mut runner = TestRunner::new(config.clone());
+        if let Err(e) = runner.run(&strategy, &property) {
+            panic!("fuzz target {name}: {e}");
+        }
+        cases += u64::from(config.cases);
+        if budget.is_none_or(|b| started.elapsed().as_secs_f64() >= b) {
+            break;
+        }
+    }
+    if budget.is_some() {
+        eprintln!(
+            "fuzz {name}: {cases} cases in {:.0} s, no failure",
+            started.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// `proptest!`'s syntax, run by [`run_target`].
+macro_rules! fuzz {
+    ($(#[test] fn $name:ident($($arg:pat in $strategy:expr),+ $(,)?) $body:block)*) => {$(
+        #[test]
+        fn $name() {
+            run_target(stringify!($name), ($($strategy,)+), |($($arg,)+)| {
+                $body
+                Ok(())
+            });
+        }
+    )*};
+}
 
 fn registry() -> &'static reflex::Registry {
     static R: OnceLock<reflex::Registry> = OnceLock::new();
@@ -185,7 +240,7 @@ fn vocabulary_graph() -> impl Strategy<Value = String> {
     prop::collection::vec(line, 0..16).prop_map(|lines| lines.join("\n"))
 }
 
-proptest! {
+fuzz! {
     #[test]
     fn graph_text_never_panics_and_errors_are_located(text in mutated_graph()) {
         parse_located(&text, &Overrides::default())?;
@@ -487,7 +542,7 @@ fn resave(kind: &str, state: Value, path: &Path) -> bool {
     }
 }
 
-proptest! {
+fuzz! {
     #[test]
     fn a_damaged_checkpoint_is_refused_by_name_or_reads_as_written(
         which in 0usize..3,
@@ -560,7 +615,7 @@ fn recording() -> &'static Fixture {
     })
 }
 
-proptest! {
+fuzz! {
     #[test]
     fn a_damaged_recording_replays_what_is_readable_and_says_where_it_stopped(
         edits in prop::collection::vec(byte_edit(), 1..3),

@@ -191,7 +191,7 @@ enum Event {
 }
 
 /// The plan's events in time order, seconds into the run: swaps, kills, and a memory
-/// sample after warm-up, every 10 s, and just before the end.
+/// sample after warm-up, then every 10 s, and just before the end.
 fn schedule(plan: &SoakPlan) -> Vec<(f64, Event)> {
     let end = plan.duration_s - 3.0;
     let mut events = Vec::new();
@@ -206,7 +206,9 @@ fn schedule(plan: &SoakPlan) -> Vec<(f64, Event)> {
         events.push((t + plan.swap_every_s / 4.0, Event::Kill));
         t += plan.kill_every_s;
     }
-    let mut t = 5.0;
+    // The first memory sample after a minute's warm-up (the recorder's compressors and
+    // buffers reach their size in it), a third of the run in quick mode.
+    let mut t = (plan.duration_s / 3.0).min(60.0);
     while t < end {
         events.push((t, Event::Sample));
         t += 10.0;
@@ -431,7 +433,7 @@ pub fn markdown(r: &SoakReport) -> String {
         r.shm_bytes.0 as f64 / 1048576.0,
         r.shm_bytes.1 as f64 / 1048576.0,
     );
-    out.push_str("| process | RSS after warm-up (incarnation) | RSS at the end (incarnation) |\n|---|---|---|\n");
+    out.push_str("| process | RSS after a minute (incarnation) | RSS at the end (incarnation) |\n|---|---|---|\n");
     for m in &r.memory {
         out.push_str(&format!(
             "| {} | {:.1} MiB (#{}) | {:.1} MiB (#{}) |\n",

@@ -188,8 +188,10 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     let limit = usize::try_from(len.saturating_mul(64).max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX);
     let stream = mcap::io::MessageReader::new_with_options(
         std::io::BufReader::new(source),
+        // The end magic is expected: a file cut at a record boundary (a killed recorder's,
+        // or a copy cut short) then says so after its last message, instead of reading as
+        // complete, as it did when fuzzed.
         mcap::sans_io::LinearReaderOptions::default()
-            .with_skip_end_magic(true)
             // Before any of a chunk's messages is handed out: a corrupted chunk yields
             // none, rather than made-up messages and then the error.
             .with_validate_chunk_crcs(true)

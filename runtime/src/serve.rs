@@ -226,9 +226,19 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
         });
         if let (true, true, Some(w)) = (wants_checkpoint, succession.owns_checkpoint, &mut writer) {
             if let Some(state) = role.checkpoint() {
+                // A checkpoint the disk cannot take (a full disk) costs that checkpoint,
+                // never the control loop; the next is tried as usual, and the final one
+                // at exit still fails the node if it cannot be written.
                 if let Err(e) = w.submit(state) {
-                    result = Err(e.into());
-                    break;
+                    let failed = ctx
+                        .stats
+                        .counters
+                        .entry("checkpoints_failed".into())
+                        .or_insert(0);
+                    *failed += 1;
+                    if *failed == 1 {
+                        crate::log_line!("{}: a checkpoint was not written: {e}", ctx.name());
+                    }
                 }
             }
         }
