@@ -169,25 +169,61 @@ fn other_layout(schema_name: &str, recorded: &MessageType) -> bool {
 /// size) a record's length is taken as corruption.
 pub const MAX_RECORD_BYTES: u64 = 256 << 20;
 
-/// Reads and decodes every message of an MCAP recording, tolerating a file cut short.
+/// Reads and decodes every message of an MCAP recording, tolerating a file cut short or
+/// damaged: what is readable is returned, and [`Recording::truncated`] says where and why
+/// reading stopped.
 pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
     let read_err = |reason: String| ReplayError::Read {
         path: file.to_path_buf(),
         reason,
     };
     // A device or a directory given by mistake is refused, not read until memory runs out.
-    let len = match std::fs::metadata(file) {
-        Ok(m) if m.is_file() => m.len(),
+    match std::fs::metadata(file) {
+        Ok(m) if m.is_file() => {}
         Ok(_) => return Err(read_err("not a regular file".into())),
         Err(e) => return Err(read_err(e.to_string())),
-    };
-    let source = std::fs::File::open(file).map_err(|e| read_err(e.to_string()))?;
-    // Streamed, chunk CRCs checked first, and no record longer than the file could hold even
+    }
+    let bytes = std::fs::read(file).map_err(|e| read_err(e.to_string()))?;
+    let (mut recording, read) = decode_stream(&bytes, &read_err)?;
+    // A damaged record can hide a whole chunk from a linear reader and leave the rest of
+    // the file well-formed (a flipped opcode bit did, when fuzzed): the summary's count
+    // tells.
+    let indexed = mcap::Summary::read(&bytes)
+        .ok()
+        .flatten()
+        .and_then(|s| s.stats)
+        .map(|s| s.message_count);
+    if let (None, Some(n)) = (&recording.truncated, indexed) {
+        if read < n {
+            recording.truncated = Some(format!(
+                "{read} of the {n} messages its summary counts: a damaged part of the file was skipped"
+            ));
+        }
+    }
+    // The recorder writes topic by topic each poll; replay in sample-time order. The sort
+    // is stable, so each topic keeps its recorded order.
+    recording.messages.sort_by_key(|d| d.header().timestamp_ns);
+    Ok(recording)
+}
+
+/// Decodes the messages of `bytes` in file order, up to where the file stops being
+/// readable; also returns how many messages the stream held (standard-type copies
+/// included).
+fn decode_stream(
+    bytes: &[u8],
+    read_err: &dyn Fn(String) -> ReplayError,
+) -> Result<(Recording, u64), ReplayError> {
+    // Chunk CRCs checked first, and no record longer than the file could hold even
     // compressed: a corrupted length is an error, never an allocation of exabytes (as
     // `mcap::MessageStream`, which sets no such limit inside chunks, tried when fuzzed).
-    let limit = usize::try_from(len.saturating_mul(64).max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX);
+    let limit = usize::try_from(
+        (bytes.len() as u64)
+            .saturating_mul(64)
+            .max(MAX_RECORD_BYTES),
+    )
+    .unwrap_or(usize::MAX);
     let stream = mcap::io::MessageReader::new_with_options(
-        std::io::BufReader::new(source),
+        std::io::Cursor::new(bytes),
         // The end magic is expected: a file cut at a record boundary (a killed recorder's,
         // or a copy cut short) then says so after its last message, instead of reading as
         // complete, as it did when fuzzed.
@@ -198,6 +234,7 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
             .with_prevalidate_chunk_crcs(true)
             .with_record_length_limit(limit),
     );
+    let mut read = 0u64;
     let mut messages: Vec<Decoded> = Vec::new();
     let mut truncated = None;
     let mut other_definitions: Vec<String> = Vec::new();
@@ -214,7 +251,10 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
             ))
         };
         let m = match m {
-            Ok(m) => m,
+            Ok(m) => {
+                read += 1;
+                m
+            }
             Err(e @ mcap::McapError::BadMagic) if messages.is_empty() => {
                 return Err(read_err(format!("not an MCAP file ({e})")));
             }
@@ -259,14 +299,14 @@ pub fn read_recording(file: &Path) -> Result<Recording, ReplayError> {
         let topic = m.channel.topic.trim_start_matches('/').to_string();
         messages.push(Decoded::new(topic, ty, bytes));
     }
-    // The recorder writes topic by topic each poll; replay in sample-time order. The sort
-    // is stable, so each topic keeps its recorded order.
-    messages.sort_by_key(|d| d.header().timestamp_ns);
-    Ok(Recording {
-        messages,
-        truncated,
-        other_definitions,
-    })
+    Ok((
+        Recording {
+            messages,
+            truncated,
+            other_definitions,
+        },
+        read,
+    ))
 }
 
 /// Replays `file` (an MCAP recording) with `options`.
