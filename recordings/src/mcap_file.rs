@@ -7,8 +7,8 @@
 //! summary section, which indexes the file, is missing.
 //!
 //! Full disk: the file always owns enough space past its end to be closed — the open
-//! chunk, the summary section and the footer ([`disk_space::hold`], grown at every
-//! flush). When the disk cannot give that any more, the next flush fails with
+//! chunk, the summary section and the footer ([`disk_space::hold`], renewed at every
+//! flush; a write that could outgrow it flushes first). When the disk cannot give that any more, the next flush fails with
 //! [`McapError::disk_full`] and [`McapRecording::finish`] closes the file in the space it
 //! holds: a complete, indexed MCAP of everything up to that point.
 
@@ -28,6 +28,10 @@ const CHUNK_SIZE: u64 = 1 << 20;
 
 /// The least space a recording holds past its end: a chunk's worth, and an index.
 pub const MIN_RESERVE: u64 = 1 << 20;
+
+/// The most a message adds to the file beyond its bytes: its record header (31 bytes)
+/// and its entry in the chunk's message index (16), with margin for chunk headers.
+const MESSAGE_OVERHEAD: u64 = 64;
 
 /// Why the MCAP file could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -53,8 +57,11 @@ pub struct McapRecording {
     log_times: Option<(u64, u64)>,
     /// The file's length after the last flush: where its last complete chunk ends.
     flushed_len: u64,
-    /// The most the file grew between two flushes.
-    max_growth: u64,
+    /// The space held past `flushed_len`.
+    held: u64,
+    /// The most the file can grow by at the next flush: the messages written since the
+    /// last one, uncompressed, with their record overhead.
+    pending: u64,
     flushes: u64,
     /// Message bytes written (uncompressed), and schema and channel bytes.
     message_bytes: u64,
@@ -110,7 +117,8 @@ impl McapRecording {
             messages: 0,
             log_times: None,
             flushed_len: 0,
-            max_growth: 0,
+            held: MIN_RESERVE,
+            pending: 0,
             flushes: 0,
             message_bytes: 0,
             schema_bytes: 0,
@@ -118,13 +126,17 @@ impl McapRecording {
         })
     }
 
-    /// The space the file must hold past its end to be closed: the most it grew between
-    /// two flushes, twice, and its summary section (chunk indexes and statistics grow
-    /// with the chunks and channels), with margin.
+    /// The space the file holds past its end: room for the open chunk (writes flush
+    /// before they would outgrow it) and twice the summary section, which grows with the
+    /// chunks and channels.
     fn reserve_needed(&self) -> u64 {
+        MIN_RESERVE + 2 * self.summary_estimate()
+    }
+
+    /// An upper bound on the summary section and footer.
+    fn summary_estimate(&self) -> u64 {
         let chunks = self.flushes + self.message_bytes / CHUNK_SIZE + 1;
-        let summary = 4096 + 2 * self.schema_bytes + chunks * (128 + 16 * self.channels);
-        MIN_RESERVE.max(2 * self.max_growth + 2 * summary)
+        4096 + 2 * self.schema_bytes + chunks * (128 + 16 * self.channels)
     }
 
     /// After a write failed: cuts the file back to its last complete chunk, so that a
@@ -171,6 +183,10 @@ impl McapRecording {
     }
 
     /// Writes one message; `log_time` is the sample's timestamp in ns.
+    ///
+    /// Flushes first when the message could take the file past the space it holds: the
+    /// file never grows into space it does not own, however fast messages arrive or
+    /// however late [`flush_if_due`](Self::flush_if_due) runs.
     pub fn write(
         &mut self,
         channel: u16,
@@ -185,9 +201,14 @@ impl McapRecording {
             log_time,
             publish_time: log_time,
         };
+        let grows_by = cdr.len() as u64 + MESSAGE_OVERHEAD;
+        if self.pending + grows_by + self.summary_estimate() > self.held {
+            self.flush()?;
+        }
         if let Err(e) = self.writer.write_to_known_channel(&header, cdr) {
             return Err(self.cut_to_last_chunk(e));
         }
+        self.pending += grows_by;
         self.messages += 1;
         self.message_bytes += cdr.len() as u64;
         let first = self.log_times.map_or(log_time, |(f, _)| f);
@@ -203,14 +224,19 @@ impl McapRecording {
         if self.last_flush.elapsed() < FLUSH_INTERVAL {
             return Ok(());
         }
+        self.flush()
+    }
+
+    /// Ends the open chunk, writes it out and holds the space to close the file.
+    fn flush(&mut self) -> Result<(), McapError> {
         if let Err(e) = self.writer.flush() {
             return Err(self.cut_to_last_chunk(e));
         }
         self.last_flush = Instant::now();
         self.flushes += 1;
         let len = self.space.metadata().map_err(|e| self.err(e))?.len();
-        self.max_growth = self.max_growth.max(len.saturating_sub(self.flushed_len));
         self.flushed_len = len;
+        self.pending = 0;
         let need = self.reserve_needed();
         disk_space::hold(&self.space, len, need).map_err(|e| McapError {
             path: self.path.clone(),
@@ -224,11 +250,13 @@ impl McapRecording {
             ),
             disk_full: true,
         })?;
+        self.held = need;
         Ok(())
     }
 
     /// Stores a file (the resolved graph) as an attachment.
     pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<(), McapError> {
+        self.pending += data.len() as u64 + MESSAGE_OVERHEAD;
         self.writer
             .attach(&mcap::Attachment {
                 log_time: 0,
@@ -267,5 +295,48 @@ impl McapRecording {
             Ok(_) => Ok(self.messages),
             Err(e) => Err(self.cut_to_last_chunk(e)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// However fast messages arrive and however late the time-based flush comes, the
+    /// file never grows past the space it holds: a full disk can't fail a write.
+    #[test]
+    fn the_file_never_grows_past_the_space_it_holds() {
+        let dir = std::env::temp_dir().join(format!("reflex-mcap-held-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("held.mcap");
+        let mut f = McapRecording::create(&path).unwrap();
+        let ch = f
+            .add_topic("t", "std_msgs/msg/Empty", "", &BTreeMap::new())
+            .unwrap();
+        // Incompressible payloads, so the compressed chunks are as large as they can be.
+        let mut x = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut payload = vec![0u8; 900];
+        for i in 0..20_000 {
+            for b in payload.iter_mut() {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                *b = x as u8;
+            }
+            f.write(ch, i, i, &payload).unwrap();
+            let len = f.space.metadata().unwrap().len();
+            assert!(
+                len <= f.flushed_len + f.held,
+                "message {i}: the file is {len} bytes, past the {} it holds",
+                f.flushed_len + f.held
+            );
+        }
+        assert!(
+            f.flushes > 10,
+            "the writes themselves flushed: {}",
+            f.flushes
+        );
+        assert_eq!(f.finish().unwrap(), 20_000);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
