@@ -1,5 +1,6 @@
 //! Fuzz targets for everything a user hands reflex: graph files and `--set` assignments,
-//! learner checkpoints, and MCAP recordings given to `reflex replay`. Inputs are generated
+//! learner checkpoints, MCAP recordings given to `reflex replay`, and samples of the
+//! right size with insane content on every topic a role reads (`fuzz/samples.rs`). Inputs are generated
 //! and shrunk by proptest; a failure's seed is kept in `proptest-regressions/fuzz.txt`
 //! and replayed first by every run (the regression corpus).
 //!
@@ -645,5 +646,33 @@ fuzz! {
                 }
             }
         }
+    }
+}
+
+// ---- Samples of the right size with insane content --------------------------------------
+
+#[path = "fuzz/samples.rs"]
+mod samples;
+
+fuzz! {
+    #[test]
+    fn an_insane_trailer_state_or_command_is_refused_or_clamped(
+        states in samples::trailer_episode(),
+    ) {
+        samples::trailer_property(states)?;
+    }
+
+    #[test]
+    fn an_insane_nav_state_or_command_is_refused_or_clamped(
+        states in samples::nav_episode(),
+    ) {
+        samples::nav_property(states)?;
+    }
+
+    #[test]
+    fn an_insane_turtlebot_state_or_command_is_refused_or_clamped(
+        states in samples::turtle_episode(),
+    ) {
+        samples::turtle_property(states)?;
     }
 }

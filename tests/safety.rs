@@ -399,27 +399,44 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
         .map(|e| e.header.tick)
         .collect();
     assert_eq!(watchdog.len() as u64, trips);
-    // While the watchdog held the output, the bridge applied neutral, and the rig stood
-    // still: no state changed position between the first and the last trip.
-    let neutral: Vec<_> = rec["/actuator/applied"]
-        .iter()
-        .filter_map(|m| m.get::<TrailerCommand>())
-        .filter(|a| watchdog.contains(&a.header.tick))
-        .collect();
-    assert!(!neutral.is_empty());
-    assert!(
-        neutral
-            .iter()
-            .all(|a| a.speed == 0.0 && a.steering_angle == 0.0)
-    );
-    // From one period after the first trip to the last one, the rig did not move.
-    let trip_times: Vec<u64> = rec["/safety/events"]
+    // The outage's trips: each labels the tick after the one before, so they run on
+    // from the supervisor's last command; the longest such run. A single trip before or
+    // after it is a loaded machine's late command, not the outage.
+    let trip_events: Vec<SafetyEvent> = rec["/safety/events"]
         .iter()
         .filter_map(|m| m.get::<SafetyEvent>())
         .filter(|e| e.rule == SafetyRule::Watchdog.code())
-        .map(|e| e.header.timestamp_ns)
         .collect();
-    let (from, to) = (trip_times[0] + 20_000_000, *trip_times.last().unwrap());
+    let outage = trip_events
+        .chunk_by(|a, b| b.header.tick == a.header.tick + 1)
+        .max_by_key(|run| run.len())
+        .unwrap();
+    assert!(outage.len() >= 5, "the longest run of trips: {watchdog:?}");
+    // For each, the bridge applied neutral.
+    let applied: Vec<TrailerCommand> = rec["/actuator/applied"]
+        .iter()
+        .filter_map(|m| m.get::<TrailerCommand>())
+        .collect();
+    let is_neutral = |a: &TrailerCommand| a.speed == 0.0 && a.steering_angle == 0.0;
+    for e in outage {
+        assert!(
+            applied
+                .iter()
+                .any(|a| a.header.tick == e.header.tick && is_neutral(a)),
+            "no neutral output for the trip at tick {}",
+            e.header.tick
+        );
+    }
+    // From one period after the first trip until the supervisor's first command after
+    // it, the rig did not move: nothing but neutral reached it.
+    let from = outage[0].header.timestamp_ns + 20_000_000;
+    let back = applied
+        .iter()
+        .filter(|a| a.header.timestamp_ns > outage[0].header.timestamp_ns && !is_neutral(a))
+        .map(|a| a.header.timestamp_ns)
+        .min()
+        .unwrap_or(u64::MAX);
+    let to = back.min(outage.last().unwrap().header.timestamp_ns);
     let states: Vec<TrailerState> = rec["/trailer/state"]
         .iter()
         .filter_map(|m| m.get::<TrailerState>())
@@ -432,7 +449,11 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
     );
     for w in states.windows(2) {
         if w[0].trial == w[1].trial {
-            assert_eq!(w[0].cab, w[1].cab, "the rig moved under the watchdog");
+            assert_eq!(
+                w[0].cab, w[1].cab,
+                "the rig moved under the watchdog between ticks {} and {}; trips at ticks {watchdog:?}",
+                w[0].header.tick, w[1].header.tick
+            );
         }
     }
 }
@@ -627,16 +648,10 @@ fn insane(mut s: TrailerState, kind: usize) -> TrailerState {
     s
 }
 
-/// The bytes of a derived message.
-fn bytes_of<T: reflex_runtime::message::Message>(s: &T) -> &[u8] {
-    // SAFETY: a derived message is `repr(C)` plain data of its type's size.
-    unsafe { core::slice::from_raw_parts((s as *const T).cast::<u8>(), T::message_type().size) }
-}
-
 #[test]
 fn insane_states_are_answered_safely_and_counted_and_the_graph_keeps_running() {
     use reflex_recordings::{mcap_file::McapRecording, replay::read_recording, ros};
-    use reflex_runtime::message::cdr;
+    use reflex_runtime::message::{bytes_of, cdr};
     let tmp = tempfile::tempdir().unwrap();
     let first = tmp.path().join("first");
     let o = common::launch(

@@ -102,12 +102,17 @@ fn a_learner_is_swapped_make_before_break_and_keeps_learning() {
     // supervisor switched, it followed only the authorized learner.
     let rec = read_mcap(&out.join("recording.mcap"), true);
     let ticks = s["ticks"].as_u64().unwrap();
-    // A tick whose state comes late (a loaded machine) also gets the supervisor's own
-    // safe command first (stale_sensor), so each of those adds one.
-    let stale = s["safety_interventions"]["stale_sensor"]
-        .as_u64()
+    // A tick whose state comes late (a loaded machine) may also get the supervisor's own
+    // safe command first, sent on the sensors' silence: each of those adds one. (A state
+    // that arrives stale is answered with the safe command in its own tick's place, so
+    // the stale_sensor rule's count is not this figure.)
+    let supervisor = reflex_runtime::node::read_incarnation_stats(&out, "supervisor");
+    let unprompted = supervisor[0]
+        .counters
+        .get("sensor_silence_commands")
+        .copied()
         .unwrap_or(0);
-    assert_eq!(rec["/actuator/command"].len() as u64, ticks + stale);
+    assert_eq!(rec["/actuator/command"].len() as u64, ticks + unprompted);
     let switch_tick = |w: &Value| -> u64 {
         let m = w["message"].as_str().unwrap();
         m.split("from tick ")

@@ -337,6 +337,8 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
                 };
                 let d = self.supervisor.decide(before.as_ref(), &view);
                 debug_assert!(d.interventions() != 0);
+                // Counted apart from the rule: these are commands no tick asked for.
+                cx.add_to_counter("sensor_silence_commands", 1);
                 Self::send(p, tick + 1, d, cx)?;
                 self.last_state = Some((tick + 1, Instant::now()));
             }

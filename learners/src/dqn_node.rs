@@ -21,7 +21,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
-use reflex_runtime::world::{Checked, sane_states};
+use reflex_runtime::world::{Checked, count_insane, sane_states};
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
 use crate::status::{DqnLearnerStatus, LEARNER_DQN};
@@ -193,9 +193,18 @@ impl<S: FeatureTask> DqnLearner<S> {
         &self.agent
     }
 
-    /// Handles the state of one tick. Errors if the state does not fit the network.
+    /// Handles the state of one tick. Errors if the state does not fit the network (its
+    /// inputs or its actions).
     pub fn on_state(&mut self, s: &S) -> Result<Decision, String> {
         let width = input_width(s, self.inputs);
+        if s.actions() != self.agent.actions() {
+            return Err(format!(
+                "the world's state has {} actions ({}), the network {}",
+                s.actions(),
+                s.shape(),
+                self.agent.actions()
+            ));
+        }
         if width != self.agent.inputs() {
             return Err(format!(
                 "the world's state gives {width} inputs ({}, scan_deltas {}), the network takes {}",
@@ -390,14 +399,27 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
                     continue;
                 }
             };
-            if self.learner.is_none() {
+            let first = self.learner.is_none();
+            if first {
                 let agent = self.build(&s).map_err(|e| format!("params: {e}"))?;
                 self.learner = Some(DqnLearner::new(agent, self.cfg.inputs(), self.cfg.learning));
             }
             let Some(l) = self.learner.as_mut() else {
                 continue;
             };
-            let decision = l.on_state(&s)?;
+            let decision = match l.on_state(&s) {
+                Ok(d) => d,
+                // The first state sizes the network: a mismatch there is the graph's error.
+                Err(e) if first => return Err(e.into()),
+                // Later, one state of another shape is a bad sample, not a reason to stop.
+                Err(e) => {
+                    count_insane(&s, &e, cx);
+                    Decision {
+                        action: None,
+                        episode_end: None,
+                    }
+                }
+            };
             if let Some(stats) = decision.episode_end {
                 let a = l.agent();
                 p.status

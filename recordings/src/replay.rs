@@ -429,10 +429,7 @@ mod tests {
             trial: 4,
             ..TrialResult::default()
         };
-        // SAFETY: a derived message is plain bytes.
-        let bytes = unsafe {
-            core::slice::from_raw_parts((&s as *const TrialResult).cast::<u8>(), ty.size)
-        };
+        let bytes = reflex_runtime::message::bytes_of(&s);
         f.write(ch, 0, 1, &cdr::encode(ty, bytes).unwrap()).unwrap();
         f.finish().unwrap();
     }

@@ -28,14 +28,23 @@ pub trait WorldState: Message + Copy + Send + 'static {
     /// their arrays, its numbers finite where they must be. A sample of the right size can
     /// still hold anything (a buggy or foreign publisher); roles take their states through
     /// [`sane_states`], which drops the ones this refuses.
+    ///
+    /// Every field a consumer computes with must be checked here: a state this passes
+    /// must not be able to poison what a learner learns (`tests/fuzz/samples.rs`).
     fn check(&self) -> Result<(), String> {
         Ok(())
     }
 }
 
-/// Finite, or the error naming `field`: a helper for [`WorldState::check`].
-pub fn finite(field: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() {
+/// The largest magnitude [`plausible`] lets through. No quantity a world reports
+/// (millimetres, radians, rewards) comes near it; beyond it, a learner's sums over such
+/// values (returns, squared distances, a network's activations in `f32`) overflow.
+pub const MAX_MAGNITUDE: f64 = 1e9;
+
+/// Finite and no larger than [`MAX_MAGNITUDE`], or the error naming `field`: a helper
+/// for [`WorldState::check`].
+pub fn plausible(field: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v.abs() <= MAX_MAGNITUDE {
         Ok(())
     } else {
         Err(format!("{field} is {v}"))
@@ -91,16 +100,23 @@ pub fn sane_states<S: WorldState>(states: Vec<S>, cx: &mut crate::role::Cx) -> V
         .map(|s| match s.check() {
             Ok(()) => Checked::Sane(s),
             Err(why) => {
-                if cx.add_to_counter("insane_inputs", 1) == 1 {
-                    crate::log_line!(
-                        "{}: tick {}: a {} it cannot act on ({why}); answered safely, counted in insane_inputs",
-                        cx.name(),
-                        s.header().tick,
-                        S::TOPIC.name()
-                    );
-                }
+                count_insane(&s, &why, cx);
                 Checked::Insane(s)
             }
         })
         .collect()
+}
+
+/// Counts `s` in the node's `insane_inputs`, and describes the run's first in its log:
+/// for a state [`WorldState::check`] passes that a role still cannot act on (a learner's
+/// network meeting a scan of another width mid-run).
+pub fn count_insane<S: WorldState>(s: &S, why: &str, cx: &mut crate::role::Cx) {
+    if cx.add_to_counter("insane_inputs", 1) == 1 {
+        crate::log_line!(
+            "{}: tick {}: a {} it cannot act on ({why}); answered safely, counted in insane_inputs",
+            cx.name(),
+            s.header().tick,
+            S::TOPIC.name()
+        );
+    }
 }

@@ -103,6 +103,13 @@ pub unsafe trait Described: ZeroCopySend {
     fn message_type() -> &'static MessageType;
 }
 
+/// The bytes of a derived value, as another process or language reads them.
+pub fn bytes_of<T: Described>(v: &T) -> &[u8] {
+    // SAFETY: `Described` types are `repr(C)` without padding (the derive checks it), so
+    // every byte of the value is initialised.
+    unsafe { core::slice::from_raw_parts((v as *const T).cast::<u8>(), size_of::<T>()) }
+}
+
 /// A stream's sample type: a derived struct whose first field is its [`SampleHeader`].
 pub trait Message: Described + Stamped {}
 

@@ -58,9 +58,8 @@ fn probe() -> Probe {
     p
 }
 
-fn bytes<T: Copy>(v: &T) -> Vec<u8> {
-    // SAFETY: a derived message is plain bytes.
-    unsafe { core::slice::from_raw_parts((v as *const T).cast::<u8>(), size_of::<T>()) }.to_vec()
+fn bytes<T: reflex_message::Described>(v: &T) -> Vec<u8> {
+    reflex_message::bytes_of(v).to_vec()
 }
 
 #[test]

@@ -10,7 +10,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::TrialOutcome;
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::{WorldState, finite};
+use reflex_runtime::world::{WorldState, plausible};
 
 use crate::world::{NAV_STATES, NavAction};
 
@@ -125,10 +125,16 @@ impl WorldState for NavState {
             ("x_mm", self.x_mm),
             ("y_mm", self.y_mm),
             ("heading_deg", self.heading_deg),
+            ("target[0]", self.target[0]),
+            ("target[1]", self.target[1]),
             ("d_tar_mm", self.d_tar_mm),
             ("theta_tar_deg", self.theta_tar_deg),
+            ("d_obs_mm", self.d_obs_mm),
+            ("theta_obs_deg", self.theta_obs_deg),
+            ("reward", self.reward),
+            ("episode_return", self.episode_return),
         ] {
-            finite(field, v)?;
+            plausible(field, v)?;
         }
         Ok(())
     }
@@ -179,5 +185,33 @@ impl TabularTask for NavState {
     const ACTIONS: usize = NavAction::COUNT;
     fn index(&self) -> usize {
         self.state as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_reward_or_an_unknown_code_is_refused() {
+        let s = NavState {
+            state: 17,
+            d_tar_mm: 9000.0,
+            ..NavState::default()
+        };
+        assert_eq!(s.check(), Ok(()));
+        // What the fuzz target found: a NaN reward went into Sarsa(λ)'s table.
+        let mut nan = s;
+        nan.reward = f64::NAN;
+        assert!(nan.check().unwrap_err().contains("reward"));
+        let mut far = s;
+        far.d_obs_mm = 1e300;
+        assert!(far.check().unwrap_err().contains("d_obs_mm"));
+        let mut state = s;
+        state.state = NAV_STATES as u32;
+        assert!(state.check().unwrap_err().contains("state"));
+        let mut outcome = s;
+        outcome.outcome = 9;
+        assert!(outcome.check().unwrap_err().contains("outcome"));
     }
 }

@@ -9,7 +9,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::{WorldState, finite};
+use reflex_runtime::world::{WorldState, plausible};
 
 /// The trailer simulation's state at one tick (stream `trailer/state`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
@@ -53,9 +53,9 @@ impl WorldState for TrailerState {
         if !(1..=self.hitch_angles.len() as u32).contains(&self.trailer_count) {
             return Err(format!("trailer_count {}", self.trailer_count));
         }
-        finite("goal_angle", self.goal_angle)?;
+        plausible("goal_angle", self.goal_angle)?;
         for (i, a) in self.hitch_angles.iter().enumerate() {
-            finite(&format!("hitch_angles[{i}]"), *a)?;
+            plausible(&format!("hitch_angles[{i}]"), *a)?;
         }
         Ok(())
     }

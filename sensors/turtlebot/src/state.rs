@@ -10,7 +10,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::{WorldState, finite};
+use reflex_runtime::world::{WorldState, plausible};
 
 /// Most LiDAR beams a [`TurtleState`] carries (a full-resolution 1° scan).
 pub const LIDAR_MAX_BEAMS: usize = 360;
@@ -210,14 +210,33 @@ impl WorldState for TurtleState {
         for (field, v) in [
             ("goal_heading", self.goal_heading),
             ("goal_distance", self.goal_distance),
+            ("nearest_range", self.nearest_range),
             ("reward", self.reward),
+            ("episode_return", self.episode_return),
+            ("linear_speed", self.linear_speed),
             ("max_angular_speed", f64::from(self.max_angular_speed)),
             ("range_max", f64::from(self.range_max)),
         ] {
-            finite(field, v)?;
+            plausible(field, v)?;
         }
-        if let Some(i) = self.scan().iter().position(|r| !r.is_finite()) {
-            return Err(format!("ranges[{i}] is {}", self.ranges[i]));
+        // A scan is what the learner's inputs are made of, scaled by range_max: every
+        // return within [0, range_max], as a LiDAR driver clips them.
+        let max = self.range_max;
+        if max <= 0.0 {
+            return Err(format!("range_max is {max}"));
+        }
+        let within = |r: f32| (0.0..=max).contains(&r);
+        if let Some(i) = self.scan().iter().position(|r| !within(*r)) {
+            return Err(format!(
+                "ranges[{i}] is {} of range_max {max}",
+                self.ranges[i]
+            ));
+        }
+        if !within(self.nearest_range as f32) {
+            return Err(format!(
+                "nearest_range is {} of range_max {max}",
+                self.nearest_range
+            ));
         }
         Ok(())
     }
@@ -336,7 +355,10 @@ impl FeatureTask for TurtleState {
     }
 
     fn shape(&self) -> String {
-        format!("beams {}, stage {}", self.beam_count, self.stage)
+        format!(
+            "beams {}, stage {}, actions {}",
+            self.beam_count, self.stage, self.action_count
+        )
     }
 }
 
@@ -357,6 +379,50 @@ mod tests {
             unsafe { <TurtleState as ZeroCopySend>::type_name() },
             "reflex::TurtleState"
         );
+    }
+
+    #[test]
+    fn a_scan_beyond_its_range_max_or_an_overflowing_number_is_refused() {
+        let mut s = TurtleState {
+            beam_count: 24,
+            range_max: 3.5,
+            nearest_range: 0.5,
+            action_count: 5,
+            ..TurtleState::default()
+        };
+        s.ranges[..24].fill(3.5);
+        assert_eq!(s.check(), Ok(()));
+        // What the fuzz target found: a finite 1e30 return made the DQN's Q-values NaN.
+        let mut far = s;
+        far.ranges[3] = 1e30;
+        assert!(far.check().unwrap_err().contains("ranges[3]"));
+        let mut negative = s;
+        negative.ranges[0] = -0.1;
+        assert!(negative.check().is_err());
+        let mut huge = s;
+        huge.reward = 1e300;
+        assert!(huge.check().unwrap_err().contains("reward"));
+        let mut no_max = s;
+        no_max.range_max = 0.0;
+        assert!(no_max.check().unwrap_err().contains("range_max"));
+        let mut nearest = s;
+        nearest.nearest_range = f64::NAN;
+        assert!(nearest.check().unwrap_err().contains("nearest_range"));
+        let mut beams = s;
+        beams.beam_count = 361;
+        assert!(beams.check().unwrap_err().contains("beam_count"));
+    }
+
+    #[test]
+    fn a_command_beyond_the_burgers_limits_is_clamped_and_nan_is_stopped() {
+        let c = TurtleCommand {
+            linear_velocity: 5.0,
+            angular_velocity: f64::NAN,
+            ..TurtleCommand::default()
+        }
+        .within_limits();
+        assert_eq!(c.linear_velocity, BURGER_MAX_LIN_VEL);
+        assert_eq!(c.angular_velocity, 0.0);
     }
 
     #[test]
