@@ -224,7 +224,8 @@ pub(crate) struct EvalArgs {
 #[derive(clap::Args, Clone)]
 struct ExperimentArgs {
     /// learning-curve, start-distributions, table1, cases, partitions (the trailer papers);
-    /// nav-tables, nav-transfer, nav-test (the navigation paper); nav (all three); or all.
+    /// nav-tables, nav-transfer, nav-test (the navigation paper); nav (all three);
+    /// turtlebot-stages (the DQN papers, not in all); or all.
     name: String,
     /// Independent runs per curve (and trained copies for table1).
     #[arg(long, default_value_t = 100)]
@@ -496,13 +497,20 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
         world_params: param_table("--world-param", &args.world_params)?,
     };
     use reflex_experiments::navigation::{self, NAV_EXPERIMENTS};
-    let known: Vec<&str> = paper::EXPERIMENTS
+    use reflex_experiments::turtlebot_stages;
+    // `all` is the tabular papers' (seconds each); the DQN stages take minutes per copy.
+    let all: Vec<&str> = paper::EXPERIMENTS
         .iter()
         .chain(NAV_EXPERIMENTS)
         .copied()
         .collect();
+    let known: Vec<&str> = all
+        .iter()
+        .copied()
+        .chain([turtlebot_stages::NAME])
+        .collect();
     let names: Vec<&str> = match args.name.as_str() {
-        "all" => known.clone(),
+        "all" => all,
         "nav" => NAV_EXPERIMENTS.to_vec(),
         name if known.contains(&name) => vec![name],
         name => bail!("unknown experiment {name:?}; expected one of {known:?}, \"nav\" or \"all\""),
@@ -532,6 +540,8 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
         let t = std::time::Instant::now();
         sections.push(if NAV_EXPERIMENTS.contains(&name) {
             navigation::run(name, &opts, &out)?
+        } else if name == turtlebot_stages::NAME {
+            turtlebot_stages::run(&opts, &out)?
         } else {
             paper::run(name, &opts, &out)?
         });

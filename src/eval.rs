@@ -211,16 +211,22 @@ pub fn run(
             origin: format!("--start-distribution {dist}"),
         });
     }
-    // One goal per episode: the episode ends when the goal is reached, so each test
-    // episode is one attempt from the start (TurtleBot3 worlds train with goals respawning).
+    // One goal per episode, a goal of its own: the episode ends when the goal is reached,
+    // so each test episode is one attempt from the start at a goal drawn for it
+    // (TurtleBot3 worlds train with goals respawning, and retry one missed).
     let turtle = <reflex_turtlebot::TurtleSim as reflex_runtime::role::Role>::NAME;
     if file.nodes.iter().any(|n| n.role() == Some(turtle)) {
-        params.push(ParamOverride {
-            target: ParamTarget::Role(turtle.into()),
-            key: "goals_per_episode".into(),
-            value: toml::Value::Integer(1),
-            origin: "reflex eval".into(),
-        });
+        for (key, value) in [
+            ("goals_per_episode", toml::Value::Integer(1)),
+            ("retry_goal_after_failure", toml::Value::Boolean(false)),
+        ] {
+            params.push(ParamOverride {
+                target: ParamTarget::Role(turtle.into()),
+                key: key.into(),
+                value,
+                origin: "reflex eval".into(),
+            });
+        }
     }
     params.extend(crate::cli::param_overrides(&args.set)?);
     let overrides = Overrides {

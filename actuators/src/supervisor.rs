@@ -55,7 +55,8 @@ pub struct SupervisorConfig {
     /// learning problem; set it tighter on a real rig. `0` turns the rule off.
     pub jackknife_deg: f64,
     /// Proximity stop for worlds with range sensors: the nearest return under this,
-    /// metres, removes forward drive. Unset: off.
+    /// metres, removes forward drive. Unset or 0: off (`--set supervisor.proximity_stop_m=0`
+    /// turns a graph's shield off, to measure a learner on its own).
     pub proximity_stop_m: Option<f64>,
 }
 
@@ -107,7 +108,7 @@ impl SupervisorConfig {
                 self.jackknife_deg
             ));
         }
-        if let Some(d) = self.proximity_stop_m {
+        if let Some(d) = self.proximity_stop_m.filter(|d| *d != 0.0) {
             positive("proximity_stop_m", d)?;
         }
         Ok(())

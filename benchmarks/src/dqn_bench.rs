@@ -109,6 +109,7 @@ fn in_process_steps_per_s(steps: u64) -> Result<f64, BenchError> {
         &graph_supervisor(Some(0.16)),
         1,
         steps,
+        None,
     )
     .map_err(BenchError::Argument)?;
     Ok(tally.steps as f64 / t.elapsed().as_secs_f64())

@@ -39,7 +39,7 @@ fn main() -> Result<(), String> {
         .map_err(|e: toml::de::Error| e.to_string())?;
     let sup = graph_supervisor(proximity);
     let t0 = Instant::now();
-    let (dqn, tally) = train(&world, &learner, &sup, 1, steps)?;
+    let (dqn, tally) = train(&world, &learner, &sup, 1, steps, None)?;
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "stage {stage}: {steps} steps in {secs:.1} s ({:.0} steps/s): {:?}, eps {:.3}",

@@ -14,5 +14,6 @@ pub mod plot;
 pub mod report;
 pub mod training;
 pub mod turtlebot;
+pub mod turtlebot_stages;
 
 pub use report::{ExperimentError, ExperimentOptions, Section};

@@ -16,7 +16,9 @@ use reflex_nav::world::{NAV_STATES, NavAction, NavConfig, NavOutcome, NavWorld};
 
 use crate::parallel::{derive_seed, run_jobs};
 use crate::plot::{self, Series};
-use crate::report::{ExperimentError, ExperimentOptions, Section, csv, markdown_table, write_file};
+use crate::report::{
+    ExperimentError, ExperimentOptions, Section, csv, markdown_table, mean_sd, write_file,
+};
 
 /// The navigation experiments, by name.
 pub const NAV_EXPERIMENTS: &[&str] = &["nav-tables", "nav-transfer", "nav-test"];
@@ -281,13 +283,6 @@ pub fn row_learner(
 /// The world with `--world-param` overrides.
 pub fn base_world(opts: &ExperimentOptions) -> Result<NavConfig, ExperimentError> {
     opts.nav_world(NavConfig::default())
-}
-
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt())
 }
 
 /// Spearman's rank correlation (average ranks for ties).

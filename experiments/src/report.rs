@@ -142,6 +142,15 @@ impl ExperimentOptions {
             .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))
     }
 
+    /// A TurtleBot3 world with `--world-param` overrides.
+    pub fn turtle_world(
+        &self,
+        base: reflex_turtlebot::world::TurtleConfig,
+    ) -> Result<reflex_turtlebot::world::TurtleConfig, ExperimentError> {
+        merged(&base, &self.world_params)
+            .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))
+    }
+
     /// A progress bar over `len` jobs (hidden when quiet; indicatif draws nothing when
     /// stderr is not a terminal).
     pub fn progress(&self, len: usize, message: &str) -> ProgressBar {
@@ -195,6 +204,14 @@ pub fn write_file(dir: &Path, name: &str, text: &str) -> Result<PathBuf, Experim
         source,
     })?;
     Ok(path)
+}
+
+/// The mean and sample standard deviation of `v` (0 for fewer than two values).
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, var.sqrt())
 }
 
 /// A CSV file from a header and rows.

@@ -128,13 +128,15 @@ impl TurtleLoop {
     }
 }
 
-/// Trains a fresh DQN for `steps` environment steps; returns the learner and the tally.
+/// Trains a fresh DQN for `steps` environment steps, or until `trials` goal attempts have
+/// ended; returns the learner and the tally.
 pub fn train(
     world: &TurtleConfig,
     learner: &DqnNodeConfig,
     supervisor: &SupervisorConfig,
     seed: u64,
     steps: u64,
+    trials: Option<u32>,
 ) -> Result<(DqnLearner<TurtleState>, LoopTally), String> {
     let mut lp = TurtleLoop::new(world.clone(), seed, supervisor)?;
     let first = *lp.state();
@@ -146,7 +148,7 @@ pub fn train(
     )
     .map_err(|e| e.to_string())?;
     let mut dqn = DqnLearner::new(agent, learner.inputs(), true);
-    let tally = lp.run(steps, None, |s| Ok(dqn.on_state(s)?.action))?;
+    let tally = lp.run(steps, trials, |s| Ok(dqn.on_state(s)?.action))?;
     Ok((dqn, tally))
 }
 
@@ -160,6 +162,7 @@ pub fn evaluate(
 ) -> Result<LoopTally, String> {
     let world = TurtleConfig {
         goals_per_episode: Some(1),
+        retry_goal_after_failure: false,
         ..world.clone()
     };
     let max = u64::from(episodes) * (u64::from(world.max_steps) + 2);
@@ -176,11 +179,11 @@ mod tests {
         let world = TurtleConfig::default();
         let learner = DqnNodeConfig::default();
         let sup = graph_supervisor(Some(0.16));
-        let (a, ta) = train(&world, &learner, &sup, 3, 6000).unwrap();
-        let (b, tb) = train(&world, &learner, &sup, 3, 6000).unwrap();
+        let (a, ta) = train(&world, &learner, &sup, 3, 6000, None).unwrap();
+        let (b, tb) = train(&world, &learner, &sup, 3, 6000, None).unwrap();
         assert_eq!(ta, tb);
         assert_eq!(a.agent().network().params(), b.agent().network().params());
-        let (c, _) = train(&world, &learner, &sup, 4, 6000).unwrap();
+        let (c, _) = train(&world, &learner, &sup, 4, 6000, None).unwrap();
         assert_ne!(a.agent().network().params(), c.agent().network().params());
     }
 }

@@ -509,6 +509,12 @@ impl<'a> Run<'a> {
 
     /// Takes a pending `reflex swap` request, refuses it or begins the swap.
     fn serve_swap_request(&mut self) {
+        // The last swap's outgoing process is still stopping and holds its ports, the
+        // learner command slot among them: the next request waits in the queue until it
+        // has gone, rather than fail for want of a slot.
+        if !self.retiring.is_empty() {
+            return;
+        }
         let Some(pending) = self.server.as_ref().and_then(ControlServer::poll) else {
             return;
         };

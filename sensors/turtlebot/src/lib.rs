@@ -26,6 +26,27 @@ use reflex_runtime::role::RoleSpec;
 /// The world's name, what its roles' variants are registered for.
 pub const WORLD: &str = "turtlebot";
 
+/// The four stages' built-in graphs, `(name, TOML)`: what `reflex launch turtlebot-stageN`
+/// runs, and what in-process experiments read their settings from.
+pub const STAGE_GRAPHS: [(&str, &str); 4] = [
+    (
+        "turtlebot-stage1",
+        include_str!("../graphs/turtlebot-stage1.toml"),
+    ),
+    (
+        "turtlebot-stage2",
+        include_str!("../graphs/turtlebot-stage2.toml"),
+    ),
+    (
+        "turtlebot-stage3",
+        include_str!("../graphs/turtlebot-stage3.toml"),
+    ),
+    (
+        "turtlebot-stage4",
+        include_str!("../graphs/turtlebot-stage4.toml"),
+    ),
+];
+
 /// Adds the TurtleBot3 worlds: the simulation, the supervisor and bridge, the DQN and the recorder
 /// for its state, and the four stages' graphs.
 pub fn register(r: &mut Registry) {
@@ -34,21 +55,8 @@ pub fn register(r: &mut Registry) {
         .role(RoleSpec::of::<BridgeNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<ChaosNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<DqnNode<TurtleState>>().for_world(WORLD))
-        .role(RoleSpec::of::<Recorder<TurtleView>>().for_world(WORLD))
-        .graph(
-            "turtlebot-stage1",
-            include_str!("../graphs/turtlebot-stage1.toml"),
-        )
-        .graph(
-            "turtlebot-stage2",
-            include_str!("../graphs/turtlebot-stage2.toml"),
-        )
-        .graph(
-            "turtlebot-stage3",
-            include_str!("../graphs/turtlebot-stage3.toml"),
-        )
-        .graph(
-            "turtlebot-stage4",
-            include_str!("../graphs/turtlebot-stage4.toml"),
-        );
+        .role(RoleSpec::of::<Recorder<TurtleView>>().for_world(WORLD));
+    for (name, text) in STAGE_GRAPHS {
+        r.graph(name, text);
+    }
 }

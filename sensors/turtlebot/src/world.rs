@@ -9,11 +9,24 @@
 //! along +x and positive angles turn left. The LiDAR sits at the robot's centre, as the
 //! ROBOTIS state assumes (collision is "the nearest return is under 0.13 m").
 //!
-//! - Stage 1: walls at ±1.925 m (a 3.7 m free interior), nothing else.
+//! Every constant of the stages comes from ROBOTIS's ROS 1 sources, the ones the papers
+//! ran (both on ROS Kinetic): `turtlebot3_simulations` (branch `noetic-devel`, its
+//! `turtlebot3_gazebo` world and model files are the same on `kinetic-devel`) and
+//! `turtlebot3_machine_learning` (commit `0177416`, the last ROBOTIS-only one of the DQN
+//! nodes). Each constant names its file.
+//!
+//! - Stage 1: a square of 0.15 m thick walls whose inner faces are at ±1.85 m (a 3.7 m
+//!   free interior), nothing else.
 //! - Stage 2: plus four cylinders, r 0.15 m, at (±0.6, ±0.6).
 //! - Stage 3: the same cylinders orbiting the origin at 0.5 rad/s.
-//! - Stage 4: a 5 × 5 m plaza with inner walls ([`PLAZA_INNER_WALLS`]) and two cylinders
-//!   on waypoint loops ([`PLAZA_CYLINDER_PATHS`]); goals from ROBOTIS's fixed list.
+//! - Stage 4: ROBOTIS's plaza: outer walls at ±2.35 m, eight inner walls
+//!   ([`PLAZA_INNER_WALLS`]), two cylinders of r 0.12 m on ROBOTIS's waypoint loops
+//!   ([`PLAZA_CYLINDER_PATHS`]), the robot starting at (−0.7, 0); goals from ROBOTIS's
+//!   fixed list.
+//!
+//! The ROS 2 ports of these worlds (`humble-devel` and later) are different worlds: one
+//! 4.85 m arena for every stage, cylinders at (±1, ±1), and a stage 3 that turns once
+//! every 40 s. They are not what the papers measured.
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
 
@@ -28,34 +41,92 @@ use reflex_runtime::samples::{Pose2, TrialOutcome};
 use crate::lidar::{Circle, Scene, Segment, square};
 use crate::state::{Cylinder, LIDAR_MAX_BEAMS, TURTLE_MAX_CYLINDERS, TurtleState};
 
-/// Half the side of the stage 1–3 arena's walls, m.
-pub const ARENA_HALF: f64 = 1.925;
-/// Half the side of the stage 4 plaza's outer walls, m.
-pub const PLAZA_HALF: f64 = 2.5;
-/// The stage 2–3 cylinders' radius, m.
+/// The walls' thickness, m: every wall of ROBOTIS's stage models is a box 0.15 m deep.
+pub const WALL_THICKNESS: f64 = 0.15;
+
+/// Half the side of the stage 1–3 arena, m, to the walls' inner faces: the four
+/// `<size>4 0.15 0.5</size>` walls of `turtlebot3_gazebo/models/turtlebot3_square/model.sdf`
+/// are centred at ±1.925 m.
+pub const ARENA_HALF: f64 = 1.925 - WALL_THICKNESS / 2.0;
+/// Half the side of the stage 4 plaza, m, to the outer walls' inner faces: the
+/// `<size>5 0.15 0.5</size>` walls `Wall_0`, `Wall_2`, `Wall_3`, `Wall_4` of
+/// `turtlebot3_gazebo/models/turtlebot3_plaza/model.sdf` are centred at ±2.425 m.
+pub const PLAZA_HALF: f64 = 2.425 - WALL_THICKNESS / 2.0;
+/// The stage 2–3 cylinders' radius, m (`<radius>0.15</radius>`,
+/// `turtlebot3_gazebo/worlds/turtlebot3_stage_2.world`).
 pub const CYLINDER_RADIUS: f64 = 0.15;
-/// The stage 2–3 cylinders' starting centres, m.
+/// The stage 2–3 cylinders' starting centres, m (the same world file's four link poses;
+/// also `respawnGoal.py`'s `obstacle_1`–`obstacle_4`).
 pub const STAGE_CYLINDERS: [[f64; 2]; 4] = [[0.6, 0.6], [-0.6, 0.6], [-0.6, -0.6], [0.6, -0.6]];
 
-/// The stage 4 plaza's inner walls, `[ax, ay, bx, by]`, m. ROBOTIS's stage 4 world file is
-/// not in the papers, so this layout is ours: four thin walls that split the plaza into
-/// rooms and corridors, each at least 0.3 m from every goal in [`PLAZA_GOALS`] and 0.5 m
-/// from the start.
-pub const PLAZA_INNER_WALLS: [[f64; 4]; 4] = [
-    [-1.5, 0.3, -0.5, 0.3],
-    [1.0, -1.2, 1.0, 0.2],
-    [-0.5, -1.6, 0.2, -1.6],
-    [1.5, 1.0, 1.5, 2.5],
+/// The stage 4 plaza's inner walls: 1 m × 0.15 m boxes, `[x, y, yaw]` of each centre, m
+/// and rad: `Wall_7`, `Wall_9`, `Wall_11`, `Wall_13`, `Wall_15`, `Wall_17`, `Wall_19` and
+/// `Wall_21` of `turtlebot3_gazebo/models/turtlebot3_plaza/model.sdf`.
+pub const PLAZA_INNER_WALLS: [[f64; 3]; 8] = [
+    [-1.064, 1.548, 0.0],
+    [-1.502, 0.092, -FRAC_PI_2],
+    [-1.937, -1.467, 0.0],
+    [-0.22, -1.866, -FRAC_PI_2],
+    [1.195, -1.002, FRAC_PI_2],
+    [1.288, 1.93, -FRAC_PI_2],
+    [1.91128, 0.4632, 0.0],
+    [0.204, 0.215, -FRAC_PI_2],
+];
+/// The length of each of [`PLAZA_INNER_WALLS`], m.
+pub const PLAZA_WALL_LENGTH: f64 = 1.0;
+
+/// The stage 4 cylinders' radius, m (`obstacle_1` and `obstacle_2`,
+/// `<radius>0.12</radius>`, `turtlebot3_gazebo/worlds/turtlebot3_stage_4.world`).
+pub const PLAZA_CYLINDER_RADIUS: f64 = 0.12;
+
+/// The stage 4 moving cylinders: closed loops of `[x, y, dx, dy]`, m. Each cylinder starts
+/// at the first waypoint and leaves waypoint `i` for `i + 1` by a step of `(dx, dy)`
+/// every `plaza_step_period_s`, as ROBOTIS's `combination_obstacle_1` and
+/// `combination_obstacle_2` nodes (`turtlebot3_dqn/nodes/`) move `obstacle_1` from (2, 2)
+/// and `obstacle_2` from (−2, −2): 0.07–0.21 m/s.
+pub const PLAZA_CYLINDER_PATHS: [&[[f64; 4]]; 2] = [
+    &[
+        [2.0, 2.0, -0.005, -0.012],
+        [1.5, 0.8, -0.01, 0.007],
+        [0.5, 1.5, -0.008, -0.002],
+        [-0.3, 1.3, -0.007, -0.005],
+        [-1.0, 0.8, -0.01, 0.007],
+        [-2.0, 1.5, -0.002, -0.007],
+        [-2.2, 0.8, 0.004, -0.011],
+        [-1.8, -0.3, 0.003, -0.007],
+        [-1.5, -1.0, 0.009, 0.007],
+        [-0.6, -0.3, 0.011, -0.011],
+        [0.5, -1.4, 0.006, -0.006],
+        [1.1, -2.0, 0.009, 0.01],
+        [2.0, -1.0, -0.008, 0.01],
+        [1.2, 0.0, -0.007, 0.005],
+        [0.5, 0.5, 0.017, 0.008],
+        [2.2, 1.3, -0.002, 0.007],
+    ],
+    &[
+        [-2.0, -2.0, 0.007, -0.001],
+        [-1.3, -2.1, 0.009, 0.009],
+        [-0.4, -1.2, -0.006, 0.006],
+        [-1.0, -0.6, 0.008, -0.001],
+        [-0.2, -0.7, 0.013, -0.013],
+        [1.1, -2.0, 0.009, 0.01],
+        [2.0, -1.0, -0.008, 0.01],
+        [1.2, 0.0, -0.007, 0.02],
+        [0.5, 2.0, -0.013, -0.001],
+        [-2.1, 1.8, 0.008, -0.008],
+        [-0.5, 0.2, -0.002, -0.0115],
+        [-0.9, -2.1, -0.011, 0.001],
+    ],
 ];
 
-/// The stage 4 moving cylinders: closed waypoint loops, `[x, y]`, m, driven at
-/// `plaza_cylinder_speed` along the loop.
-pub const PLAZA_CYLINDER_PATHS: [&[[f64; 2]]; 2] = [
-    &[[-1.8, -1.3], [-0.3, -1.3], [-0.3, -0.4], [-1.8, -0.4]],
-    &[[0.3, 0.9], [2.0, 0.3]],
-];
+/// Where the robot starts each episode in stage 4, m: `x_pos` −0.7 of
+/// `turtlebot3_gazebo/launch/turtlebot3_stage_4.launch` (stages 1–3 start at the origin).
+pub const PLAZA_START: [f64; 2] = [-0.7, 0.0];
 
-/// ROBOTIS's stage 4 goal list, m.
+/// The first goal of a run, m: `respawnGoal.py`'s `init_goal_x`, `init_goal_y`.
+pub const FIRST_GOAL: [f64; 2] = [0.6, 0.0];
+
+/// ROBOTIS's stage 4 goal list, m (`respawnGoal.py`'s `goal_x_list`, `goal_y_list`).
 pub const PLAZA_GOALS: [[f64; 2]; 13] = [
     [0.6, 0.0],
     [1.9, -0.5],
@@ -127,15 +198,22 @@ pub struct TurtleConfig {
     pub collision_m: f64,
     /// Goal when the robot is within this of it, m (0.2).
     pub goal_m: f64,
-    /// The step limit of an episode (500).
+    /// The step limit of an episode (501: ROBOTIS's training loop ends an episode after
+    /// its step `t >= 500`, counting from 0).
     pub max_steps: u32,
     /// End the episode after this many goals (unset: only a collision or the step limit
     /// ends it, as in ROBOTIS training; `reflex eval` sets 1).
     pub goals_per_episode: Option<u32>,
-    /// Stage 3: the cylinders' orbit rate about the origin, rad/s (0.5).
+    /// After a collision or time-out, the next episode tries the same goal again (true:
+    /// ROBOTIS draws a goal only when one is reached; `reflex eval` sets false, so each
+    /// test episode has a goal of its own).
+    pub retry_goal_after_failure: bool,
+    /// Stage 3: the cylinders' orbit rate about the origin, rad/s (0.5: the
+    /// `moving_obstacle` node sets `twist.angular.z = 0.5` on the cylinder model).
     pub orbit_rad_s: f64,
-    /// Stage 4: the moving cylinders' speed along their loops, m/s (0.2).
-    pub plaza_cylinder_speed: f64,
+    /// Stage 4: the time between the moving cylinders' steps along their loops, s (0.1:
+    /// the `combination_obstacle` nodes' `time.sleep(0.1)`).
+    pub plaza_step_period_s: f64,
     /// The collision reward (unset: −200 in stage 1, −150 in stages 2–3, −500 in stage 4).
     pub collision_reward: Option<f64>,
     /// The goal reward (unset: +200 in stages 1–3, +1000 in stage 4).
@@ -158,10 +236,11 @@ impl Default for TurtleConfig {
             actions: 5,
             collision_m: 0.13,
             goal_m: 0.2,
-            max_steps: 500,
+            max_steps: 501,
             goals_per_episode: None,
+            retry_goal_after_failure: true,
             orbit_rad_s: 0.5,
-            plaza_cylinder_speed: 0.2,
+            plaza_step_period_s: 0.1,
             collision_reward: None,
             goal_reward: None,
             reward: TurtleReward::Robotis,
@@ -275,10 +354,10 @@ impl TurtleConfig {
             "must be a number",
         )?;
         check(
-            self.plaza_cylinder_speed.is_finite() && self.plaza_cylinder_speed >= 0.0,
-            "plaza_cylinder_speed",
-            self.plaza_cylinder_speed,
-            "must be 0 or more",
+            positive(self.plaza_step_period_s),
+            "plaza_step_period_s",
+            self.plaza_step_period_s,
+            "must be a positive number",
         )?;
         for (field, v) in [
             ("collision_reward", self.collision_reward),
@@ -399,8 +478,15 @@ pub struct TurtleStep {
 #[derive(Debug, Clone)]
 enum CylinderMotion {
     Fixed(DVec2),
-    Orbit { start: DVec2, rate: f64 },
-    Loop { points: Vec<DVec2>, speed: f64 },
+    Orbit {
+        start: DVec2,
+        rate: f64,
+    },
+    /// Straight legs from each waypoint to the next, each at its own speed.
+    Loop {
+        points: Vec<DVec2>,
+        speeds: Vec<f64>,
+    },
 }
 
 impl CylinderMotion {
@@ -408,23 +494,25 @@ impl CylinderMotion {
         match self {
             Self::Fixed(p) => *p,
             Self::Orbit { start, rate } => DVec2::from_angle(rate * t).rotate(*start),
-            Self::Loop { points, speed } => {
+            Self::Loop { points, speeds } => {
+                // Each leg's duration; a leg at speed 0 is skipped.
                 let legs: Vec<(DVec2, DVec2, f64)> = (0..points.len())
                     .map(|i| {
                         let (a, b) = (points[i], points[(i + 1) % points.len()]);
-                        (a, b, a.distance(b))
+                        let v = speeds[i];
+                        (a, b, if v > 0.0 { a.distance(b) / v } else { 0.0 })
                     })
                     .collect();
-                let perimeter: f64 = legs.iter().map(|l| l.2).sum();
-                if perimeter <= 0.0 {
+                let period: f64 = legs.iter().map(|l| l.2).sum();
+                if period <= 0.0 {
                     return points[0];
                 }
-                let mut s = (speed * t).rem_euclid(perimeter);
-                for (a, b, len) in &legs {
-                    if s <= *len {
-                        return a.lerp(*b, s / len.max(1e-12));
+                let mut s = t.rem_euclid(period);
+                for (a, b, duration) in &legs {
+                    if s <= *duration {
+                        return a.lerp(*b, s / duration.max(1e-12));
                     }
-                    s -= len;
+                    s -= duration;
                 }
                 points[0]
             }
@@ -446,6 +534,8 @@ pub struct TurtleWorld {
     velocity: (f64, f64),
     goal: DVec2,
     goal_index: Option<usize>,
+    /// The goal was drawn after the last trial started: no attempt at it yet.
+    goal_fresh: bool,
     goal_start_distance: f64,
     time: f64,
     episode: u32,
@@ -453,6 +543,23 @@ pub struct TurtleWorld {
     goals: u32,
     trial: u32,
     scan: Vec<f32>,
+}
+
+/// A wall of length `length` and [`WALL_THICKNESS`] centred at `centre`, turned by `yaw`:
+/// its four faces.
+fn wall_box(centre: DVec2, yaw: f64, length: f64) -> [Segment; 4] {
+    let along = DVec2::from_angle(yaw) * (length / 2.0);
+    let across = along.perp().normalize() * (WALL_THICKNESS / 2.0);
+    let corners = [
+        centre - along - across,
+        centre + along - across,
+        centre + along + across,
+        centre - along + across,
+    ];
+    std::array::from_fn(|i| {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        Segment::new(a.x, a.y, b.x, b.y)
+    })
 }
 
 fn wrap(a: f64) -> f64 {
@@ -485,16 +592,17 @@ impl TurtleWorld {
             }
             _ => {
                 let mut walls = square(PLAZA_HALF);
-                walls.extend(
-                    PLAZA_INNER_WALLS
-                        .iter()
-                        .map(|&[ax, ay, bx, by]| Segment::new(ax, ay, bx, by)),
-                );
+                for &[x, y, yaw] in &PLAZA_INNER_WALLS {
+                    walls.extend(wall_box(DVec2::new(x, y), yaw, PLAZA_WALL_LENGTH));
+                }
                 let motions = PLAZA_CYLINDER_PATHS
                     .iter()
                     .map(|path| CylinderMotion::Loop {
-                        points: path.iter().map(|&[x, y]| DVec2::new(x, y)).collect(),
-                        speed: config.plaza_cylinder_speed,
+                        points: path.iter().map(|&[x, y, ..]| DVec2::new(x, y)).collect(),
+                        speeds: path
+                            .iter()
+                            .map(|&[_, _, dx, dy]| dx.hypot(dy) / config.plaza_step_period_s)
+                            .collect(),
                     })
                     .collect();
                 (walls, motions)
@@ -522,6 +630,7 @@ impl TurtleWorld {
             velocity: (0.0, 0.0),
             goal: DVec2::ZERO,
             goal_index: None,
+            goal_fresh: false,
             goal_start_distance: 1.0,
             time: 0.0,
             episode: 0,
@@ -540,19 +649,37 @@ impl TurtleWorld {
         &self.config
     }
 
-    /// Starts the next episode: the robot at the origin facing +x, the cylinders at their
-    /// starts (as Gazebo's reset puts them), a new goal.
+    /// Starts the next episode: the robot at its start facing +x, the cylinders at their
+    /// starts (as Gazebo's reset puts them), and a new trial: of [`FIRST_GOAL`] in the first
+    /// episode, then of the goal not yet reached (ROBOTIS), or of a new one when
+    /// `retry_goal_after_failure` is off or the last episode ended at its goal.
     pub fn reset(&mut self) {
         self.episode += 1;
         self.steps = 0;
         self.goals = 0;
         self.time = 0.0;
-        self.position = DVec2::ZERO;
+        self.position = self.start();
         self.heading = 0.0;
         self.velocity = (0.0, 0.0);
         self.move_cylinders();
-        self.respawn_goal();
+        if self.episode == 1 {
+            let [x, y] = FIRST_GOAL;
+            self.goal = DVec2::new(x, y);
+            self.goal_index = (self.config.stage == 4).then_some(0);
+        } else if !self.config.retry_goal_after_failure && !self.goal_fresh {
+            self.draw_goal();
+        }
+        self.start_trial();
         self.sense();
+    }
+
+    /// Where the robot starts each episode.
+    fn start(&self) -> DVec2 {
+        if self.config.stage == 4 {
+            DVec2::from_array(PLAZA_START)
+        } else {
+            DVec2::ZERO
+        }
     }
 
     fn move_cylinders(&mut self) {
@@ -562,53 +689,50 @@ impl TurtleWorld {
             .iter()
             .map(|m| Circle {
                 centre: m.at(t),
-                radius: CYLINDER_RADIUS,
+                radius: if self.config.stage == 4 {
+                    PLAZA_CYLINDER_RADIUS
+                } else {
+                    CYLINDER_RADIUS
+                },
             })
             .collect();
     }
 
-    /// Draws a new goal and starts a new trial. Stages 1–3: a 0.1 m grid point in
-    /// [−1.2, 1.2]², at least 1 m from the previous goal and 0.5 m from the robot, and
-    /// outside ROBOTIS's 0.4 m box around each cylinder's start. Stage 4: an entry of
-    /// [`PLAZA_GOALS`] other than the last one and 0.5 m from the robot.
-    fn respawn_goal(&mut self) {
+    /// Starts a goal attempt (a trial) from where the robot is now.
+    fn start_trial(&mut self) {
         self.trial += 1;
-        let previous = (self.trial > 1).then_some(self.goal);
-        let mut candidate;
-        let mut tries = 0;
-        loop {
-            tries += 1;
-            let index;
+        self.goal_fresh = false;
+        self.goal_start_distance = self.goal.distance(self.position).max(1e-6);
+    }
+
+    /// Draws the next goal by ROBOTIS's rules (`respawnGoal.py`, `getPosition`). Stages
+    /// 1–3: a 0.1 m grid point in [−1.2, 1.2]², outside the 0.4 m boxes around the origin
+    /// and each cylinder's start (in every stage), and not within 1 m of the last goal on
+    /// both axes. Stage 4: an entry of [`PLAZA_GOALS`] other than the last one.
+    fn draw_goal(&mut self) {
+        let previous = self.goal;
+        // The rules leave hundreds of candidates; the bound only guards against spinning
+        // forever.
+        for _ in 0..10_000 {
             if self.config.stage == 4 {
-                index = Some(self.rng.random_range(0..PLAZA_GOALS.len()));
-                let [x, y] = PLAZA_GOALS[index.unwrap_or(0)];
-                candidate = DVec2::new(x, y);
-            } else {
-                index = None;
-                let x = f64::from(self.rng.random_range(-12i32..=12)) / 10.0;
-                let y = f64::from(self.rng.random_range(-12i32..=12)) / 10.0;
-                candidate = DVec2::new(x, y);
+                let index = self.rng.random_range(0..PLAZA_GOALS.len());
+                if Some(index) != self.goal_index {
+                    self.goal_index = Some(index);
+                    self.goal = DVec2::from_array(PLAZA_GOALS[index]);
+                    break;
+                }
+                continue;
             }
-            let far_from_robot = candidate.distance(self.position) >= 0.5;
-            let new_enough = if self.config.stage == 4 {
-                index != self.goal_index || previous.is_none()
-            } else {
-                previous.is_none_or(|p| candidate.distance(p) >= 1.0)
-            };
-            let clear_of_cylinders = self.config.stage == 1
-                || self.config.stage == 4
-                || STAGE_CYLINDERS.iter().all(|&[ox, oy]| {
-                    (candidate.x - ox).abs() > 0.4 || (candidate.y - oy).abs() > 0.4
-                });
-            // The rules leave hundreds of candidates; the bound only guards a pathological
-            // configuration from spinning forever.
-            if (far_from_robot && new_enough && clear_of_cylinders) || tries > 10_000 {
-                self.goal_index = index;
+            let x = f64::from(self.rng.random_range(-12i32..=12)) / 10.0;
+            let y = f64::from(self.rng.random_range(-12i32..=12)) / 10.0;
+            let boxed = |[ox, oy]: [f64; 2]| (x - ox).abs() <= 0.4 && (y - oy).abs() <= 0.4;
+            let near_last = (x - previous.x).abs() < 1.0 && (y - previous.y).abs() < 1.0;
+            if !(boxed([0.0, 0.0]) || STAGE_CYLINDERS.iter().any(|c| boxed(*c)) || near_last) {
+                self.goal = DVec2::new(x, y);
                 break;
             }
         }
-        self.goal = candidate;
-        self.goal_start_distance = self.goal.distance(self.position).max(1e-6);
+        self.goal_fresh = true;
     }
 
     fn sense(&mut self) {
@@ -678,7 +802,8 @@ impl TurtleWorld {
         if nearest < self.config.collision_m {
             reward = self.config.collision_reward();
             outcome = TurtleOutcome::Collision;
-        } else if distance < self.config.goal_m {
+        } else if (distance * 100.0).round() / 100.0 < self.config.goal_m {
+            // ROBOTIS rounds the distance to 0.01 m before comparing (`getState`).
             reward = self.config.goal_reward();
             outcome = TurtleOutcome::Goal;
             self.goals += 1;
@@ -694,8 +819,12 @@ impl TurtleWorld {
             TurtleOutcome::Goal => budget_spent || self.steps >= self.config.max_steps,
             TurtleOutcome::Running => false,
         };
-        if outcome == TurtleOutcome::Goal && !episode_over {
-            self.respawn_goal();
+        if outcome == TurtleOutcome::Goal {
+            // ROBOTIS respawns the goal the moment it is reached.
+            self.draw_goal();
+            if !episode_over {
+                self.start_trial();
+            }
         }
         TurtleStep {
             reward,
@@ -1099,18 +1228,23 @@ mod tests {
             9,
         )
         .unwrap();
-        let mut previous = w.goal();
+        // The first goal is ROBOTIS's initial one.
+        assert_eq!(w.goal(), DVec2::from_array(FIRST_GOAL));
         for _ in 0..200 {
-            w.reset();
+            // A goal reached is redrawn at once, by respawnGoal.py's rules.
+            let previous = w.pose().0 + DVec2::new(0.05, 0.0);
+            w.set_goal(previous);
+            w.hold();
             let g = w.goal();
             assert!(g.x.abs() <= 1.2 + 1e-9 && g.y.abs() <= 1.2 + 1e-9);
             assert!(((g.x * 10.0).round() - g.x * 10.0).abs() < 1e-9);
-            assert!(g.distance(previous) >= 1.0 - 1e-9);
-            assert!(g.length() >= 0.5);
-            for [ox, oy] in STAGE_CYLINDERS {
+            assert!(
+                (g.x - previous.x).abs() >= 1.0 - 1e-9 || (g.y - previous.y).abs() >= 1.0 - 1e-9
+            );
+            for [ox, oy] in STAGE_CYLINDERS.into_iter().chain([[0.0, 0.0]]) {
                 assert!((g.x - ox).abs() > 0.4 || (g.y - oy).abs() > 0.4);
             }
-            previous = g;
+            w.reset();
         }
         // One goal per episode: reaching it ends the episode.
         w.set_goal(DVec2::new(0.1, 0.0));
@@ -1130,6 +1264,33 @@ mod tests {
     }
 
     #[test]
+    fn a_missed_goal_is_tried_again_unless_asked_otherwise() {
+        // ROBOTIS: a goal is redrawn only when reached; a collision keeps it.
+        let crash = |retry| {
+            let mut w = TurtleWorld::new(
+                TurtleConfig {
+                    retry_goal_after_failure: retry,
+                    ..quiet(1)
+                },
+                3,
+            )
+            .unwrap();
+            let goal = w.goal();
+            w.place(DVec2::new(ARENA_HALF - 0.05, 0.0), 0.0);
+            assert_eq!(w.hold().outcome, TurtleOutcome::Collision);
+            w.reset();
+            (goal, w.goal(), w.trial())
+        };
+        let (before, after, trial) = crash(true);
+        assert_eq!(
+            (before, after, trial),
+            (DVec2::from_array(FIRST_GOAL), before, 2)
+        );
+        let (before, after, _) = crash(false);
+        assert_ne!(before, after);
+    }
+
+    #[test]
     fn moving_cylinders_move_and_reset_with_the_episode() {
         let mut w = TurtleWorld::new(quiet(3), 1).unwrap();
         let start = w.cylinders()[0].centre;
@@ -1143,26 +1304,36 @@ mod tests {
         assert_eq!(w.cylinders()[0].centre, start);
         let mut plaza = TurtleWorld::new(quiet(4), 1).unwrap();
         let a = plaza.cylinders()[1].centre;
+        assert_eq!(a, DVec2::new(-2.0, -2.0));
+        assert_eq!(plaza.cylinders()[1].radius, PLAZA_CYLINDER_RADIUS);
         plaza.hold();
-        // 0.2 s at 0.2 m/s along the loop.
-        assert!((plaza.cylinders()[1].centre.distance(a) - 0.04).abs() < 1e-9);
+        // 0.2 s: two of combination_obstacle_2's first steps, (0.007, -0.001) each.
+        let want = a + 2.0 * DVec2::new(0.007, -0.001);
+        assert!(plaza.cylinders()[1].centre.distance(want) < 1e-9);
     }
 
     #[test]
-    fn plaza_goals_are_clear_of_the_inner_walls() {
-        let walls: Vec<Segment> = PLAZA_INNER_WALLS
-            .iter()
-            .map(|&[ax, ay, bx, by]| Segment::new(ax, ay, bx, by))
-            .collect();
+    fn the_plaza_is_robotis_and_its_goals_and_start_are_clear_of_its_walls() {
+        let w = TurtleWorld::new(quiet(4), 1).unwrap();
+        // 4 outer walls and 8 boxes of 4 faces.
+        assert_eq!(w.walls().len(), 4 + 8 * 4);
+        let clearance = |p: DVec2| {
+            w.walls()
+                .iter()
+                .map(|s| s.distance_to(p))
+                .fold(f64::INFINITY, f64::min)
+        };
         for [x, y] in PLAZA_GOALS {
-            let p = DVec2::new(x, y);
-            for w in &walls {
-                assert!(w.distance_to(p) >= 0.3 - 1e-9, "goal ({x}, {y})");
-            }
+            assert!(clearance(DVec2::new(x, y)) >= 0.2, "goal ({x}, {y})");
         }
-        for w in &walls {
-            assert!(w.distance_to(DVec2::ZERO) >= 0.5);
-        }
+        let start = DVec2::from_array(PLAZA_START);
+        assert_eq!(w.pose().0, start);
+        assert!(clearance(start) >= 0.5);
+        // Wall_21, centred at (0.204, 0.215), 1 m long along y: its face nearest the
+        // start is at x = 0.204 − 0.075.
+        let mut probe = TurtleWorld::new(quiet(4), 1).unwrap();
+        probe.place(DVec2::new(0.0, 0.215), 0.0);
+        assert!((f64::from(probe.scan()[0]) - (0.204 - 0.075)).abs() < 1e-6);
     }
 
     #[test]
