@@ -9,6 +9,9 @@
 
 use std::path::Path;
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
 use reflex_learners::td_lambda::{
     Exploration, QTable, TdAlgorithm, TdControlConfig, TdControlLearner, TraceMode,
 };
@@ -78,9 +81,11 @@ pub fn train_episode(
 }
 
 /// Runs one frozen episode with the greedy policy of `q`: no exploration, no learning.
+/// Ties go to the lowest action index, or, with `ties`, are broken at random by it.
 pub fn greedy_episode(
     world: &mut NavWorld,
     q: &QTable,
+    mut ties: Option<&mut ChaCha8Rng>,
     mut path: Option<&mut Vec<(f64, f64)>>,
 ) -> NavEpisode {
     world.reset();
@@ -90,8 +95,12 @@ pub fn greedy_episode(
             let (x, y, _) = world.pose();
             p.push((x, y));
         }
-        let a =
-            NavAction::from_index(q.greedy(world.observe().state)).unwrap_or(NavAction::Forward);
+        let s = world.observe().state;
+        let i = match ties.as_deref_mut() {
+            Some(rng) => q.greedy_random_ties(s, rng),
+            None => q.greedy(s),
+        };
+        let a = NavAction::from_index(i).unwrap_or(NavAction::Forward);
         let step = world.step(a);
         ret += step.reward;
         if step.outcome.is_over() {
@@ -769,20 +778,27 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
 }
 
 /// One frozen-test copy: (goal, collision, steps) in the training and the unseen layout,
-/// and the training run.
-type TestCell = ((f64, f64, f64), (f64, f64, f64), NavRun);
+/// the training run, and the training layout again with ties broken at random.
+type TestCell = ((f64, f64, f64), (f64, f64, f64), NavRun, (f64, f64, f64));
+
+/// A copy whose frozen policy reaches the goal in fewer than half the test episodes: in
+/// practice one at 0 %, circling in every episode (the paper's "vicious circle").
+const FAILED_COPY: f64 = 0.5;
 
 /// Success rate and mean steps of `episodes` greedy episodes of `q` in `world`.
+/// With `random_ties`, ties among the best actions are broken at random (seeded).
 pub fn frozen_test(
     world: &NavConfig,
     q: &QTable,
     episodes: usize,
     seed: u64,
+    random_ties: bool,
 ) -> Result<(f64, f64, f64), ExperimentError> {
     let mut w =
         NavWorld::new(world.clone(), seed).map_err(|e| ExperimentError::Option(e.to_string()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, 0, "ties"));
     let results: Vec<NavEpisode> = (0..episodes)
-        .map(|_| greedy_episode(&mut w, q, None))
+        .map(|_| greedy_episode(&mut w, q, random_ties.then_some(&mut rng), None))
         .collect();
     let n = episodes.max(1) as f64;
     let goal = results
@@ -819,14 +835,34 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
             seed,
         )?;
         let q = run.learner.q().clone();
-        let seen = frozen_test(&world, &q, opts.episodes, derive_seed(seed, 1, "test"))?;
-        let new = frozen_test(&unseen, &q, opts.episodes, derive_seed(seed, 2, "test"))?;
-        Ok::<_, ExperimentError>((seen, new, run))
+        let seen = frozen_test(
+            &world,
+            &q,
+            opts.episodes,
+            derive_seed(seed, 1, "test"),
+            false,
+        )?;
+        let new = frozen_test(
+            &unseen,
+            &q,
+            opts.episodes,
+            derive_seed(seed, 2, "test"),
+            false,
+        )?;
+        let ties = frozen_test(
+            &world,
+            &q,
+            opts.episodes,
+            derive_seed(seed, 1, "test"),
+            true,
+        )?;
+        Ok::<_, ExperimentError>((seen, new, run, ties))
     });
     bar.finish_and_clear();
     let results = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     let mut rows = Vec::new();
     let mut csv_rows = Vec::new();
+    let mut copy_rows = Vec::new();
     let obstacles = |c: &NavConfig| -> Result<Vec<(f64, f64, f64)>, ExperimentError> {
         Ok(c.resolve_obstacles()
             .map_err(|e| ExperimentError::Option(e.to_string()))?
@@ -843,15 +879,32 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
         let (ug, ugsd) = col(&|r| r.1.0);
         let (uc, _) = col(&|r| r.1.1);
         let (us, _) = col(&|r| r.1.2);
+        let (tg, tgsd) = col(&|r| r.3.0);
+        let failed = |f: &dyn Fn(&TestCell) -> f64| {
+            let n = cell.iter().filter(|r| f(r) < FAILED_COPY).count();
+            format!("{n} of {}", cell.len())
+        };
         rows.push(vec![
             alg.label().to_string(),
             format!("{:.1} % ± {:.1}", sg * 100.0, sgsd * 100.0),
+            failed(&|r| r.0.0),
             format!("{:.1} %", sc * 100.0),
             format!("{ss:.0}"),
+            format!("{:.1} % ± {:.1}", tg * 100.0, tgsd * 100.0),
+            failed(&|r| r.3.0),
             format!("{:.1} % ± {:.1}", ug * 100.0, ugsd * 100.0),
             format!("{:.1} %", uc * 100.0),
             format!("{us:.0}"),
         ]);
+        for (i, r) in cell.iter().enumerate() {
+            copy_rows.push(vec![
+                alg.as_str().into(),
+                i.to_string(),
+                format!("{:.4}", r.0.0),
+                format!("{:.4}", r.3.0),
+                format!("{:.4}", r.1.0),
+            ]);
+        }
         csv_rows.push(vec![
             alg.as_str().into(),
             format!("{sg:.4}"),
@@ -873,11 +926,11 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
         let mut test_path = Vec::new();
         let mut w = NavWorld::new(world.clone(), derive_seed(opts.seed, a as u64, "nav-path"))
             .map_err(|e| ExperimentError::Option(e.to_string()))?;
-        greedy_episode(&mut w, run0.learner.q(), Some(&mut test_path));
+        greedy_episode(&mut w, run0.learner.q(), None, Some(&mut test_path));
         let mut unseen_path = Vec::new();
         let mut wu = NavWorld::new(unseen.clone(), derive_seed(opts.seed, a as u64, "nav-path"))
             .map_err(|e| ExperimentError::Option(e.to_string()))?;
-        greedy_episode(&mut wu, run0.learner.q(), Some(&mut unseen_path));
+        greedy_episode(&mut wu, run0.learner.q(), None, Some(&mut unseen_path));
         let c = &world;
         plot::arena_paths(
             &out.join(format!("nav_paths_{}.png", alg.as_str())),
@@ -931,12 +984,29 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
             csv_rows,
         ),
     )?;
+    write_file(
+        out,
+        "nav_test_copies.csv",
+        &csv(
+            &[
+                "algorithm",
+                "copy",
+                "training_success",
+                "training_success_random_ties",
+                "unseen_success",
+            ],
+            copy_rows,
+        ),
+    )?;
     let table = markdown_table(
         &[
             "algorithm",
             "training layout: goal",
+            "copies under 50 %",
             "collision",
             "steps",
+            "random ties: goal",
+            "copies under 50 %",
             "unseen layout: goal",
             "collision",
             "steps",
@@ -948,8 +1018,11 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
         body: format!(
             "{} copies trained for {} episodes with Table 3's parameters, then {} greedy episodes \
              each (no exploration, no learning, noise on) in the training layout and in ten \
-             random obstacles never seen in training (seed {UNSEEN_LAYOUT_SEED}). The paper \
-             reports no figure for this phase.\n\n{table}\nFiles: `nav_test.csv`, \
+             random obstacles never seen in training (seed {UNSEEN_LAYOUT_SEED}). Ties among \
+             the best actions go to the lowest index (Forward, Left, Right); \"random ties\" \
+             tests the same tables with ties broken at random, as learning breaks them. The \
+             paper reports no figure for this phase.\n\n{table}\nFiles: `nav_test.csv`, \
+             `nav_test_copies.csv` (per copy), \
              `nav-<algorithm>.json` (run 0's table, for `reflex eval`), `nav_paths_*.png`.\n",
             opts.runs, opts.trials, opts.episodes
         ),
@@ -1019,7 +1092,7 @@ mod tests {
                 "{alg:?}: {}",
                 run.final_success(20)
             );
-            let (goal, _, _) = frozen_test(&world, run.learner.q(), 50, 9).unwrap();
+            let (goal, _, _) = frozen_test(&world, run.learner.q(), 50, 9, false).unwrap();
             assert!(goal >= 0.9, "{alg:?} frozen: {goal}");
         }
     }

@@ -194,6 +194,19 @@ impl QTable {
         best
     }
 
+    /// A greedy action of `s`, ties broken by `rng` (as learning breaks them).
+    pub fn greedy_random_ties(&self, s: usize, rng: &mut impl Rng) -> usize {
+        let row = self.row(s);
+        let best = self.max(s);
+        let ties = row.iter().filter(|&&v| v == best).count();
+        let k = rng.random_range(0..ties.max(1));
+        row.iter()
+            .enumerate()
+            .filter(|(_, v)| **v == best)
+            .nth(k)
+            .map_or(0, |(a, _)| a)
+    }
+
     /// max_a Q(s, a).
     pub fn max(&self, s: usize) -> f64 {
         self.row(s)
@@ -408,20 +421,7 @@ impl TdControlLearner {
         let actions = self.q.actions();
         // Ties among the best are broken at random while learning, so an untrained
         // table does not always turn the same way.
-        let row = self.q.row(s);
-        let best = self.q.max(s);
-        let ties = row.iter().filter(|&&v| v == best).count();
-        let mut k = self.rng.random_range(0..ties);
-        let mut greedy = 0;
-        for (a, &v) in row.iter().enumerate() {
-            if v == best {
-                if k == 0 {
-                    greedy = a;
-                    break;
-                }
-                k -= 1;
-            }
-        }
+        let greedy = self.q.greedy_random_ties(s, &mut self.rng);
         if actions < 2 || self.rng.random::<f64>() >= self.epsilon {
             return greedy;
         }
@@ -546,6 +546,20 @@ impl TdPrediction {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ties_go_to_the_lowest_index_or_at_random_among_the_best_only() {
+        let mut q = QTable::zeros(1, 3);
+        q.values = vec![-1.0, 3.0, 3.0];
+        assert_eq!(q.greedy(0), 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut seen = [0; 3];
+        for _ in 0..200 {
+            seen[q.greedy_random_ties(0, &mut rng)] += 1;
+        }
+        assert_eq!(seen[0], 0);
+        assert!(seen[1] > 50 && seen[2] > 50, "{seen:?}");
+    }
 
     fn config(algorithm: TdAlgorithm) -> TdControlConfig {
         TdControlConfig {
