@@ -135,6 +135,16 @@ fn resolve(target: &Path, builtins: &[(&'static str, &'static str)]) -> anyhow::
     })
 }
 
+/// A parameter `reflex eval` sets on `target`.
+fn eval_override(target: ParamTarget, key: &str, value: toml::Value) -> ParamOverride {
+    ParamOverride {
+        target,
+        key: key.into(),
+        value,
+        origin: "reflex eval".into(),
+    }
+}
+
 /// Runs `reflex eval`.
 pub fn run(
     args: EvalArgs,
@@ -191,12 +201,7 @@ pub fn run(
             ),
             ("learning", toml::Value::Boolean(false)),
         ] {
-            params.push(ParamOverride {
-                target: ParamTarget::Node(node.clone()),
-                key: key.into(),
-                value,
-                origin: "reflex eval".into(),
-            });
+            params.push(eval_override(ParamTarget::Node(node.clone()), key, value));
         }
     }
     if let Some(dist) = &args.start_distribution {
@@ -220,12 +225,7 @@ pub fn run(
             ("goals_per_episode", toml::Value::Integer(1)),
             ("retry_goal_after_failure", toml::Value::Boolean(false)),
         ] {
-            params.push(ParamOverride {
-                target: ParamTarget::Role(turtle.into()),
-                key: key.into(),
-                value,
-                origin: "reflex eval".into(),
-            });
+            params.push(eval_override(ParamTarget::Role(turtle.into()), key, value));
         }
     }
     params.extend(crate::cli::param_overrides(&args.set)?);

@@ -378,8 +378,10 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             derive_seed(opts.seed, j as u64, "nav-tables"),
         )
         .map(|r| {
-            let stable = stable_episode(&r.returns(), stability).unwrap_or(opts.trials) as f64;
-            (stable, r.final_success(10), r)
+            // A run that never stabilises is censored: counted at the budget, and said so.
+            let stable = stable_episode(&r.returns(), stability);
+            let at = stable.unwrap_or(opts.trials) as f64;
+            (at, r.final_success(10), r, stable.is_none())
         })
     });
     bar.finish_and_clear();
@@ -391,6 +393,7 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     let mut md_rows = Vec::new();
     let mut csv_rows = Vec::new();
     let mut ours = [Vec::new(), Vec::new()];
+    let mut ratios = [Vec::new(), Vec::new()];
     for (i, row) in rows.iter().enumerate() {
         let mut cols = vec![
             row.exp.to_string(),
@@ -406,9 +409,16 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             let success: Vec<f64> = cell(i, a).iter().map(|r| r.1).collect();
             let (m, sd) = mean_sd(&stable);
             let (s, _) = mean_sd(&success);
+            let censored = cell(i, a).iter().filter(|r| r.3).count();
             ours[a].push(m);
+            ratios[a].push(m / paper);
             cols.push(format!("{paper:.0}"));
-            cols.push(format!("{m:.0} ± {sd:.0}"));
+            cols.push(if censored > 0 {
+                format!("{m:.0} ± {sd:.0} ({censored} of {} censored)", opts.runs)
+            } else {
+                format!("{m:.0} ± {sd:.0}")
+            });
+            cols.push(format!("{:.1}×", m / paper));
             cols.push(format!("{:.0} %", s * 100.0));
             csv_cols.extend([
                 format!("{paper}"),
@@ -637,12 +647,26 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             "obst.",
             "Sarsa(λ) paper",
             "Sarsa(λ) reflex",
+            "× paper",
             "success",
             "Q(λ) paper",
             "Q(λ) reflex",
+            "× paper",
             "success",
         ],
         &md_rows,
+    );
+    let range = |v: &[f64]| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        format!("{lo:.1}–{hi:.1}×")
+    };
+    let ratio_line = format!(
+        "Row by row, reflex's episodes over the paper's: Sarsa(λ) {}, Q(λ) {}. A censored run \
+         never stabilised within the budget and counts as the budget, so its row is a lower \
+         bound.",
+        range(&ratios[0]),
+        range(&ratios[1])
     );
     let claims = markdown_table(&["algorithm", "comparison", "paper", "reflex"], &claims);
     Ok(Section {
@@ -650,7 +674,7 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
         body: format!(
             "{} runs of {} episodes per cell; stable = the moving average over {} episodes stays \
              within ±{} of its final value; reflex columns are mean ± sd, success = share of the \
-             last 10 episodes that reached the goal.\n\n{table}\nGroup means (episodes):\n\n{claims}\n\
+             last 10 episodes that reached the goal.\n\n{table}\n{ratio_line}\n\nGroup means (episodes):\n\n{claims}\n\
              Mean episode of stability over the rows, by the band the definition allows:\n\n{sensitivity}\n\
              Files: `nav_tables.csv`, `nav_fig9_stable_episode.png`, `nav_reward_exp1_exp2.png`.\n",
             opts.runs, opts.trials, stability.window, stability.band
@@ -835,27 +859,13 @@ pub fn test_phase(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
             seed,
         )?;
         let q = run.learner.q().clone();
-        let seen = frozen_test(
-            &world,
-            &q,
-            opts.episodes,
-            derive_seed(seed, 1, "test"),
-            false,
-        )?;
-        let new = frozen_test(
-            &unseen,
-            &q,
-            opts.episodes,
-            derive_seed(seed, 2, "test"),
-            false,
-        )?;
-        let ties = frozen_test(
-            &world,
-            &q,
-            opts.episodes,
-            derive_seed(seed, 1, "test"),
-            true,
-        )?;
+        let test = |layout: &NavConfig, stream: u64, random_ties: bool| {
+            let test_seed = derive_seed(seed, stream, "test");
+            frozen_test(layout, &q, opts.episodes, test_seed, random_ties)
+        };
+        let seen = test(&world, 1, false)?;
+        let new = test(&unseen, 2, false)?;
+        let ties = test(&world, 1, true)?;
         Ok::<_, ExperimentError>((seen, new, run, ties))
     });
     bar.finish_and_clear();
