@@ -1055,6 +1055,59 @@ pub fn run(name: &str, opts: &ExperimentOptions, out: &Path) -> Result<Section, 
 mod tests {
     use super::*;
 
+    /// Episodes to stability of `runs` runs of paper row `exp` (1-based) with `alg`.
+    fn stable_episodes(exp: usize, alg: TdAlgorithm, runs: u64) -> Vec<f64> {
+        let row = paper_rows()[exp - 1];
+        let base = NavConfig::default();
+        let world = if row.obstacles == 0 {
+            base.without_obstacles()
+        } else {
+            base
+        };
+        let cfg = row_learner(alg, row.alpha, row.gamma, row.epsilon, row.lambda);
+        (0..runs)
+            .map(|r| {
+                let run = train_run(&world, cfg, None, 500, derive_seed(7, r, "findings")).unwrap();
+                stable_episode(&run.returns(), Stability::default()).unwrap_or(500) as f64
+            })
+            .collect()
+    }
+
+    /// `slower` takes more episodes than `faster`, by more than twice the standard error
+    /// of the difference of their means.
+    fn assert_slower(slower: &[f64], faster: &[f64], finding: &str) {
+        let (ms, sds) = mean_sd(slower);
+        let (mf, sdf) = mean_sd(faster);
+        let se = (sds.powi(2) / slower.len() as f64 + sdf.powi(2) / faster.len() as f64).sqrt();
+        assert!(
+            ms - mf > 2.0 * se,
+            "{finding}: {ms:.0} against {mf:.0} episodes, standard error {se:.0}"
+        );
+    }
+
+    /// The paper's qualitative findings, as the suite checks them: 30 runs a cell.
+    #[test]
+    fn the_papers_findings_hold_obstacles_and_a_large_epsilon_slow_learning_q_lambda_is_faster() {
+        use TdAlgorithm::{QLambda, SarsaLambda};
+        let sarsa_1 = stable_episodes(1, SarsaLambda, 30);
+        // Experiment 2 is experiment 1 with 10 obstacles; experiment 5 has ε 0.5.
+        assert_slower(&stable_episodes(2, SarsaLambda, 30), &sarsa_1, "obstacles");
+        assert_slower(&stable_episodes(5, SarsaLambda, 30), &sarsa_1, "ε 0.5");
+        // Experiments 17-32 (α 0.5): Q(λ) stabilises sooner than Sarsa(λ) (paper: in 14
+        // of 16). Pooled over three of them.
+        let pool = |alg| -> Vec<f64> {
+            [17, 19, 25]
+                .into_iter()
+                .flat_map(|e| stable_episodes(e, alg, 30))
+                .collect()
+        };
+        assert_slower(
+            &pool(SarsaLambda),
+            &pool(QLambda),
+            "Q(λ) against Sarsa(λ) at α 0.5",
+        );
+    }
+
     #[test]
     fn the_paper_rows_are_the_full_factorial() {
         let rows = paper_rows();
