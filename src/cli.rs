@@ -236,9 +236,15 @@ struct ExperimentArgs {
     /// Frozen test episodes per copy and distribution (table1).
     #[arg(long, default_value_t = 1000)]
     episodes: usize,
-    /// Base seed.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// Base seed (default 1); for the trailer experiments, the same as `--seeds N`.
+    #[arg(long, conflicts_with = "seeds")]
+    seed: Option<u64>,
+    /// Base seeds of the trailer experiments, e.g. `101-105` or `1,4,9`: each repeats the
+    /// papers' 100-run protocol, and the report gives mean ± sd over seeds (default: the
+    /// reporting seeds 101-105; seeds 1-3 tuned the learner). The navigation and DQN
+    /// experiments take the first.
+    #[arg(long, value_parser = parse_seeds)]
+    seeds: Option<SeedList>,
     /// Worker threads (default: every CPU).
     #[arg(long)]
     threads: Option<usize>,
@@ -482,13 +488,49 @@ fn param_table(flag: &str, items: &[String]) -> anyhow::Result<toml::Table> {
     Ok(table)
 }
 
+/// Seeds as `--seeds` gives them (a newtype, so clap takes the list as one value).
+#[derive(Debug, Clone)]
+struct SeedList(Vec<u64>);
+
+/// `"101-105"`, `"1,4,9"` or both mixed, in the order given.
+fn parse_seeds(text: &str) -> Result<SeedList, String> {
+    let number = |s: &str| {
+        s.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("{s:?} is not a seed (a whole number)"))
+    };
+    let mut seeds = Vec::new();
+    for part in text.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (number(a)?, number(b)?);
+                if a > b {
+                    return Err(format!("{part:?} runs backwards"));
+                }
+                seeds.extend(a..=b);
+            }
+            None => seeds.push(number(part)?),
+        }
+    }
+    Ok(SeedList(seeds))
+}
+
 fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     use reflex_experiments::{ExperimentOptions, paper, report};
+    let trailer_seeds = match (&args.seeds, args.seed) {
+        (Some(seeds), _) => seeds.0.clone(),
+        (None, Some(seed)) => vec![seed],
+        (None, None) => paper::REPORTING_SEEDS.to_vec(),
+    };
     let opts = ExperimentOptions {
         runs: args.runs,
         trials: args.trials,
         episodes: args.episodes,
-        seed: args.seed,
+        seed: args
+            .seed
+            .or_else(|| args.seeds.as_ref().and_then(|s| s.0.first().copied()))
+            .unwrap_or(1),
+        trailer_seeds,
         threads: args
             .threads
             .unwrap_or_else(reflex_experiments::parallel::default_threads),

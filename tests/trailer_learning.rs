@@ -98,6 +98,24 @@ fn a_short_learning_curve_shows_learning_far_above_the_untrained_rate() {
     assert_png(&out.join("learning_curve.png"));
 }
 
+/// Table 1's cells from `table1.csv`, averaged over its seeds: [train][test] over
+/// (uniform, pull-forward).
+fn table1_cells(out: &Path) -> [[f64; 2]; 2] {
+    let rows = csv_rows(&out.join("table1.csv"));
+    let dists = ["uniform", "pull-forward"];
+    dists.map(|train| {
+        dists.map(|test| {
+            let rates: Vec<f64> = rows
+                .iter()
+                .filter(|r| r[1] == train && r[2] == test)
+                .map(|r| r[3].parse::<f64>().unwrap())
+                .collect();
+            assert!(!rates.is_empty(), "no {train}/{test} row");
+            rates.iter().sum::<f64>() / rates.len() as f64
+        })
+    })
+}
+
 #[test]
 fn table1_uniform_training_generalizes_better_than_pull_forward_training() {
     let tmp = tempfile::tempdir().unwrap();
@@ -111,19 +129,12 @@ fn table1_uniform_training_generalizes_better_than_pull_forward_training() {
             "400",
             "--episodes",
             "300",
+            "--seeds",
+            "101-102",
         ],
         &out,
     );
-    let rows = csv_rows(&out.join("table1.csv"));
-    let rate = |train: &str, test: &str| {
-        rows.iter()
-            .find(|r| r[0] == train && r[1] == test)
-            .map(|r| r[2].parse::<f64>().unwrap())
-            .unwrap()
-    };
-    let uu = rate("uniform", "uniform");
-    let pu = rate("pull-forward", "uniform");
-    let pp = rate("pull-forward", "pull-forward");
+    let [[uu, _], [pu, pp]] = table1_cells(&out);
     eprintln!("uniform/uniform {uu:.3}, pull/uniform {pu:.3}, pull/pull {pp:.3}");
     // The paper: 93.65% vs 79.29% on the uniform test set.
     assert!(
@@ -132,6 +143,32 @@ fn table1_uniform_training_generalizes_better_than_pull_forward_training() {
     );
     // The pull-forward copy looks fine on its own distribution: the paper's point.
     assert!(pp > pu, "{pp} vs {pu}");
+}
+
+/// The paper's protocol at full size on one reporting seed: 100 copies per training
+/// distribution, 500 trials, 1000 frozen test episodes each. Over the five reporting seeds
+/// the cells moved by at most 1.5 points (sd), so ±5 points fails only on a real change.
+#[test]
+fn every_cell_of_table1_is_within_five_points_of_the_paper() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("t1");
+    experiment(&["table1", "--seeds", "103"], &out);
+    let ours = table1_cells(&out);
+    let paper = reflex_experiments::paper::TABLE1_PAPER;
+    for (i, train) in ["uniform", "pull-forward"].iter().enumerate() {
+        for (j, test) in ["uniform", "pull-forward"].iter().enumerate() {
+            let diff = 100.0 * (ours[i][j] - paper[i][j]);
+            eprintln!(
+                "train {train}, test {test}: {:.2}% (paper {:.2}%)",
+                100.0 * ours[i][j],
+                100.0 * paper[i][j]
+            );
+            assert!(
+                diff.abs() <= 5.0,
+                "train {train}, test {test}: {diff:+.1} points"
+            );
+        }
+    }
 }
 
 #[test]
@@ -193,6 +230,17 @@ fn bad_experiment_options_are_named() {
         "{}",
         stderr(&o)
     );
+    for (seeds, says) in [
+        ("105-101", "runs backwards"),
+        ("1,x", "\"x\" is not a seed"),
+    ] {
+        let o = reflex()
+            .args(["experiment", "table1", "--seeds", seeds, "-q"])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "--seeds {seeds}");
+        assert!(stderr(&o).contains(says), "--seeds {seeds}: {}", stderr(&o));
+    }
 }
 
 /// The in-process loop and the four-process graph compute the same trials.

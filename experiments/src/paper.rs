@@ -14,9 +14,10 @@ use crate::episode::TrailerLoop;
 use crate::parallel::{derive_seed, run_jobs};
 use crate::plot::{self, Series};
 use crate::report::{
-    ExperimentError, ExperimentOptions, Section, csv, markdown_table, pct, write_file,
+    ExperimentError, ExperimentOptions, Section, csv, markdown_table, mean_sd, pct, pct_spread,
+    trials_spread, write_file,
 };
-use crate::training::{LearningCurve, RandomSteering, TrainingSpec, evaluate, train};
+use crate::training::{LearningCurve, RandomSteering, TrainingRun, TrainingSpec, evaluate, train};
 
 /// The experiments, by command-line name.
 pub const EXPERIMENTS: &[&str] = &[
@@ -77,155 +78,154 @@ fn describe(learner: &HougenConfig) -> String {
     }
 }
 
-fn curve(
+/// Seeds the trailer learner's open choices (δ, the neighbourhood schedule, the initial
+/// partition) were tuned on, in the sweeps of docs/papers.md: never reported.
+pub const TUNING_SEEDS: [u64; 3] = [1, 2, 3];
+
+/// Base seeds the trailer experiments report on by default, chosen before any of them was
+/// run and used for nothing else.
+pub const REPORTING_SEEDS: [u64; 5] = [101, 102, 103, 104, 105];
+
+/// `opts.runs` training runs of `spec` per trailer seed, all in one pool. Returns each
+/// seed's curve and runs, in seed order.
+fn curves(
     opts: &ExperimentOptions,
     spec: &TrainingSpec,
     label: &str,
-) -> (LearningCurve, Vec<crate::training::TrainingRun>) {
-    let bar = opts.progress(opts.runs, label);
-    let runs = run_jobs(opts.runs, opts.threads, &bar, |r| {
-        train(spec, opts.seed, r as u64, &[])
+) -> Vec<(LearningCurve, Vec<TrainingRun>)> {
+    let seeds = &opts.trailer_seeds;
+    let bar = opts.progress(opts.runs * seeds.len(), label);
+    let mut runs = run_jobs(opts.runs * seeds.len(), opts.threads, &bar, |j| {
+        train(spec, seeds[j / opts.runs], (j % opts.runs) as u64, &[])
     });
     bar.finish_and_clear();
-    let records: Vec<_> = runs.iter().map(|r| r.records.clone()).collect();
-    (LearningCurve::from_runs(label, &records), runs)
+    let mut per_seed = Vec::new();
+    for _ in seeds {
+        let rest = runs.split_off(opts.runs);
+        let records: Vec<_> = runs.iter().map(|r| r.records.clone()).collect();
+        per_seed.push((LearningCurve::from_runs(label, &records), runs));
+        runs = rest;
+    }
+    per_seed
 }
 
-/// Fig. 3 and Fig. 6: average success per trial over `runs` runs, uniform and pull-forward
-/// starts; plus the untrained-network and random-control baselines.
-pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
-    let uniform_spec = paper_spec(opts, StartDistribution::Uniform)?;
-    let pull_spec = paper_spec(opts, StartDistribution::PullForward)?;
-    let (uniform, _) = curve(opts, &uniform_spec, "uniform starts");
-    let (pull, pull_runs) = curve(opts, &pull_spec, "pull-forward starts");
-    let fallbacks: u32 = pull_runs.iter().map(|r| r.pull_forward_fallbacks).sum();
+/// The curve of every run of every seed together, for figures.
+fn pooled(label: &str, per_seed: &[(LearningCurve, Vec<TrainingRun>)]) -> LearningCurve {
+    let records: Vec<_> = per_seed
+        .iter()
+        .flat_map(|(_, runs)| runs.iter().map(|r| r.records.clone()))
+        .collect();
+    LearningCurve::from_runs(label, &records)
+}
 
-    // Baselines on the uniform task: each run's untrained network, frozen, and coin-flip
-    // steering.
-    let baseline_episodes = 100;
-    let bar = opts.progress(opts.runs, "untrained baselines");
-    let baselines = run_jobs(opts.runs, opts.threads, &bar, |r| {
-        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(opts.seed, r as u64, "learner"));
-        let untrained = HougenLearner::new(uniform_spec.learner.clone(), &mut rng);
-        let world_seed = derive_seed(opts.seed, r as u64, "baseline");
-        let net = evaluate(
-            &untrained,
-            &uniform_spec.world,
-            baseline_episodes,
-            world_seed,
-        );
-        let mut random = RandomSteering::new(derive_seed(opts.seed, r as u64, "coin"), 30.0);
-        let mut lp = TrailerLoop::new(
-            uniform_spec.world.clone(),
-            world_seed,
-            uniform_spec.learner.throttle,
-        );
-        let coin = (0..baseline_episodes)
+/// The untrained network's and coin-flip steering's success rates on `spec`'s world, for
+/// one seed: each run's own untrained network, frozen.
+fn baselines(opts: &ExperimentOptions, spec: &TrainingSpec, seed: u64) -> (f64, f64) {
+    const EPISODES: usize = 100;
+    let bar = opts.progress(opts.runs, &format!("untrained baselines, seed {seed}"));
+    let results = run_jobs(opts.runs, opts.threads, &bar, |r| {
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, r as u64, "learner"));
+        let untrained = HougenLearner::new(spec.learner.clone(), &mut rng);
+        let world_seed = derive_seed(seed, r as u64, "baseline");
+        let net = evaluate(&untrained, &spec.world, EPISODES, world_seed);
+        let mut random = RandomSteering::new(derive_seed(seed, r as u64, "coin"), 30.0);
+        let mut lp = TrailerLoop::new(spec.world.clone(), world_seed, spec.learner.throttle);
+        let coin = (0..EPISODES)
             .filter(|_| lp.run_trial(&mut random).success())
             .count();
         (net.successes, coin)
     });
     bar.finish_and_clear();
-    let total = (opts.runs * baseline_episodes) as f64;
-    let net_rate = baselines.iter().map(|b| b.0).sum::<usize>() as f64 / total;
-    let coin_rate = baselines.iter().map(|b| b.1).sum::<usize>() as f64 / total;
+    let total = (opts.runs * EPISODES) as f64;
+    (
+        results.iter().map(|b| b.0).sum::<usize>() as f64 / total,
+        results.iter().map(|b| b.1).sum::<usize>() as f64 / total,
+    )
+}
 
-    write_file(
+/// One measure of a learning curve, per seed.
+type Measure = fn(&LearningCurve) -> f64;
+
+/// Fig. 3 and Fig. 6: average success per trial over `runs` runs, uniform and pull-forward
+/// starts, once per trailer seed; plus the untrained-network and random-control baselines.
+pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
+    let uniform_spec = paper_spec(opts, StartDistribution::Uniform)?;
+    let pull_spec = paper_spec(opts, StartDistribution::PullForward)?;
+    let uniform = curves(opts, &uniform_spec, "uniform starts");
+    let pull = curves(opts, &pull_spec, "pull-forward starts");
+    let fallbacks: u32 = pull
+        .iter()
+        .flat_map(|(_, runs)| runs.iter().map(|r| r.pull_forward_fallbacks))
+        .sum();
+    let (net, coin): (Vec<f64>, Vec<f64>) = opts
+        .trailer_seeds
+        .iter()
+        .map(|&seed| baselines(opts, &uniform_spec, seed))
+        .unzip();
+    let (uniform_all, pull_all) = (pooled("uniform", &uniform), pooled("pull-forward", &pull));
+    write_curve_files(
+        opts,
         out,
-        "learning_curve.csv",
-        &csv(
-            &["trial", "uniform", "pull_forward"],
-            (0..uniform.trials().min(pull.trials())).map(|t| {
-                vec![
-                    (t + 1).to_string(),
-                    format!("{:.4}", uniform.success[t]),
-                    format!("{:.4}", pull.success[t]),
-                ]
-            }),
-        ),
-    )?;
-    plot::line_chart(
-        &out.join("learning_curve.png"),
-        &format!(
-            "{}: mean of {} runs",
-            describe(&uniform_spec.learner),
-            opts.runs
-        ),
-        "trial",
-        "success rate (%)",
-        opts.trials as f64,
-        &[
-            Series {
-                label: "uniform starts (Fig. 3)".into(),
-                points: uniform.points(),
-            },
-            Series {
-                label: "pull-forward starts (Fig. 6)".into(),
-                points: pull.points(),
-            },
-        ],
+        &uniform_spec,
+        &uniform,
+        &pull,
+        (&uniform_all, &pull_all),
     )?;
 
-    let at = |c: &LearningCurve, t: usize| {
-        if t <= c.trials() {
-            pct(c.at(t))
-        } else {
-            "–".into()
-        }
+    let spread = |per_seed: &[(LearningCurve, Vec<TrainingRun>)], m: Measure| {
+        let v: Vec<f64> = per_seed.iter().map(|(c, _)| m(c)).collect();
+        pct_spread(&v)
     };
-    let rows = vec![
-        vec![
-            "success around trial 20".into(),
-            "well above random".into(),
-            at(&uniform, 20),
-            at(&pull, 20),
-        ],
-        vec![
-            "success around trial 100".into(),
-            "> 85%".into(),
-            at(&uniform, 100),
-            at(&pull, 100),
-        ],
-        vec![
-            "success around trial 300".into(),
-            "≈ 95%".into(),
-            at(&uniform, 300),
-            at(&pull, 300),
-        ],
-        vec![
-            "last 50 trials".into(),
-            "≈ 95% (maximum by 300)".into(),
-            pct(uniform.ultimate()),
-            pct(pull.ultimate()),
-        ],
-        vec![
-            "first trial at 85% (21-trial mean)".into(),
-            "< 100".into(),
-            uniform
-                .trials_to(0.85)
-                .map_or("never".into(), |t| t.to_string()),
-            pull.trials_to(0.85)
-                .map_or("never".into(), |t| t.to_string()),
-        ],
-        vec![
-            "untrained random network (frozen)".into(),
-            "≈ 6%".into(),
-            pct(net_rate),
-            "".into(),
-        ],
-        vec![
-            "random control (coin flip each tick)".into(),
-            "0%".into(),
-            pct(coin_rate),
-            "".into(),
-        ],
+    let reached = |per_seed: &[(LearningCurve, Vec<TrainingRun>)]| {
+        let v: Vec<_> = per_seed.iter().map(|(c, _)| c.trials_to(0.85)).collect();
+        trials_spread(&v)
+    };
+    let measures: [(&str, &str, Measure); 4] = [
+        ("success around trial 20", "well above random", |c| c.at(20)),
+        ("success around trial 100", "> 85%", |c| c.at(100)),
+        ("success around trial 300", "≈ 95%", |c| c.at(300)),
+        ("last 50 trials", "≈ 95% (maximum by 300)", |c| {
+            c.ultimate()
+        }),
     ];
+    let mut rows: Vec<Vec<String>> = measures
+        .iter()
+        .map(|&(name, paper, m)| {
+            vec![
+                name.into(),
+                paper.into(),
+                spread(&uniform, m),
+                spread(&pull, m),
+            ]
+        })
+        .collect();
+    rows.push(vec![
+        "first trial at 85% (21-trial mean)".into(),
+        "< 100".into(),
+        reached(&uniform),
+        reached(&pull),
+    ]);
+    rows.push(vec![
+        "untrained random network (frozen)".into(),
+        "≈ 6%".into(),
+        pct_spread(&net),
+        "".into(),
+    ]);
+    rows.push(vec![
+        "random control (coin flip each tick)".into(),
+        "0%".into(),
+        pct_spread(&coin),
+        "".into(),
+    ]);
     let body = format!(
-        "{} runs × {} trials, {}, goal ±{}°, hitch ±{}°. \
-         \"Around trial T\" is the mean over trials T−10..T+10 of the per-trial average over runs. \
-         Files: `learning_curve.csv`, `learning_curve.png`.\n\n{}\nPull-forward starts that fell back to a uniform draw: {} of {}.\n",
+        "{} runs × {} trials per seed, seeds {:?}, {}, goal ±{}°, hitch ±{}°. \
+         \"Around trial T\" is the mean over trials T−10..T+10 of the per-trial average over a seed's runs; \
+         each cell is the mean ± sd of that figure over seeds. \
+         Files: `learning_curve.csv` (all seeds' runs pooled, and per seed), `learning_curve.png`.\n\n{}\n\
+         Pull-forward starts that fell back to a uniform draw: {} of {}.\n",
         opts.runs,
         opts.trials,
+        opts.trailer_seeds,
         describe(&uniform_spec.learner),
         uniform_spec.world.goal_angle_range_deg,
         uniform_spec.world.hitch_angle_range_deg,
@@ -239,12 +239,66 @@ pub fn learning_curve(opts: &ExperimentOptions, out: &Path) -> Result<Section, E
             &rows
         ),
         fallbacks,
-        opts.runs * opts.trials
+        opts.runs * opts.trials * opts.trailer_seeds.len()
     );
     Ok(Section {
         title: "Learning curves (Figs. 3 and 6)".into(),
         body,
     })
+}
+
+/// `learning_curve.csv` (pooled and per-seed columns) and `learning_curve.png` (pooled).
+fn write_curve_files(
+    opts: &ExperimentOptions,
+    out: &Path,
+    spec: &TrainingSpec,
+    uniform: &[(LearningCurve, Vec<TrainingRun>)],
+    pull: &[(LearningCurve, Vec<TrainingRun>)],
+    (uniform_all, pull_all): (&LearningCurve, &LearningCurve),
+) -> Result<(), ExperimentError> {
+    let mut header = vec!["trial".to_string(), "uniform".into(), "pull_forward".into()];
+    for seed in &opts.trailer_seeds {
+        header.push(format!("uniform_seed{seed}"));
+        header.push(format!("pull_forward_seed{seed}"));
+    }
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    let trials = uniform_all.trials().min(pull_all.trials());
+    let rows = (0..trials).map(|t| {
+        let mut row = vec![
+            (t + 1).to_string(),
+            format!("{:.4}", uniform_all.success[t]),
+            format!("{:.4}", pull_all.success[t]),
+        ];
+        for (u, p) in uniform.iter().zip(pull) {
+            row.push(format!("{:.4}", u.0.success[t]));
+            row.push(format!("{:.4}", p.0.success[t]));
+        }
+        row
+    });
+    write_file(out, "learning_curve.csv", &csv(&header, rows))?;
+    plot::line_chart(
+        &out.join("learning_curve.png"),
+        &format!(
+            "{}: mean of {} runs ({} seeds)",
+            describe(&spec.learner),
+            uniform_all.runs,
+            opts.trailer_seeds.len()
+        ),
+        "trial",
+        "success rate (%)",
+        opts.trials as f64,
+        &[
+            Series {
+                label: "uniform starts (Fig. 3)".into(),
+                points: uniform_all.points(),
+            },
+            Series {
+                label: "pull-forward starts (Fig. 6)".into(),
+                points: pull_all.points(),
+            },
+        ],
+    )?;
+    Ok(())
 }
 
 /// Figs. 2 and 5: 10,000 initial (goal angle, hitch angle) pairs from learning runs on each
@@ -263,7 +317,7 @@ pub fn start_distributions(
         let spec = paper_spec(opts, start)?;
         let bar = opts.progress(runs_needed, &format!("{} starts", start.as_str()));
         let runs = run_jobs(runs_needed, opts.threads, &bar, |r| {
-            train(&spec, opts.seed, r as u64, &[])
+            train(&spec, opts.trailer_seeds[0], r as u64, &[])
         });
         bar.finish_and_clear();
         let points: Vec<(f64, f64)> = runs
@@ -339,65 +393,48 @@ pub fn start_distributions(
     })
 }
 
-/// Table 1: train copies on each distribution, freeze them, test each on both.
+/// Table 1's published cells, [training][test] over (uniform, pull-forward).
+pub const TABLE1_PAPER: [[f64; 2]; 2] = [[0.9365, 0.9819], [0.7929, 0.9519]];
+
+/// Table 1: train copies on each distribution, freeze them, test each on both; once per
+/// trailer seed.
 pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
     let dists = [StartDistribution::Uniform, StartDistribution::PullForward];
-    // rates[train][test] = per-copy success rates.
+    let seeds = &opts.trailer_seeds;
+    // rates[train][test][seed] = mean over that seed's copies.
     let mut rates = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
+    let mut csv_rows = Vec::new();
     for (i, train_dist) in dists.into_iter().enumerate() {
         let spec = paper_spec(opts, train_dist)?;
-        let bar = opts.progress(
-            opts.runs,
-            &format!("train {}, test both", train_dist.as_str()),
-        );
-        let results = run_jobs(opts.runs, opts.threads, &bar, |r| {
-            let run = train(&spec, opts.seed, r as u64, &[]);
+        let jobs = opts.runs * seeds.len();
+        let bar = opts.progress(jobs, &format!("train {}, test both", train_dist.as_str()));
+        let results = run_jobs(jobs, opts.threads, &bar, |j| {
+            let (seed, r) = (seeds[j / opts.runs], (j % opts.runs) as u64);
+            let run = train(&spec, seed, r, &[]);
             dists.map(|test_dist| {
                 let world = TrailerConfig {
                     start_distribution: test_dist,
                     ..spec.world.clone()
                 };
-                let seed = derive_seed(opts.seed, r as u64, test_dist.as_str());
-                evaluate(&run.learner, &world, opts.episodes, seed).success_rate
+                let test_seed = derive_seed(seed, r, test_dist.as_str());
+                evaluate(&run.learner, &world, opts.episodes, test_seed).success_rate
             })
         });
         bar.finish_and_clear();
-        for [u, p] in results {
-            rates[i][0].push(u);
-            rates[i][1].push(p);
-        }
-    }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let sem = |v: &[f64]| {
-        let m = mean(v);
-        let n = v.len() as f64;
-        if n < 2.0 {
-            return 0.0;
-        }
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
-    };
-    let paper = [["93.65%", "98.19%"], ["79.29%", "95.19%"]];
-    let names = ["uniform training", "pull-forward training"];
-    let mut rows = Vec::new();
-    let mut csv_rows = Vec::new();
-    for i in 0..2 {
-        let cell = |j: usize| {
-            format!(
-                "{} ± {:.1} (paper {})",
-                pct(mean(&rates[i][j])),
-                100.0 * sem(&rates[i][j]),
-                paper[i][j]
-            )
-        };
-        rows.push(vec![names[i].to_string(), cell(0), cell(1)]);
-        for j in 0..2 {
-            csv_rows.push(vec![
-                dists[i].as_str().to_string(),
-                dists[j].as_str().to_string(),
-                format!("{:.4}", mean(&rates[i][j])),
-                format!("{:.4}", sem(&rates[i][j])),
-                paper[i][j].trim_end_matches('%').to_string(),
-            ]);
+        for (k, copies) in results.chunks(opts.runs).enumerate() {
+            for j in 0..2 {
+                let per_copy: Vec<f64> = copies.iter().map(|c| c[j]).collect();
+                let (mean, sd) = mean_sd(&per_copy);
+                rates[i][j].push(mean);
+                csv_rows.push(vec![
+                    seeds[k].to_string(),
+                    dists[i].as_str().to_string(),
+                    dists[j].as_str().to_string(),
+                    format!("{mean:.4}"),
+                    format!("{:.4}", sd / (per_copy.len() as f64).sqrt()),
+                    format!("{:.2}", 100.0 * TABLE1_PAPER[i][j]),
+                ]);
+            }
         }
     }
     write_file(
@@ -405,6 +442,7 @@ pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
         "table1.csv",
         &csv(
             &[
+                "seed",
                 "train",
                 "test",
                 "success_rate",
@@ -414,17 +452,37 @@ pub fn table1(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             csv_rows,
         ),
     )?;
-    let margin = mean(&rates[0][0]) - mean(&rates[1][0]);
+    let names = ["uniform training", "pull-forward training"];
+    let rows: Vec<Vec<String>> = (0..2)
+        .map(|i| {
+            let cell = |j: usize| {
+                let diff = 100.0 * (mean_sd(&rates[i][j]).0 - TABLE1_PAPER[i][j]);
+                format!(
+                    "{} (paper {}, {diff:+.1})",
+                    pct_spread(&rates[i][j]),
+                    pct(TABLE1_PAPER[i][j])
+                )
+            };
+            vec![names[i].to_string(), cell(0), cell(1)]
+        })
+        .collect();
+    let margins: Vec<f64> = rates[0][0]
+        .iter()
+        .zip(&rates[1][0])
+        .map(|(u, p)| u - p)
+        .collect();
     let body = format!(
-        "{} copies trained per distribution ({} trials each), frozen, then tested on {} episodes of each \
-         distribution. Mean over copies ± standard error. File: `table1.csv`.\n\n{}\n\
-         On the uniform test set the uniform-trained copies beat the pull-forward-trained ones by {:.1} \
-         percentage points (paper: 14.4).\n",
+        "Per seed ({seeds:?}), {} copies trained per distribution ({} trials each), frozen, then tested \
+         on {} episodes of each distribution; a cell is the mean ± sd over seeds of the copies' mean \
+         success, with the paper's figure and the difference in points. File: `table1.csv` (per seed, \
+         with the standard error over copies).\n\n{}\n\
+         On the uniform test set the uniform-trained copies beat the pull-forward-trained ones by {} \
+         (paper: 14.4 points).\n",
         opts.runs,
         opts.trials,
         opts.episodes,
         markdown_table(&["", "uniform test set", "pull-forward test set"], &rows),
-        100.0 * margin
+        pct_spread(&margins).replace('%', " points"),
     );
     Ok(Section {
         title: "Table 1: train on one distribution, test frozen on both".into(),
@@ -485,15 +543,51 @@ pub fn case_learner(
     })
 }
 
-/// The slides' cases 1–3 × the four versions × 6 and 8 units per dimension: learning curves
-/// and the "ultimate success rate" table.
+/// The slides' own numbers: (case, version, units per dimension, claim, the slides'
+/// figure, what reflex measures).
+type SlidesFigure = (u32, HougenVariant, usize, &'static str, f64, Measure);
+
+/// Every number the slides print, each taken from the slide that shows it.
+const SLIDES_FIGURES: [SlidesFigure; 3] = [
+    (
+        1,
+        HougenVariant::FixedCooperative,
+        8,
+        "fixed 8×8 cooperative, success around trial 50",
+        0.95,
+        |c| c.at(50),
+    ),
+    (
+        1,
+        HougenVariant::FixedCooperative,
+        8,
+        "fixed 8×8 cooperative, success around trial 250",
+        1.0,
+        |c| c.at(250),
+    ),
+    (
+        1,
+        HougenVariant::LearnedIndividual,
+        6,
+        "learned (\"direct\") 6×6, individual, last 50 trials",
+        0.90,
+        |c| c.ultimate(),
+    ),
+];
+
+/// The slides' cases 1–3 × the four versions × 6 and 8 units per dimension, once per
+/// trailer seed: learning curves, the "ultimate success rate" table and the slides' own
+/// figures beside reflex's.
 pub fn cases(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
     let mut body = format!(
-        "{} runs × {} trials per cell; ultimate success = mean over the last 50 trials. \
-         Files: `cases.csv`, `case<N>.png`.\n\n",
-        opts.runs, opts.trials
+        "{} runs × {} trials per cell and seed, seeds {:?}; ultimate success = mean over the last \
+         50 trials, mean ± sd over seeds, and the first trial at which the runs of a seed average \
+         85%. Every case starts the trailer's rear six feet from the goal, as the slides do. \
+         Files: `cases.csv` (per seed), `case<N>.png` (seeds pooled).\n\n",
+        opts.runs, opts.trials, opts.trailer_seeds
     );
     let mut csv_rows = Vec::new();
+    let mut figures = Vec::new();
     for case in slides_cases() {
         let mut series = Vec::new();
         let mut table = Vec::new();
@@ -507,24 +601,41 @@ pub fn cases(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experiment
                     trials: opts.trials,
                 })?;
                 let label = format!("case {} {} {units}", case.number, variant.as_str());
-                let (c, _) = curve(opts, &spec, &label);
+                let per_seed = curves(opts, &spec, &label);
+                let seed_curves: Vec<&LearningCurve> = per_seed.iter().map(|(c, _)| c).collect();
+                let ultimate: Vec<f64> = seed_curves.iter().map(|c| c.ultimate()).collect();
+                let reached: Vec<_> = seed_curves.iter().map(|c| c.trials_to(0.85)).collect();
                 row.push(format!(
                     "{} (85% at {})",
-                    pct(c.ultimate()),
-                    c.trials_to(0.85).map_or("never".into(), |t| t.to_string())
+                    pct_spread(&ultimate),
+                    trials_spread(&reached)
                 ));
-                csv_rows.push(vec![
-                    case.number.to_string(),
-                    variant.as_str().into(),
-                    units.to_string(),
-                    format!("{:.4}", c.at(50)),
-                    format!("{:.4}", c.at(100)),
-                    format!("{:.4}", c.at(300)),
-                    format!("{:.4}", c.ultimate()),
-                ]);
+                for (seed, c) in opts.trailer_seeds.iter().zip(&seed_curves) {
+                    csv_rows.push(vec![
+                        seed.to_string(),
+                        case.number.to_string(),
+                        variant.as_str().into(),
+                        units.to_string(),
+                        format!("{:.4}", c.at(50)),
+                        format!("{:.4}", c.at(100)),
+                        format!("{:.4}", c.at(250)),
+                        format!("{:.4}", c.at(300)),
+                        format!("{:.4}", c.ultimate()),
+                    ]);
+                }
+                for &(n, v, u, claim, slides, measure) in &SLIDES_FIGURES {
+                    if (n, v, u) == (case.number, variant, units) {
+                        let ours: Vec<f64> = seed_curves.iter().map(|c| measure(c)).collect();
+                        figures.push(vec![
+                            format!("case {n}: {claim}"),
+                            pct(slides),
+                            pct_spread(&ours),
+                        ]);
+                    }
+                }
                 series.push(Series {
                     label: format!("{} {units}x{units}", variant.as_str()),
-                    points: c.points(),
+                    points: pooled(&label, &per_seed).points(),
                 });
             }
             table.push(row);
@@ -549,21 +660,26 @@ pub fn cases(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experiment
         "cases.csv",
         &csv(
             &[
+                "seed",
                 "case",
                 "variant",
                 "units",
                 "success_at_50",
                 "success_at_100",
+                "success_at_250",
                 "success_at_300",
                 "ultimate",
             ],
             csv_rows,
         ),
     )?;
-    body.push_str(
-        "The slides' own figures for case 1: fixed 8×8 cooperative, 95% after 50 trials and 100% after 250; \
-         learned 6×6 partition, about 90% with 36 units.\n",
-    );
+    body.push_str(&format!(
+        "**The slides' own figures** (their other charts carry no numbers):\n\n{}\n\
+         Case 2's wall: the slides say only that \"the additional failure condition [is] needed\" \
+         once goal angles reach ±180°, and never say what it is; reflex's arena wall at twice the \
+         start distance is a guess, so case 2 cannot be reproduced from the slides.\n",
+        markdown_table(&["figure", "slides", "reflex"], &figures)
+    ));
     Ok(Section {
         title: "Slides' cases 1–3 and the four versions".into(),
         body,
@@ -585,7 +701,7 @@ pub fn partitions(opts: &ExperimentOptions, out: &Path) -> Result<Section, Exper
             },
             ..base
         })?;
-        let run = train(&spec, opts.seed, 0, &marks);
+        let run = train(&spec, opts.trailer_seeds[0], 0, &marks);
         for (t, layer) in &run.snapshots {
             let goal: Vec<f64> = layer.weights(0).iter().map(|w| w.to_degrees()).collect();
             let hitch: Vec<f64> = layer.weights(1).iter().map(|w| w.to_degrees()).collect();

@@ -22,8 +22,13 @@ pub struct ExperimentOptions {
     pub trials: usize,
     /// Test episodes per frozen copy and distribution (Table 1).
     pub episodes: usize,
-    /// Base seed; every run derives its own streams from it.
+    /// Base seed of the navigation and DQN experiments; every run derives its own streams
+    /// from it.
     pub seed: u64,
+    /// Base seeds of the trailer experiments: each repeats the papers' protocol (`runs`
+    /// runs) once per seed, and the report gives the mean ± sd over seeds. The default,
+    /// [`crate::paper::REPORTING_SEEDS`], was never used to tune anything.
+    pub trailer_seeds: Vec<u64>,
     /// Worker threads.
     pub threads: usize,
     /// No progress bars.
@@ -58,6 +63,7 @@ impl Default for ExperimentOptions {
             trials: 500,
             episodes: 1000,
             seed: 1,
+            trailer_seeds: crate::paper::REPORTING_SEEDS.to_vec(),
             threads: default_threads(),
             quiet: false,
             learner_params: toml::Table::new(),
@@ -86,6 +92,11 @@ impl ExperimentOptions {
                     "--{name} must be at least 1"
                 )));
             }
+        }
+        if self.trailer_seeds.is_empty() {
+            return Err(ExperimentError::Option(
+                "--seeds must name at least one seed".into(),
+            ));
         }
         Ok(())
     }
@@ -214,6 +225,35 @@ pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// Rates over seeds as `"85.5% ± 1.2"` (mean ± sample sd, in points); one value alone
+/// has no spread.
+pub fn pct_spread(rates: &[f64]) -> String {
+    let (mean, sd) = mean_sd(rates);
+    if rates.len() < 2 {
+        return pct(mean);
+    }
+    format!("{} ± {:.1}", pct(mean), 100.0 * sd)
+}
+
+/// Trial counts over seeds as `"99 ± 12"`, or with how many seeds never got there.
+pub fn trials_spread(trials: &[Option<usize>]) -> String {
+    let reached: Vec<f64> = trials.iter().flatten().map(|&t| t as f64).collect();
+    let never = trials.len() - reached.len();
+    if reached.is_empty() {
+        return "never".into();
+    }
+    let (mean, sd) = mean_sd(&reached);
+    let mut s = if reached.len() < 2 {
+        format!("{mean:.0}")
+    } else {
+        format!("{mean:.0} ± {sd:.0}")
+    };
+    if never > 0 {
+        s.push_str(&format!(" ({never} of {} never)", trials.len()));
+    }
+    s
+}
+
 /// A CSV file from a header and rows.
 pub fn csv(header: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
     let mut s = header.join(",");
@@ -298,8 +338,14 @@ pub fn write_report(
     let _ = writeln!(s, "# reflex: the papers' experiments\n");
     let _ = writeln!(
         s,
-        "Command: `{command}`  \nRuns: {}, trials (episodes) per run: {}, test episodes: {}, seed: {}, threads: {}, wall time: {:.1} s  ",
-        opts.runs, opts.trials, opts.episodes, opts.seed, opts.threads, elapsed_s,
+        "Command: `{command}`  \nRuns: {}, trials (episodes) per run: {}, test episodes: {}, seed: {}, trailer seeds: {:?}, threads: {}, wall time: {:.1} s  ",
+        opts.runs,
+        opts.trials,
+        opts.episodes,
+        opts.seed,
+        opts.trailer_seeds,
+        opts.threads,
+        elapsed_s,
     );
     for (label, json) in defaults {
         let _ = writeln!(s, "{label}: `{json}`  ");

@@ -12,7 +12,7 @@ pub mod world;
 pub use sim_node::TrailerSim;
 pub use state::{TRAILER_STATE, TrailerCommand, TrailerState};
 pub use view::TrailerView;
-pub use world::{StartDistribution, TrailerConfig, TrailerWorld};
+pub use world::{StartDistribution, StartPoint, TrailerConfig, TrailerWorld};
 
 use reflex_actuators::{BridgeNode, SupervisorNode};
 use reflex_learners::{ChaosNode, HougenNode};

@@ -29,7 +29,7 @@ use reflex_runtime::samples::{Pose2, TrialOutcome};
 
 use crate::state::TrailerState;
 
-/// Six feet, the papers' start distance (cab front to goal) and arena radius, in metres.
+/// Six feet, the papers' start distance and arena radius, in metres.
 pub const SIX_FEET_M: f64 = 6.0 * 0.3048;
 
 /// Most trailers the world simulates (the slides' case 3 has two).
@@ -41,8 +41,8 @@ pub const MAX_TRAILERS: usize = 2;
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum StartDistribution {
-    /// Every angle uniform over its configured range, the cab's front bumper at the start
-    /// distance (the papers' simulation).
+    /// Every angle uniform over its configured range, at the start distance (the papers'
+    /// simulation).
     #[default]
     Uniform,
     /// The repeatability paper's TBMin procedure: after a trial the rig pulls forward with
@@ -74,6 +74,21 @@ impl core::str::FromStr for StartDistribution {
     }
 }
 
+/// Which point of the rig the start distance is measured from: the papers differ.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartPoint {
+    /// The cab's front bumper, as in the repeatability paper ("the front of the cab six
+    /// feet from the target"), whose robot starts at the arena's rim.
+    #[default]
+    CabFront,
+    /// The last trailer's rear bumper, as in the slides ("rear of trailer with 6 feet from
+    /// the goal"): a backing distance one rig-length longer.
+    TrailerRear,
+}
+
 /// World parameters. Every field has a default; graph files override them in the
 /// trailer-sim node's `[params]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -91,8 +106,10 @@ pub struct TrailerConfig {
     pub second_trailer_length_m: f64,
     /// Last trailer's axle to its rear bumper, m.
     pub trailer_rear_overhang_m: f64,
-    /// Start distance from the cab's front bumper to the goal, m (six feet).
+    /// Start distance to the goal, m (six feet), from the point `start_point` names.
     pub start_distance_m: f64,
+    /// Which point of the rig `start_distance_m` is measured from.
+    pub start_point: StartPoint,
     /// Initial goal angle is uniform in ±this, degrees (the repeatability paper: 60).
     pub goal_angle_range_deg: f64,
     /// Initial (first) hitch angle is uniform in ±this, degrees (the papers: 15).
@@ -140,6 +157,7 @@ impl Default for TrailerConfig {
             second_trailer_length_m: 0.30,
             trailer_rear_overhang_m: 0.05,
             start_distance_m: SIX_FEET_M,
+            start_point: StartPoint::CabFront,
             goal_angle_range_deg: 60.0,
             hitch_angle_range_deg: 15.0,
             second_hitch_angle_range_deg: 6.0,
@@ -180,11 +198,13 @@ fn config_error(field: &'static str, value: f64, reason: &'static str) -> Config
 }
 
 impl TrailerConfig {
-    /// The slides' simulation case 1: goal angle ±45°, hitch ±15°.
+    /// The slides' simulation case 1: goal angle ±45°, hitch ±15°, the trailer's rear six
+    /// feet from the goal.
     pub fn slides_case_1() -> Self {
         Self {
             goal_angle_range_deg: 45.0,
             hitch_angle_range_deg: 15.0,
+            start_point: StartPoint::TrailerRear,
             ..Self::default()
         }
     }
@@ -198,8 +218,10 @@ impl TrailerConfig {
             goal_angle_range_deg: 180.0,
             hitch_angle_range_deg: 65.0,
             goal_failure_angle_deg: 180.0,
-            // A rig facing away from the goal starts with its rear a rig-length beyond
-            // six feet; the wall sits at twice that distance.
+            start_point: StartPoint::TrailerRear,
+            // Our guess: the slides name an "additional failure condition" and no more.
+            // The wall sits at twice the start distance, so a rig facing away from the goal
+            // has room to turn.
             arena_radius_m: 2.0 * SIX_FEET_M,
             ..Self::default()
         }
@@ -212,6 +234,7 @@ impl TrailerConfig {
             goal_angle_range_deg: 6.0,
             hitch_angle_range_deg: 6.0,
             second_hitch_angle_range_deg: 6.0,
+            start_point: StartPoint::TrailerRear,
             ..Self::default()
         }
     }
@@ -321,18 +344,34 @@ impl TrailerConfig {
         if self.trailers == 2 {
             reach += self.second_trailer_length_m;
         }
-        if self.start_distance_m <= reach + self.goal_radius_m {
-            return Err(config_error(
-                "start_distance_m",
-                self.start_distance_m,
-                "must exceed the rig's length plus the goal radius",
-            ));
-        }
-        if self.arena_walls() && self.arena_radius_m < self.start_distance_m {
+        // How far the cab's front bumper can start from the goal.
+        let cab_front_reach = match self.start_point {
+            StartPoint::CabFront => {
+                if self.start_distance_m <= reach + self.goal_radius_m {
+                    return Err(config_error(
+                        "start_distance_m",
+                        self.start_distance_m,
+                        "must exceed the rig's length plus the goal radius",
+                    ));
+                }
+                self.start_distance_m
+            }
+            StartPoint::TrailerRear => {
+                if self.start_distance_m <= self.goal_radius_m {
+                    return Err(config_error(
+                        "start_distance_m",
+                        self.start_distance_m,
+                        "must exceed the goal radius",
+                    ));
+                }
+                self.start_distance_m + reach
+            }
+        };
+        if self.arena_walls() && self.arena_radius_m < cab_front_reach {
             return Err(config_error(
                 "arena_radius_m",
                 self.arena_radius_m,
-                "must be at least start_distance_m when the ring is a wall",
+                "must hold the whole rig at its start when the ring is a wall",
             ));
         }
         Ok(())
@@ -554,6 +593,11 @@ impl TrailerWorld {
                 trailer_headings: headings,
             }
         };
+        self.goal = DVec2::ZERO;
+        if self.config.start_point == StartPoint::TrailerRear {
+            self.pose = pose_at(target, self);
+            return;
+        }
         let (mut lo, mut hi) = (0.0, target + self.reach());
         for _ in 0..60 {
             let mid = 0.5 * (lo + hi);
@@ -565,7 +609,6 @@ impl TrailerWorld {
             }
         }
         self.pose = pose_at(0.5 * (lo + hi), self);
-        self.goal = DVec2::ZERO;
     }
 
     /// Front bumper to rear bumper with every hitch straight.
@@ -880,9 +923,23 @@ mod tests {
     }
 
     #[test]
-    fn starts_facing_away_from_the_goal_keep_the_cab_front_at_six_feet() {
-        let mut w = TrailerWorld::new(TrailerConfig::slides_case_2());
-        for g in [100f64, 120.0, 179.0, -150.0] {
+    fn starts_facing_away_from_the_goal_keep_the_chosen_point_at_six_feet() {
+        let slides = TrailerConfig::slides_case_2();
+        let paper = TrailerConfig {
+            start_point: StartPoint::CabFront,
+            ..slides.clone()
+        };
+        for g in [0f64, 100.0, 120.0, 179.0, -150.0] {
+            let mut w = TrailerWorld::new(slides.clone());
+            w.start_trial_at(g.to_radians(), 0.3);
+            assert!(
+                (w.trailer_rear().length() - SIX_FEET_M).abs() < 1e-9,
+                "goal {g}: trailer rear at {}",
+                w.trailer_rear().length()
+            );
+            assert!((w.goal_angle() - g.to_radians()).abs() < 1e-9, "goal {g}");
+            assert_eq!(w.outcome(), TrialOutcome::Running, "goal {g}");
+            let mut w = TrailerWorld::new(paper.clone());
             w.start_trial_at(g.to_radians(), 0.3);
             assert!(
                 (w.cab_front().length() - SIX_FEET_M).abs() < 1e-9,
@@ -894,15 +951,43 @@ mod tests {
                 // The trailer points away from the goal: its rear is beyond six feet.
                 assert!(w.trailer_rear().length() > SIX_FEET_M, "goal {g}");
             }
-            assert_eq!(w.outcome(), TrialOutcome::Running, "goal {g}");
         }
+    }
+
+    #[test]
+    fn the_slides_start_backs_one_rig_length_farther() {
+        let ticks_to_goal = |start_point| {
+            let mut w = TrailerWorld::new(TrailerConfig {
+                start_point,
+                ..TrailerConfig::slides_case_1()
+            });
+            w.start_trial_at(0.0, 0.0);
+            let mut ticks = 0;
+            while w.step(0.0, -0.2) == TrialOutcome::Running {
+                ticks += 1;
+            }
+            assert_eq!(w.outcome(), TrialOutcome::Success);
+            ticks
+        };
+        let extra = ticks_to_goal(StartPoint::TrailerRear) - ticks_to_goal(StartPoint::CabFront);
+        // The rig is 0.60 m long, and it backs 1 cm per tick.
+        assert!((59..=61).contains(&extra), "{extra}");
+    }
+
+    #[test]
+    fn a_wall_must_hold_the_rig_at_its_start() {
+        let bad = TrailerConfig {
+            arena_radius_m: SIX_FEET_M + 0.1,
+            ..TrailerConfig::slides_case_2()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "arena_radius_m");
     }
 
     #[test]
     fn two_trailers_place_and_back_straight() {
         let mut w = TrailerWorld::new(TrailerConfig::slides_case_3());
         w.start_trial_with(0.05, &[0.02, -0.03]);
-        assert!((w.cab_front().length() - SIX_FEET_M).abs() < 1e-9);
+        assert!((w.trailer_rear().length() - SIX_FEET_M).abs() < 1e-9);
         assert!((w.goal_angle() - 0.05).abs() < 1e-9);
         assert!((w.hitch_angle(0) - 0.02).abs() < 1e-9);
         assert!((w.hitch_angle(1) + 0.03).abs() < 1e-9);
