@@ -146,3 +146,79 @@ fn q_lambda_learns_to_reach_the_target_in_the_graph_and_evaluates_frozen() {
     assert_eq!(eval["episodes"], 30);
     assert!(eval["success_rate"].as_f64().unwrap() >= 0.9, "{eval}");
 }
+
+/// `nav_tables.csv` of `reflex experiment nav-tables <args>`: per paper row, per
+/// algorithm (Sarsa(λ), Q(λ)), the mean episode of stability with censored runs counted at
+/// the budget, and the censored count.
+fn nav_tables(args: &[&str], runs: f64, budget: f64) -> Vec<[(f64, f64); 2]> {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("tables");
+    let o = reflex()
+        .args(["experiment", "nav-tables", "-q", "--out"])
+        .arg(&out)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(out.join("nav_tables.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            ["sarsa", "q"].map(|alg| {
+                let censored: f64 = f[col(&format!("{alg}_censored"))].parse().unwrap();
+                let mean: f64 = f[col(&format!("{alg}_stable_mean"))].parse().unwrap_or(0.0);
+                // Censored runs at the budget: a lower bound on the row's mean.
+                (
+                    (mean * (runs - censored) + budget * censored) / runs,
+                    censored,
+                )
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn nav_tables_cover_the_papers_grid_and_count_censored_runs() {
+    let rows = nav_tables(&["--runs", "2", "--trials", "80"], 2.0, 80.0);
+    assert_eq!(rows.len(), 32);
+    // 80 episodes leave 20 for the 10-episode window and 50-episode horizon: obstacle rows
+    // in random layouts rarely make it.
+    let censored: f64 = rows.iter().flat_map(|r| r.iter().map(|c| c.1)).sum();
+    assert!(censored > 0.0, "{rows:?}");
+    for r in &rows {
+        for (mean, _) in r {
+            assert!((0.0..=80.0).contains(mean), "{rows:?}");
+        }
+    }
+}
+
+/// The paper's findings over the full tables, 20 runs of 500 episodes a cell (about 30 s
+/// on 2 cores): `cargo test --release --test nav -- --ignored`.
+#[test]
+#[ignore = "the full tables; the suite runs the smaller findings test in reflex-experiments"]
+fn the_full_tables_show_the_papers_findings() {
+    let rows = nav_tables(&["--runs", "20", "--trials", "500"], 20.0, 500.0);
+    // Rows alternate 0 and 10 obstacles; ε is 0.5 in rows 5-8 of every 8.
+    let mean = |alg: usize, pick: &dyn Fn(usize) -> bool| {
+        let v: Vec<f64> = (0..32)
+            .filter(|&i| pick(i))
+            .map(|i| rows[i][alg].0)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    for (alg, name) in [(0, "Sarsa(λ)"), (1, "Q(λ)")] {
+        let (clear, obstacles) = (mean(alg, &|i| i % 2 == 0), mean(alg, &|i| i % 2 == 1));
+        assert!(
+            obstacles > clear,
+            "{name}: obstacles {obstacles} vs {clear}"
+        );
+        let (low, high) = (mean(alg, &|i| i % 8 < 4), mean(alg, &|i| i % 8 >= 4));
+        assert!(high > low, "{name}: ε 0.5 {high} vs ε 0.1 {low}");
+    }
+    // The paper: Q(λ) faster in 14 of experiments 17-32.
+    let q_faster = (16..32).filter(|&i| rows[i][1].0 < rows[i][0].0).count();
+    assert!(q_faster >= 10, "Q(λ) faster in {q_faster} of 16");
+}

@@ -3,9 +3,14 @@
 //! obstacles), Table 3 (a zero Q table against one learned in another environment) and a
 //! frozen test of the learned policy.
 //!
-//! "Stable" is not defined in the paper. Here ([`Stability`]): the episode from which the
-//! moving average of the cumulative reward over `window` episodes stays within `band` of
-//! its value at the end of the run.
+//! "Stable" is not defined in the paper. Here ([`Stability`]): the first episode from which
+//! the moving average of the cumulative reward over `window` episodes, all of which reached
+//! the goal, stays within `band` of its value there for the next `horizon` episodes. It
+//! reads only episodes up to that point plus the horizon, so it does not depend on the
+//! episode budget; a run that never meets it within the budget is censored.
+//!
+//! Obstacle rows run in a layout of their own per run ([`run_layout`]): ten random obstacles
+//! from a seed derived from the run's index, fixed before any of them was measured.
 
 use std::path::Path;
 
@@ -26,12 +31,37 @@ use crate::report::{
 /// The navigation experiments, by name.
 pub const NAV_EXPERIMENTS: &[&str] = &["nav-tables", "nav-transfer", "nav-test"];
 
-/// The layout Table 3's transfer Q table is learned in: ten random obstacles, not the
-/// training layout.
+/// The layout Table 3's transfer Q table is learned in when `--world-param obstacles` fixes
+/// the training layout: ten random obstacles.
 pub const TRANSFER_LAYOUT_SEED: u64 = 2;
 
 /// The unseen layout of the frozen test.
 pub const UNSEEN_LAYOUT_SEED: u64 = 3;
+
+/// Base seed of the per-run random layouts of Tables 1–3 (the date it was fixed).
+pub const TABLE_LAYOUTS_SEED: u64 = 20261217;
+
+/// Obstacles in each of those layouts: the paper's ten.
+pub const TABLE_LAYOUT_OBSTACLES: usize = 10;
+
+/// Run `run`'s obstacle layout in Tables 1–3: `world` as given when `--world-param
+/// obstacles` names a layout, else ten random obstacles from a seed of the run's own
+/// (stream `stream`), the same for every row and algorithm so that rows compare on the
+/// same layouts.
+pub fn run_layout(
+    opts: &ExperimentOptions,
+    world: &NavConfig,
+    run: usize,
+    stream: &str,
+) -> NavConfig {
+    if opts.world_params.contains_key("obstacles") {
+        return world.clone();
+    }
+    world.clone().with_random_obstacles(
+        TABLE_LAYOUT_OBSTACLES,
+        derive_seed(TABLE_LAYOUTS_SEED, run as u64, stream),
+    )
+}
 
 /// One episode's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -123,37 +153,61 @@ pub fn greedy_episode(
 pub struct Stability {
     /// Moving-average window, episodes.
     pub window: usize,
-    /// Allowed distance of the moving average from its final value, reward units.
+    /// Allowed distance of the moving average from its value at the stable episode, reward
+    /// units.
     pub band: f64,
+    /// Episodes after the stable one for which the average must stay in the band.
+    pub horizon: usize,
 }
 
 impl Default for Stability {
-    /// 10 episodes within ±10: one collision (−100 instead of about +40) in the window
-    /// moves the average by 14, so a stable run has stopped colliding.
+    /// 10 episodes within ±10 for 50 episodes: one collision (−100 instead of about +40)
+    /// in the window moves the average by 14, so a stable run has stopped colliding.
     fn default() -> Self {
         Self {
             window: 10,
             band: 10.0,
+            horizon: 50,
         }
     }
 }
 
-/// The 1-based episode from which the moving average stays within the band of its final
-/// value. `None` if the run is shorter than the window.
-pub fn stable_episode(returns: &[f64], s: Stability) -> Option<usize> {
-    if s.window == 0 || returns.len() < s.window {
+/// The 1-based episode from which the run is stable (see [`Stability`]), or `None` if it
+/// is not within the episodes given: censored.
+pub fn stable_episode(episodes: &[NavEpisode], s: Stability) -> Option<usize> {
+    if s.window == 0 || episodes.len() < s.window {
         return None;
     }
-    let averages: Vec<f64> = returns
+    let averages: Vec<f64> = episodes
         .windows(s.window)
-        .map(|w| w.iter().sum::<f64>() / s.window as f64)
+        .map(|w| w.iter().map(|e| e.ret).sum::<f64>() / s.window as f64)
         .collect();
-    let last = *averages.last()?;
-    let mut first = averages.len() - 1;
-    while first > 0 && (averages[first - 1] - last).abs() <= s.band {
-        first -= 1;
+    (0..averages.len().saturating_sub(s.horizon))
+        .find(|&k| {
+            episodes[k..k + s.window]
+                .iter()
+                .all(|e| e.outcome == NavOutcome::Goal)
+                && averages[k..=k + s.horizon]
+                    .iter()
+                    .all(|a| (a - averages[k]).abs() <= s.band)
+        })
+        .map(|k| k + 1)
+}
+
+/// Episodes to stability of runs, some censored, as `"72 ± 30"` over the runs that
+/// stabilised, `"(3 of 20 censored)"` after; the mean, or `None` if every run is censored.
+pub fn stable_summary(stable: &[Option<usize>]) -> (String, Option<f64>) {
+    let done: Vec<f64> = stable.iter().flatten().map(|&e| e as f64).collect();
+    let censored = stable.len() - done.len();
+    if done.is_empty() {
+        return (format!("all {censored} censored"), None);
     }
-    Some(first + 1)
+    let (m, sd) = mean_sd(&done);
+    let mut text = format!("{m:.0} ± {sd:.0}");
+    if censored > 0 {
+        text.push_str(&format!(" ({censored} of {} censored)", stable.len()));
+    }
+    (text, Some(m))
 }
 
 /// One training run's record.
@@ -361,7 +415,7 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
         let w = if row.obstacles == 0 {
             world.clone().without_obstacles()
         } else {
-            world.clone()
+            run_layout(opts, &world, j % opts.runs, "nav-tables-layout")
         };
         let cfg = opts.nav_learner(row_learner(
             alg,
@@ -378,10 +432,11 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             derive_seed(opts.seed, j as u64, "nav-tables"),
         )
         .map(|r| {
-            // A run that never stabilises is censored: counted at the budget, and said so.
-            let stable = stable_episode(&r.returns(), stability);
-            let at = stable.unwrap_or(opts.trials) as f64;
-            (at, r.final_success(10), r, stable.is_none())
+            (
+                stable_episode(&r.episodes, stability),
+                r.final_success(10),
+                r,
+            )
         })
     });
     bar.finish_and_clear();
@@ -405,25 +460,28 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
         ];
         let mut csv_cols = cols.clone();
         for (a, paper) in [(0, row.sarsa), (1, row.q)] {
-            let stable: Vec<f64> = cell(i, a).iter().map(|r| r.0).collect();
+            let stable: Vec<Option<usize>> = cell(i, a).iter().map(|r| r.0).collect();
             let success: Vec<f64> = cell(i, a).iter().map(|r| r.1).collect();
-            let (m, sd) = mean_sd(&stable);
+            let (text, m) = stable_summary(&stable);
             let (s, _) = mean_sd(&success);
-            let censored = cell(i, a).iter().filter(|r| r.3).count();
-            ours[a].push(m);
-            ratios[a].push(m / paper);
+            let censored = stable.iter().filter(|e| e.is_none()).count();
+            // A row where no run stabilised counts at the budget in the group means.
+            let m_or_budget = m.unwrap_or(opts.trials as f64);
+            ours[a].push(m_or_budget);
             cols.push(format!("{paper:.0}"));
-            cols.push(if censored > 0 {
-                format!("{m:.0} ± {sd:.0} ({censored} of {} censored)", opts.runs)
-            } else {
-                format!("{m:.0} ± {sd:.0}")
-            });
-            cols.push(format!("{:.1}×", m / paper));
+            cols.push(text);
+            match m {
+                Some(m) => {
+                    ratios[a].push(m / paper);
+                    cols.push(format!("{:.1}×", m / paper));
+                }
+                None => cols.push("–".into()),
+            }
             cols.push(format!("{:.0} %", s * 100.0));
             csv_cols.extend([
                 format!("{paper}"),
-                format!("{m:.1}"),
-                format!("{sd:.1}"),
+                m.map_or(String::new(), |m| format!("{m:.1}")),
+                censored.to_string(),
                 format!("{s:.3}"),
             ]);
         }
@@ -443,11 +501,11 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
                 "obstacles",
                 "sarsa_paper",
                 "sarsa_stable_mean",
-                "sarsa_stable_sd",
+                "sarsa_censored",
                 "sarsa_final_success",
                 "q_paper",
                 "q_stable_mean",
-                "q_stable_sd",
+                "q_censored",
                 "q_final_success",
             ],
             csv_rows,
@@ -592,21 +650,18 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     // How much the numbers owe to the band: the same runs judged with other bands.
     let mut sensitivity = Vec::new();
     for band in [5.0, 10.0, 25.0, 50.0] {
-        let st = Stability {
-            window: stability.window,
-            band,
-        };
+        let st = Stability { band, ..stability };
         let mut row = vec![format!("±{band}")];
         for a in 0..2 {
             for obstacles in [0, 10] {
-                let v: Vec<f64> = rows
+                let v: Vec<Option<usize>> = rows
                     .iter()
                     .enumerate()
                     .filter(|(_, r)| r.obstacles == obstacles)
                     .flat_map(|(i, _)| cell(i, a).iter())
-                    .map(|r| stable_episode(&r.2.returns(), st).unwrap_or(opts.trials) as f64)
+                    .map(|r| stable_episode(&r.2.episodes, st))
                     .collect();
-                row.push(format!("{:.0}", mean_sd(&v).0));
+                row.push(stable_summary(&v).0);
             }
         }
         sensitivity.push(row);
@@ -663,8 +718,8 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     };
     let ratio_line = format!(
         "Row by row, reflex's episodes over the paper's: Sarsa(λ) {}, Q(λ) {}. A censored run \
-         never stabilised within the budget and counts as the budget, so its row is a lower \
-         bound.",
+         never stabilised within the budget; a row's mean is over the runs that did, so a row \
+         with censored runs is biased low.",
         range(&ratios[0]),
         range(&ratios[1])
     );
@@ -672,14 +727,53 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
     Ok(Section {
         title: "Navigation: Tables 1 and 2 (episodes until the cumulative reward is stable)".into(),
         body: format!(
-            "{} runs of {} episodes per cell; stable = the moving average over {} episodes stays \
-             within ±{} of its final value; reflex columns are mean ± sd, success = share of the \
-             last 10 episodes that reached the goal.\n\n{table}\n{ratio_line}\n\nGroup means (episodes):\n\n{claims}\n\
+            "{} runs of {} episodes per cell; {layouts}; stable = from the first episode whose \
+             {}-episode window all reached the goal and whose moving average then stays within \
+             ±{} for {} episodes; reflex columns are mean ± sd over the runs that stabilised, \
+             success = share of the last 10 episodes that reached the goal.\n\n{table}\n{ratio_line}\n\n\
+             Group means (episodes; a row where every run was censored counts at the budget):\n\n{claims}\n\
              Mean episode of stability over the rows, by the band the definition allows:\n\n{sensitivity}\n\
              Files: `nav_tables.csv`, `nav_fig9_stable_episode.png`, `nav_reward_exp1_exp2.png`.\n",
-            opts.runs, opts.trials, stability.window, stability.band
+            opts.runs,
+            opts.trials,
+            stability.window,
+            stability.band,
+            stability.horizon,
+            layouts = layouts_text(opts),
         ),
     })
+}
+
+/// How the obstacle rows' layouts were chosen, for the report.
+fn layouts_text(opts: &ExperimentOptions) -> String {
+    if opts.world_params.contains_key("obstacles") {
+        "obstacle rows in the layout `--world-param obstacles` gives".into()
+    } else {
+        format!(
+            "each run's obstacle rows in a layout of its own, {TABLE_LAYOUT_OBSTACLES} random \
+             obstacles from seed {TABLE_LAYOUTS_SEED} and the run's index (the same layouts for \
+             every row and algorithm), so a cell is a mean over {} layouts",
+            opts.runs
+        )
+    }
+}
+
+/// Run `run`'s training layout in Table 3 and the other layout its transferred table is
+/// learned in: two random layouts of its own, or, when `--world-param obstacles` names the
+/// training layout, that one and ten random obstacles from [`TRANSFER_LAYOUT_SEED`].
+pub fn transfer_layouts(
+    opts: &ExperimentOptions,
+    world: &NavConfig,
+    run: usize,
+) -> (NavConfig, NavConfig) {
+    let other = if opts.world_params.contains_key("obstacles") {
+        world
+            .clone()
+            .with_random_obstacles(TABLE_LAYOUT_OBSTACLES, TRANSFER_LAYOUT_SEED)
+    } else {
+        run_layout(opts, world, run, "nav-transfer-other")
+    };
+    (run_layout(opts, world, run, "nav-transfer-layout"), other)
 }
 
 /// Table 3's parameters: α 0.1, γ 0.7, ε 0.15, λ 0.8.
@@ -691,12 +785,6 @@ pub fn table3_learner(algorithm: TdAlgorithm) -> TdControlConfig {
 /// learned first in another 10-obstacle layout (ε starts again at 0.15).
 pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
     let world = base_world(opts)?;
-    let other = world
-        .clone()
-        .with_random_obstacles(10, TRANSFER_LAYOUT_SEED);
-    other
-        .resolve_obstacles()
-        .map_err(|e| ExperimentError::Option(e.to_string()))?;
     let algorithms = [TdAlgorithm::SarsaLambda, TdAlgorithm::QLambda];
     let jobs = algorithms.len() * opts.runs;
     let bar = opts.progress(jobs, "nav table 3");
@@ -705,16 +793,11 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
         let alg = algorithms[j / opts.runs];
         let cfg = opts.nav_learner(table3_learner(alg))?;
         let seed = derive_seed(opts.seed, j as u64, "nav-transfer");
-        let zero = train_run(&world, cfg, None, opts.trials, seed)?;
+        let (here, other) = transfer_layouts(opts, &world, j % opts.runs);
+        let zero = train_run(&here, cfg, None, opts.trials, seed)?;
         let pre = train_run(&other, cfg, None, opts.trials, derive_seed(seed, 1, "pre"))?;
-        let moved = train_run(
-            &world,
-            cfg,
-            Some(pre.learner.q().clone()),
-            opts.trials,
-            seed,
-        )?;
-        let s = |r: &NavRun| stable_episode(&r.returns(), stability).unwrap_or(opts.trials) as f64;
+        let moved = train_run(&here, cfg, Some(pre.learner.q().clone()), opts.trials, seed)?;
+        let s = |r: &NavRun| stable_episode(&r.episodes, stability);
         Ok::<_, ExperimentError>((s(&zero), s(&moved), zero, moved))
     });
     bar.finish_and_clear();
@@ -725,23 +808,26 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
     let mut reward = Vec::new();
     for (a, alg) in algorithms.iter().enumerate() {
         let cell = &results[a * opts.runs..(a + 1) * opts.runs];
-        let (zm, zsd) = mean_sd(&cell.iter().map(|r| r.0).collect::<Vec<_>>());
-        let (tm, tsd) = mean_sd(&cell.iter().map(|r| r.1).collect::<Vec<_>>());
+        let zero: Vec<Option<usize>> = cell.iter().map(|r| r.0).collect();
+        let moved: Vec<Option<usize>> = cell.iter().map(|r| r.1).collect();
+        let ((zero_text, zm), (moved_text, tm)) = (stable_summary(&zero), stable_summary(&moved));
+        let censored = |v: &[Option<usize>]| v.iter().filter(|e| e.is_none()).count().to_string();
+        let mean = |m: Option<f64>| m.map_or(String::new(), |m| format!("{m:.1}"));
         rows.push(vec![
             alg.label().to_string(),
             format!("{:.0}", paper[a].0),
-            format!("{zm:.0} ± {zsd:.0}"),
+            zero_text,
             format!("{:.0}", paper[a].1),
-            format!("{tm:.0} ± {tsd:.0}"),
+            moved_text,
         ]);
         csv_rows.push(vec![
             alg.as_str().to_string(),
             paper[a].0.to_string(),
-            format!("{zm:.1}"),
-            format!("{zsd:.1}"),
+            mean(zm),
+            censored(&zero),
             paper[a].1.to_string(),
-            format!("{tm:.1}"),
-            format!("{tsd:.1}"),
+            mean(tm),
+            censored(&moved),
         ]);
         let zero: Vec<&NavRun> = cell.iter().map(|r| &r.2).collect();
         let moved: Vec<&NavRun> = cell.iter().map(|r| &r.3).collect();
@@ -762,10 +848,10 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
                 "algorithm",
                 "zero_paper",
                 "zero_mean",
-                "zero_sd",
+                "zero_censored",
                 "transfer_paper",
                 "transfer_mean",
-                "transfer_sd",
+                "transfer_censored",
             ],
             csv_rows,
         ),
@@ -793,10 +879,14 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
     Ok(Section {
         title: "Navigation: Table 3 (zero Q table against one learned in another layout)".into(),
         body: format!(
-            "α 0.1, γ 0.7, ε 0.15, λ 0.8; {} runs of {} episodes; the transferred table was \
-             learned for {} episodes among 10 random obstacles (seed {TRANSFER_LAYOUT_SEED}), \
-             then ε restarts at 0.15.\n\n{table}\nFiles: `nav_table3.csv`, `nav_table3_reward.png`.\n",
-            opts.runs, opts.trials, opts.trials
+            "α 0.1, γ 0.7, ε 0.15, λ 0.8; {} runs of {} episodes, {layouts}; the transferred \
+             table was learned for {} episodes among 10 other random obstacles, then ε restarts \
+             at 0.15. Mean ± sd over the runs that stabilised.\n\n{table}\n\
+             Files: `nav_table3.csv`, `nav_table3_reward.png`.\n",
+            opts.runs,
+            opts.trials,
+            opts.trials,
+            layouts = layouts_text(opts),
         ),
     })
 }
@@ -1059,16 +1149,19 @@ mod tests {
     fn stable_episodes(exp: usize, alg: TdAlgorithm, runs: u64) -> Vec<f64> {
         let row = paper_rows()[exp - 1];
         let base = NavConfig::default();
-        let world = if row.obstacles == 0 {
-            base.without_obstacles()
-        } else {
-            base
-        };
+        let opts = ExperimentOptions::default();
         let cfg = row_learner(alg, row.alpha, row.gamma, row.epsilon, row.lambda);
         (0..runs)
             .map(|r| {
+                // The tables' protocol: each run in a random layout of its own.
+                let world = if row.obstacles == 0 {
+                    base.clone().without_obstacles()
+                } else {
+                    run_layout(&opts, &base, r as usize, "nav-tables-layout")
+                };
                 let run = train_run(&world, cfg, None, 500, derive_seed(7, r, "findings")).unwrap();
-                stable_episode(&run.returns(), Stability::default()).unwrap_or(500) as f64
+                // A censored run counts at the budget: a lower bound.
+                stable_episode(&run.episodes, Stability::default()).unwrap_or(500) as f64
             })
             .collect()
     }
@@ -1108,6 +1201,36 @@ mod tests {
         );
     }
 
+    /// Table 3's finding, as a head start: a table learned among other obstacles reaches
+    /// the goal more often in the first 20 episodes than a zero table, by more than twice
+    /// the standard error, over 30 runs each in layouts of their own.
+    #[test]
+    fn a_table_learned_in_another_layout_gives_a_head_start() {
+        let opts = ExperimentOptions::default();
+        let base = NavConfig::default();
+        let cfg = table3_learner(TdAlgorithm::SarsaLambda);
+        let early_goals = |r: &NavRun| {
+            r.episodes[..20]
+                .iter()
+                .filter(|e| e.outcome == NavOutcome::Goal)
+                .count() as f64
+        };
+        let (mut zero, mut moved) = (Vec::new(), Vec::new());
+        for run in 0..30 {
+            let (here, other) = transfer_layouts(&opts, &base, run);
+            let seed = derive_seed(11, run as u64, "transfer-finding");
+            let pre = train_run(&other, cfg, None, 300, derive_seed(seed, 1, "pre")).unwrap();
+            zero.push(early_goals(&train_run(&here, cfg, None, 20, seed).unwrap()));
+            let q = Some(pre.learner.q().clone());
+            moved.push(early_goals(&train_run(&here, cfg, q, 20, seed).unwrap()));
+        }
+        // More goals is better: the zero table is the "slower" one.
+        let (z, m) = (mean_sd(&zero).0, mean_sd(&moved).0);
+        eprintln!("goals in the first 20 episodes: zero table {z:.1}, transferred {m:.1}");
+        let negate = |v: &[f64]| v.iter().map(|x| -x).collect::<Vec<_>>();
+        assert_slower(&negate(&zero), &negate(&moved), "transfer");
+    }
+
     #[test]
     fn the_paper_rows_are_the_full_factorial() {
         let rows = paper_rows();
@@ -1125,15 +1248,58 @@ mod tests {
         assert_eq!(rows[31].q, 259.0);
     }
 
+    fn episodes(runs: &[(usize, f64, NavOutcome)]) -> Vec<NavEpisode> {
+        runs.iter()
+            .flat_map(|&(n, ret, outcome)| {
+                std::iter::repeat_n(
+                    NavEpisode {
+                        ret,
+                        steps: 40,
+                        outcome,
+                    },
+                    n,
+                )
+            })
+            .collect()
+    }
+
     #[test]
-    fn stability_is_where_the_average_settles() {
-        let mut r = vec![-500.0; 30];
-        r.extend(vec![40.0; 50]);
-        assert_eq!(stable_episode(&r, Stability::default()), Some(31));
-        // A late collision pulls the average out of the band again.
-        r[60] = -120.0;
-        assert_eq!(stable_episode(&r, Stability::default()), Some(62));
-        assert_eq!(stable_episode(&r[..5], Stability::default()), None);
+    fn stability_is_where_the_average_settles_and_does_not_depend_on_the_budget() {
+        use NavOutcome::{Collision, Goal};
+        let s = Stability::default();
+        let r = episodes(&[(30, -500.0, Collision), (100, 40.0, Goal)]);
+        assert_eq!(stable_episode(&r, s), Some(31));
+        // Episode 31's window and the 50 after it end at episode 90; the budget beyond that
+        // changes nothing, and a budget short of it censors the run.
+        assert_eq!(stable_episode(&r[..90], s), Some(31));
+        assert_eq!(stable_episode(&r[..89], s), None);
+        // A collision within the horizon pulls the average out of the band again.
+        let mut late = r.clone();
+        late[60] = NavEpisode {
+            ret: -120.0,
+            steps: 3,
+            outcome: Collision,
+        };
+        assert_eq!(stable_episode(&late, s), Some(62));
+        // A plateau of collisions is not stability.
+        assert_eq!(
+            stable_episode(&episodes(&[(200, -100.0, Collision)]), s),
+            None
+        );
+        assert_eq!(stable_episode(&r[..5], s), None);
+    }
+
+    #[test]
+    fn censored_runs_are_counted_apart() {
+        let (text, mean) = stable_summary(&[Some(20), None, Some(40)]);
+        assert_eq!(
+            (text.as_str(), mean),
+            ("30 ± 14 (1 of 3 censored)", Some(30.0))
+        );
+        assert_eq!(
+            stable_summary(&[None, None]),
+            ("all 2 censored".into(), None)
+        );
     }
 
     #[test]
