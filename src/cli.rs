@@ -225,7 +225,7 @@ pub(crate) struct EvalArgs {
 struct ExperimentArgs {
     /// learning-curve, start-distributions, table1, cases, partitions (the trailer papers);
     /// nav-tables, nav-transfer, nav-test (the navigation paper); nav (all three);
-    /// turtlebot-stages (the DQN papers, not in all); or all.
+    /// turtlebot-stages, dqn-curves (the DQN papers, not in all); or all.
     name: String,
     /// Independent runs per curve (and trained copies for table1).
     #[arg(long, default_value_t = 100)]
@@ -245,6 +245,9 @@ struct ExperimentArgs {
     /// experiments take the first.
     #[arg(long, value_parser = parse_seeds)]
     seeds: Option<SeedList>,
+    /// The TurtleBot3 stages `turtlebot-stages` trains, e.g. `3` or `1-2` (default: 1-4).
+    #[arg(long, value_parser = parse_seeds)]
+    stages: Option<SeedList>,
     /// Worker threads (default: every CPU).
     #[arg(long)]
     threads: Option<usize>,
@@ -488,7 +491,8 @@ fn param_table(flag: &str, items: &[String]) -> anyhow::Result<toml::Table> {
     Ok(table)
 }
 
-/// Seeds as `--seeds` gives them (a newtype, so clap takes the list as one value).
+/// Numbers as `--seeds` or `--stages` gives them (a newtype, so clap takes the list as one
+/// value).
 #[derive(Debug, Clone)]
 struct SeedList(Vec<u64>);
 
@@ -531,6 +535,10 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
             .or_else(|| args.seeds.as_ref().and_then(|s| s.0.first().copied()))
             .unwrap_or(1),
         trailer_seeds,
+        turtle_stages: args.stages.as_ref().map_or_else(
+            || vec![1, 2, 3, 4],
+            |s| s.0.iter().map(|&n| n as usize).collect(),
+        ),
         threads: args
             .threads
             .unwrap_or_else(reflex_experiments::parallel::default_threads),
@@ -539,7 +547,7 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
         world_params: param_table("--world-param", &args.world_params)?,
     };
     use reflex_experiments::navigation::{self, NAV_EXPERIMENTS};
-    use reflex_experiments::turtlebot_stages;
+    use reflex_experiments::{dqn_curves, turtlebot_stages};
     // `all` is the tabular papers' (seconds each); the DQN stages take minutes per copy.
     let all: Vec<&str> = paper::EXPERIMENTS
         .iter()
@@ -549,7 +557,7 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     let known: Vec<&str> = all
         .iter()
         .copied()
-        .chain([turtlebot_stages::NAME])
+        .chain([turtlebot_stages::NAME, dqn_curves::NAME])
         .collect();
     let names: Vec<&str> = match args.name.as_str() {
         "all" => all,
@@ -584,6 +592,8 @@ fn experiment(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
             navigation::run(name, &opts, &out)?
         } else if name == turtlebot_stages::NAME {
             turtlebot_stages::run(&opts, &out)?
+        } else if name == dqn_curves::NAME {
+            dqn_curves::run(&opts, &out)?
         } else {
             paper::run(name, &opts, &out)?
         });

@@ -203,3 +203,89 @@ fn a_dqn_learner_is_hot_swapped_with_its_weights() {
         last["state"]["updates"].as_u64().unwrap() > handed["state"]["updates"].as_u64().unwrap()
     );
 }
+
+/// The obstacle-avoidance paper's settings through the graph: its ±2 reward, its 8-sector
+/// state of a 360-sample scan and its three actions give a 10 → 3 network, and the
+/// recorded rewards are the paper's values only.
+#[test]
+fn the_obstacle_avoidance_papers_reward_and_state_run_through_the_graph() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = launch(
+        &[
+            "turtlebot-stage2",
+            "--learner",
+            "dqn",
+            "--trials",
+            "30",
+            "--set",
+            "sim.reward=\"jaradat\"",
+            "--set",
+            "sim.beams=360",
+            "--set",
+            "sim.actions=3",
+            "--set",
+            "learner.scan_sectors=8",
+        ],
+        &domain("tbj"),
+        &out,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ckpt = json(&out.join("checkpoints/learner.json"));
+    assert_eq!(ckpt["state"]["sizes"], serde_json::json!([10, 64, 64, 3]));
+    let rec = read_mcap(&out.join("recording.mcap"), true);
+    let states: Vec<TurtleState> = common::all(&rec["/turtlebot/state"]);
+    assert_eq!(states[0].beam_count, 360);
+    let mut seen = std::collections::BTreeSet::new();
+    for st in &states {
+        assert!(
+            [-2.0, -1.0, 0.0, 1.0, 2.0].contains(&st.reward),
+            "reward {} at tick {}",
+            st.reward,
+            st.header.tick
+        );
+        seen.insert(st.reward as i64);
+    }
+    // Collisions and moves in and out of the non-safe zone all happen in 30 attempts.
+    for r in [-2, -1, 1] {
+        assert!(seen.contains(&r), "no reward {r} in {seen:?}");
+    }
+}
+
+/// `reflex experiment dqn-curves` on one seed: both settings' cumulative reward rises over
+/// the paper's 110 episodes, as its Fig. 4 says, and so does the average max Q.
+#[test]
+fn the_gazebo_papers_curves_rise_over_110_episodes_for_both_settings() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("curves");
+    let o = reflex()
+        .args(["experiment", "dqn-curves", "--runs", "1", "-q", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(out.join("dqn_curves.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 2 * 110);
+    for setting in [0.0, 1.0] {
+        let mean = |col: usize, from: f64, to: f64| {
+            let v: Vec<f64> = rows
+                .iter()
+                .filter(|r| r[0] == setting && r[2] >= from && r[2] <= to)
+                .map(|r| r[col])
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        let (early, late) = (mean(3, 1.0, 10.0), mean(3, 101.0, 110.0));
+        assert!(late > early + 1000.0, "setting {setting}: reward {early} -> {late}");
+        let (q_early, q_late) = (mean(4, 1.0, 10.0), mean(4, 101.0, 110.0));
+        assert!(q_late > q_early + 50.0, "setting {setting}: max Q {q_early} -> {q_late}");
+    }
+    for png in ["dqn_curves_reward.png", "dqn_curves_max_q.png"] {
+        assert!(std::fs::metadata(out.join(png)).unwrap().len() > 10_000, "{png}");
+    }
+}

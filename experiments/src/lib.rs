@@ -6,6 +6,7 @@
 //! [`navigation`] the navigation paper's,
 //! and [`report`] / [`plot`] write their CSV, Markdown and PNG output.
 
+pub mod dqn_curves;
 pub mod episode;
 pub mod navigation;
 pub mod paper;

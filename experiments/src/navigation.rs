@@ -386,21 +386,6 @@ fn curve(runs: &[&NavRun]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn y_range(series: &[Series]) -> std::ops::Range<f64> {
-    let (lo, hi) = series
-        .iter()
-        .flat_map(|s| s.points.iter().map(|p| p.1))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
-            (lo.min(y), hi.max(y))
-        });
-    if lo.is_finite() && hi > lo {
-        let pad = (hi - lo) * 0.05;
-        lo - pad..hi + pad
-    } else {
-        -1.0..1.0
-    }
-}
-
 /// Tables 1 and 2: every row, both algorithms, `opts.runs` runs of `opts.trials` episodes.
 pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
     let rows = paper_rows();
@@ -643,7 +628,7 @@ pub fn tables(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experimen
             opts.runs
         ),
         ("episode", 1.0..opts.trials as f64),
-        ("cumulative reward", y_range(&reward)),
+        ("cumulative reward", plot::y_range(&reward)),
         &reward,
     )?;
 
@@ -863,7 +848,7 @@ pub fn transfer(opts: &ExperimentOptions, out: &Path) -> Result<Section, Experim
             opts.runs
         ),
         ("episode", 1.0..opts.trials as f64),
-        ("cumulative reward", y_range(&reward)),
+        ("cumulative reward", plot::y_range(&reward)),
         &reward,
     )?;
     let table = markdown_table(

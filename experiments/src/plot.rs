@@ -278,3 +278,19 @@ pub fn arena_paths(
         .map_err(|x| e(&x))?;
     root.present().map_err(|x| e(&x))
 }
+
+/// A y axis range that holds every point of `series`, padded by 5 %.
+pub fn y_range(series: &[Series]) -> std::ops::Range<f64> {
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
+            (lo.min(y), hi.max(y))
+        });
+    if lo.is_finite() && hi > lo {
+        let pad = (hi - lo) * 0.05;
+        lo - pad..hi + pad
+    } else {
+        -1.0..1.0
+    }
+}

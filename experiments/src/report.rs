@@ -29,6 +29,8 @@ pub struct ExperimentOptions {
     /// runs) once per seed, and the report gives the mean ± sd over seeds. The default,
     /// [`crate::paper::REPORTING_SEEDS`], was never used to tune anything.
     pub trailer_seeds: Vec<u64>,
+    /// The TurtleBot3 stages `turtlebot-stages` trains (1–4, all by default).
+    pub turtle_stages: Vec<usize>,
     /// Worker threads.
     pub threads: usize,
     /// No progress bars.
@@ -64,6 +66,7 @@ impl Default for ExperimentOptions {
             episodes: 1000,
             seed: 1,
             trailer_seeds: crate::paper::REPORTING_SEEDS.to_vec(),
+            turtle_stages: vec![1, 2, 3, 4],
             threads: default_threads(),
             quiet: false,
             learner_params: toml::Table::new(),
@@ -96,6 +99,11 @@ impl ExperimentOptions {
         if self.trailer_seeds.is_empty() {
             return Err(ExperimentError::Option(
                 "--seeds must name at least one seed".into(),
+            ));
+        }
+        if self.turtle_stages.is_empty() {
+            return Err(ExperimentError::Option(
+                "--stages must name at least one stage".into(),
             ));
         }
         Ok(())
@@ -151,6 +159,19 @@ impl ExperimentOptions {
     pub fn world(&self, base: TrailerConfig) -> Result<TrailerConfig, ExperimentError> {
         merged(&base, &self.world_params)
             .map_err(|e| ExperimentError::Option(format!("--world-param: {e}")))
+    }
+
+    /// A DQN learner with `--learner-param` overrides.
+    pub fn dqn_learner(
+        &self,
+        base: reflex_learners::dqn_node::DqnNodeConfig,
+    ) -> Result<reflex_learners::dqn_node::DqnNodeConfig, ExperimentError> {
+        use reflex_learners::dqn_node::DqnNodeConfig;
+        use reflex_runtime::role::Params;
+        DqnNodeConfig::check_keys(&self.learner_params)
+            .and_then(|_| merged(&base, &self.learner_params))
+            .and_then(|c: DqnNodeConfig| Params::validate(&c).map(|_| c))
+            .map_err(|e| ExperimentError::Option(format!("--learner-param: {e}")))
     }
 
     /// A TurtleBot3 world with `--world-param` overrides.

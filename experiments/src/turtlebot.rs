@@ -139,6 +139,17 @@ pub fn train(
     trials: Option<u32>,
 ) -> Result<(DqnLearner<TurtleState>, LoopTally), String> {
     let mut lp = TurtleLoop::new(world.clone(), seed, supervisor)?;
+    let mut dqn = fresh_learner(&mut lp, learner, seed)?;
+    let tally = lp.run(steps, trials, |s| Ok(dqn.on_state(s)?.action))?;
+    Ok((dqn, tally))
+}
+
+/// A new learning DQN sized for `lp`'s states, its weights drawn from `seed + 1`.
+pub fn fresh_learner(
+    lp: &mut TurtleLoop,
+    learner: &DqnNodeConfig,
+    seed: u64,
+) -> Result<DqnLearner<TurtleState>, String> {
     let first = *lp.state();
     let agent = DqnAgent::new(
         learner.agent_config(),
@@ -147,9 +158,7 @@ pub fn train(
         seed.wrapping_add(1),
     )
     .map_err(|e| e.to_string())?;
-    let mut dqn = DqnLearner::new(agent, learner.inputs(), true);
-    let tally = lp.run(steps, trials, |s| Ok(dqn.on_state(s)?.action))?;
-    Ok((dqn, tally))
+    Ok(DqnLearner::new(agent, learner.inputs(), true))
 }
 
 /// Runs `episodes` one-goal episodes with `choose` picking actions (as `reflex eval`).

@@ -62,6 +62,11 @@ fn node_params<T: serde::de::DeserializeOwned>(
 
 /// Stage `stage`'s settings, read from its built-in graph.
 pub fn stage_settings(stage: usize) -> Result<StageSettings, ExperimentError> {
+    if !(1..=4).contains(&stage) {
+        return Err(ExperimentError::Option(format!(
+            "--stages: {stage} is not a stage; expected 1 to 4"
+        )));
+    }
     let (graph, text) = reflex_turtlebot::STAGE_GRAPHS[stage - 1];
     let file: toml::Table = text
         .parse()
@@ -134,9 +139,16 @@ fn stat(v: &[f64]) -> String {
 /// Runs the experiment: every stage, `opts.runs` copies, each tested on
 /// `opts.episodes` episodes with and without the shield.
 pub fn run(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentError> {
-    let stages: Vec<StageSettings> = (1..=4).map(stage_settings).collect::<Result<_, _>>()?;
-    // A bad --world-param is named once, before anything trains.
-    opts.turtle_world(stages[0].world.clone())?;
+    let mut stages: Vec<StageSettings> = opts
+        .turtle_stages
+        .iter()
+        .map(|&n| stage_settings(n))
+        .collect::<Result<_, _>>()?;
+    // A bad --world-param or --learner-param is named once, before anything trains.
+    for s in &mut stages {
+        opts.turtle_world(s.world.clone())?;
+        s.learner = opts.dqn_learner(s.learner.clone())?;
+    }
     let jobs = stages.len() * opts.runs;
     let bar = opts.progress(jobs, NAME);
     let results = run_jobs(jobs, opts.threads, &bar, |i| {
@@ -160,8 +172,9 @@ pub fn run(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentEr
                 mean_sd(&copies.iter().map(|c| f(c) as f64).collect::<Vec<_>>()).0
             )
         };
+        let stage = opts.turtle_stages[k];
         rows.push(vec![
-            format!("{}", k + 1),
+            format!("{stage}"),
             format!("{}", s.trials),
             mean(|c| c.training.steps),
             stat(&rate(|c| &c.training)),
@@ -173,7 +186,7 @@ pub fn run(opts: &ExperimentOptions, out: &Path) -> Result<Section, ExperimentEr
         ]);
         for (run, c) in copies.iter().enumerate() {
             lines.push(vec![
-                format!("{}", k + 1),
+                format!("{stage}"),
                 run.to_string(),
                 c.training.steps.to_string(),
                 format!("{:.4}", c.training.success_rate()),

@@ -14,8 +14,9 @@ use serde::{Deserialize, Serialize};
 use reflex_runtime::checkpoint::Checkpointable;
 
 use crate::mlp::{Activations, Mlp, MlpError};
+use crate::n_step::NStepReturns;
 use crate::optimizer::{Optimizer, OptimizerKind};
-use crate::replay::{ReplayBuffer, TransitionRef};
+use crate::replay::ReplayBuffer;
 
 /// The regression loss on the TD error.
 #[derive(
@@ -66,6 +67,9 @@ pub struct DqnConfig {
     pub loss: DqnLoss,
     /// Clip the gradient's global L2 norm to this (unset: no clipping).
     pub grad_clip: Option<f32>,
+    /// Rewards summed per stored transition before bootstrapping (1: one-step DQN, as
+    /// ROBOTIS; n > 1: n-step returns).
+    pub n_step: usize,
 }
 
 impl Default for DqnConfig {
@@ -86,6 +90,7 @@ impl Default for DqnConfig {
             epsilon_min: 0.05,
             loss: DqnLoss::Mse,
             grad_clip: None,
+            n_step: 1,
         }
     }
 }
@@ -162,6 +167,9 @@ impl DqnConfig {
                 return bad(format!("{name} = {v}: must be in [0, 1]"));
             }
         }
+        if !(1..=64).contains(&self.n_step) {
+            return bad(format!("n_step = {}: must be in 1..=64", self.n_step));
+        }
         if let Some(c) = self.grad_clip {
             if !(c.is_finite() && c > 0.0) {
                 return bad(format!("grad_clip = {c}: must be a positive number"));
@@ -222,6 +230,7 @@ pub struct DqnAgent {
     target: Mlp,
     optimizer: Optimizer,
     replay: ReplayBuffer,
+    n_step: NStepReturns,
     rng: ChaCha8Rng,
     epsilon: f64,
     episodes: u32,
@@ -286,6 +295,7 @@ impl DqnAgent {
         );
         Ok(Self {
             replay: ReplayBuffer::new(inputs, config.replay_capacity),
+            n_step: NStepReturns::new(config.n_step, config.gamma),
             epsilon: config.epsilon,
             config,
             online,
@@ -344,6 +354,7 @@ impl DqnAgent {
         }
         Ok(Self {
             replay: ReplayBuffer::new(inputs, state.config.replay_capacity),
+            n_step: NStepReturns::new(state.config.n_step, state.config.gamma),
             rng: ChaCha8Rng::seed_from_u64(seed ^ (u64::from(state.episodes) << 32)),
             epsilon: state.epsilon,
             config: state.config,
@@ -454,13 +465,12 @@ impl DqnAgent {
         next: &[f32],
         terminal: bool,
     ) -> Option<f64> {
-        self.replay.push(TransitionRef {
-            state,
-            action: action.min(self.actions() - 1),
-            reward: reward as f32,
-            next,
-            terminal,
-        });
+        let action = action.min(self.actions() - 1);
+        let replay = &mut self.replay;
+        self.n_step
+            .push(state, action, reward as f32, next, terminal, |t| {
+                replay.push(t)
+            });
         self.steps += 1;
         let mut loss = None;
         if self.replay.len() >= self.config.train_start.max(1)
@@ -492,7 +502,6 @@ impl DqnAgent {
         // Targets first: the online forward pass below must stay last for backward.
         let next_q = self.target.forward(&s.nexts, n, &mut s.acts_next);
         s.targets.clear();
-        let gamma = self.config.gamma;
         if self.config.double {
             let online_next = self.online.forward(&s.nexts, n, &mut s.acts_online_next);
             for (row, &i) in s.indices.iter().enumerate() {
@@ -503,7 +512,7 @@ impl DqnAgent {
                 } else {
                     next_q[row * k + pick]
                 };
-                s.targets.push(t.reward + gamma * v);
+                s.targets.push(t.reward + t.discount * v);
             }
         } else {
             for (row, &i) in s.indices.iter().enumerate() {
@@ -513,7 +522,7 @@ impl DqnAgent {
                     .copied()
                     .fold(f32::NEG_INFINITY, f32::max);
                 let v = if t.terminal { 0.0 } else { best };
-                s.targets.push(t.reward + gamma * v);
+                s.targets.push(t.reward + t.discount * v);
             }
         }
         let q = self.online.forward(&s.states, n, &mut s.acts);
@@ -554,8 +563,17 @@ impl DqnAgent {
         loss
     }
 
-    /// Ends an episode: ε decays, and the episode's statistics are returned and reset.
+    /// Starts an episode: steps still waiting for n-step rewards from an episode whose end
+    /// was never seen are dropped, so no transition spans two episodes.
+    pub fn start_episode(&mut self) {
+        self.n_step.clear();
+    }
+
+    /// Ends an episode: steps waiting for n-step rewards are stored, bootstrapping from
+    /// the last state; ε decays, and the episode's statistics are returned and reset.
     pub fn end_episode(&mut self) -> EpisodeStats {
+        let replay = &mut self.replay;
+        self.n_step.end_episode(|t| replay.push(t));
         self.episodes += 1;
         self.epsilon = (self.epsilon * self.config.epsilon_decay).max(self.config.epsilon_min);
         let e = std::mem::take(&mut self.episode);
@@ -582,7 +600,7 @@ mod tests {
     /// A corridor of `n` cells, one-hot states: action 1 moves right, 0 left; the right
     /// end pays 1 and ends the episode. Q* (γ = 0.9) for "right" at distance d from the
     /// end is 0.9^(d−1).
-    fn corridor_run(double: bool) -> DqnAgent {
+    fn corridor_run(double: bool, n_step: usize) -> DqnAgent {
         let n = 5;
         let one_hot = |i: usize| {
             let mut v = vec![0.0f32; n];
@@ -597,6 +615,7 @@ mod tests {
             batch_size: 32,
             target_update: 50,
             epsilon_decay: 0.9,
+            n_step,
             ..DqnConfig::default()
         };
         let mut agent = DqnAgent::new(cfg, n, 2, 3).unwrap();
@@ -624,8 +643,9 @@ mod tests {
 
     #[test]
     fn learns_the_values_of_a_corridor() {
-        for double in [false, true] {
-            let mut agent = corridor_run(double);
+        // One-step DQN, Double DQN and 3-step returns find the same values.
+        for (double, n_step) in [(false, 1), (true, 1), (false, 3)] {
+            let mut agent = corridor_run(double, n_step);
             for d in 1..5usize {
                 let mut s = vec![0.0f32; 5];
                 s[4 - d] = 1.0;
@@ -633,7 +653,7 @@ mod tests {
                 let want = 0.9f32.powi(d as i32 - 1);
                 assert!(
                     (q[1] - want).abs() < 0.1,
-                    "double {double}: d {d}: {q:?} want {want}"
+                    "double {double}, n {n_step}: d {d}: {q:?} want {want}"
                 );
                 assert_eq!(agent.greedy(&s), 1);
             }
@@ -642,7 +662,7 @@ mod tests {
 
     #[test]
     fn checkpoints_round_trip_and_check_the_shape() {
-        let agent = corridor_run(false);
+        let agent = corridor_run(false, 1);
         let state = agent.state();
         let json = serde_json::to_string(&state).unwrap();
         let back: DqnState = serde_json::from_str(&json).unwrap();

@@ -75,6 +75,11 @@ pub struct DqnNodeConfig {
     /// ROBOTIS's state. One scan is not Markov in stage 3, where the cylinders orbit
     /// faster than the robot drives.
     pub scan_deltas: bool,
+    /// The obstacle-avoidance paper's state: the scan pooled into this many sectors, each
+    /// its nearest return (the paper: 8 "regions" of the 360° scan), then the goal's
+    /// bearing and distance, and nothing else (TurtleBot3: no nearest-return pair). Unset:
+    /// every beam, ROBOTIS's state.
+    pub scan_sectors: Option<usize>,
     /// Start from this checkpoint instead of fresh weights.
     pub checkpoint: Option<PathBuf>,
     /// `false` freezes the network: greedy actions, no training.
@@ -88,6 +93,7 @@ impl Default for DqnNodeConfig {
             dqn: DqnConfig::default(),
             normalize_inputs: true,
             scan_deltas: false,
+            scan_sectors: None,
             checkpoint: None,
             learning: true,
         }
@@ -108,11 +114,17 @@ impl DqnNodeConfig {
         FeatureOptions {
             normalize: self.normalize_inputs,
             range_deltas: self.scan_deltas,
+            range_sectors: self.scan_sectors,
         }
     }
 
     fn validate(&self) -> Result<(), String> {
         self.agent_config().validate().map_err(|e| e.to_string())?;
+        if let Some(n) = self.scan_sectors
+            && !(1..=360).contains(&n)
+        {
+            return Err(format!("scan_sectors = {n}: must be in 1..=360"));
+        }
         if let Some(path) = &self.checkpoint {
             checkpoint::load::<DqnState>(path).map_err(|e| e.to_string())?;
         }
@@ -220,6 +232,7 @@ impl<S: FeatureTask> DqnLearner<S> {
         if s.step() == 0 {
             // A new episode: the last one's final transition went in on its last tick.
             self.pending = None;
+            self.agent.start_episode();
         }
         let over = s.episode_over();
         if !self.learning {
@@ -252,6 +265,7 @@ pub const PARAM_KEYS: &[&str] = &[
     "variant",
     "normalize_inputs",
     "scan_deltas",
+    "scan_sectors",
     "checkpoint",
     "learning",
     "double",
@@ -269,6 +283,7 @@ pub const PARAM_KEYS: &[&str] = &[
     "epsilon_min",
     "loss",
     "grad_clip",
+    "n_step",
 ];
 
 impl Params for DqnNodeConfig {
@@ -478,6 +493,7 @@ mod tests {
         // The key list is exactly what the config serializes (every option set).
         let full = DqnNodeConfig {
             checkpoint: Some("c.json".into()),
+            scan_sectors: Some(8),
             dqn: DqnConfig {
                 grad_clip: Some(1.0),
                 ..DqnConfig::default()

@@ -19,6 +19,7 @@ pub mod eligibility;
 pub mod hougen;
 pub mod hougen_node;
 pub mod mlp;
+pub mod n_step;
 pub mod optimizer;
 pub mod output;
 pub mod partition;

@@ -16,6 +16,9 @@ pub struct TransitionRef<'a> {
     pub next: &'a [f32],
     /// Whether `next` is terminal (no value after it).
     pub terminal: bool,
+    /// What `next`'s value is multiplied by in the target: γ for a one-step transition,
+    /// γⁿ for an n-step one.
+    pub discount: f32,
 }
 
 /// The buffer. Storage is allocated once, at `capacity`, so its memory is fixed.
@@ -30,6 +33,7 @@ pub struct ReplayBuffer {
     actions: Vec<u32>,
     rewards: Vec<f32>,
     terminals: Vec<bool>,
+    discounts: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -46,6 +50,7 @@ impl ReplayBuffer {
             actions: vec![0; capacity],
             rewards: vec![0.0; capacity],
             terminals: vec![false; capacity],
+            discounts: vec![0.0; capacity],
         }
     }
 
@@ -80,6 +85,7 @@ impl ReplayBuffer {
         self.actions[i] = t.action as u32;
         self.rewards[i] = t.reward;
         self.terminals[i] = t.terminal;
+        self.discounts[i] = t.discount;
         self.next_slot = (i + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -99,6 +105,7 @@ impl ReplayBuffer {
             reward: self.rewards[slot],
             next: &self.nexts[slot * w..(slot + 1) * w],
             terminal: self.terminals[slot],
+            discount: self.discounts[slot],
         }
     }
 
@@ -132,6 +139,7 @@ mod tests {
                 reward: v as f32,
                 next: &n,
                 terminal: v == 4,
+                discount: 0.9,
             });
         }
         assert_eq!(b.len(), 3);

@@ -47,6 +47,9 @@ pub struct FeatureOptions {
     pub normalize: bool,
     /// Append the change of each range reading since the last step.
     pub range_deltas: bool,
+    /// Pool the range readings into this many sectors, each its nearest reading, instead
+    /// of every reading (the task says what goes with them); `None`: every reading.
+    pub range_sectors: Option<usize>,
 }
 
 /// An [`EpisodicTask`] observed as a vector of real inputs, for function approximators.

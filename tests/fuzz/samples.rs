@@ -281,6 +281,7 @@ pub fn turtle_property(
     let inputs = FeatureOptions {
         normalize: true,
         range_deltas: true,
+        range_sectors: None,
     };
     let base = turtle_base();
     let width = input_width(&base, inputs);

@@ -310,11 +310,29 @@ impl EpisodicTask for TurtleState {
     }
 }
 
+/// The nearest return in each of `n` equal sectors of `scan`, sector `k` centred on
+/// beam direction `k · 360°/n` (sector 0 straight ahead), each beam in the sector whose
+/// centre is nearest it.
+pub fn scan_sectors(scan: &[f32], n: usize, out: &mut Vec<f32>) {
+    let (beams, n) = (scan.len(), n.clamp(1, scan.len().max(1)));
+    let start = out.len();
+    out.resize(start + n, f32::INFINITY);
+    for (i, &r) in scan.iter().enumerate() {
+        let k = ((2 * i * n + beams) / (2 * beams)) % n;
+        out[start + k] = out[start + k].min(r);
+    }
+}
+
 /// ROBOTIS's state vector: the scan, the goal's bearing and distance, and in stages 2–4
-/// the nearest return's range and beam index (26 or 28 values with 24 beams).
+/// the nearest return's range and beam index (26 or 28 values with 24 beams). With
+/// [`FeatureOptions::range_sectors`], the obstacle-avoidance paper's: the sectors' nearest
+/// returns, the goal's bearing and distance (10 values with 8 sectors).
 impl FeatureTask for TurtleState {
-    fn feature_width(&self, _: FeatureOptions) -> usize {
-        self.scan().len() + 2 + if self.stage >= 2 { 2 } else { 0 }
+    fn feature_width(&self, o: FeatureOptions) -> usize {
+        match o.range_sectors {
+            Some(n) => n.clamp(1, self.scan().len().max(1)) + 2,
+            None => self.scan().len() + 2 + if self.stage >= 2 { 2 } else { 0 },
+        }
     }
 
     fn features(&self, o: FeatureOptions, out: &mut Vec<f32>) {
@@ -323,7 +341,14 @@ impl FeatureTask for TurtleState {
         } else {
             1.0
         };
-        out.extend(self.scan().iter().map(|r| r / max));
+        let first = out.len();
+        match o.range_sectors {
+            Some(n) => scan_sectors(self.scan(), n, out),
+            None => out.extend_from_slice(self.scan()),
+        }
+        for r in &mut out[first..] {
+            *r /= max;
+        }
         let pi = if o.normalize {
             std::f32::consts::PI
         } else {
@@ -331,7 +356,7 @@ impl FeatureTask for TurtleState {
         };
         out.push(self.goal_heading as f32 / pi);
         out.push(self.goal_distance as f32 / max);
-        if self.stage >= 2 {
+        if self.stage >= 2 && o.range_sectors.is_none() {
             out.push(self.nearest_range as f32 / max);
             let beams = if o.normalize {
                 self.beam_count.max(1) as f32
@@ -444,6 +469,7 @@ mod tests {
         let plain = |normalize| FeatureOptions {
             normalize,
             range_deltas: false,
+            range_sectors: None,
         };
         let mut x = Vec::new();
         fill_inputs(&s, plain(true), None, &mut x);
@@ -457,6 +483,7 @@ mod tests {
         let with = FeatureOptions {
             normalize: true,
             range_deltas: true,
+            range_sectors: None,
         };
         s.stage = 1;
         assert_eq!(input_width(&s, with), 50);
@@ -470,5 +497,37 @@ mod tests {
         assert_eq!(s.command(0).angular_velocity, 1.5);
         assert_eq!(s.command(3).angular_velocity, -0.75);
         assert_eq!(s.command(2).linear_velocity, 0.15);
+        // The obstacle-avoidance paper's state: 8 sectors, bearing, distance; no nearest
+        // pair even in stage 2.
+        let sectors = FeatureOptions {
+            range_sectors: Some(8),
+            ..plain(true)
+        };
+        s.stage = 2;
+        s.ranges[..24].fill(3.5);
+        s.ranges[23] = 0.7; // 15° right: sector 0, straight ahead
+        s.ranges[2] = 1.4; // 30° left: sector 1
+        fill_inputs(&s, sectors, None, &mut x);
+        assert_eq!(x.len(), 10);
+        let want = [0.2, 0.4, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.5];
+        assert!(
+            x.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6),
+            "{x:?}"
+        );
+    }
+
+    #[test]
+    fn sectors_split_the_circle_evenly_with_sector_0_ahead() {
+        let scan: Vec<f32> = (0..360).map(|i| i as f32).collect();
+        let mut out = Vec::new();
+        scan_sectors(&scan, 8, &mut out);
+        // Sector 0 spans −22°..22° (beams 338..359 and 0..22): its nearest is beam 0.
+        assert_eq!(out[0], 0.0);
+        // Sector 1 is centred on 45°: beams 23..67.
+        assert_eq!(out[1], 23.0);
+        assert_eq!(out[7], 293.0);
+        let mut one = Vec::new();
+        scan_sectors(&[3.0, 1.0, 2.0], 1, &mut one);
+        assert_eq!(one, [1.0]);
     }
 }

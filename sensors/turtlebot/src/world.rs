@@ -155,6 +155,26 @@ pub enum TurtleReward {
     /// Progress: 100 × the metres gained on the goal this step (+3 for a full step
     /// straight at it), so facing the goal pays nothing unless the robot gets nearer.
     Progress,
+    /// The obstacle-avoidance paper's scheme, Jaradat et al. (2011) ([`jaradat_reward`]):
+    /// ±1 for leaving or entering the non-safe zone near obstacles, −1 for closing in
+    /// inside it, and (unless `goal_reward`/`collision_reward` say otherwise) +2 for the
+    /// goal and −2 for a collision.
+    Jaradat,
+}
+
+/// The obstacle-avoidance paper's per-step reward (Jaradat et al. 2011) before the terminal
+/// cases. A state is safe (SS) when the nearest return is at least `safe_m`, non-safe (NS)
+/// otherwise; `before` and `after` are the nearest return's range either side of the step.
+/// The paper: NS→SS +1, NS→NS moving away 0, SS→NS −1, NS→NS closing in −1. It gives no
+/// value for SS→SS; ours is 0, so away from obstacles only the goal pays.
+pub fn jaradat_reward(before: f64, after: f64, safe_m: f64) -> f64 {
+    match (before >= safe_m, after >= safe_m) {
+        (true, true) => 0.0,
+        (false, true) => 1.0,
+        (true, false) => -1.0,
+        (false, false) if after < before => -1.0,
+        (false, false) => 0.0,
+    }
 }
 
 /// Why a world cannot be built.
@@ -218,8 +238,12 @@ pub struct TurtleConfig {
     pub collision_reward: Option<f64>,
     /// The goal reward (unset: +200 in stages 1–3, +1000 in stage 4).
     pub goal_reward: Option<f64>,
-    /// The per-step reward: `robotis` (default) or `progress`.
+    /// The per-step reward: `robotis` (default), `progress` or `jaradat`.
     pub reward: TurtleReward,
+    /// `reward = "jaradat"`: a state is non-safe when the nearest return is under this, m
+    /// (0.5, ours: the paper gives none; it is the distance under which ROBOTIS's stage 4
+    /// reward adds its obstacle penalty).
+    pub safe_distance_m: f64,
 }
 
 impl Default for TurtleConfig {
@@ -244,6 +268,7 @@ impl Default for TurtleConfig {
             collision_reward: None,
             goal_reward: None,
             reward: TurtleReward::Robotis,
+            safe_distance_m: 0.5,
         }
     }
 }
@@ -359,6 +384,12 @@ impl TurtleConfig {
             self.plaza_step_period_s,
             "must be a positive number",
         )?;
+        check(
+            positive(self.safe_distance_m) && self.safe_distance_m > self.collision_m,
+            "safe_distance_m",
+            self.safe_distance_m,
+            "must exceed collision_m",
+        )?;
         for (field, v) in [
             ("collision_reward", self.collision_reward),
             ("goal_reward", self.goal_reward),
@@ -377,17 +408,22 @@ impl TurtleConfig {
 
     /// The collision reward in force.
     pub fn collision_reward(&self) -> f64 {
-        self.collision_reward.unwrap_or(match self.stage {
-            1 => -200.0,
-            2 | 3 => -150.0,
-            _ => -500.0,
-        })
+        self.collision_reward
+            .unwrap_or(match (self.reward, self.stage) {
+                (TurtleReward::Jaradat, _) => -2.0,
+                (_, 1) => -200.0,
+                (_, 2 | 3) => -150.0,
+                _ => -500.0,
+            })
     }
 
     /// The goal reward in force.
     pub fn goal_reward(&self) -> f64 {
-        self.goal_reward
-            .unwrap_or(if self.stage == 4 { 1000.0 } else { 200.0 })
+        self.goal_reward.unwrap_or(match (self.reward, self.stage) {
+            (TurtleReward::Jaradat, _) => 2.0,
+            (_, 4) => 1000.0,
+            _ => 200.0,
+        })
     }
 
     /// Whether the state carries the nearest-obstacle range and index (stages 2–4).
@@ -770,6 +806,7 @@ impl TurtleWorld {
         );
         let th = self.heading;
         let before = self.goal_distance();
+        let nearest_before = self.nearest().1;
         let delta = if omega.abs() > 1e-9 {
             let th2 = th + omega * dt;
             DVec2::new(th2.sin() - th.sin(), th.cos() - th2.cos()) * (v / omega)
@@ -797,6 +834,9 @@ impl TurtleWorld {
                 self.config.stage,
             ),
             TurtleReward::Progress => 100.0 * (before - distance),
+            TurtleReward::Jaradat => {
+                jaradat_reward(nearest_before, nearest, self.config.safe_distance_m)
+            }
         };
         let mut outcome = TurtleOutcome::Running;
         if nearest < self.config.collision_m {
@@ -1142,6 +1182,46 @@ mod tests {
         // Straight at it: 0.03 m, +3; turning on the spot: 0.
         assert!((w.step(2).reward - 3.0).abs() < 1e-9);
         assert!(w.step_velocity(0.0, 1.5).reward.abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_jaradat_reward_follows_the_papers_table() {
+        let safe = 0.5;
+        assert_eq!(jaradat_reward(0.4, 0.6, safe), 1.0); // NS → SS
+        assert_eq!(jaradat_reward(0.3, 0.4, safe), 0.0); // NS → NS, moving away
+        assert_eq!(jaradat_reward(0.6, 0.4, safe), -1.0); // SS → NS
+        assert_eq!(jaradat_reward(0.4, 0.3, safe), -1.0); // NS → NS, closing in
+        assert_eq!(jaradat_reward(2.0, 1.9, safe), 0.0); // SS → SS, ours
+    }
+
+    #[test]
+    fn driving_at_a_wall_under_the_jaradat_reward_costs_only_near_it() {
+        let cfg = TurtleConfig {
+            reward: TurtleReward::Jaradat,
+            ..quiet(1)
+        };
+        assert_eq!((cfg.goal_reward(), cfg.collision_reward()), (2.0, -2.0));
+        let mut w = TurtleWorld::new(cfg, 1).unwrap();
+        w.set_goal(DVec2::new(-1.5, 0.0));
+        let mut rewards = Vec::new();
+        loop {
+            let step = w.step(2);
+            rewards.push(step.reward);
+            if step.outcome != TurtleOutcome::Running {
+                assert_eq!(step.outcome, TurtleOutcome::Collision);
+                break;
+            }
+        }
+        // 0.03 m a step from 1.85 m: 0 while safe (over 0.5 m), then −1 a step closing
+        // in, then the collision's −2.
+        let entered = rewards.iter().position(|&r| r != 0.0).unwrap();
+        assert!((44..=46).contains(&entered), "{entered}");
+        assert!(
+            rewards[entered..rewards.len() - 1]
+                .iter()
+                .all(|&r| r == -1.0)
+        );
+        assert_eq!(rewards.last(), Some(&-2.0));
     }
 
     #[test]
