@@ -112,6 +112,14 @@ struct LaunchArgs {
     /// Do not add the recorder node (no recording.mcap in the run directory).
     #[arg(long)]
     no_record: bool,
+    /// Start the Rerun viewer (`rerun` on PATH) and watch the run live, beside the
+    /// recording.
+    #[arg(long, conflicts_with_all = ["no_record", "rerun_connect"])]
+    viewer: bool,
+    /// Stream the run live to a Rerun viewer elsewhere, e.g.
+    /// `rerun+http://HOST:9876/proxy`, beside the recording.
+    #[arg(long, value_name = "URL", conflicts_with = "no_record")]
+    rerun_connect: Option<String>,
     /// Print nothing but errors and the final line.
     #[arg(long, short)]
     quiet: bool,
@@ -431,6 +439,17 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         });
     }
     params.extend(param_overrides(&args.set)?);
+    let live = if args.viewer {
+        Some(reflex_recordings::live_sink::spawn_viewer()?)
+    } else {
+        args.rerun_connect.clone()
+    };
+    let mut builtin_params = std::collections::BTreeMap::new();
+    if let Some(url) = live {
+        let mut recorder = toml::Table::new();
+        recorder.insert("live".into(), toml::Value::String(url));
+        builtin_params.insert(recorder_node().0, recorder);
+    }
     let overrides = Overrides {
         mode: args.mode,
         rate_hz: args.rate,
@@ -443,6 +462,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         } else {
             vec![recorder_node()]
         },
+        builtin_params,
         ..Overrides::default()
     };
     let mut graph = load(&args.graph, &overrides)?;
@@ -1185,6 +1205,8 @@ pub fn main(registry: Registry) -> ExitCode {
             learner: None,
             set: Vec::new(),
             no_record: false,
+            viewer: false,
+            rerun_connect: None,
             quiet: false,
         }),
         Some(Cmd::Launch(args)) => launch(args),

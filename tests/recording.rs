@@ -539,3 +539,137 @@ fn a_run_directory_without_room_for_the_summary_is_refused_before_anything_start
     );
     assert!(!kept.join("logs/sim.log").exists(), "no node started");
 }
+
+/// The trailer `.rrd`'s entities with a row per tick or per trial.
+const PER_TICK: [&str; 6] = [
+    "/trailer/",
+    "/actuator/",
+    "/learner/command",
+    "/signals/",
+    "/trials/",
+    "/world/trials",
+];
+
+/// A free TCP port on the loopback interface, for a server the test starts.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap()
+}
+
+/// Waits until something listens on `port`, or fails the test after `limit`.
+fn wait_for_listener(port: u16, limit: Duration) {
+    let deadline = Instant::now() + limit;
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "nothing listens on port {port}");
+        std::thread::yield_now();
+    }
+}
+
+/// The pinned Rerun CLI's own gRPC server (`rerun --save`) receives the run live: every
+/// entity of the `.rrd` file, and every row of its per-tick streams unless the recorder
+/// says it dropped live messages.
+#[test]
+fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
+    let tmp = tempfile::tempdir().unwrap();
+    let saved = tmp.path().join("live.rrd");
+    let port = free_port();
+    let mut server = Command::new(common::rerun_cli())
+        .arg("--save")
+        .arg(&saved)
+        .args(["--port", &port.to_string()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_listener(port, Duration::from_secs(60));
+    let out = tmp.path().join("run");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    launch(
+        &["--trials", "20", "--seed", "4", "--rerun-connect", &url],
+        "live",
+        &out,
+    );
+    let stats = reflex_runtime::node::read_incarnation_stats(&out, "recorder");
+    let dropped = stats[0]
+        .counters
+        .get("rerun_live_dropped")
+        .copied()
+        .expect("the recorder counts what the live viewer missed");
+    // The server writes as it receives; stop it and let it close the file.
+    let pid = server.id().to_string();
+    Command::new("kill").args(["-INT", &pid]).status().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while server.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the rerun server did not stop");
+        std::thread::yield_now();
+    }
+    let file = rrd_entities(&out.join("recording.rrd"));
+    let live = rrd_entities(&saved);
+    assert!(file.contains_key("/trials/success_rate"), "{file:?}");
+    for (entity, rows) in &file {
+        let got = live.get(entity).copied().unwrap_or(0);
+        assert!(got > 0, "{entity}: nothing live ({dropped} dropped)");
+        if dropped == 0 && PER_TICK.iter().any(|p| entity.starts_with(p)) {
+            assert_eq!(got, *rows, "{entity}: live {got} of the file's {rows} rows");
+        }
+    }
+}
+
+#[test]
+fn viewer_without_a_rerun_on_path_names_the_install_line() {
+    let empty = tempfile::tempdir().unwrap();
+    let o = reflex()
+        .args(["launch", "trailer", "--viewer", "--trials", "2", "-q"])
+        .env("PATH", empty.path())
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("pip install rerun-sdk==0.36.3"), "{e}");
+}
+
+/// No viewer at the address: the run completes, the `.rrd` file holds what a run without
+/// a live viewer writes, row for row, the recorder counts what the viewer missed, and it
+/// stops as soon as a run without a viewer does.
+#[test]
+fn an_absent_live_viewer_costs_the_file_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (with, without) = (tmp.path().join("with"), tmp.path().join("without"));
+    let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
+    let args = ["--trials", "300", "--seed", "6"];
+    launch(
+        &[&args[..], &["--rerun-connect", &url]].concat(),
+        "absent",
+        &with,
+    );
+    launch(&args, "absent-none", &without);
+    // The per-tick and per-trial streams are the lockstep run's, row for row; status
+    // reports and the partition drawing depend on when the run stopped.
+    let data = |dir: &Path| {
+        let mut e = rrd_entities(&dir.join("recording.rrd"));
+        e.retain(|k, _| PER_TICK.iter().any(|p| k.starts_with(p)));
+        e
+    };
+    assert_eq!(data(&with), data(&without));
+    let stats = reflex_runtime::node::read_incarnation_stats(&with, "recorder");
+    let dropped = stats[0].counters.get("rerun_live_dropped").copied();
+    assert!(dropped.is_some_and(|d| d > 0), "{:?}", stats[0].counters);
+    // It closed its files and stopped by itself, not at the launcher's stop timeout.
+    let s = summary(&with);
+    assert_eq!(common::node(&s, "recorder")["exit_status"], "exit 0", "{s}");
+}
+
+#[test]
+fn a_bad_live_viewer_address_is_refused_before_the_run_starts() {
+    let o = reflex()
+        .args(["launch", "trailer", "--trials", "2", "-q"])
+        .args(["--rerun-connect", "http://nowhere"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("rerun+http://HOST:PORT/proxy"), "{e}");
+}

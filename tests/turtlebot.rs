@@ -281,11 +281,20 @@ fn the_gazebo_papers_curves_rise_over_110_episodes_for_both_settings() {
             v.iter().sum::<f64>() / v.len() as f64
         };
         let (early, late) = (mean(3, 1.0, 10.0), mean(3, 101.0, 110.0));
-        assert!(late > early + 1000.0, "setting {setting}: reward {early} -> {late}");
+        assert!(
+            late > early + 1000.0,
+            "setting {setting}: reward {early} -> {late}"
+        );
         let (q_early, q_late) = (mean(4, 1.0, 10.0), mean(4, 101.0, 110.0));
-        assert!(q_late > q_early + 50.0, "setting {setting}: max Q {q_early} -> {q_late}");
+        assert!(
+            q_late > q_early + 50.0,
+            "setting {setting}: max Q {q_early} -> {q_late}"
+        );
     }
     for png in ["dqn_curves_reward.png", "dqn_curves_max_q.png"] {
-        assert!(std::fs::metadata(out.join(png)).unwrap().len() > 10_000, "{png}");
+        assert!(
+            std::fs::metadata(out.join(png)).unwrap().len() > 10_000,
+            "{png}"
+        );
     }
 }

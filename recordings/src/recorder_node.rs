@@ -12,6 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -52,9 +53,23 @@ enum WriteError {
 /// Recorder parameters.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct RecorderConfig {}
+pub struct RecorderConfig {
+    /// Also stream the Rerun view live to a viewer's gRPC proxy at this address,
+    /// `rerun+http://HOST:9876/proxy` (what `reflex launch --viewer` and `--rerun-connect`
+    /// set). A slow or absent viewer loses live messages, never the file's or a tick.
+    pub live: Option<String>,
+}
 
-impl Params for RecorderConfig {}
+impl Params for RecorderConfig {
+    fn validate(&self) -> Result<(), String> {
+        match &self.live {
+            Some(url) => crate::live_sink::check_url(url)
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
+}
 
 /// One encoded message on its way to the writer thread.
 struct Encoded {
@@ -161,6 +176,8 @@ pub struct Recorder<V = NoView> {
     tx: Option<crossbeam_channel::Sender<Encoded>>,
     writer: Option<JoinHandle<Result<u64, WriteError>>>,
     next_poll: Instant,
+    /// Messages a live viewer did not keep up with (`live` set).
+    live_dropped: Option<Arc<AtomicU64>>,
     _view: core::marker::PhantomData<V>,
 }
 
@@ -249,7 +266,7 @@ impl<V: WorldView> Role for Recorder<V> {
         Ok(())
     }
 
-    fn new(_: RecorderConfig, setup: &mut Setup) -> Result<Self, RoleError> {
+    fn new(config: RecorderConfig, setup: &mut Setup) -> Result<Self, RoleError> {
         // Keep the encoder, the writer and the Rerun SDK's threads (all started below, so
         // they inherit this) off the control loop's CPUs.
         if setup.node().cpu.is_none() {
@@ -272,9 +289,12 @@ impl<V: WorldView> Role for Recorder<V> {
             &setup.run_dir().join(RRD_FILE),
             graph.name(),
             V::for_graph(graph),
+            config.live.as_deref(),
         )?;
+        let live_dropped = rerun.live_dropped();
         let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
         Ok(Self {
+            live_dropped,
             recorded,
             tx: Some(tx),
             writer: Some(spawn_writer(mcap, rerun, rx)?),
@@ -337,6 +357,9 @@ impl<V: WorldView> LoopRole for Recorder<V> {
         let written = match self.writer.take().map(JoinHandle::join) {
             Some(Ok(Ok(n))) => {
                 cx.counter("mcap_messages", n);
+                if let Some(dropped) = &self.live_dropped {
+                    cx.counter("rerun_live_dropped", dropped.load(Ordering::Relaxed));
+                }
                 Ok(())
             }
             Some(Ok(Err(e))) => Err(RoleError::from(e)),

@@ -14,12 +14,15 @@
 //! the navigation arena, the TurtleBot3's scan), in the world's crate.
 
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicU64;
 
 use reflex_runtime::samples::{
     EStop, EStopCommand, GraphControl, NodeStatus, SafetyEvent, SafetyRule, SampleHeader,
     TrialOutcome, TrialResult,
 };
 
+use crate::live_sink::LiveSink;
 use crate::plots::StreamPlots;
 use crate::ros::Decoded;
 use crate::world_view::{ViewOut, WorldView};
@@ -27,6 +30,9 @@ use crate::world_view::{ViewOut, WorldView};
 /// The Rerun SDK version the files are written with; the viewer of the same minor version
 /// opens them.
 pub const RERUN_VERSION: &str = "0.36";
+
+/// The SDK release the workspace pins (Cargo.lock), for install lines.
+pub const RERUN_PIN: &str = "0.36.3";
 
 /// Why the `.rrd` file could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -38,9 +44,10 @@ pub struct RerunError {
     pub reason: String,
 }
 
-/// An `.rrd` file being written.
+/// An `.rrd` file being written, and optionally the same stream sent to a live viewer.
 pub struct RerunView<V> {
     rec: rerun::RecordingStream,
+    live_dropped: Option<Arc<AtomicU64>>,
     path: String,
     first_ns: Option<u64>,
     world: Option<V>,
@@ -58,7 +65,12 @@ impl<V> core::fmt::Debug for RerunView<V> {
 impl<V: WorldView> RerunView<V> {
     /// Creates `path` for application `app` (the graph name), with the world's drawing
     /// and layout if there is one.
-    pub fn create(path: &Path, app: &str, world: Option<V>) -> Result<Self, RerunError> {
+    pub fn create(
+        path: &Path,
+        app: &str,
+        world: Option<V>,
+        live: Option<&str>,
+    ) -> Result<Self, RerunError> {
         let err = |reason: String| RerunError {
             path: path.display().to_string(),
             reason,
@@ -84,10 +96,22 @@ impl<V: WorldView> RerunView<V> {
             .with_blueprint(blueprint)
             .buffered()
             .map_err(|e| err(e.to_string()))?;
-        // The blueprint sent to the buffer goes to the file first.
-        rec.set_sink(Box::new(sink));
+        // The blueprint sent to the buffer goes to the file first, and to a live viewer.
+        let mut live_dropped = None;
+        match live {
+            None => rec.set_sink(Box::new(sink)),
+            Some(url) => {
+                let live = LiveSink::connect(url).map_err(|e| err(e.to_string()))?;
+                live_dropped = Some(live.dropped_counter());
+                rec.set_sink(Box::new(rerun::sink::MultiSink::new(vec![
+                    Box::new(sink),
+                    Box::new(live),
+                ])));
+            }
+        }
         Ok(Self {
             rec,
+            live_dropped,
             path: path.display().to_string(),
             first_ns: None,
             world,
@@ -222,6 +246,11 @@ impl<V: WorldView> RerunView<V> {
                 }),
             )
             .map_err(|e| self.err(e))
+    }
+
+    /// The count of messages a live viewer did not keep up with, if one is connected.
+    pub fn live_dropped(&self) -> Option<Arc<AtomicU64>> {
+        self.live_dropped.clone()
     }
 
     /// Flushes everything to the file.

@@ -246,6 +246,9 @@ pub struct Overrides {
     /// Built-in nodes `(name, role)` the launcher adds at the front of the graph (started
     /// first, stopped last), e.g. the recorder. A node already present by name is kept.
     pub prepend_nodes: Vec<(String, String)>,
+    /// Params of the launcher's own nodes, by name (the recorder's live viewer), checked
+    /// against their role as a graph file's are.
+    pub builtin_params: BTreeMap<String, toml::Table>,
     /// What each `describe = true` exec node said about itself, by node name.
     pub described: BTreeMap<String, crate::exec::ExecDescription>,
 }
@@ -611,7 +614,8 @@ pub fn parse(
     check_cpus(&file, available_cpus, &loc)?;
 
     // Added after validation, so errors keep the user's own node indices. These nodes
-    // take no params and only publish graph/status, which admits every node.
+    // take only the launcher's params and only publish graph/status, which admits every
+    // node.
     for (name, role) in overrides.prepend_nodes.iter().rev() {
         if file.nodes.iter().any(|n| n.name() == name) {
             continue;
@@ -622,7 +626,13 @@ pub fn parse(
                 format!("the launcher's node {name:?} needs role {role:?}, which this build lacks"),
             )
         })?;
-        file.nodes.insert(0, NodeSpec::builtin(name, role));
+        let mut node = NodeSpec::builtin(name, role);
+        if let Some(params) = overrides.builtin_params.get(name) {
+            (spec.validate_params)(params)
+                .map_err(|e| loc.nowhere("params", format!("the launcher's node {name:?}: {e}")))?;
+            node.params = Some(Spanned::new(0..0, params.clone()));
+        }
+        file.nodes.insert(0, node);
         info.insert(
             0,
             NodeInfo {
