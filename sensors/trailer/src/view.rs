@@ -166,9 +166,9 @@ impl TrailerView {
             self.draw(rec, s, strips, hitch)?;
         }
         out.scalar("signals/goal_angle_deg", deg(s.goal_angle))?;
-        out.scalar("signals/hitch_angle_deg/1", deg(s.hitch_angles[0]))?;
+        out.scalar("signals/hitch_angle_deg/hitch_1", deg(s.hitch_angles[0]))?;
         if n > 1 {
-            out.scalar("signals/hitch_angle_deg/2", deg(s.hitch_angles[1]))?;
+            out.scalar("signals/hitch_angle_deg/hitch_2", deg(s.hitch_angles[1]))?;
         }
         Ok(())
     }
