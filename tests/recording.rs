@@ -281,6 +281,42 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
 }
 
 #[test]
+fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let args = ["trailer", "--trials", "2000", "--seed", "4"];
+    let mut run = common::Running::start(&args, &domain("stall"), &out);
+    // The first progress line comes after 2 s of running.
+    run.wait_for("reflex: trials", Duration::from_secs(60));
+    let recorder = run.node_pid("recorder");
+    // A recorder that gets no CPU for half a second: 20 k ticks at the loop's rate, twenty
+    // times its queues. The stall is the stimulus, not a wait for anything.
+    common::kill(recorder, nix::sys::signal::Signal::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(500));
+    common::kill(recorder, nix::sys::signal::Signal::SIGCONT);
+    assert!(run.wait(Duration::from_secs(300)).success());
+    let s = summary(&out);
+    let ticks = s["ticks"].as_u64().unwrap() as usize;
+    let lost: Vec<&Value> = s["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["lost"].as_u64().unwrap_or(0) > 0)
+        .collect();
+    assert!(lost.is_empty(), "{lost:?}");
+    let recorded = read_mcap(&out.join("recording.mcap"), true);
+    assert_eq!(recorded["/trailer/state"].len(), ticks);
+    for (i, st) in recorded["/trailer/state"].iter().enumerate() {
+        assert_eq!(st.header().tick, i as u64);
+    }
+    // The loop waited for the recorder, at least for the stall's length.
+    let sim = &reflex_runtime::node::read_incarnation_stats(&out, "sim")[0];
+    let holds = sim.counters.get("recorder_holds").copied().unwrap_or(0);
+    let held_ms = sim.counters.get("recorder_hold_ms").copied().unwrap_or(0);
+    assert!(holds >= 1 && held_ms >= 300, "{:?}", sim.counters);
+}
+
+#[test]
 fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     let tmp = tempfile::tempdir().unwrap();
     let first = tmp.path().join("first");
@@ -605,7 +641,7 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
     let complete = |live: &BTreeMap<String, usize>| {
         file.iter()
             .filter(|(k, _)| PER_TICK.iter().any(|p| k.starts_with(p)))
-            .all(|(k, rows)| live.get(k).is_some_and(|got| got >= rows))
+            .all(|(k, rows)| live.get(k) == Some(rows))
     };
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut live = rrd_entities(&saved);
@@ -618,12 +654,8 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
     for (entity, rows) in &file {
         let got = live.get(entity).copied().unwrap_or(0);
         assert!(got > 0, "{entity}: nothing live ({dropped} dropped)");
-        // At least the file's rows: the file's own tail can fall short under load.
         if dropped == 0 && PER_TICK.iter().any(|p| entity.starts_with(p)) {
-            assert!(
-                got >= *rows,
-                "{entity}: live {got} of the file's {rows} rows"
-            );
+            assert_eq!(got, *rows, "{entity}: live {got} of the file's {rows} rows");
         }
     }
 }
@@ -656,30 +688,23 @@ fn an_absent_live_viewer_costs_the_file_nothing() {
         &with,
     );
     launch(&args, "absent-none", &without);
-    // Every tick's state is in the MCAP or counted as lost by the launcher: a viewer that
-    // is not there costs the file nothing it would not lose anyway. (Under load the
-    // recorder can miss the last samples at the stop, with or without a viewer; noted in
-    // the issue.)
-    let s = summary(&with);
-    let ticks = s["ticks"].as_u64().unwrap();
-    let lost = s["topics"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == "trailer/state")
-        .and_then(|t| t["lost"].as_u64())
-        .unwrap_or(0);
-    let rec = read_mcap(&with.join("recording.mcap"), true);
-    assert_eq!(rec["/trailer/state"].len() as u64 + lost, ticks, "{s}");
-    let entities = |dir: &Path| {
-        let mut e: Vec<String> = rrd_entities(&dir.join("recording.rrd"))
-            .into_keys()
-            .filter(|k| PER_TICK.iter().any(|p| k.starts_with(p)))
-            .collect();
-        e.sort();
+    // Every tick's samples are in both files: the lockstep loop waits for a recorder that
+    // falls behind, so neither run lost any, and the viewer cost the file nothing.
+    let ticks = summary(&with)["ticks"].as_u64().unwrap() as usize;
+    assert_eq!(ticks, summary(&without)["ticks"].as_u64().unwrap() as usize);
+    for dir in [&with, &without] {
+        let rec = read_mcap(&dir.join("recording.mcap"), true);
+        for t in ["/trailer/state", "/learner/command", "/actuator/command"] {
+            assert_eq!(rec[t].len(), ticks, "{t} in {}", dir.display());
+        }
+    }
+    // The .rrd's per-tick streams, row for row.
+    let rows = |dir: &Path| {
+        let mut e = rrd_entities(&dir.join("recording.rrd"));
+        e.retain(|k, _| PER_TICK[..4].iter().any(|p| k.starts_with(p)));
         e
     };
-    assert_eq!(entities(&with), entities(&without));
+    assert_eq!(rows(&with), rows(&without));
     let stats = reflex_runtime::node::read_incarnation_stats(&with, "recorder");
     let dropped = stats[0].counters.get("rerun_live_dropped").copied();
     assert!(dropped.is_some_and(|d| d > 0), "{:?}", stats[0].counters);

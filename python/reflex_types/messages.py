@@ -137,6 +137,23 @@ class EStop(Message):
     ]
 
 
+class RecorderProgress(Message):
+    """How far the recorder has got (stream `recorder/progress`), published after each of its
+    polls. A lockstep clock holds the loop while the recorder is too far behind, so that its
+    queues never overflow: a training run's recording is complete however loaded the
+    machine is ([`crate::recorder_pacing`]).
+    """
+
+    _rust_name = "reflex::RecorderProgress"
+    _fields_ = [
+        # Common header; `tick` is the newest tick of any sample the recorder has taken off
+        # its queues.
+        ("header", SampleHeader),
+        # Samples taken off its queues so far, on every topic.
+        ("drained", ctypes.c_uint64),
+    ]
+
+
 class Pose2(Message):
     """A planar pose: position in metres, heading in radians (counter-clockwise from +x)."""
 
@@ -444,6 +461,7 @@ MESSAGE_TYPES = [
     TrialResult,
     SafetyEvent,
     EStop,
+    RecorderProgress,
     Pose2,
     TrailerState,
     TrailerCommand,
@@ -464,6 +482,7 @@ TOPICS = {
     "world/trials": TrialResult,
     "safety/events": SafetyEvent,
     "safety/estop": EStop,
+    "recorder/progress": RecorderProgress,
     "trailer/state": TrailerState,
     "learner/partition": LearnerPartition,
     "nav/state": NavState,

@@ -8,7 +8,11 @@
 //!   [`RECORDER_BUFFER`]-deep queues hold far more than one poll period of samples;
 //! - the main thread only drains and encodes to CDR; a writer thread, fed through an
 //!   unbounded crossbeam channel, owns the file, so a slow disk grows the channel, not the
-//!   loop's latency.
+//!   loop's latency;
+//! - after each poll it publishes how far it got (`recorder/progress`). A realtime loop
+//!   ignores it; a lockstep loop, which runs as fast as the CPU lets it, waits while it
+//!   is more than half a queue ahead, so a loaded machine slows a training run rather
+//!   than costing its recording samples ([`reflex_runtime::recorder_pacing`]).
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -24,7 +28,9 @@ use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::PortSet;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup};
-use reflex_runtime::topic::RECORDER_BUFFER;
+use reflex_runtime::samples::RecorderProgress;
+use reflex_runtime::topic::{RECORDER_BUFFER, TopicPublisher};
+use reflex_runtime::topics::RECORDER_PROGRESS;
 
 use crate::mcap_file::{McapError, McapRecording};
 use crate::rerun_view::RerunView;
@@ -127,11 +133,13 @@ impl RecordedTopic {
         })
     }
 
-    /// Drains pending samples into `out`; returns how many.
-    fn drain(&self, out: &crossbeam_channel::Sender<Encoded>) -> Result<usize, BoxError> {
+    /// Drains pending samples into `out`; returns how many, and the newest tick among them.
+    fn drain(&self, out: &crossbeam_channel::Sender<Encoded>) -> Result<(usize, u64), BoxError> {
         let mut failure: Option<BoxError> = None;
+        let mut newest = 0;
         let n = self.subscriber.drain(|bytes| {
             let h = read_header(bytes).unwrap_or_default();
+            newest = newest.max(h.tick);
             let mut send = |channel: u16,
                             cdr: Result<Vec<u8>, cdr::CdrError>,
                             sample: Option<Decoded>| match cdr {
@@ -155,7 +163,7 @@ impl RecordedTopic {
         })?;
         match failure {
             Some(e) => Err(e),
-            None => Ok(n),
+            None => Ok((n, newest)),
         }
     }
 
@@ -176,6 +184,9 @@ pub struct Recorder<V = NoView> {
     tx: Option<crossbeam_channel::Sender<Encoded>>,
     writer: Option<JoinHandle<Result<u64, WriteError>>>,
     next_poll: Instant,
+    /// How far it has got, for a lockstep clock that must not outrun it.
+    progress: TopicPublisher<RecorderProgress>,
+    drained: u64,
     /// Messages a live viewer did not keep up with (`live` set).
     live_dropped: Option<Arc<AtomicU64>>,
     _view: core::marker::PhantomData<V>,
@@ -299,16 +310,30 @@ impl<V: WorldView> Role for Recorder<V> {
             tx: Some(tx),
             writer: Some(spawn_writer(mcap, rerun, rx)?),
             next_poll: Instant::now(),
+            progress: setup.publisher(&RECORDER_PROGRESS)?,
+            drained: 0,
             _view: core::marker::PhantomData,
         })
     }
 }
 
 impl<V> Recorder<V> {
-    fn drain_all(&self) -> Result<(), RoleError> {
+    /// Drains every queue, then says how far it got.
+    fn drain_all(&mut self) -> Result<(), RoleError> {
         let Some(tx) = &self.tx else { return Ok(()) };
+        let (mut drained, mut newest) = (0, 0);
         for r in &self.recorded {
-            r.drain(tx)?;
+            let (n, tick) = r.drain(tx)?;
+            drained += n as u64;
+            newest = newest.max(tick);
+        }
+        if drained > 0 {
+            self.drained += drained;
+            let p = RecorderProgress {
+                drained: self.drained,
+                ..Default::default()
+            };
+            self.progress.publish(newest, p)?;
         }
         Ok(())
     }

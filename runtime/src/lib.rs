@@ -19,6 +19,7 @@ pub mod ports;
 pub mod ps;
 pub mod raw_topic;
 pub mod realtime;
+pub mod recorder_pacing;
 pub mod registry;
 pub mod role;
 pub mod samples;

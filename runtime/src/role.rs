@@ -290,6 +290,15 @@ impl Setup<'_> {
         &self.ctx.domain
     }
 
+    /// A publisher on a framework topic the role's ports do not declare (the recorder's
+    /// progress), stamped with this node's index and incarnation.
+    pub fn publisher<T: crate::samples::Stamped>(
+        &self,
+        topic: &crate::topic::Topic<T>,
+    ) -> Result<crate::topic::TopicPublisher<T>, NodeError> {
+        self.ctx.publisher(topic)
+    }
+
     /// Where a learner starts from: a hand-over checkpoint when swapped in, its own last
     /// checkpoint when restarted, otherwise fresh.
     pub fn resume(&self) -> Resume {

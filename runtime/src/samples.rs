@@ -243,6 +243,21 @@ pub struct SafetyEvent {
     pub had_command: u32,
 }
 
+/// How far the recorder has got (stream `recorder/progress`), published after each of its
+/// polls. A lockstep clock holds the loop while the recorder is too far behind, so that its
+/// queues never overflow: a training run's recording is complete however loaded the
+/// machine is ([`crate::recorder_pacing`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
+#[repr(C)]
+#[message(type_name = "reflex::RecorderProgress")]
+pub struct RecorderProgress {
+    /// Common header; `tick` is the newest tick of any sample the recorder has taken off
+    /// its queues.
+    pub header: SampleHeader,
+    /// Samples taken off its queues so far, on every topic.
+    pub drained: u64,
+}
+
 /// E-stop commands in [`EStop::engage`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]

@@ -27,6 +27,7 @@ use crate::checkpoint::{CheckpointWriter, SavedState};
 use crate::clock::{ClockMode, TickTimer};
 use crate::node::{NodeContext, NodeError, ipc_err, waitset};
 use crate::ports::{Opened, Opening, PortSet};
+use crate::recorder_pacing::RecorderPacing;
 use crate::role::{ClockRole, Cx, LoopRole, RoleError, RoleResult, Setup, parse_and_validate};
 use crate::samples::{ControlCommand, GraphControl, LifecycleState, Stamped};
 use crate::topic::TopicSubscriber;
@@ -310,13 +311,22 @@ pub fn serve_clock<R: ClockRole>(mut ctx: NodeContext) -> RoleResult {
     let (params, mut ports, opened) = open::<R>(&ctx)?;
     let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut world = R::new(params, &mut Setup { ctx: &ctx })?;
+    let mut pacing = match ctx.mode() {
+        ClockMode::Lockstep => Some(RecorderPacing::open(&ctx)?),
+        ClockMode::Realtime => None,
+    };
     ctx.report_ready()?;
     if ctx.wait_for_start(&control)? {
         world.start();
         let started = Instant::now();
-        let finished = match ctx.mode() {
-            ClockMode::Lockstep => lockstep(&mut ctx, &mut world, &mut ports, &opened, &control)?,
-            ClockMode::Realtime => realtime(&mut ctx, &mut world, &mut ports, &opened, &control)?,
+        let finished = match pacing.as_mut() {
+            Some(pacing) => {
+                let io = (&opened, &control);
+                let finished = lockstep(&mut ctx, &mut world, &mut ports, io, pacing)?;
+                pacing.record(&mut ctx.stats.counters);
+                finished
+            }
+            None => realtime(&mut ctx, &mut world, &mut ports, &opened, &control)?,
         };
         let elapsed = started.elapsed().as_secs_f64();
         if elapsed > 0.0 {
@@ -358,8 +368,8 @@ fn lockstep<R: ClockRole>(
     ctx: &mut NodeContext,
     world: &mut R,
     ports: &mut R::Ports,
-    opened: &Opened,
-    control: &TopicSubscriber<GraphControl>,
+    (opened, control): (&Opened, &TopicSubscriber<GraphControl>),
+    pacing: &mut RecorderPacing,
 ) -> Result<bool, RoleError> {
     let ws = waitset()?;
     let mut guards = Vec::new();
@@ -370,6 +380,9 @@ fn lockstep<R: ClockRole>(
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
         control.drain(|_| {})?;
+        if !pacing.hold(ctx, tick)? {
+            return Ok(false);
+        }
         let published = publish_tick(ctx, world, ports, (opened, control), tick)?;
         let mut answer = None;
         loop {

@@ -11,6 +11,7 @@
 //! | `actuator/applied` | the world's command | actuator bridge | world simulation | every tick |
 //! | `safety/events` | [`SafetyEvent`] | supervisor, bridge | recorder, tools | per intervention |
 //! | `safety/estop` | [`EStop`] | operators (`reflex estop`) | supervisor | on demand |
+//! | `recorder/progress` | [`RecorderProgress`] | recorder | lockstep clock | per recorder poll |
 //!
 //! The actuation path's three topics carry each world's own command type, so they are
 //! declared with it, in [`crate::actuation`].
@@ -19,7 +20,7 @@
 //! name.
 
 use crate::actuation;
-use crate::samples::{EStop, GraphControl, NodeStatus, SafetyEvent, TrialResult};
+use crate::samples::{EStop, GraphControl, NodeStatus, RecorderProgress, SafetyEvent, TrialResult};
 use crate::topic::{Topic, TopicEntry, TopicSpec};
 
 /// Processes that may open one topic: the four nodes, the launcher, a recorder and tools.
@@ -106,6 +107,19 @@ pub const SAFETY_ESTOP: Topic<EStop> = Topic::new(TopicSpec {
     max_nodes: MAX_NODES,
 });
 
+/// Recorder → lockstep clock: how far the recorder has drained. History 1, so a clock that
+/// (re)starts sees where the recorder is; lossy, since only the newest value matters, and
+/// two publishers, for a restarted recorder overlapping the old one.
+pub const RECORDER_PROGRESS: Topic<RecorderProgress> = Topic::new(TopicSpec {
+    name: "recorder/progress",
+    max_publishers: 2,
+    max_subscribers: 4,
+    subscriber_buffer: 4,
+    history: 1,
+    lossless: false,
+    max_nodes: MAX_NODES,
+});
+
 /// The framework's own topics: the launcher's, the actuation path's and the safety
 /// layer's. A world's and a learner's topics are declared by their crates and reach the
 /// catalogue through the roles' ports ([`crate::catalogue`]).
@@ -115,6 +129,7 @@ pub const FRAMEWORK: &[TopicEntry] = &[
     WORLD_TRIALS.entry(),
     SAFETY_EVENTS.entry(),
     SAFETY_ESTOP.entry(),
+    RECORDER_PROGRESS.entry(),
 ];
 
 /// The actuation path's topics, whose type is the world's.

@@ -1,0 +1,150 @@
+//! A lockstep clock holds its loop while the recorder is too far behind.
+//!
+//! The recorder reads its queues on a timer, [`RECORDER_BUFFER`] samples deep per topic. A
+//! lockstep loop runs as fast as the CPU lets it, so on a loaded machine it can outrun the
+//! recorder by more than a queue and the oldest samples are overwritten: the recording
+//! would depend on the machine's load. The recorder publishes how far it has got
+//! ([`RECORDER_PROGRESS`]); the clock checks every [`CHECK_EVERY`] ticks, and while it is
+//! more than [`HOLD_LAG`] ticks ahead (half a queue), it waits for the recorder to catch
+//! up. A recorder that keeps up costs one empty read every [`CHECK_EVERY`] ticks.
+//!
+//! Realtime never holds: its tick rate is the robot's, and the recorder counts what it
+//! missed. A recorder that has said nothing for [`RECORDER_SILENT`] (it died, or was
+//! never there) is not waited for again until it speaks.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+
+use crate::node::{NodeContext, NodeError, ipc_err, waitset};
+use crate::samples::{RecorderProgress, Stamped};
+use crate::topic::{RECORDER_BUFFER, TopicSubscriber};
+use crate::topics::RECORDER_PROGRESS;
+
+/// How far ahead of the recorder a lockstep clock may run: half a recorder queue, so a
+/// topic with one sample per tick never overflows while the recorder catches up.
+pub const HOLD_LAG: u64 = (RECORDER_BUFFER / 2) as u64;
+
+/// How often the clock looks at the recorder's progress, in ticks.
+pub const CHECK_EVERY: u64 = 32;
+
+/// A recorder silent this long is not waited for until it publishes again.
+pub const RECORDER_SILENT: Duration = Duration::from_secs(2);
+
+/// One wait for the recorder; short, so a stop request is seen promptly.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
+
+/// The clock's view of the recorder's progress.
+pub struct RecorderPacing {
+    progress: TopicSubscriber<RecorderProgress>,
+    /// The newest tick the recorder has drained.
+    recorded: u64,
+    /// Set once a hold outlasted [`RECORDER_SILENT`]; cleared by the next progress.
+    silent: bool,
+    /// Times the loop waited for the recorder, and for how long in all.
+    holds: u64,
+    held: Duration,
+}
+
+impl core::fmt::Debug for RecorderPacing {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("RecorderPacing")
+            .field("recorded", &self.recorded)
+            .field("holds", &self.holds)
+            .finish()
+    }
+}
+
+impl RecorderPacing {
+    /// Subscribes to the recorder's progress in the node's domain.
+    pub fn open(ctx: &NodeContext) -> Result<Self, NodeError> {
+        let progress = TopicSubscriber::open(&ctx.ipc, &ctx.domain, &RECORDER_PROGRESS)?;
+        Ok(Self {
+            progress,
+            recorded: 0,
+            silent: false,
+            holds: 0,
+            held: Duration::ZERO,
+        })
+    }
+
+    /// Reads the newest progress; `true` if the recorder moved on.
+    fn read(&mut self) -> Result<bool, NodeError> {
+        read_progress(&self.progress, &mut self.recorded, &mut self.silent)
+    }
+
+    /// Before `tick` is published: returns at once unless the recorder is more than
+    /// [`HOLD_LAG`] ticks behind, else waits for it. `Ok(false)` on a stop request.
+    pub fn hold(&mut self, ctx: &NodeContext, tick: u64) -> Result<bool, NodeError> {
+        if tick % CHECK_EVERY != 0 {
+            return Ok(true);
+        }
+        self.read()?;
+        if self.silent || tick.saturating_sub(self.recorded) <= HOLD_LAG {
+            return Ok(true);
+        }
+        // No recorder in the graph: nobody to wait for.
+        if self.progress.publisher_count() == 0 {
+            return Ok(true);
+        }
+        let started = Instant::now();
+        let mut last_move = started;
+        // Made per hold, which is rare: a waitset of its own, so the loop's own is never
+        // woken by the recorder.
+        let ws = waitset()?;
+        let guard = ws
+            .attach_notification(self.progress.listener())
+            .map_err(ipc_err)?;
+        let result = loop {
+            if tick.saturating_sub(self.recorded) <= HOLD_LAG / 2 {
+                break Ok(true);
+            }
+            if last_move.elapsed() >= RECORDER_SILENT {
+                self.silent = true;
+                crate::log_line!(
+                    "{}: the recorder has not moved for {:?} (at tick {}, the loop at {tick}); \
+                     the loop goes on without waiting for it",
+                    ctx.name(),
+                    RECORDER_SILENT,
+                    self.recorded
+                );
+                break Ok(true);
+            }
+            let r = ws
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAIT_SLICE)
+                .map_err(ipc_err)?;
+            if ctx.stop_requested(&r) {
+                break Ok(false);
+            }
+            if read_progress(&self.progress, &mut self.recorded, &mut self.silent)? {
+                last_move = Instant::now();
+            }
+        };
+        drop(guard);
+        self.holds += 1;
+        self.held += started.elapsed();
+        result
+    }
+
+    /// Adds `recorder_holds` and `recorder_hold_ms` to the node's counters.
+    pub fn record(&self, counters: &mut std::collections::BTreeMap<String, u64>) {
+        counters.insert("recorder_holds".into(), self.holds);
+        counters.insert("recorder_hold_ms".into(), self.held.as_millis() as u64);
+    }
+}
+
+/// Takes the newest progress off `sub` into `recorded`; `true` if the recorder moved on.
+fn read_progress(
+    sub: &TopicSubscriber<RecorderProgress>,
+    recorded: &mut u64,
+    silent: &mut bool,
+) -> Result<bool, NodeError> {
+    let mut newest = None;
+    sub.drain(|p: &RecorderProgress| newest = Some(p.header().tick))?;
+    let moved = newest.is_some_and(|t| t > *recorded);
+    if let Some(t) = newest {
+        *recorded = (*recorded).max(t);
+        *silent = false;
+    }
+    Ok(moved)
+}
