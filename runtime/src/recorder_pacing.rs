@@ -76,7 +76,7 @@ impl RecorderPacing {
     /// Before `tick` is published: returns at once unless the recorder is more than
     /// [`HOLD_LAG`] ticks behind, else waits for it. `Ok(false)` on a stop request.
     pub fn hold(&mut self, ctx: &NodeContext, tick: u64) -> Result<bool, NodeError> {
-        if tick % CHECK_EVERY != 0 {
+        if !tick.is_multiple_of(CHECK_EVERY) {
             return Ok(true);
         }
         self.read()?;
