@@ -27,6 +27,7 @@ pub use reflex_runtime::registry::Registry;
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::new();
     reflex_recordings::register(&mut r);
+    reflex_zenoh::register(&mut r);
     reflex_trailer::register(&mut r);
     reflex_nav::register(&mut r);
     reflex_turtlebot::register(&mut r);

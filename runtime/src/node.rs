@@ -460,7 +460,7 @@ impl NodeContext {
     /// About every [`STATS_EVERY`]: hands a copy of the statistics, completed by `fill`
     /// (the ports' counters), to a thread that writes it as the stats file, off the loop.
     /// A process that is SIGKILLed never writes its last; the launcher then reads this.
-    pub(crate) fn snapshot_stats(&mut self, fill: impl FnOnce(&mut NodeStats)) {
+    pub fn snapshot_stats(&mut self, fill: impl FnOnce(&mut NodeStats)) {
         if self.last_snapshot.elapsed() < STATS_EVERY {
             return;
         }

@@ -425,6 +425,25 @@ pub struct RoleSpec {
     pub params_schema: fn() -> schemars::Schema,
     /// The node's main loop, run inside its own process.
     pub run: fn(NodeContext) -> RoleResult,
+    /// For a role whose topics are named by its params rather than declared as ports (a
+    /// link to another host): the topics a node of it publishes into the graph and takes
+    /// out of it. Typed like an exec node's topics, by the catalogue and the graph's roles.
+    pub topics_from_params: Option<TopicsFromParams>,
+    /// Whether a node of it can stand in for the clock of a graph that has none: its
+    /// ticks come from another host's graph, over a link.
+    pub remote_clock: bool,
+}
+
+/// Reads the topics a node names in its params; the error names the field.
+pub type TopicsFromParams = fn(&toml::Table) -> Result<ParamTopics, String>;
+
+/// The topics a node names in its params ([`RoleSpec::topics_from_params`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ParamTopics {
+    /// Topics it publishes into the graph.
+    pub publishes: Vec<String>,
+    /// Topics it subscribes to.
+    pub subscribes: Vec<String>,
 }
 
 impl core::fmt::Debug for RoleSpec {
@@ -465,6 +484,8 @@ impl RoleSpec {
             validate_params: |t| R::check_params(&parse_and_validate::<R::Params>(t)?),
             params_schema: || schemars::schema_for!(R::Params),
             run: crate::serve::serve::<R>,
+            topics_from_params: None,
+            remote_clock: false,
         }
     }
 
@@ -484,6 +505,8 @@ impl RoleSpec {
                 validate_params: |t| R::check_params(&parse_and_validate::<R::Params>(t)?),
                 params_schema: || schemars::schema_for!(R::Params),
                 run: crate::serve::serve_clock::<R>,
+                topics_from_params: None,
+                remote_clock: false,
             }
         }
     }

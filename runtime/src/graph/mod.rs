@@ -208,6 +208,11 @@ pub struct GraphFile {
     /// `priority` overrides it.
     #[serde(default = "default_realtime_priority")]
     pub realtime_priority: Spanned<u8>,
+    /// The world of a graph without a clock of its own, whose ticks come from another
+    /// host over a link (`zenoh-bridge`): it picks each role's variant, as a clock role
+    /// does elsewhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world: Option<Spanned<String>>,
     /// The nodes, in start order (they stop in reverse order).
     #[serde(default)]
     pub nodes: Vec<NodeSpec>,
@@ -446,10 +451,20 @@ impl Graph {
     pub fn role_of(&self, index: usize) -> Option<&RoleSpec> {
         self.roles.get(index)?.as_ref()
     }
-    /// Whether node `index` is a learner: a swappable role, or an `exec` node that
-    /// publishes `learner/command`.
+    /// Whether node `index` is a learner: a swappable role, an `exec` node that
+    /// publishes `learner/command`, or a link that brings it from another host (the
+    /// remote learner's commands, which go through this graph's supervisor).
     pub fn is_learner(&self, index: usize) -> bool {
+        let publishes_commands = || {
+            self.topics.iter().any(|t| {
+                t.name == crate::actuation::LEARNER_COMMAND.name
+                    && t.publishers
+                        .iter()
+                        .any(|p| Some(p.as_str()) == self.node_name(index))
+            })
+        };
         match self.role_of(index) {
+            Some(r) if r.topics_from_params.is_some() => publishes_commands(),
             Some(r) => r.swappable,
             None => self.file.nodes.get(index).is_some_and(|n| {
                 n.publishes
@@ -457,6 +472,10 @@ impl Graph {
                     .any(|t| t.get_ref() == crate::actuation::LEARNER_COMMAND.name)
             }),
         }
+    }
+
+    fn node_name(&self, index: usize) -> Option<&str> {
+        self.file.nodes.get(index).map(NodeSpec::name)
     }
     /// Whether node `index`'s role works outside the control loop (the recorder).
     pub fn is_background(&self, index: usize) -> bool {
@@ -874,14 +893,6 @@ impl Resolution {
             },
         }
     }
-
-    fn is_clock(&self) -> bool {
-        match self {
-            Self::Role(r) => r.is_clock(),
-            Self::Described(d) => d.kind == crate::role::RoleKind::Clock,
-            Self::Listed => false,
-        }
-    }
 }
 
 /// Each node's role, resolved for the graph's world.
@@ -932,12 +943,7 @@ fn resolve_roles(
         .collect();
     let clock_node = match clocks.as_slice() {
         [one] => *one,
-        [] => {
-            return Err(loc.nowhere(
-                "nodes",
-                "the graph has no clock node; add a world simulation role (e.g. trailer-sim)",
-            ));
-        }
+        [] => return remote_clock(file, roles, overrides, set_by, loc),
         [first, second, ..] => {
             return Err(loc.at(
                 file.nodes[*second].name.span(),
@@ -946,17 +952,81 @@ fn resolve_roles(
             ));
         }
     };
+    if let Some(w) = &file.world {
+        return Err(loc.at(
+            w.span(),
+            "world",
+            "`world` is for a graph whose ticks come from another host; this graph's clock node names its world",
+        ));
+    }
     let world = clock_world(&file.nodes[clock_node], roles, &overrides.described);
     let mut nodes = Vec::new();
     for (i, node) in file.nodes.iter().enumerate() {
         let r = resolve_node(i, node, roles, world.as_deref(), overrides, set_by, loc)?;
-        debug_assert!(i != clock_node || r.is_clock());
         nodes.push(r);
     }
     Ok(Resolved {
         nodes,
         clock_node,
         world,
+    })
+}
+
+/// A graph without a clock node: a link node (a role that can stand in for the clock)
+/// brings its ticks from another host, and the file names the world.
+fn remote_clock(
+    file: &GraphFile,
+    roles: &[RoleSpec],
+    overrides: &Overrides,
+    set_by: &HashMap<String, Vec<String>>,
+    loc: &Locator,
+) -> Result<Resolved, GraphError> {
+    let stands_in = |n: &NodeSpec| {
+        n.role()
+            .is_some_and(|r| roles.iter().any(|s| s.name == r && s.remote_clock))
+    };
+    let Some(clock_node) = file.nodes.iter().position(stands_in) else {
+        return Err(loc.nowhere(
+            "nodes",
+            "the graph has no clock node; add a world simulation role (e.g. trailer-sim), or a zenoh-bridge that brings the ticks from another host",
+        ));
+    };
+    let Some(world) = &file.world else {
+        return Err(loc.nowhere(
+            "world",
+            "a graph whose ticks come from another host names its world: add `world = \"trailer\"` (the world of the host with the clock)",
+        ));
+    };
+    let world = world.get_ref().clone();
+    if !roles.iter().any(|r| r.world == Some(world.as_str())) {
+        let mut known: Vec<&str> = roles.iter().filter_map(|r| r.world).collect();
+        known.sort_unstable();
+        known.dedup();
+        return Err(loc.at(
+            file.world.as_ref().map_or(0..0, |w| w.span()),
+            "world",
+            format!(
+                "unknown world {world:?}; known worlds: {}",
+                known.join(", ")
+            ),
+        ));
+    }
+    let mut nodes = Vec::new();
+    for (i, node) in file.nodes.iter().enumerate() {
+        nodes.push(resolve_node(
+            i,
+            node,
+            roles,
+            Some(&world),
+            overrides,
+            set_by,
+            loc,
+        )?);
+    }
+    Ok(Resolved {
+        nodes,
+        clock_node,
+        world: Some(world),
     })
 }
 

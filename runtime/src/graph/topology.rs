@@ -51,8 +51,28 @@ pub(super) fn check(
     // Exec nodes last: a topic whose type depends on the world takes the type the graph's
     // roles give it.
     for (i, (node, r)) in file.nodes.iter().zip(nodes).enumerate() {
-        if matches!(r, Resolution::Listed) {
-            exec_uses(i, node, catalogue, loc, &mut uses)?;
+        match r {
+            Resolution::Listed => {
+                let lists = [
+                    (listed(&node.publishes), Direction::Output, "publishes"),
+                    (listed(&node.subscribes), Direction::Input, "subscribes"),
+                ];
+                named_uses(i, node, lists, catalogue, loc, &mut uses)?;
+            }
+            Resolution::Role(spec) => {
+                if let Some(from_params) = spec.topics_from_params {
+                    let span = node.params.as_ref().map_or(node.name.span(), |p| p.span());
+                    let named = from_params(&node.params())
+                        .map_err(|why| loc.at(span.clone(), format!("nodes[{i}].params"), why))?;
+                    let at = |v: Vec<String>| v.into_iter().map(|t| (t, span.clone())).collect();
+                    let lists = [
+                        (at(named.publishes), Direction::Output, "params.import"),
+                        (at(named.subscribes), Direction::Input, "params.export"),
+                    ];
+                    named_uses(i, node, lists, catalogue, loc, &mut uses)?;
+                }
+            }
+            Resolution::Described(_) => {}
         }
     }
     check_types(&uses, loc)?;
@@ -197,29 +217,38 @@ fn port_uses(
     Ok(())
 }
 
-fn exec_uses(
+/// Topics a node names, where, in which direction, and under which key.
+type NamedList<'a> = (Vec<(String, Range<usize>)>, Direction, &'a str);
+
+fn listed(list: &[toml::Spanned<String>]) -> Vec<(String, Range<usize>)> {
+    list.iter()
+        .map(|t| (t.get_ref().clone(), t.span()))
+        .collect()
+}
+
+/// The uses of topics a node names (an exec node's `publishes`/`subscribes`, a link's
+/// params), typed by the catalogue and the graph's roles.
+fn named_uses(
     i: usize,
     node: &NodeSpec,
+    lists: [NamedList<'_>; 2],
     catalogue: &[CatalogueTopic],
     loc: &Locator,
     uses: &mut Uses,
 ) -> Result<(), GraphError> {
-    for (list, direction, key) in [
-        (&node.publishes, Direction::Output, "publishes"),
-        (&node.subscribes, Direction::Input, "subscribes"),
-    ] {
-        for (j, t) in list.iter().enumerate() {
+    for (list, direction, key) in lists {
+        for (j, (name, span)) in list.into_iter().enumerate() {
             let field = format!("nodes[{i}].{key}[{j}]");
-            let entry = exec_topic(t.get_ref(), catalogue, uses)
-                .map_err(|why| loc.at(t.span(), field.clone(), why))?;
-            uses.entry(t.get_ref().clone()).or_default().push(Use {
+            let entry = exec_topic(&name, catalogue, uses)
+                .map_err(|why| loc.at(span.clone(), field.clone(), why))?;
+            uses.entry(name).or_default().push(Use {
                 node: node.name().to_string(),
                 what: format!("{key}[{j}]"),
                 type_name: entry.message.type_name.clone(),
                 message: entry.message.clone(),
                 spec: entry.spec,
                 direction,
-                span: t.span(),
+                span,
                 field,
             });
         }

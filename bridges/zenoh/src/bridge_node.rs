@@ -1,0 +1,269 @@
+//! The `zenoh-bridge` node: one Zenoh session, its exports and imports, supervised by
+//! the launcher like any node.
+//!
+//! When it starts depends on where the graph's clock is:
+//! - **with the clock** (the robot's graph): it declares its imports at once (nothing
+//!   arrives before the first tick), and in lockstep it reports ready only once the other
+//!   host takes every export, so that tick 0 is not sent into the void;
+//! - **standing in for the clock** (a graph without one, whose ticks come from the other
+//!   host): it reports ready at once and declares its imports once its own graph has
+//!   started, so that every local reader is subscribed before the first sample comes. It
+//!   counts the imported ticks as the graph's, and ends its run when the other graph
+//!   says it has ended.
+//!
+//! Either way it stops on the launcher's word and says so on the link
+//! ([`crate::wire::ended_key`]): a run's end, which a lost link is not.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use zenoh::Wait;
+
+use reflex_runtime::clock::ClockMode;
+use reflex_runtime::node::{NodeContext, NodeError, ipc_err, waitset};
+use reflex_runtime::role::{RoleError, RoleKind, RoleResult, RoleSpec, parse_and_validate};
+use reflex_runtime::samples::GraphControl;
+use reflex_runtime::topic::TopicSubscriber;
+use reflex_runtime::topics;
+
+use crate::BridgeError;
+use crate::config::{ZenohBridgeConfig, topics_from_params};
+use crate::export::Export;
+use crate::import::Imports;
+use crate::wire::ended_key;
+
+/// The role's name in graph files.
+pub const ROLE: &str = "zenoh-bridge";
+
+/// How often the loop looks at the link when no local sample wakes it.
+const IDLE: Duration = Duration::from_millis(50);
+
+/// The role's entry: its topics come from its params, and it can stand in for the clock.
+pub fn role_spec() -> RoleSpec {
+    RoleSpec {
+        name: ROLE,
+        summary: "joins this graph to another host's over Zenoh: exports and imports topics, sample bytes as they are",
+        world: None,
+        kind: RoleKind::Loop,
+        swappable: false,
+        ports: Vec::new,
+        validate_params: |t| parse_and_validate::<ZenohBridgeConfig>(t).map(|_| ()),
+        params_schema: || schemars::schema_for!(ZenohBridgeConfig),
+        run,
+        topics_from_params: Some(topics_from_params),
+        remote_clock: true,
+    }
+}
+
+/// One bridge process.
+struct Bridge {
+    config: ZenohBridgeConfig,
+    session: zenoh::Session,
+    peer_domain: String,
+    exports: Vec<Export>,
+    imports: Imports,
+    stands_in: bool,
+}
+
+fn run(mut ctx: NodeContext) -> RoleResult {
+    let config: ZenohBridgeConfig =
+        parse_and_validate(&ctx.spec.params()).map_err(|reason| NodeError::Params {
+            node: ctx.name().to_string(),
+            reason,
+        })?;
+    let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
+    let mut bridge = Bridge::open(&ctx, config)?;
+    if !bridge.stands_in {
+        bridge
+            .imports
+            .declare(&bridge.session, &bridge.peer_domain)?;
+        if ctx.mode() == ClockMode::Lockstep && !bridge.wait_for_peer(&ctx, &control)? {
+            return bridge.finish(&mut ctx, &control);
+        }
+    }
+    ctx.report_ready()?;
+    if ctx.wait_for_start(&control)? {
+        if bridge.stands_in {
+            bridge
+                .imports
+                .declare(&bridge.session, &bridge.peer_domain)?;
+        }
+        bridge.serve(&mut ctx, &control)?;
+    }
+    bridge.finish(&mut ctx, &control)
+}
+
+impl Bridge {
+    fn open(ctx: &NodeContext, config: ZenohBridgeConfig) -> Result<Self, RoleError> {
+        let session = crate::link::open(&config).map_err(BridgeError::from)?;
+        let peer_domain = config
+            .peer_domain
+            .clone()
+            .unwrap_or_else(|| ctx.domain.clone());
+        let exports = config
+            .export
+            .iter()
+            .map(|t| Export::open(ctx, &session, t))
+            .collect::<Result<Vec<_>, _>>()?;
+        let imports = Imports::start(ctx, &peer_domain, &config.import)?;
+        reflex_runtime::log_line!(
+            "{}: zenoh link up (listen {:?}, connect {:?}); exports {:?}, imports from domain {peer_domain:?}",
+            ctx.name(),
+            config.listen,
+            config.connect,
+            exports.iter().map(Export::key).collect::<Vec<_>>(),
+        );
+        Ok(Self {
+            stands_in: ctx.graph.clock_node == ctx.index as usize,
+            config,
+            session,
+            peer_domain,
+            exports,
+            imports,
+        })
+    }
+
+    /// Waits until the other host takes every export, up to `peer_timeout_s`; `false` on
+    /// a stop request.
+    fn wait_for_peer(
+        &self,
+        ctx: &NodeContext,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> Result<bool, RoleError> {
+        let deadline = Instant::now() + Duration::from_secs_f64(self.config.peer_timeout_s);
+        let ws = waitset()?;
+        let _guard = ws
+            .attach_notification(control.listener())
+            .map_err(ipc_err)?;
+        loop {
+            let Some(waiting) = self.exports.iter().find(|e| !e.matched()) else {
+                return Ok(true);
+            };
+            if Instant::now() >= deadline {
+                return Err(BridgeError::NoPeer {
+                    key: waiting.key().to_string(),
+                    seconds: self.config.peer_timeout_s,
+                    listen: self.config.listen.clone(),
+                    connect: self.config.connect.clone(),
+                }
+                .into());
+            }
+            let r = ws
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(20),
+                )
+                .map_err(ipc_err)?;
+            if ctx.stop_requested(&r) {
+                return Ok(false);
+            }
+        }
+    }
+
+    /// Forwards until the launcher stops the node; a stand-in reports done when the
+    /// other graph has ended.
+    fn serve(
+        &mut self,
+        ctx: &mut NodeContext,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> Result<(), RoleError> {
+        let ws = waitset()?;
+        let mut guards = Vec::new();
+        for e in &self.exports {
+            if let Some(l) = e.subscriber().listener() {
+                guards.push(ws.attach_notification(l).map_err(ipc_err)?);
+            }
+        }
+        guards.push(
+            ws.attach_notification(control.listener())
+                .map_err(ipc_err)?,
+        );
+        let mut reported_done = false;
+        let mut counted_tick = 0;
+        loop {
+            let r = ws
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
+                .map_err(ipc_err)?;
+            if ctx.stop_requested(&r) {
+                return Ok(());
+            }
+            control.drain(|_| {})?;
+            for e in &self.exports {
+                e.forward()?;
+            }
+            self.imports.check()?;
+            if self.stands_in {
+                let newest = self
+                    .imports
+                    .counters
+                    .newest_tick
+                    .load(std::sync::atomic::Ordering::Relaxed);
+                while counted_tick < newest {
+                    ctx.tick(counted_tick);
+                    counted_tick += 1;
+                }
+                let ended = self
+                    .imports
+                    .counters
+                    .peer_ended
+                    .load(std::sync::atomic::Ordering::Relaxed);
+                if ended && !reported_done {
+                    reflex_runtime::log_line!(
+                        "{}: the graph in domain {:?} ended",
+                        ctx.name(),
+                        self.peer_domain
+                    );
+                    ctx.report_done()?;
+                    reported_done = true;
+                }
+            }
+            let (exports, imports) = (&self.exports, &self.imports);
+            ctx.snapshot_stats(|s| {
+                for e in exports {
+                    s.received.insert(
+                        e.topic().to_string(),
+                        reflex_runtime::node::ReceivedStats {
+                            received: e.subscriber().counters().received,
+                            gaps: e.subscriber().counters().gaps,
+                        },
+                    );
+                    e.record(&mut s.counters);
+                }
+                imports.record(&mut s.counters);
+            });
+        }
+    }
+
+    /// Sends what is left, says the graph ended, and writes the stats.
+    fn finish(
+        mut self,
+        ctx: &mut NodeContext,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> RoleResult {
+        for e in &self.exports {
+            e.forward()?;
+        }
+        let _ = self
+            .session
+            .put(ended_key(&ctx.domain), Vec::<u8>::new())
+            .wait();
+        let stopped = self.imports.stop();
+        let _ = control.drain(|_| {});
+        ctx.stats.record_subscriber(control);
+        for e in &self.exports {
+            let c = e.subscriber().counters();
+            ctx.stats.received.insert(
+                e.topic().to_string(),
+                reflex_runtime::node::ReceivedStats {
+                    received: c.received,
+                    gaps: c.gaps,
+                },
+            );
+            e.record(&mut ctx.stats.counters);
+        }
+        self.imports.record(&mut ctx.stats.counters);
+        let _ = self.session.close().wait();
+        ctx.write_stats()?;
+        stopped.map_err(RoleError::from)
+    }
+}
