@@ -107,7 +107,7 @@ impl Bridge {
             .collect::<Result<Vec<_>, _>>()?;
         let imports = Imports::start(ctx, &peer_domain, &config.import)?;
         reflex_runtime::log_line!(
-            "{}: zenoh link up (listen {:?}, connect {:?}); exports {:?}, imports from domain {peer_domain:?}",
+            "{}: zenoh session open (listen {:?}, connect {:?}); exports {:?}, imports from domain {peer_domain:?}",
             ctx.name(),
             config.listen,
             config.connect,
