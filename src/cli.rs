@@ -1227,6 +1227,15 @@ pub fn main(registry: Registry) -> ExitCode {
                 g.mode().as_str()
             );
             println!("{}", reflex_runtime::ipc_config::who_may_connect());
+            for t in g.topics() {
+                let imported = t.link.iter().any(|l| l == "import");
+                if imported && reflex_zenoh::config::is_safety_topic(&t.name) {
+                    println!(
+                        "warning: {} is imported from another host (safety_override): it does not go through this host's supervisor",
+                        t.name
+                    );
+                }
+            }
             ExitCode::SUCCESS
         }),
         Some(Cmd::Graphs) => {

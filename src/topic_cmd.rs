@@ -123,6 +123,7 @@ fn subscribe(
 /// A subscriber counting samples, for `list`.
 struct Counter {
     subscriber: RawSubscriber,
+    link: Vec<String>,
     samples: u64,
     first_ns: Option<u64>,
     last_ns: u64,
@@ -155,6 +156,7 @@ impl Counter {
             _ => self.samples as f64 / window,
         };
         TopicRow {
+            link: self.link.join(", "),
             name: self.subscriber.topic().to_string(),
             type_name: self.subscriber.message_type().type_name.clone(),
             publishers: self.subscriber.publisher_count(),
@@ -171,6 +173,8 @@ impl Counter {
 struct TopicRow {
     name: String,
     type_name: String,
+    /// How it crosses to another host (`export`, `import`), empty if it stays here.
+    link: String,
     publishers: usize,
     subscribers: usize,
     samples: u64,
@@ -190,6 +194,7 @@ fn list(a: ListArgs) -> anyhow::Result<ExitCode> {
     for t in &graph {
         counters.push(Counter {
             subscriber: subscribe(&node, &a.domain, t, RECORDER_BUFFER, true)?,
+            link: t.link.clone(),
             samples: 0,
             first_ns: None,
             last_ns: 0,
@@ -213,13 +218,13 @@ fn list(a: ListArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     println!(
-        "{:<20} {:<26} {:>4} {:>4} {:>10}",
+        "{:<20} {:<26} {:>4} {:>4} {:>10}  LINK",
         "TOPIC", "TYPE", "PUBS", "SUBS", "RATE (Hz)"
     );
     for r in rows {
         println!(
-            "{:<20} {:<26} {:>4} {:>4} {:>10.1}",
-            r.name, r.type_name, r.publishers, r.subscribers, r.rate_hz
+            "{:<20} {:<26} {:>4} {:>4} {:>10.1}  {}",
+            r.name, r.type_name, r.publishers, r.subscribers, r.rate_hz, r.link
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -304,3 +304,59 @@ fn bad_endpoints_and_unguarded_safety_imports_are_refused_before_anything_starts
         "{e}"
     );
 }
+
+#[test]
+fn topic_list_shows_which_topics_cross_to_the_other_host() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (robot, offboard) = (tmp.path().join("robot"), tmp.path().join("offboard"));
+    let hosts = TwoHosts::new("list");
+    let remote = hosts.offboard(&[], &offboard);
+    let args = hosts.robot_args(&["--trials", "100000"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut run = Running::start(&args, &hosts.robot_dom, &robot);
+    run.wait_for("reflex: trials", Duration::from_secs(60));
+    let o = common::reflex()
+        .args(["topic", "list", "--json", "--domain", &hosts.robot_dom])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let link = |topic: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["name"] == topic)
+            .map(|r| r["link"].as_str().unwrap_or_default().to_string())
+    };
+    assert_eq!(link("trailer/state").as_deref(), Some("export"), "{rows}");
+    assert_eq!(link("learner/command").as_deref(), Some("import"), "{rows}");
+    assert_eq!(link("actuator/command").as_deref(), Some(""), "{rows}");
+    run.stop(Duration::from_secs(60));
+    assert!(remote.wait(Duration::from_secs(60)).success());
+}
+
+#[test]
+fn check_warns_about_a_safety_topic_imported_with_an_override() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(example("robot.toml")).unwrap().replace(
+        r#"import = [{ topic = "learner/command" }]"#,
+        r#"import = [{ topic = "learner/command" }, { topic = "safety/estop", safety_override = true }]"#,
+    );
+    let path = tmp.path().join("graph.toml");
+    std::fs::write(&path, text).unwrap();
+    let o = common::reflex().arg("check").arg(&path).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("warning: safety/estop is imported from another host"),
+        "{out}"
+    );
+    // Without the override it is refused.
+    let plain = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(", safety_override = true", "");
+    std::fs::write(&path, plain).unwrap();
+    let o = common::reflex().arg("check").arg(&path).output().unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("safety_override"), "{}", stderr(&o));
+}

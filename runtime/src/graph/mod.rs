@@ -363,6 +363,10 @@ pub struct GraphTopic {
     pub publishers: Vec<String>,
     /// The nodes that subscribe to it.
     pub subscribers: Vec<String>,
+    /// How it crosses to another host: `export`, `import` (a link node's params), or
+    /// neither.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub link: Vec<String>,
 }
 
 impl Graph {

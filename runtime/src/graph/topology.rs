@@ -96,6 +96,7 @@ fn table(file: &GraphFile, uses: &Uses) -> Vec<GraphTopic> {
             message: crate::samples::GraphControl::message_type().clone(),
             publishers: vec!["launcher".into()],
             subscribers: names(),
+            link: Vec::new(),
         },
         GraphTopic {
             name: topics::GRAPH_STATUS.name().into(),
@@ -103,6 +104,7 @@ fn table(file: &GraphFile, uses: &Uses) -> Vec<GraphTopic> {
             message: crate::samples::NodeStatus::message_type().clone(),
             publishers: names(),
             subscribers: vec!["launcher".into()],
+            link: Vec::new(),
         },
     ];
     for (name, list) in uses {
@@ -120,12 +122,19 @@ fn table(file: &GraphFile, uses: &Uses) -> Vec<GraphTopic> {
             publishers.push("operator".into());
         }
         let declared = declaring(name, list);
+        let mut link: Vec<String> = Vec::new();
+        for (key, direction) in [(".params.export[", "export"), (".params.import[", "import")] {
+            if list.iter().any(|u| u.field.contains(key)) {
+                link.push(direction.into());
+            }
+        }
         out.push(GraphTopic {
             name: name.clone(),
             spec: bound_spec(&declared.spec, Some(name), |_| None),
             message: declared.message.clone(),
             publishers,
             subscribers: by(Direction::Input),
+            link,
         });
     }
     out
