@@ -277,8 +277,8 @@ struct ExperimentArgs {
 
 #[derive(clap::Args, Clone)]
 struct BenchArgs {
-    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap, dqn, all (those), or
-    /// soak (not in all: it runs for minutes).
+    /// Which benchmark: hop, loop, realtime, scaling, recorder, swap, dqn, net, all
+    /// (those), or soak (not in all: it runs for minutes).
     name: String,
     /// A few sizes and iterations (seconds), instead of the full sweep; for the soak, one
     /// minute with three swaps and two kills.
@@ -650,13 +650,12 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     use reflex_benchmarks::{graph_bench, hop, suite};
     let names: Vec<&str> = match args.name.as_str() {
         "all" => vec![
-            "hop", "loop", "realtime", "scaling", "recorder", "swap", "dqn",
+            "hop", "loop", "realtime", "scaling", "recorder", "swap", "dqn", "net",
         ],
-        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap" | "dqn" | "soak") => {
-            vec![n]
-        }
+        n @ ("hop" | "loop" | "realtime" | "scaling" | "recorder" | "swap" | "dqn" | "net"
+        | "soak") => vec![n],
         other => bail!(
-            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap, dqn, all or soak"
+            "unknown benchmark {other:?}; expected hop, loop, realtime, scaling, recorder, swap, dqn, net, all or soak"
         ),
     };
     reflex_runtime::iceoryx2::prelude::set_log_level(
@@ -739,6 +738,40 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     "loop",
                     serde_json::to_string_pretty(&report)?,
                     &graph_bench::loop_markdown(&report),
+                )?;
+            }
+            "net" => {
+                use reflex_benchmarks::net_bench;
+                let (iterations, trials, reps) = if args.quick {
+                    (200, 20, 1)
+                } else {
+                    (2000, 200, 3)
+                };
+                // Driver on CPU 0, peer on CPU 1 (a link joins processes that run apart);
+                // both on CPU 0 on a one-core machine. Counted before pinning narrows it.
+                let all: Vec<usize> = (0..online_cpus()).collect();
+                let peer_cpu = usize::from(all.len() > 1);
+                reflex_runtime::node::pin_to_cpus(&[0]).map_err(anyhow::Error::msg)?;
+                let hops =
+                    net_bench::run_hops(&net_bench::SIZES, iterations, |a| peer(a, peer_cpu), say);
+                reflex_runtime::node::pin_to_cpus(&all).map_err(anyhow::Error::msg)?;
+                let hops = hops?;
+                let graphs = net_bench::Graphs {
+                    exe: &exe,
+                    out: &out,
+                    robot: include_str!("../examples/two-hosts/robot.toml"),
+                    offboard: include_str!("../examples/two-hosts/offboard.toml"),
+                };
+                let lockstep = net_bench::run_lockstep(&graphs, trials, reps, say)?;
+                let report = net_bench::NetReport {
+                    cpu: suite::cpu_model(),
+                    hops,
+                    lockstep,
+                };
+                write(
+                    "net",
+                    serde_json::to_string_pretty(&report)?,
+                    &net_bench::markdown(&report),
                 )?;
             }
             "dqn" => {

@@ -75,6 +75,8 @@ pub enum Transport {
     Iceoryx2Typed,
     /// The reflex topic API with [`BenchSample`].
     Reflex,
+    /// Zenoh over loopback TCP, the link between hosts ([`crate::net_bench`]).
+    Zenoh,
 }
 
 impl Transport {
@@ -85,6 +87,7 @@ impl Transport {
             Self::Uds => "uds",
             Self::Iceoryx2Typed => "iceoryx2-typed",
             Self::Reflex => "reflex",
+            Self::Zenoh => "zenoh",
         }
     }
 }
@@ -97,6 +100,7 @@ impl core::str::FromStr for Transport {
             "uds" => Ok(Self::Uds),
             "iceoryx2-typed" => Ok(Self::Iceoryx2Typed),
             "reflex" => Ok(Self::Reflex),
+            "zenoh" => Ok(Self::Zenoh),
             other => Err(BenchError::Argument(format!("unknown transport {other:?}"))),
         }
     }
@@ -436,6 +440,7 @@ pub fn run_peer(args: &HopArgs) -> Result<(), BenchError> {
                 end.send(seq)?;
             }
         }
+        Transport::Zenoh => crate::net_bench::run_zenoh_peer(args)?,
         Transport::Iceoryx2Typed | Transport::Reflex => {
             let node = reflex_runtime::node::create_ipc_node("bench-peer").map_err(ipc("node"))?;
             let mut end =
@@ -488,6 +493,11 @@ pub fn run_driver(
     let mut rtts = Vec::with_capacity(args.iterations);
     let mut child;
     match args.transport {
+        Transport::Zenoh => {
+            return Err(BenchError::Argument(
+                "the Zenoh hop runs in `reflex bench net`".into(),
+            ));
+        }
         Transport::Uds => {
             let path = socket_path(&args.tag);
             let _ = std::fs::remove_file(&path);

@@ -6,12 +6,14 @@
 //! against raw iceoryx2 for the runtime's overhead. [`graph_bench`]: the trailer graph's
 //! lockstep throughput by placement and its realtime jitter and latency. [`fanout`]: how a
 //! tick scales with payload size and subscriber count. [`soak`]: many minutes at 1 kHz
-//! with hot-swaps and SIGKILLs, and what they leave behind.
+//! with hot-swaps and SIGKILLs, and what they leave behind. [`net_bench`]: the Zenoh link
+//! between hosts against the local hop, and the trailer loop with its learner offboard.
 
 pub mod dqn_bench;
 pub mod fanout;
 pub mod graph_bench;
 pub mod hop;
+pub mod net_bench;
 pub mod recorder_bench;
 pub mod soak;
 pub mod suite;

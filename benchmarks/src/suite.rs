@@ -36,7 +36,8 @@ pub fn sizes(quick: bool) -> Vec<usize> {
     }
 }
 
-fn cpu_model() -> String {
+/// The CPU model, from `/proc/cpuinfo`.
+pub fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {
