@@ -3,17 +3,8 @@
 //!
 //! - Key: `reflex/<domain>/<topic>` (the exporting graph's domain).
 //! - Payload: the sample, byte for byte: header and all, in the host's layout.
-//! - Attachment ([`Attachment`], little-endian):
-//!
-//! | bytes | field |
-//! |---|---|
-//! | 4 | magic `RFX1` |
-//! | 8 | link sequence: the exporter's count of samples sent on this key, from 0 |
-//! | 8 | the exporter's send time, ns (its monotonic clock) |
-//! | 8 | layout hash of the message type ([`MessageType::layout_hash`]) |
-//! | 4 | sample size in bytes |
-//! | 2 | length of the type name |
-//! | n | type name, UTF-8 (`reflex::TrailerState`) |
+//! - Attachment ([`Attachment`], little-endian): magic `RFX1`, link sequence, send time,
+//!   layout hash, size, type name; the byte table is in docs/links.md.
 //!
 //! An importer refuses a sample whose type name, size or layout hash is not its graph's
 //! for that topic; it never reaches a subscriber.
@@ -40,7 +31,7 @@ const FIXED: usize = 4 + 8 + 8 + 8 + 4 + 2;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Attachment {
     /// The exporter's count of samples sent on this key, from 0: a gap is a sample the
-    /// link lost (or one the exporter downsampled away).
+    /// link lost (downsampling leaves none).
     pub sequence: u64,
     /// The exporter's send time, ns.
     pub timestamp_ns: u64,
