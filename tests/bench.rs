@@ -59,7 +59,7 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench");
-    for name in ["loop", "realtime", "scaling", "recorder", "swap", "dqn"] {
+    for name in ["loop", "realtime", "scaling", "recorder", "swap", "dqn", "net"] {
         let o = reflex()
             .args(["bench", name, "--quick", "--out"])
             .arg(&out)
@@ -138,6 +138,21 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     assert!(training[0]["median_steps_per_s"].as_f64().unwrap() > 0.0);
     assert!(dqn["training_steps"].as_u64().unwrap() > 0);
     assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");
+
+    // Net, quick: every payload over both transports, and the trailer across the link
+    // learned the one-host run's trials.
+    let net: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("net.json")).unwrap()).unwrap();
+    let hops = net["hops"].as_array().unwrap();
+    assert_eq!(hops.len(), 4, "{net}");
+    for h in hops {
+        for key in ["zenoh_p50_us", "iceoryx2_p50_us"] {
+            assert!(h[key].as_f64().unwrap() > 0.0, "{key}: {h}");
+        }
+    }
+    let lockstep = &net["lockstep"];
+    assert!(lockstep["offboard_median"].as_f64().unwrap() > 0.0, "{lockstep}");
+    assert_eq!(lockstep["same_outcomes"], true, "{lockstep}");
 }
 
 #[test]
