@@ -59,7 +59,9 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench");
-    for name in ["loop", "realtime", "scaling", "recorder", "swap", "dqn", "net"] {
+    for name in [
+        "loop", "realtime", "scaling", "recorder", "swap", "dqn", "net",
+    ] {
         let o = reflex()
             .args(["bench", name, "--quick", "--out"])
             .arg(&out)
@@ -151,7 +153,10 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         }
     }
     let lockstep = &net["lockstep"];
-    assert!(lockstep["offboard_median"].as_f64().unwrap() > 0.0, "{lockstep}");
+    assert!(
+        lockstep["offboard_median"].as_f64().unwrap() > 0.0,
+        "{lockstep}"
+    );
     assert_eq!(lockstep["same_outcomes"], true, "{lockstep}");
 }
 

@@ -127,6 +127,14 @@ fn the_rrd_holds_the_rig_signals_and_trials() {
     let ticks = s["ticks"].as_u64().unwrap() as usize;
     let entities = rrd_entities(&out.join("recording.rrd"));
     eprintln!("{entities:?}");
+    // The blueprint's learning plot spans the whole run: one view has a time axis of its
+    // own (recordings::layout; the pinned viewer's screenshot is in docs/recordings.md).
+    let axes: Vec<&String> = entities
+        .keys()
+        .filter(|k| k.ends_with("/TimeAxis"))
+        .collect();
+    assert_eq!(axes.len(), 1, "{axes:?}");
+    assert!(axes[0].starts_with("/view/"), "{axes:?}");
     for e in [
         "/world/rig",
         "/world/goal",

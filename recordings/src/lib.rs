@@ -7,6 +7,7 @@
 //! recording back into iceoryx2; [`replay_node`] does it as a graph's clock, in place of
 //! the simulation.
 
+pub mod layout;
 pub mod live_sink;
 pub mod mcap_file;
 pub mod plots;

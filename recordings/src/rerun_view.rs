@@ -22,6 +22,7 @@ use reflex_runtime::samples::{
     TrialOutcome, TrialResult,
 };
 
+use crate::layout::Layout;
 use crate::live_sink::LiveSink;
 use crate::plots::StreamPlots;
 use crate::ros::Decoded;
@@ -77,9 +78,7 @@ impl<V: WorldView> RerunView<V> {
         };
         let app_id = rerun::ApplicationId::try_from(format!("reflex-{app}"))
             .map_err(|e| err(format!("application id: {e}")))?;
-        let blueprint = world
-            .as_ref()
-            .map_or_else(rerun::blueprint::Blueprint::auto, V::blueprint);
+        let layout = world.as_ref().map_or_else(Layout::auto, V::blueprint);
         // Without the RRD footer: to write it, the SDK keeps an entry per chunk and
         // component in memory until the file closes, and a long recording grows the
         // recorder without bound (30.7 -> 135.8 MiB over `reflex bench soak`'s 30 min at
@@ -92,8 +91,7 @@ impl<V: WorldView> RerunView<V> {
             },
         )
         .map_err(|e| err(e.to_string()))?;
-        let rec = rerun::RecordingStreamBuilder::new(app_id)
-            .with_blueprint(blueprint)
+        let rec = rerun::RecordingStreamBuilder::new(app_id.clone())
             .buffered()
             .map_err(|e| err(e.to_string()))?;
         // The blueprint sent to the buffer goes to the file first, and to a live viewer.
@@ -109,6 +107,9 @@ impl<V: WorldView> RerunView<V> {
                 ])));
             }
         }
+        layout
+            .send(&rec, &app_id)
+            .map_err(|e| err(format!("blueprint: {e}")))?;
         Ok(Self {
             rec,
             live_dropped,

@@ -14,6 +14,7 @@ use reflex_runtime::message::cdr::CdrError;
 use reflex_runtime::message::{MessageType, SampleHeader};
 use reflex_runtime::role::parse_params;
 
+pub use crate::layout::{Layout, whole_run};
 use crate::plots::StreamPlots;
 use crate::ros::Decoded;
 
@@ -84,7 +85,7 @@ pub trait WorldView: Send + Sized + 'static {
     /// simulation's params do not parse), and then the recording is the generic one.
     fn for_graph(graph: &Graph) -> Option<Self>;
     /// The layout the file opens with.
-    fn blueprint(&self) -> rerun::blueprint::Blueprint;
+    fn blueprint(&self) -> Layout;
     /// Draws `sample` if it is one of this view's (the clock and time are set already).
     fn log(&mut self, out: &mut ViewOut<'_>, sample: &Decoded) -> rerun::RecordingStreamResult<()>;
     /// The standard-type copies of stream `topic`, of type `ty`.
@@ -101,8 +102,8 @@ impl WorldView for NoView {
     fn for_graph(_: &Graph) -> Option<Self> {
         None
     }
-    fn blueprint(&self) -> rerun::blueprint::Blueprint {
-        rerun::blueprint::Blueprint::auto()
+    fn blueprint(&self) -> Layout {
+        Layout::auto()
     }
     fn log(&mut self, _: &mut ViewOut<'_>, _: &Decoded) -> rerun::RecordingStreamResult<()> {
         Ok(())
@@ -111,18 +112,20 @@ impl WorldView for NoView {
 
 /// A world's layout with the panels every reflex recording opens with: the side panels
 /// collapsed (the views are what a person opens the file for) and the time cursor
-/// following the newest tick.
-pub fn layout(root: impl Into<rerun::blueprint::ContainerLike>) -> rerun::blueprint::Blueprint {
+/// following the newest tick. The plots `whole_run` ([`crate::layout::whole_run`]) span
+/// the whole run; the others show a window around the cursor.
+pub fn layout(root: impl Into<rerun::blueprint::ContainerLike>, whole_run: Vec<String>) -> Layout {
     use rerun::blueprint::components::{PanelState, PlayState};
     use rerun::blueprint::{Blueprint, BlueprintPanel, SelectionPanel, TimePanel};
-    Blueprint::new(root)
+    let blueprint = Blueprint::new(root)
         .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
         .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
         .with_time_panel(
             TimePanel::new()
                 .with_timeline("tick")
                 .with_play_state(PlayState::Following),
-        )
+        );
+    Layout::from(blueprint).with_whole_run(whole_run)
 }
 
 /// The params of the graph's node with role `role`, parsed; `None` without such a node or

@@ -7,7 +7,9 @@
 use reflex_learners::status::TdLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, layout, role_params};
+use reflex_recordings::world_view::{
+    FrameRate, Layout, ViewOut, WorldView, layout, role_params, whole_run,
+};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 
@@ -175,18 +177,21 @@ impl NavView {
 
 /// The layout for navigation graphs: the arena on the left, reward, return and ε on the
 /// right, the episode log under them.
-pub fn blueprint() -> rerun::blueprint::Blueprint {
+pub fn blueprint() -> Layout {
     use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
+    let mut learning = Vec::new();
     let right = Vertical::new([
-        TimeSeriesView::new("Cumulative reward per episode")
-            .with_origin("/nav/signals/return")
-            .into(),
+        whole_run(
+            TimeSeriesView::new("Cumulative reward per episode").with_origin("/nav/signals/return"),
+            &mut learning,
+        ),
         TimeSeriesView::new("Reward per action")
             .with_origin("/nav/signals/reward")
             .into(),
-        TimeSeriesView::new("Exploration ε")
-            .with_origin("/nav/signals/epsilon")
-            .into(),
+        whole_run(
+            TimeSeriesView::new("Exploration ε").with_origin("/nav/signals/epsilon"),
+            &mut learning,
+        ),
         TextLogView::new("Episodes")
             .with_origin("/nav/episodes")
             .into(),
@@ -202,6 +207,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             right.into(),
         ])
         .with_column_shares([1.3, 1.0]),
+        learning,
     )
 }
 
@@ -211,7 +217,7 @@ impl WorldView for NavView {
         NavScene::of(&config).map(Self::new)
     }
 
-    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+    fn blueprint(&self) -> Layout {
         blueprint()
     }
 

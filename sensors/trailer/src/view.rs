@@ -12,7 +12,9 @@
 use reflex_learners::status::LearnerPartition;
 use reflex_recordings::rerun::{self, RecordingStream, RecordingStreamResult};
 use reflex_recordings::ros::Decoded;
-use reflex_recordings::world_view::{FrameRate, ViewOut, WorldView, layout, role_params};
+use reflex_recordings::world_view::{
+    FrameRate, Layout, ViewOut, WorldView, layout, role_params, whole_run,
+};
 use reflex_runtime::graph::Graph;
 use reflex_runtime::role::Role;
 use reflex_runtime::samples::TrialOutcome;
@@ -50,7 +52,7 @@ impl From<&TrailerConfig> for RigGeometry {
 /// partition, the trial log under them; angles, steering and the success rate stacked on the right, with the supervisor's
 /// interventions; the time cursor following the newest data.
 /// The layout the viewer opens with.
-pub fn blueprint() -> rerun::blueprint::Blueprint {
+pub fn blueprint() -> Layout {
     use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
     let top = Horizontal::new([
         Spatial2DView::new("Rig, goal and this trial's path")
@@ -66,6 +68,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         TextLogView::new("Trials").with_origin("/trials/log").into(),
     ])
     .with_row_shares([3.0, 1.0]);
+    let mut learning = Vec::new();
     let right = Vertical::new([
         TimeSeriesView::new("Goal and hitch angles (deg)")
             .with_contents(["/signals/goal_angle_deg", "/signals/hitch_angle_deg/**"])
@@ -73,15 +76,18 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
         TimeSeriesView::new("Steering: learner vs approved (deg)")
             .with_origin("/signals/steering_deg")
             .into(),
-        TimeSeriesView::new("Success rate and outcomes")
-            .with_origin("/trials")
-            .with_contents(["/trials/success_rate", "/trials/outcome"])
-            .into(),
+        whole_run(
+            TimeSeriesView::new("Success rate and outcomes")
+                .with_origin("/trials")
+                .with_contents(["/trials/success_rate", "/trials/outcome"]),
+            &mut learning,
+        ),
         TextLogView::new("Supervisor interventions")
             .with_origin("/supervisor")
             .into(),
     ]);
-    layout(Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]))
+    let root = Horizontal::new([left.into(), right.into()]).with_column_shares([1.3, 1.0]);
+    layout(root, learning)
 }
 
 /// The trailer world's part of a recording.
@@ -274,7 +280,7 @@ impl WorldView for TrailerView {
         Some(Self::new(RigGeometry::from(&config)))
     }
 
-    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+    fn blueprint(&self) -> Layout {
         blueprint()
     }
 

@@ -10,7 +10,7 @@ use reflex_learners::status::DqnLearnerStatus;
 use reflex_recordings::rerun;
 use reflex_recordings::ros::Decoded;
 use reflex_recordings::world_view::{
-    DerivedChannel, FrameRate, ViewOut, WorldView, layout, role_params,
+    DerivedChannel, FrameRate, Layout, ViewOut, WorldView, layout, role_params, whole_run,
 };
 use reflex_runtime::graph::Graph;
 use reflex_runtime::message::MessageType;
@@ -205,24 +205,26 @@ impl TurtleView {
 
 /// The layout for TurtleBot3 graphs: the arena on the left, the learning signals on the
 /// right, the episode log under them.
-pub fn blueprint() -> rerun::blueprint::Blueprint {
+pub fn blueprint() -> Layout {
     use rerun::blueprint::{Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
+    let mut learning = Vec::new();
+    let mut plot = |title: &str, origin: &str| {
+        whole_run(
+            TimeSeriesView::new(title).with_origin(origin),
+            &mut learning,
+        )
+    };
     let right = Vertical::new([
-        TimeSeriesView::new("Return per episode")
-            .with_origin("/turtlebot/signals/return")
-            .into(),
+        plot("Return per episode", "/turtlebot/signals/return"),
         TimeSeriesView::new("Reward per step")
             .with_origin("/turtlebot/signals/reward")
             .into(),
-        TimeSeriesView::new("Exploration ε")
-            .with_origin("/turtlebot/signals/epsilon")
-            .into(),
-        TimeSeriesView::new("Training loss (mean per episode)")
-            .with_origin("/turtlebot/signals/loss")
-            .into(),
-        TimeSeriesView::new("Mean max Q per episode")
-            .with_origin("/turtlebot/signals/q")
-            .into(),
+        plot("Exploration ε", "/turtlebot/signals/epsilon"),
+        plot(
+            "Training loss (mean per episode)",
+            "/turtlebot/signals/loss",
+        ),
+        plot("Mean max Q per episode", "/turtlebot/signals/q"),
         TextLogView::new("Goal attempts")
             .with_origin("/turtlebot/episodes")
             .into(),
@@ -235,6 +237,7 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
             right.into(),
         ])
         .with_column_shares([1.3, 1.0]),
+        learning,
     )
 }
 
@@ -244,7 +247,7 @@ impl WorldView for TurtleView {
         TurtleScene::of(&config).map(Self::new)
     }
 
-    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+    fn blueprint(&self) -> Layout {
         blueprint()
     }
 
