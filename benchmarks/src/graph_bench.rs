@@ -148,6 +148,8 @@ pub struct LoopResult {
     pub placement: Option<Placement>,
     /// Whether the recorder ran.
     pub recorder: bool,
+    /// Whether the recorder also streamed live, to an address with no viewer.
+    pub live_sink: bool,
     /// Ticks per second of each repetition.
     pub steps_per_s: Vec<f64>,
     /// Their median.
@@ -167,6 +169,23 @@ pub struct LoopReport {
     pub results: Vec<LoopResult>,
     /// iceoryx2 one-way hop on one core, p50 µs (measured in the same run).
     pub hop_same_core_us: f64,
+}
+
+/// The recorder's params for a live sink to a free loopback port nobody listens on.
+fn absent_viewer() -> Result<toml::Table, BenchError> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|source| BenchError::Io {
+            what: "find a free port".into(),
+            source,
+        })?;
+    let mut t = toml::Table::new();
+    t.insert(
+        "live".into(),
+        toml::Value::String(format!("rerun+http://127.0.0.1:{port}/proxy")),
+    );
+    Ok(t)
 }
 
 /// The median of `v`.
@@ -207,37 +226,46 @@ pub fn run_loop(
     mut progress: impl FnMut(&str),
 ) -> Result<LoopReport, BenchError> {
     let two = reflex_runtime::node::online_cpus() > 1;
-    let mut configs = vec![(Placement::OneCore, false), (Placement::OneCore, true)];
+    // (placement, recorder, live sink): the live sink streams to an address nobody
+    // listens on, the worst case for the recorder (it keeps retrying and dropping).
+    let mut configs = vec![
+        (Placement::OneCore, false, false),
+        (Placement::OneCore, true, false),
+        (Placement::OneCore, true, true),
+    ];
     if two {
-        configs.push((Placement::Spread, false));
+        configs.push((Placement::Spread, false, false));
     }
-    configs.push((Placement::Unpinned, false));
+    configs.push((Placement::Unpinned, false, false));
     let mut results = Vec::new();
     let mut n = 0;
-    for (placement, record) in configs {
+    for (placement, record, live) in configs {
         let mut steps = Vec::new();
         for _ in 0..repetitions {
             n += 1;
-            let s = bench.run(
-                &format!("loop{n}"),
-                placement,
-                record,
-                Overrides {
-                    trials: Some(trials),
-                    ..Overrides::default()
-                },
-            )?;
+            let mut overrides = Overrides {
+                trials: Some(trials),
+                ..Overrides::default()
+            };
+            if live {
+                overrides
+                    .builtin_params
+                    .insert(bench.recorder.0.clone(), absent_viewer()?);
+            }
+            let s = bench.run(&format!("loop{n}"), placement, record, overrides)?;
             steps.push(s.loop_steps_per_s);
         }
         let m = median(&steps);
         progress(&format!(
-            "lockstep, {}{}: {m:.0} steps/s",
+            "lockstep, {}{}{}: {m:.0} steps/s",
             placement.as_str(),
-            if record { ", recording" } else { "" }
+            if record { ", recording" } else { "" },
+            if live { ", live sink" } else { "" }
         ));
         results.push(LoopResult {
             placement: Some(placement),
             recorder: record,
+            live_sink: live,
             steps_per_s: steps,
             median_steps_per_s: m,
             tick_us: 1e6 / m,
@@ -251,6 +279,7 @@ pub fn run_loop(
     results.push(LoopResult {
         placement: None,
         recorder: false,
+        live_sink: false,
         steps_per_s: steps,
         median_steps_per_s: m,
         tick_us: 1e6 / m,
@@ -282,10 +311,15 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     for x in &r.results {
         let name = match x.placement {
             Some(p) => format!(
-                "4 processes, {}{}",
+                "4 processes, {}{}{}",
                 p.as_str(),
                 if x.recorder {
                     ", with the recorder"
+                } else {
+                    ""
+                },
+                if x.live_sink {
+                    " and a live sink (no viewer at the address)"
                 } else {
                     ""
                 }

@@ -964,16 +964,24 @@ fn resolve_roles(
         ));
     }
     let world = clock_world(&file.nodes[clock_node], roles, &overrides.described);
-    let mut nodes = Vec::new();
-    for (i, node) in file.nodes.iter().enumerate() {
-        let r = resolve_node(i, node, roles, world.as_deref(), overrides, set_by, loc)?;
-        nodes.push(r);
-    }
     Ok(Resolved {
-        nodes,
+        nodes: resolve_all(file, roles, world.as_deref(), overrides, set_by, loc)?,
         clock_node,
         world,
     })
+}
+
+/// Every node's role for `world`.
+fn resolve_all(
+    file: &GraphFile,
+    roles: &[RoleSpec],
+    world: Option<&str>,
+    overrides: &Overrides,
+    set_by: &HashMap<String, Vec<String>>,
+    loc: &Locator,
+) -> Result<Vec<Resolution>, GraphError> {
+    let each = |(i, node)| resolve_node(i, node, roles, world, overrides, set_by, loc);
+    file.nodes.iter().enumerate().map(each).collect()
 }
 
 /// A graph without a clock node: a link node (a role that can stand in for the clock)
@@ -1015,20 +1023,8 @@ fn remote_clock(
             ),
         ));
     }
-    let mut nodes = Vec::new();
-    for (i, node) in file.nodes.iter().enumerate() {
-        nodes.push(resolve_node(
-            i,
-            node,
-            roles,
-            Some(&world),
-            overrides,
-            set_by,
-            loc,
-        )?);
-    }
     Ok(Resolved {
-        nodes,
+        nodes: resolve_all(file, roles, Some(&world), overrides, set_by, loc)?,
         clock_node,
         world: Some(world),
     })
