@@ -8,13 +8,15 @@
 //! - [`wire`]: keys, attachment, type check;
 //! - [`link`]: the Zenoh session;
 //! - [`export`], [`import`]: the two directions;
-//! - [`bridge_node`]: the node's lifecycle.
+//! - [`bridge_node`]: the node's lifecycle;
+//! - [`ros2`]: rmw_zenoh's wire format (ROS 2 Jazzy), not yet wired in.
 
 pub mod bridge_node;
 pub mod config;
 pub mod export;
 pub mod import;
 pub mod link;
+pub mod ros2;
 pub mod wire;
 
 pub use bridge_node::{ROLE, role_spec};
