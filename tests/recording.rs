@@ -646,14 +646,17 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
     // SIGINT): read its file until the per-tick streams are all there, or the deadline.
     let file = rrd_entities(&out.join("recording.rrd"));
     assert!(file.contains_key("/trials/success_rate"), "{file:?}");
+    // Every entity arrived; with nothing dropped, every per-tick row too.
     let complete = |live: &BTreeMap<String, usize>| {
-        file.iter()
-            .filter(|(k, _)| PER_TICK.iter().any(|p| k.starts_with(p)))
-            .all(|(k, rows)| live.get(k) == Some(rows))
+        file.iter().all(|(k, rows)| match live.get(k) {
+            Some(got) if dropped == 0 && PER_TICK.iter().any(|p| k.starts_with(p)) => got == rows,
+            Some(got) => *got > 0,
+            None => false,
+        })
     };
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut live = rrd_entities(&saved);
-    while dropped == 0 && !complete(&live) && Instant::now() < deadline {
+    while !complete(&live) && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(50));
         live = rrd_entities(&saved);
     }

@@ -4,8 +4,9 @@
 //!
 //! - Data chunks go to the viewer only while it is connected; a chunk that finds the queue
 //!   full, or no viewer, is dropped from the live stream and counted.
-//! - The store info and the blueprint are kept and sent again whenever a viewer connects,
-//!   so a viewer started late, or restarted, still makes sense of the rest.
+//! - The store info, the blueprint and the static chunks (the recording's properties,
+//!   series names) are kept and sent again whenever a viewer connects, so a viewer started
+//!   late, or restarted, still makes sense of the rest.
 //! - The SDK's client, which would buffer without bound while it cannot connect and
 //!   blocks on drop until it has sent everything, is only ever fed while connected, and is
 //!   dropped on a thread of its own.
@@ -51,11 +52,19 @@ pub struct LiveUrlError {
     pub reason: String,
 }
 
-/// Whether a viewer needs `msg` to read the rest: the recording's store info and the
-/// blueprint.
+/// Static chunks kept for a viewer that connects later: the recording's properties and
+/// each plot's series names are logged once, at the start; more than this is not a
+/// world's styling, and is only forwarded.
+pub const KEPT_STATIC: usize = 1024;
+
+/// Whether a viewer needs `msg` to read the rest: the recording's store info, the
+/// blueprint, and static data (logged once, never again: properties, series names).
 fn is_control(msg: &LogMsg) -> bool {
     match msg {
-        LogMsg::ArrowMsg(store, _) => store.kind() == rerun::StoreKind::Blueprint,
+        LogMsg::ArrowMsg(store, arrow) => {
+            store.kind() == rerun::StoreKind::Blueprint
+                || rerun::log::Chunk::from_arrow_msg(arrow).is_ok_and(|c| c.is_static())
+        }
         LogMsg::SetStoreInfo(_) | LogMsg::BlueprintActivationCommand(_) => true,
     }
 }
@@ -139,7 +148,7 @@ impl ViewerLink {
     }
 
     fn forward(&mut self, msg: LogMsg) {
-        let control = is_control(&msg);
+        let control = is_control(&msg) && self.controls.len() < KEPT_STATIC;
         if control {
             self.controls.push(msg.clone());
         }
