@@ -20,7 +20,9 @@ use iceoryx2::prelude::*;
 use zenoh::Wait;
 
 use reflex_runtime::clock::ClockMode;
-use reflex_runtime::node::{NodeContext, NodeError, ipc_err, waitset};
+use std::sync::atomic::Ordering;
+
+use reflex_runtime::node::{NodeContext, NodeError, NodeStats, ReceivedStats, ipc_err, waitset};
 use reflex_runtime::role::{RoleError, RoleKind, RoleResult, RoleSpec, parse_and_validate};
 use reflex_runtime::samples::GraphControl;
 use reflex_runtime::topic::TopicSubscriber;
@@ -178,8 +180,7 @@ impl Bridge {
             ws.attach_notification(control.listener())
                 .map_err(ipc_err)?,
         );
-        let mut reported_done = false;
-        let mut counted_tick = 0;
+        let mut clock = StandIn::default();
         loop {
             let r = ws
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
@@ -193,44 +194,10 @@ impl Bridge {
             }
             self.imports.check()?;
             if self.stands_in {
-                let newest = self
-                    .imports
-                    .counters
-                    .newest_tick
-                    .load(std::sync::atomic::Ordering::Relaxed);
-                while counted_tick < newest {
-                    ctx.tick(counted_tick);
-                    counted_tick += 1;
-                }
-                let ended = self
-                    .imports
-                    .counters
-                    .peer_ended
-                    .load(std::sync::atomic::Ordering::Relaxed);
-                if ended && !reported_done {
-                    reflex_runtime::log_line!(
-                        "{}: the graph in domain {:?} ended",
-                        ctx.name(),
-                        self.peer_domain
-                    );
-                    ctx.report_done()?;
-                    reported_done = true;
-                }
+                clock.follow(ctx, &self.imports, &self.peer_domain)?;
             }
             let (exports, imports) = (&self.exports, &self.imports);
-            ctx.snapshot_stats(|s| {
-                for e in exports {
-                    s.received.insert(
-                        e.topic().to_string(),
-                        reflex_runtime::node::ReceivedStats {
-                            received: e.subscriber().counters().received,
-                            gaps: e.subscriber().counters().gaps,
-                        },
-                    );
-                    e.record(&mut s.counters);
-                }
-                imports.record(&mut s.counters);
-            });
+            ctx.snapshot_stats(|s| record_stats(exports, imports, s));
         }
     }
 
@@ -250,20 +217,54 @@ impl Bridge {
         let stopped = self.imports.stop();
         let _ = control.drain(|_| {});
         ctx.stats.record_subscriber(control);
-        for e in &self.exports {
-            let c = e.subscriber().counters();
-            ctx.stats.received.insert(
-                e.topic().to_string(),
-                reflex_runtime::node::ReceivedStats {
-                    received: c.received,
-                    gaps: c.gaps,
-                },
-            );
-            e.record(&mut ctx.stats.counters);
-        }
-        self.imports.record(&mut ctx.stats.counters);
+        record_stats(&self.exports, &self.imports, &mut ctx.stats);
         let _ = self.session.close().wait();
         ctx.write_stats()?;
         stopped.map_err(RoleError::from)
     }
+}
+
+/// A stand-in clock's view of the remote ticks.
+#[derive(Debug, Default)]
+struct StandIn {
+    /// Ticks counted as this graph's so far.
+    counted: u64,
+    reported_done: bool,
+}
+
+impl StandIn {
+    /// Counts the ticks imported since the last call, and reports done once the other
+    /// graph (in `peer_domain`) has said it ended.
+    fn follow(
+        &mut self,
+        ctx: &mut NodeContext,
+        imports: &Imports,
+        peer_domain: &str,
+    ) -> Result<(), RoleError> {
+        let newest = imports.counters.newest_tick.load(Ordering::Relaxed);
+        while self.counted < newest {
+            ctx.tick(self.counted);
+            self.counted += 1;
+        }
+        if imports.counters.peer_ended.load(Ordering::Relaxed) && !self.reported_done {
+            reflex_runtime::log_line!("{}: the graph in domain {peer_domain:?} ended", ctx.name());
+            ctx.report_done()?;
+            self.reported_done = true;
+        }
+        Ok(())
+    }
+}
+
+/// The exports' local subscribers and counters, and the imports' counters, into `stats`.
+fn record_stats(exports: &[Export], imports: &Imports, stats: &mut NodeStats) {
+    for e in exports {
+        let c = e.subscriber().counters();
+        let received = ReceivedStats {
+            received: c.received,
+            gaps: c.gaps,
+        };
+        stats.received.insert(e.topic().to_string(), received);
+        e.record(&mut stats.counters);
+    }
+    imports.record(&mut stats.counters);
 }
