@@ -351,6 +351,10 @@ enum Cmd {
     /// Run a benchmark (`hop`): figures against a baseline measured in the same run,
     /// written as JSON and Markdown.
     Bench(BenchArgs),
+    /// Stand in for a TurtleBot3 on ROS 2 Jazzy (rmw_zenoh): a simulated burger that
+    /// takes /cmd_vel and publishes /odom and /scan, for trying a robot graph without the
+    /// robot (docs/ros2.md).
+    FakeTurtlebot(crate::fake_robot::FakeRobotArgs),
     /// The far side of a benchmark (started by `reflex bench`, not by hand).
     #[command(hide = true)]
     BenchPeer(BenchPeerArgs),
@@ -1246,6 +1250,7 @@ pub fn main(registry: Registry) -> ExitCode {
         Some(Cmd::Experiment(args)) => experiment(args),
         Some(Cmd::Bench(args)) => bench(args),
         Some(Cmd::BenchPeer(args)) => bench_peer(args),
+        Some(Cmd::FakeTurtlebot(args)) => crate::fake_robot::run(&args).map(|()| ExitCode::SUCCESS),
         Some(Cmd::Replay(args)) => replay(args),
         Some(Cmd::Estop(args)) => estop(args),
         Some(Cmd::Swap(args)) => swap(args),

@@ -15,6 +15,7 @@
 
 mod cli;
 mod eval;
+mod fake_robot;
 mod reference;
 mod topic_cmd;
 mod types_cmd;

@@ -9,7 +9,7 @@ use std::time::Duration;
 use rand::{Rng, SeedableRng};
 use reflex_experiments::turtlebot::{evaluate, graph_supervisor};
 use reflex_learners::status::DqnLearnerStatus;
-use reflex_turtlebot::ros::{RosLaserScan, RosOdometry, RosTwist};
+use reflex_runtime::message::ros_std::{RosLaserScan, RosOdometry, RosTwist};
 use reflex_turtlebot::world::TurtleConfig;
 use reflex_turtlebot::{TurtleCommand, TurtleState};
 use serde_json::Value;

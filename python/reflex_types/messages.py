@@ -425,6 +425,61 @@ class TurtleCommand(Message):
     ]
 
 
+class LaserScan(Message):
+    """One LiDAR scan (`sensor_msgs/msg/LaserScan` without its frame id and intensities).
+    Units: metres, radians, seconds.
+    """
+
+    _rust_name = "reflex::LaserScan"
+    _fields_ = [
+        # Common header: `timestamp_ns` is when it reached this graph.
+        ("header", SampleHeader),
+        # The scan's own stamp (the ROS header's, ns since the epoch).
+        ("stamp_ns", ctypes.c_uint64),
+        # Angle of the first range from the sensor's x axis, counter-clockwise.
+        ("angle_min", ctypes.c_float),
+        # Angle of the last range.
+        ("angle_max", ctypes.c_float),
+        # Angle between consecutive ranges.
+        ("angle_increment", ctypes.c_float),
+        # Time between measurements.
+        ("time_increment", ctypes.c_float),
+        # Time between scans.
+        ("scan_time", ctypes.c_float),
+        # Shortest valid range.
+        ("range_min", ctypes.c_float),
+        # Longest valid range.
+        ("range_max", ctypes.c_float),
+        # Ranges in use in `ranges`, at most [`LASER_SCAN_MAX_RANGES`].
+        ("count", ctypes.c_uint32),
+        # The ranges; entries past `count` are zero. Values outside the valid range (`inf`,
+        # NaN, 0) are kept as the sensor sent them.
+        ("ranges", (ctypes.c_float) * 1440),
+    ]
+
+
+class Odometry(Message):
+    """Where a robot's odometry puts it and how fast it moves (`nav_msgs/msg/Odometry`
+    without its frame ids and covariances). Units: metres, radians, seconds.
+    """
+
+    _rust_name = "reflex::Odometry"
+    _fields_ = [
+        # Common header: `timestamp_ns` is when it reached this graph.
+        ("header", SampleHeader),
+        # The odometry's own stamp (the ROS header's, ns since the epoch).
+        ("stamp_ns", ctypes.c_uint64),
+        # Position in the odometry frame (x, y, z).
+        ("position", (ctypes.c_double) * 3),
+        # Orientation as a unit quaternion (x, y, z, w).
+        ("orientation", (ctypes.c_double) * 4),
+        # Linear velocity in the robot's frame (x, y, z).
+        ("linear", (ctypes.c_double) * 3),
+        # Angular velocity in the robot's frame (x, y, z).
+        ("angular", (ctypes.c_double) * 3),
+    ]
+
+
 class DqnLearnerStatus(Message):
     """A DQN learner's progress, once per episode (stream `learner/dqn`)."""
 
@@ -472,6 +527,8 @@ MESSAGE_TYPES = [
     Cylinder,
     TurtleState,
     TurtleCommand,
+    LaserScan,
+    Odometry,
     DqnLearnerStatus,
 ]
 
@@ -488,5 +545,7 @@ TOPICS = {
     "nav/state": NavState,
     "learner/td": TdLearnerStatus,
     "turtlebot/state": TurtleState,
+    "robot/scan": LaserScan,
+    "robot/odom": Odometry,
     "learner/dqn": DqnLearnerStatus,
 }

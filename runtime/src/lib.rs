@@ -24,6 +24,7 @@ pub mod registry;
 pub mod role;
 pub mod samples;
 pub mod serve;
+pub mod standard_samples;
 pub mod summary;
 pub mod swap;
 pub mod topic;

@@ -32,6 +32,7 @@ use crate::BridgeError;
 use crate::config::{ZenohBridgeConfig, topics_from_params};
 use crate::export::Export;
 use crate::import::Imports;
+use crate::ros2::endpoints::RosEndpoints;
 use crate::wire::ended_key;
 
 /// The role's name in graph files.
@@ -44,7 +45,7 @@ const IDLE: Duration = Duration::from_millis(50);
 pub fn role_spec() -> RoleSpec {
     RoleSpec {
         name: ROLE,
-        summary: "joins this graph to another host's over Zenoh: exports and imports topics, sample bytes as they are",
+        summary: "joins this graph to another host's over Zenoh (sample bytes as they are), and to a ROS 2 robot's own topics (rmw_zenoh)",
         world: None,
         kind: RoleKind::Loop,
         swappable: false,
@@ -64,6 +65,7 @@ struct Bridge {
     peer_domain: String,
     exports: Vec<Export>,
     imports: Imports,
+    ros: Option<RosEndpoints>,
     stands_in: bool,
 }
 
@@ -80,6 +82,9 @@ fn run(mut ctx: NodeContext) -> RoleResult {
             .imports
             .declare(&bridge.session, &bridge.peer_domain)?;
         if ctx.mode() == ClockMode::Lockstep && !bridge.wait_for_peer(&ctx, &control)? {
+            return bridge.finish(&mut ctx, &control);
+        }
+        if !bridge.wait_for_robot(&ctx, &control)? {
             return bridge.finish(&mut ctx, &control);
         }
     }
@@ -107,13 +112,26 @@ impl Bridge {
             .iter()
             .map(|t| Export::open(ctx, &session, t))
             .collect::<Result<Vec<_>, _>>()?;
-        let imports = Imports::start(ctx, &peer_domain, &config.import)?;
+        let ros = (config.ros2.as_ref())
+            .map(|c| RosEndpoints::open(ctx, &session, c))
+            .transpose()?;
+        let ros_reads = ros.as_ref().map_or(&[][..], |r| &r.subscriptions[..]);
+        let imports = Imports::start(ctx, &peer_domain, &config.import, ros_reads)?;
         reflex_runtime::log_line!(
-            "{}: zenoh session open (listen {:?}, connect {:?}); exports {:?}, imports from domain {peer_domain:?}",
+            "{}: zenoh session open ({} mode, listen {:?}, connect {:?}); exports {:?}, imports from domain {peer_domain:?}{}",
             ctx.name(),
+            config.mode.as_str(),
             config.listen,
             config.connect,
             exports.iter().map(Export::key).collect::<Vec<_>>(),
+            ros.as_ref().map_or(String::new(), |r| format!(
+                "; ROS 2 publishes {:?}, reads {:?}",
+                r.publishers.iter().map(|p| p.key()).collect::<Vec<_>>(),
+                r.subscriptions
+                    .iter()
+                    .map(|s| s.key.as_str())
+                    .collect::<Vec<_>>()
+            )),
         );
         Ok(Self {
             stands_in: ctx.graph.clock_node == ctx.index as usize,
@@ -122,6 +140,7 @@ impl Bridge {
             peer_domain,
             exports,
             imports,
+            ros,
         })
     }
 
@@ -162,6 +181,50 @@ impl Bridge {
         }
     }
 
+    /// Waits until every ROS 2 topic read into the graph has sent a sample, up to
+    /// `peer_timeout_s`, so that the graph's first tick sees the robot; `false` on a stop
+    /// request.
+    fn wait_for_robot(
+        &self,
+        ctx: &NodeContext,
+        control: &TopicSubscriber<GraphControl>,
+    ) -> Result<bool, RoleError> {
+        let Some(ros) = &self.ros else {
+            return Ok(true);
+        };
+        let first_ros = self.config.import.len();
+        let deadline = Instant::now() + Duration::from_secs_f64(self.config.peer_timeout_s);
+        let ws = waitset()?;
+        let _guard = ws
+            .attach_notification(control.listener())
+            .map_err(ipc_err)?;
+        loop {
+            let silent = (ros.subscriptions.iter().enumerate()).find(|(i, _)| {
+                self.imports.counters.imported[first_ros + i].load(Ordering::Relaxed) == 0
+            });
+            let Some((_, waiting)) = silent else {
+                return Ok(true);
+            };
+            if Instant::now() >= deadline {
+                return Err(BridgeError::NoRobot {
+                    key: waiting.key.clone(),
+                    seconds: self.config.peer_timeout_s,
+                    connect: self.config.connect.clone(),
+                }
+                .into());
+            }
+            let r = ws
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(20),
+                )
+                .map_err(ipc_err)?;
+            if ctx.stop_requested(&r) {
+                return Ok(false);
+            }
+        }
+    }
+
     /// Forwards until the launcher stops the node; a stand-in reports done when the
     /// other graph has ended.
     fn serve(
@@ -171,8 +234,18 @@ impl Bridge {
     ) -> Result<(), RoleError> {
         let ws = waitset()?;
         let mut guards = Vec::new();
-        for e in &self.exports {
-            if let Some(l) = e.subscriber().listener() {
+        let ros_subscribers = self
+            .ros
+            .iter()
+            .flat_map(|r| &r.publishers)
+            .map(|p| p.subscriber());
+        for sub in self
+            .exports
+            .iter()
+            .map(Export::subscriber)
+            .chain(ros_subscribers)
+        {
+            if let Some(l) = sub.listener() {
                 guards.push(ws.attach_notification(l).map_err(ipc_err)?);
             }
         }
@@ -192,12 +265,18 @@ impl Bridge {
             for e in &self.exports {
                 e.forward()?;
             }
+            if let Some(ros) = &self.ros {
+                ros.forward()?;
+                if let Some(t) = ros.newest_tick() {
+                    self.imports.counters.ros_tick.store(t, Ordering::Relaxed);
+                }
+            }
             self.imports.check()?;
             if self.stands_in {
                 clock.follow(ctx, &self.imports, &self.peer_domain)?;
             }
-            let (exports, imports) = (&self.exports, &self.imports);
-            ctx.snapshot_stats(|s| record_stats(exports, imports, s));
+            let (exports, imports, ros) = (&self.exports, &self.imports, &self.ros);
+            ctx.snapshot_stats(|s| record_stats(exports, imports, ros.as_ref(), s));
         }
     }
 
@@ -210,6 +289,11 @@ impl Bridge {
         for e in &self.exports {
             e.forward()?;
         }
+        if let Some(ros) = &self.ros {
+            ros.forward()?;
+            // The robot's base keeps executing its last command: it gets a stop.
+            ros.stop_robot();
+        }
         let _ = self
             .session
             .put(ended_key(&ctx.domain), Vec::<u8>::new())
@@ -217,7 +301,12 @@ impl Bridge {
         let stopped = self.imports.stop();
         let _ = control.drain(|_| {});
         ctx.stats.record_subscriber(control);
-        record_stats(&self.exports, &self.imports, &mut ctx.stats);
+        record_stats(
+            &self.exports,
+            &self.imports,
+            self.ros.as_ref(),
+            &mut ctx.stats,
+        );
         let _ = self.session.close().wait();
         ctx.write_stats()?;
         stopped.map_err(RoleError::from)
@@ -255,16 +344,34 @@ impl StandIn {
     }
 }
 
-/// The exports' local subscribers and counters, and the imports' counters, into `stats`.
-fn record_stats(exports: &[Export], imports: &Imports, stats: &mut NodeStats) {
-    for e in exports {
-        let c = e.subscriber().counters();
-        let received = ReceivedStats {
+/// The exports' local subscribers and counters, and the imports' and ROS side's
+/// counters, into `stats`.
+fn record_stats(
+    exports: &[Export],
+    imports: &Imports,
+    ros: Option<&RosEndpoints>,
+    stats: &mut NodeStats,
+) {
+    let local = |sub: &reflex_runtime::raw_topic::RawSubscriber| {
+        let c = sub.counters();
+        ReceivedStats {
             received: c.received,
             gaps: c.gaps,
-        };
-        stats.received.insert(e.topic().to_string(), received);
+        }
+    };
+    for e in exports {
+        stats
+            .received
+            .insert(e.topic().to_string(), local(e.subscriber()));
         e.record(&mut stats.counters);
+    }
+    if let Some(ros) = ros {
+        for p in &ros.publishers {
+            stats
+                .received
+                .insert(p.topic().to_string(), local(p.subscriber()));
+        }
+        ros.record(&mut stats.counters);
     }
     imports.record(&mut stats.counters);
 }

@@ -1,6 +1,10 @@
 //! The `zenoh-bridge` role's params: the link's endpoints and the topics it carries.
 
+use std::collections::BTreeMap;
+
 use serde::Deserialize;
+
+use crate::ros2::codec::RosMessage;
 
 use reflex_runtime::role::{ParamTopics, Params, parse_params};
 
@@ -54,9 +58,172 @@ pub struct ZenohBridgeConfig {
     pub export: Vec<BridgedTopic>,
     /// Topics taken from the other host and published here.
     pub import: Vec<BridgedTopic>,
-    /// How long a lockstep graph's bridge waits at start for the other host to take its
-    /// exports, in seconds.
+    /// How long the bridge waits at start, in seconds: in lockstep, for the other host to
+    /// take its exports; with `ros2.subscribe`, for each ROS 2 topic's first sample.
     pub peer_timeout_s: f64,
+    /// The session's Zenoh mode: `peer`, or `client` to reach everything through a
+    /// router (a ROS 2 robot's `rmw_zenohd`, from another host).
+    pub mode: SessionMode,
+    /// ROS 2 topics (rmw_zenoh, ROS 2 Jazzy) this graph drives and reads.
+    pub ros2: Option<Ros2Config>,
+}
+
+/// A Zenoh session's mode.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SessionMode {
+    /// Talks to its peers directly.
+    #[default]
+    Peer,
+    /// Talks only to the router it connects to.
+    Client,
+}
+
+impl SessionMode {
+    /// As Zenoh's configuration spells it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+        }
+    }
+}
+
+/// The ROS 2 side of a link: the node `ros2 node list` shows, and its topics.
+#[derive(Debug, Clone, PartialEq, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Config {
+    /// `ROS_DOMAIN_ID`.
+    pub domain_id: u32,
+    /// The node's name in the ROS graph.
+    pub node_name: String,
+    /// The node's namespace.
+    pub namespace: String,
+    /// reflex topics published as ROS 2 topics.
+    pub publish: Vec<RosPublish>,
+    /// ROS 2 topics published into this graph.
+    pub subscribe: Vec<RosSubscribe>,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Self {
+            domain_id: 0,
+            node_name: "reflex_link".into(),
+            namespace: "/".into(),
+            publish: Vec::new(),
+            subscribe: Vec::new(),
+        }
+    }
+}
+
+/// A reflex topic sent as a ROS 2 topic.
+#[derive(Debug, Clone, PartialEq, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RosPublish {
+    /// The reflex topic (`actuator/applied`).
+    pub topic: String,
+    /// The ROS 2 topic (`/cmd_vel`).
+    pub ros_topic: String,
+    /// Its ROS 2 type: `geometry_msgs/msg/Twist` or `geometry_msgs/msg/TwistStamped`
+    /// from any sample's number fields, or `sensor_msgs/msg/LaserScan` /
+    /// `nav_msgs/msg/Odometry` from `reflex::LaserScan` / `reflex::Odometry`.
+    pub ros_type: String,
+    /// For a twist: which field of the reflex sample gives each component
+    /// (`{ "linear.x" = "linear_velocity", "angular.z" = "angular_velocity" }`); the
+    /// others are 0.
+    #[serde(default)]
+    pub fields: BTreeMap<String, String>,
+    /// The header's frame id, for stamped types.
+    #[serde(default)]
+    pub frame_id: String,
+    /// For a twist: a zero twist is sent when no sample came for this long, and when the
+    /// graph stops, so that the robot never keeps driving on a command nobody renews.
+    /// Default: 2.5 periods of the graph's rate.
+    #[serde(default)]
+    pub stop_after_ms: Option<f64>,
+}
+
+/// A ROS 2 topic published into this graph.
+#[derive(Debug, Clone, PartialEq, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RosSubscribe {
+    /// The ROS 2 topic (`/scan`).
+    pub ros_topic: String,
+    /// Its ROS 2 type: `sensor_msgs/msg/LaserScan` or `nav_msgs/msg/Odometry`.
+    pub ros_type: String,
+    /// The reflex topic it is published on (`robot/scan`), of type `reflex::LaserScan`
+    /// or `reflex::Odometry`.
+    pub topic: String,
+}
+
+impl Ros2Config {
+    fn validate(&self) -> Result<(), String> {
+        if self.node_name.is_empty() || self.node_name.contains('/') {
+            return Err(format!(
+                "ros2.node_name: {:?} is not a ROS node name",
+                self.node_name
+            ));
+        }
+        for (i, p) in self.publish.iter().enumerate() {
+            let at = format!("ros2.publish[{i}]");
+            check_ros_topic(&at, &p.ros_topic)?;
+            let m = RosMessage::parse(&p.ros_type).map_err(|e| format!("{at}.ros_type: {e}"))?;
+            let twist = matches!(m, RosMessage::Twist | RosMessage::TwistStamped);
+            if twist == p.fields.is_empty() {
+                return Err(if twist {
+                    format!(
+                        "{at}.fields: say which fields of {:?} make the twist, e.g. {{ \"linear.x\" = \"linear_velocity\", \"angular.z\" = \"angular_velocity\" }}",
+                        p.topic
+                    )
+                } else {
+                    format!(
+                        "{at}.fields: only a twist is made from fields; {} is sent from reflex::{}",
+                        p.ros_type,
+                        m.ros_type().name
+                    )
+                });
+            }
+            if p.stop_after_ms.is_some_and(|ms| ms.is_nan() || ms <= 0.0) {
+                return Err(format!("{at}.stop_after_ms: not a positive number of ms"));
+            }
+        }
+        for (i, s) in self.subscribe.iter().enumerate() {
+            let at = format!("ros2.subscribe[{i}]");
+            check_ros_topic(&at, &s.ros_topic)?;
+            let m = RosMessage::parse(&s.ros_type).map_err(|e| format!("{at}.ros_type: {e}"))?;
+            if m.copy_type().is_none() {
+                return Err(format!(
+                    "{at}.ros_type: {} is sent to a robot, not read from one (sensor_msgs/msg/LaserScan, nav_msgs/msg/Odometry)",
+                    s.ros_type
+                ));
+            }
+            if is_safety_topic(&s.topic) {
+                return Err(format!(
+                    "{at}.topic: {:?} is never fed from outside the graph",
+                    s.topic
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A ROS 2 topic name: absolute, no empty parts.
+fn check_ros_topic(at: &str, t: &str) -> Result<(), String> {
+    let ok = t.starts_with('/')
+        && t.len() > 1
+        && !t.ends_with('/')
+        && !t.contains("//")
+        && t.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/');
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "{at}.ros_topic: {t:?} is not an absolute ROS 2 topic name (/cmd_vel)"
+        ))
+    }
 }
 
 impl Default for ZenohBridgeConfig {
@@ -69,6 +236,8 @@ impl Default for ZenohBridgeConfig {
             export: Vec::new(),
             import: Vec::new(),
             peer_timeout_s: 30.0,
+            mode: SessionMode::Peer,
+            ros2: None,
         }
     }
 }
@@ -99,6 +268,10 @@ impl Params for ZenohBridgeConfig {
         }
         if self.listen.is_empty() && self.connect.is_empty() && !self.multicast_scouting {
             return Err("listen, connect: a bridge needs an endpoint to listen on or to connect to (or multicast_scouting = true)".into());
+        }
+        if self.mode == SessionMode::Client && (!self.listen.is_empty() || self.connect.is_empty())
+        {
+            return Err("mode = \"client\": a client connects to a router (connect = [\"tcp/ROBOT:7447\"]) and listens on nothing".into());
         }
         if self.peer_timeout_s.is_nan() || self.peer_timeout_s <= 0.0 {
             return Err(format!(
@@ -134,7 +307,7 @@ impl Params for ZenohBridgeConfig {
                 return Err(format!("import[{i}].topic: {:?} is exported too", t.topic));
             }
         }
-        Ok(())
+        self.ros2.as_ref().map_or(Ok(()), Ros2Config::validate)
     }
 }
 
@@ -152,9 +325,16 @@ impl ZenohBridgeConfig {
 /// exports it subscribes to.
 pub fn topics_from_params(params: &toml::Table) -> Result<ParamTopics, String> {
     let c: ZenohBridgeConfig = parse_params(params)?;
+    let ros = c.ros2.unwrap_or_default();
     Ok(ParamTopics {
-        publishes: c.import.iter().map(|t| t.topic.clone()).collect(),
-        subscribes: c.export.iter().map(|t| t.topic.clone()).collect(),
+        publishes: (c.import.iter().map(|t| &t.topic))
+            .chain(ros.subscribe.iter().map(|t| &t.topic))
+            .cloned()
+            .collect(),
+        subscribes: (c.export.iter().map(|t| &t.topic))
+            .chain(ros.publish.iter().map(|t| &t.topic))
+            .cloned()
+            .collect(),
     })
 }
 
@@ -222,5 +402,62 @@ mod tests {
         .unwrap();
         assert_eq!(t.publishes, ["b/y"]);
         assert_eq!(t.subscribes, ["a/x"]);
+    }
+
+    #[test]
+    fn ros2_entries_are_checked_and_name_their_field() {
+        let robot = r#"connect = ["tcp/localhost:7447"]
+            [ros2]
+            [[ros2.publish]]
+            topic = "actuator/applied"
+            ros_topic = "/cmd_vel"
+            ros_type = "geometry_msgs/msg/TwistStamped"
+            fields = { "linear.x" = "linear_velocity" }
+            [[ros2.subscribe]]
+            ros_topic = "/scan"
+            ros_type = "sensor_msgs/msg/LaserScan"
+            topic = "robot/scan""#;
+        let c = parse(robot).unwrap();
+        let ros = c.ros2.as_ref().unwrap();
+        assert_eq!((ros.domain_id, ros.node_name.as_str()), (0, "reflex_link"));
+        let t = topics_from_params(&toml::from_str(robot).unwrap()).unwrap();
+        assert_eq!(
+            (t.publishes, t.subscribes),
+            (
+                vec!["robot/scan".to_string()],
+                vec!["actuator/applied".to_string()]
+            )
+        );
+        for (from, to, want) in [
+            ("\"/cmd_vel\"", "\"cmd_vel\"", "ros2.publish[0].ros_topic"),
+            (
+                "geometry_msgs/msg/TwistStamped",
+                "std_msgs/msg/String",
+                "ros2.publish[0].ros_type",
+            ),
+            (
+                "fields = { \"linear.x\" = \"linear_velocity\" }",
+                "",
+                "ros2.publish[0].fields",
+            ),
+            (
+                "sensor_msgs/msg/LaserScan",
+                "geometry_msgs/msg/Twist",
+                "ros2.subscribe[0].ros_type",
+            ),
+            (
+                "\"robot/scan\"",
+                "\"actuator/command\"",
+                "ros2.subscribe[0].topic",
+            ),
+            (
+                "connect = [\"tcp/localhost:7447\"]",
+                "mode = \"client\"\nlisten = [\"tcp/0.0.0.0:1\"]",
+                "client",
+            ),
+        ] {
+            let e = parse(&robot.replace(from, to)).unwrap_err();
+            assert!(e.contains(want), "{from} -> {to}: {e}");
+        }
     }
 }

@@ -11,13 +11,19 @@ use std::thread::JoinHandle;
 
 use zenoh::Wait;
 
+use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::graph::GraphTopic;
+use reflex_runtime::message::bytes_of;
 use reflex_runtime::node::{NodeContext, create_ipc_node};
 use reflex_runtime::raw_topic::{RawPublisher, read_header};
+use reflex_runtime::samples::SampleHeader;
 
 use crate::BridgeError;
 use crate::config::BridgedTopic;
 use crate::export::graph_topic;
+use crate::ros2::RmwAttachment;
+use crate::ros2::codec::{RosMessage, odometry_from_cdr, scan_from_cdr};
+use crate::ros2::endpoints::RosSubscription;
 use crate::wire::{Attachment, ended_key, topic_key};
 
 /// Samples waiting for the import thread, per bridge: far more than a loop has in
@@ -46,14 +52,26 @@ pub struct ImportCounters {
     pub newest_tick: AtomicU64,
     /// The other host's graph said it ended.
     pub peer_ended: AtomicBool,
+    /// The tick ROS samples are stamped with: the newest this bridge has sent to the
+    /// robot (the command it is executing as they are measured).
+    pub ros_tick: AtomicU64,
+}
+
+/// What an imported sample is.
+enum Source {
+    /// Another reflex graph's: checked against the local type by its attachment.
+    Reflex { layout_hash: u64 },
+    /// A ROS 2 node's: CDR of this type, decoded into its reflex copy.
+    Ros(RosMessage),
 }
 
 /// An imported topic, as the import thread publishes it.
 struct Imported {
     key: String,
     topic: GraphTopic,
-    layout_hash: u64,
+    source: Source,
     next_sequence: Option<u64>,
+    published: u64,
 }
 
 /// The imports of one bridge: the thread that publishes them, and the Zenoh subscribers
@@ -77,19 +95,33 @@ impl core::fmt::Debug for Imports {
 impl Imports {
     /// Starts the import thread with a local publisher per topic of `list`, which comes
     /// from domain `peer_domain` on the link. Fails if a publisher cannot be opened.
+    /// ROS 2 subscriptions (`ros`) are published by the same thread.
     pub fn start(
         ctx: &NodeContext,
         peer_domain: &str,
         list: &[BridgedTopic],
+        ros: &[RosSubscription],
     ) -> Result<Self, BridgeError> {
         let mut imported = Vec::new();
         for t in list {
             let topic = graph_topic(ctx, &t.topic)?;
             imported.push(Imported {
                 key: topic_key(peer_domain, &t.topic),
-                layout_hash: topic.message.layout_hash(),
+                source: Source::Reflex {
+                    layout_hash: topic.message.layout_hash(),
+                },
                 topic,
                 next_sequence: None,
+                published: 0,
+            });
+        }
+        for r in ros {
+            imported.push(Imported {
+                key: r.key.clone(),
+                topic: graph_topic(ctx, &r.topic)?,
+                source: Source::Ros(r.message),
+                next_sequence: None,
+                published: 0,
             });
         }
         let n = imported.len();
@@ -283,48 +315,102 @@ fn import_thread(
             return Ok(());
         }
     };
-    for mut a in rx {
-        let i = &mut imported[a.index];
-        let checked = a
-            .attachment
-            .as_deref()
-            .map_or_else(
-                || Attachment::decode(&i.key, &[]),
-                |bytes| Attachment::decode(&i.key, bytes),
-            )
-            .and_then(|att| {
-                att.check(
-                    &i.key,
-                    &i.topic.name,
-                    a.payload.len(),
-                    &i.topic.message,
-                    i.layout_hash,
-                )
-                .map(|()| att)
-            });
-        let att = match checked {
-            Ok(att) => att,
-            Err(e) => {
-                if counters.refused[a.index].fetch_add(1, Ordering::Relaxed) == 0 {
-                    reflex_runtime::log_line!("zenoh-bridge: {e}");
+    for a in rx {
+        let index = a.index;
+        let i = &mut imported[index];
+        let (sequence, payload) = match i.accept(a, &here, offsets, counters) {
+            Ok(accepted) => accepted,
+            Err(reason) => {
+                if counters.refused[index].fetch_add(1, Ordering::Relaxed) == 0 {
+                    reflex_runtime::log_line!("zenoh-bridge: {reason}");
                 }
                 continue;
             }
         };
         if let Some(want) = i.next_sequence {
-            if att.sequence > want {
-                counters.gaps[a.index].fetch_add(att.sequence - want, Ordering::Relaxed);
+            if sequence > want {
+                counters.gaps[index].fetch_add(sequence - want, Ordering::Relaxed);
             }
         }
-        i.next_sequence = Some(att.sequence + 1);
-        restamp(&mut a.payload, here.publisher, offsets);
-        publishers[a.index].publish(&a.payload)?;
-        counters.imported[a.index].fetch_add(1, Ordering::Relaxed);
-        if let Some(h) = read_header(&a.payload) {
+        i.next_sequence = Some(sequence + 1);
+        publishers[index].publish(&payload)?;
+        i.published += 1;
+        counters.imported[index].fetch_add(1, Ordering::Relaxed);
+        // A ROS sample's tick is this graph's own, not a tick from the other host.
+        if let (Source::Reflex { .. }, Some(h)) = (&i.source, read_header(&payload)) {
             counters
                 .newest_tick
                 .fetch_max(h.tick + 1, Ordering::Relaxed);
         }
     }
     Ok(())
+}
+
+impl Imported {
+    /// Checks a sample off the link and makes the bytes to publish here; returns them
+    /// with the link's sequence number of the sample.
+    fn accept(
+        &self,
+        mut a: Arrival,
+        here: &Here<'_>,
+        offsets: (usize, usize),
+        counters: &ImportCounters,
+    ) -> Result<(u64, Vec<u8>), String> {
+        match &self.source {
+            Source::Reflex { layout_hash } => {
+                let att = Attachment::decode(&self.key, a.attachment.as_deref().unwrap_or(&[]))
+                    .and_then(|att| {
+                        att.check(
+                            &self.key,
+                            &self.topic.name,
+                            a.payload.len(),
+                            &self.topic.message,
+                            *layout_hash,
+                        )
+                        .map(|()| att)
+                    })
+                    .map_err(|e| e.to_string())?;
+                restamp(&mut a.payload, here.publisher, offsets);
+                Ok((att.sequence, a.payload))
+            }
+            Source::Ros(message) => {
+                let att = a
+                    .attachment
+                    .as_deref()
+                    .and_then(RmwAttachment::decode)
+                    .ok_or_else(|| {
+                        format!(
+                            "{}: a sample without rmw_zenoh's 33-byte attachment, dropped (as rmw_zenoh drops it)",
+                            self.key
+                        )
+                    })?;
+                let header = SampleHeader {
+                    sequence: self.published,
+                    tick: counters.ros_tick.load(Ordering::Relaxed),
+                    timestamp_ns: monotonic_ns(),
+                    source_node: here.publisher.0,
+                    incarnation: here.publisher.1,
+                };
+                let bad = |e: reflex_runtime::message::cdr::CdrError| {
+                    format!("{} -> {}: {e}", self.key, self.topic.name)
+                };
+                let bytes = match message {
+                    RosMessage::LaserScan => {
+                        let mut s = scan_from_cdr(&a.payload).map_err(bad)?;
+                        s.header = header;
+                        bytes_of(&s).to_vec()
+                    }
+                    RosMessage::Odometry => {
+                        let mut o = odometry_from_cdr(&a.payload).map_err(bad)?;
+                        o.header = header;
+                        bytes_of(&o).to_vec()
+                    }
+                    RosMessage::Twist | RosMessage::TwistStamped => {
+                        return Err(format!("{}: a twist is not read into a graph", self.key));
+                    }
+                };
+                Ok((u64::try_from(att.sequence).unwrap_or(0), bytes))
+            }
+        }
+    }
 }

@@ -9,7 +9,7 @@
 //! - [`link`]: the Zenoh session;
 //! - [`export`], [`import`]: the two directions;
 //! - [`bridge_node`]: the node's lifecycle;
-//! - [`ros2`]: rmw_zenoh's wire format (ROS 2 Jazzy), not yet wired in.
+//! - [`ros2`]: a ROS 2 robot's own topics, in rmw_zenoh's wire format (ROS 2 Jazzy).
 
 pub mod bridge_node;
 pub mod config;
@@ -53,6 +53,18 @@ pub enum BridgeError {
         seconds: f64,
         /// This bridge's listen endpoints.
         listen: Vec<String>,
+        /// This bridge's connect endpoints.
+        connect: Vec<String>,
+    },
+    /// A ROS 2 topic read into the graph sent nothing in time (start).
+    #[error(
+        "nothing on {key} within {seconds} s: is the robot up, on rmw_zenoh (RMW_IMPLEMENTATION=rmw_zenoh_cpp) with its router (ros2 run rmw_zenoh_cpp rmw_zenohd), and does connect {connect:?} reach that router? `ros2 topic info -v` on the robot shows the topic's type and hash"
+    )]
+    NoRobot {
+        /// The data key.
+        key: String,
+        /// How long it waited.
+        seconds: f64,
         /// This bridge's connect endpoints.
         connect: Vec<String>,
     },

@@ -36,7 +36,7 @@ pub fn zenoh_config(config: &ZenohBridgeConfig) -> Result<zenoh::Config, String>
         "{{ period_init_ms: {RETRY_FIRST_MS}, period_max_ms: {RETRY_MAX_MS}, period_increase_factor: 2 }}"
     );
     let settings = [
-        ("mode", "\"peer\"".to_string()),
+        ("mode", format!("{:?}", config.mode.as_str())),
         ("listen/endpoints", json_list(&config.listen)),
         ("connect/endpoints", json_list(&config.connect)),
         ("connect/retry", retry),

@@ -76,6 +76,7 @@ mod header;
 pub mod json;
 pub mod python;
 pub mod ros2msg;
+pub mod ros_std;
 mod view;
 
 pub use descriptor::{DescriptorError, Field, FieldType, MessageType, Primitive};

@@ -1,17 +1,19 @@
 //! The TurtleBot3 worlds of ROBOTIS's DQN stages 1–4: a burger robot with a 2-D LiDAR
 //! driving to goals among walls and (moving) cylinders. One crate holds all of it: its
 //! state stream ([`state`]), the simulation ([`world`], over a ray-cast [`lidar`]) and its
-//! graph node ([`sim_node`]), its drawing in the Rerun recording ([`view`]) and its
+//! graph node ([`sim_node`]), a real robot in its place ([`robot_node`]), its drawing in the Rerun recording ([`view`]) and its
 //! standard ROS 2 copies ([`ros`]: LaserScan, Odometry), its built-in graphs (`graphs/`),
 //! and [`register`].
 
 pub mod lidar;
+pub mod robot_node;
 pub mod ros;
 pub mod sim_node;
 pub mod state;
 pub mod view;
 pub mod world;
 
+pub use robot_node::TurtleRobot;
 pub use sim_node::TurtleSim;
 pub use state::{TURTLEBOT_STATE, TurtleCommand, TurtleState};
 pub use view::TurtleView;
@@ -51,6 +53,7 @@ pub const STAGE_GRAPHS: [(&str, &str); 4] = [
 /// for its state, and the four stages' graphs.
 pub fn register(r: &mut Registry) {
     r.role(RoleSpec::clock::<TurtleSim>().for_world(WORLD))
+        .role(RoleSpec::clock::<TurtleRobot>().for_world(WORLD))
         .role(RoleSpec::of::<SupervisorNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<BridgeNode<TurtleState>>().for_world(WORLD))
         .role(RoleSpec::of::<ChaosNode<TurtleState>>().for_world(WORLD))

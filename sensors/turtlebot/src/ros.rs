@@ -4,11 +4,13 @@
 //! `cmd_vel`). These are real mappings between different types, so they are written by
 //! hand; every reflex type's own schema and encoding is derived ([`reflex_message`]).
 
-use serde::{Deserialize, Serialize};
-
 use reflex_recordings::world_view::DerivedChannel;
 use reflex_runtime::message::cdr::CdrError;
-use reflex_runtime::message::{Described, MessageType, SampleHeader};
+use reflex_runtime::message::ros_std::{
+    LASER_SCAN_DEFINITION, ODOMETRY_DEFINITION, RosCovariance36, RosLaserScan, RosOdometry,
+    RosStdHeader, RosTwist, TWIST_DEFINITION, encode_cdr,
+};
+use reflex_runtime::message::{Described, MessageType};
 
 use crate::state::{TurtleCommand, TurtleState};
 
@@ -41,15 +43,6 @@ const CMD_VEL_CHANNELS: &[DerivedChannel] = &[DerivedChannel {
             .and_then(|c| encode_cdr("geometry_msgs/msg/Twist", &twist(&c)))
     },
 }];
-
-/// `geometry_msgs/msg/Twist`: linear and angular velocity (x, y, z).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct RosTwist {
-    /// m/s.
-    pub linear: [f64; 3],
-    /// rad/s.
-    pub angular: [f64; 3],
-}
 
 /// A TurtleBot3 command as ROS 2's: forward along x, yaw about z.
 pub fn twist(c: &TurtleCommand) -> RosTwist {
@@ -86,190 +79,6 @@ fn turtle(bytes: &[u8]) -> Result<TurtleState, CdrError> {
         })
 }
 
-macro_rules! time_msg {
-    () => {
-        "================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"
-    };
-}
-
-/// `builtin_interfaces/Time`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct RosTime {
-    /// Seconds.
-    pub sec: i32,
-    /// Nanoseconds within the second.
-    pub nanosec: u32,
-}
-
-impl RosTime {
-    fn of(h: &SampleHeader) -> Self {
-        Self {
-            sec: (h.timestamp_ns / 1_000_000_000).min(i32::MAX as u64) as i32,
-            nanosec: (h.timestamp_ns % 1_000_000_000) as u32,
-        }
-    }
-}
-
-macro_rules! twist_fields {
-    () => {
-        "geometry_msgs/Vector3 linear
-geometry_msgs/Vector3 angular
-"
-    };
-}
-
-macro_rules! vector3_msg {
-    () => {
-        "================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-"
-    };
-}
-
-macro_rules! std_header_msg {
-    () => {
-        "================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-"
-    };
-}
-
-/// `sensor_msgs/msg/LaserScan`, with its dependencies.
-pub const LASER_SCAN_DEFINITION: &str = concat!(
-    "std_msgs/Header header
-float32 angle_min
-float32 angle_max
-float32 angle_increment
-float32 time_increment
-float32 scan_time
-float32 range_min
-float32 range_max
-float32[] ranges
-float32[] intensities
-",
-    std_header_msg!(),
-    time_msg!()
-);
-
-/// `nav_msgs/msg/Odometry`, with its dependencies.
-pub const ODOMETRY_DEFINITION: &str = concat!(
-    "std_msgs/Header header
-string child_frame_id
-geometry_msgs/PoseWithCovariance pose
-geometry_msgs/TwistWithCovariance twist
-",
-    std_header_msg!(),
-    time_msg!(),
-    "================================================================================
-MSG: geometry_msgs/PoseWithCovariance
-geometry_msgs/Pose pose
-float64[36] covariance
-================================================================================
-MSG: geometry_msgs/Pose
-geometry_msgs/Point position
-geometry_msgs/Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-================================================================================
-MSG: geometry_msgs/TwistWithCovariance
-geometry_msgs/Twist twist
-float64[36] covariance
-================================================================================
-MSG: geometry_msgs/Twist
-",
-    twist_fields!(),
-    vector3_msg!()
-);
-
-/// `geometry_msgs/msg/Twist`, with its dependency.
-pub const TWIST_DEFINITION: &str = concat!(twist_fields!(), vector3_msg!());
-
-/// `std_msgs/Header`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub struct RosStdHeader {
-    pub stamp: RosTime,
-    pub frame_id: String,
-}
-
-impl RosStdHeader {
-    fn of(h: &SampleHeader, frame: &str) -> Self {
-        Self {
-            stamp: RosTime::of(h),
-            frame_id: frame.into(),
-        }
-    }
-}
-
-/// `sensor_msgs/msg/LaserScan`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub struct RosLaserScan {
-    pub header: RosStdHeader,
-    pub angle_min: f32,
-    pub angle_max: f32,
-    pub angle_increment: f32,
-    pub time_increment: f32,
-    pub scan_time: f32,
-    pub range_min: f32,
-    pub range_max: f32,
-    pub ranges: Vec<f32>,
-    pub intensities: Vec<f32>,
-}
-
-/// A fixed `float64[36]` covariance: serde's arrays stop at 32, and CDR writes a fixed
-/// array as its elements in order, which two consecutive arrays reproduce byte for byte.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub struct RosCovariance36 {
-    pub head: [f64; 32],
-    pub tail: [f64; 4],
-}
-
-/// `nav_msgs/msg/Odometry`, flattened to the wire order of its nested messages.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub struct RosOdometry {
-    pub header: RosStdHeader,
-    pub child_frame_id: String,
-    /// pose.pose.position (x, y, z).
-    pub position: [f64; 3],
-    /// pose.pose.orientation (x, y, z, w).
-    pub orientation: [f64; 4],
-    pub pose_covariance: RosCovariance36,
-    /// twist.twist.linear (x, y, z).
-    pub linear: [f64; 3],
-    /// twist.twist.angular (x, y, z).
-    pub angular: [f64; 3],
-    pub twist_covariance: RosCovariance36,
-}
-
-fn encode_cdr<T: Serialize>(schema: &'static str, v: &T) -> Result<Vec<u8>, CdrError> {
-    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).map_err(|e| CdrError {
-        what: "encoding",
-        type_name: schema.into(),
-        reason: e.to_string(),
-    })
-}
-
 /// The scan of a `turtlebot/state` sample as a LaserScan in frame `base_scan`.
 pub fn laser_scan(s: &TurtleState) -> RosLaserScan {
     let n = s.scan().len();
@@ -291,10 +100,7 @@ pub fn laser_scan(s: &TurtleState) -> RosLaserScan {
 /// `base_footprint`. The simulation's pose is exact: zero covariance.
 pub fn odometry(s: &TurtleState) -> RosOdometry {
     let (sin, cos) = (s.pose.heading / 2.0).sin_cos();
-    let zero = RosCovariance36 {
-        head: [0.0; 32],
-        tail: [0.0; 4],
-    };
+    let zero = RosCovariance36::ZERO;
     RosOdometry {
         header: RosStdHeader::of(&s.header, "odom"),
         child_frame_id: "base_footprint".into(),

@@ -556,6 +556,20 @@ impl CylinderMotion {
     }
 }
 
+/// What a real robot reports for one tick: its odometry and its scan, resampled to the
+/// world's beams (see `robot_node`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Position in the arena (the odometry frame), m.
+    pub position: DVec2,
+    /// Heading, rad.
+    pub heading: f64,
+    /// Measured forward and yaw velocity, m/s and rad/s.
+    pub velocity: (f64, f64),
+    /// One range per beam of the world, m: beam `i` at `i · 2π / beams` from the heading.
+    pub scan: Vec<f32>,
+}
+
 /// A TurtleBot3 world: the arena, the robot, its LiDAR and the goal.
 #[derive(Debug, Clone)]
 pub struct TurtleWorld {
@@ -690,12 +704,22 @@ impl TurtleWorld {
     /// episode, then of the goal not yet reached (ROBOTIS), or of a new one when
     /// `retry_goal_after_failure` is off or the last episode ended at its goal.
     pub fn reset(&mut self) {
+        self.position = self.start();
+        self.heading = 0.0;
+        self.begin_episode();
+    }
+
+    /// Starts the next episode where the robot is: a real robot is not carried back to
+    /// its start. The goal rules are [`TurtleWorld::reset`]'s.
+    pub fn reset_in_place(&mut self) {
+        self.begin_episode();
+    }
+
+    fn begin_episode(&mut self) {
         self.episode += 1;
         self.steps = 0;
         self.goals = 0;
         self.time = 0.0;
-        self.position = self.start();
-        self.heading = 0.0;
         self.velocity = (0.0, 0.0);
         self.move_cylinders();
         if self.episode == 1 {
@@ -707,6 +731,12 @@ impl TurtleWorld {
         }
         self.start_trial();
         self.sense();
+    }
+
+    /// Where the robot starts each episode (and where a real robot's odometry frame
+    /// puts its origin).
+    pub fn start_position(&self) -> DVec2 {
+        self.start()
     }
 
     /// Where the robot starts each episode.
@@ -820,7 +850,47 @@ impl TurtleWorld {
         self.steps += 1;
         self.move_cylinders();
         self.sense();
+        self.score(before, nearest_before, omega)
+    }
 
+    /// Steps one agent period on a real robot: where its odometry and LiDAR say it is now,
+    /// having been commanded yaw rate `omega`. Rewards and outcomes are the simulation's.
+    pub fn observe(&mut self, seen: &Observation, omega: f64) -> TurtleStep {
+        let before = self.goal_distance();
+        let nearest_before = self.nearest().1;
+        self.position = seen.position;
+        self.heading = wrap(seen.heading);
+        self.velocity = seen.velocity;
+        let (lo, hi) = (
+            self.config.range_min_m as f32,
+            self.config.range_max_m as f32,
+        );
+        for (slot, r) in self.scan.iter_mut().zip(&seen.scan) {
+            *slot = r.clamp(lo, hi);
+        }
+        self.time += self.config.step_s;
+        self.steps += 1;
+        self.score(before, nearest_before, omega)
+    }
+
+    /// Places the robot where a real one is seen, without stepping (the first tick).
+    pub fn see(&mut self, seen: &Observation) {
+        self.position = seen.position;
+        self.heading = wrap(seen.heading);
+        self.velocity = seen.velocity;
+        let (lo, hi) = (
+            self.config.range_min_m as f32,
+            self.config.range_max_m as f32,
+        );
+        for (slot, r) in self.scan.iter_mut().zip(&seen.scan) {
+            *slot = r.clamp(lo, hi);
+        }
+        self.goal_start_distance = self.goal.distance(self.position).max(1e-6);
+    }
+
+    /// The reward and outcome of the step that brought the robot here, from the goal
+    /// distance and nearest return before it and the commanded yaw rate.
+    fn score(&mut self, before: f64, nearest_before: f64, omega: f64) -> TurtleStep {
         let nearest = self.nearest().1;
         let distance = self.goal_distance();
         let turn = (omega / self.config.max_angular_speed).clamp(-1.0, 1.0);
@@ -1075,8 +1145,31 @@ impl TurtleEpisodes {
     /// Moves to the next tick: after an episode's last tick, the next episode's start;
     /// otherwise one step at `velocity` (forward m/s, yaw rad/s), or held still.
     pub fn advance(&mut self, velocity: Option<(f64, f64)>) {
+        self.advance_with(false, |w| match velocity {
+            Some((v, omega)) => w.step_velocity(v, omega),
+            None => w.hold(),
+        });
+    }
+
+    /// Moves to the next tick on a real robot: after an episode's last tick, the next
+    /// episode where the robot is; otherwise one step to where it is seen, having been
+    /// commanded yaw rate `omega`.
+    pub fn advance_observed(&mut self, seen: &Observation, omega: f64) {
+        self.advance_with(true, |w| w.observe(seen, omega));
+    }
+
+    /// Places the robot where a real one is seen, without stepping (its first sighting).
+    pub fn see(&mut self, seen: &Observation) {
+        self.world.see(seen);
+    }
+
+    fn advance_with(&mut self, in_place: bool, step: impl FnOnce(&mut TurtleWorld) -> TurtleStep) {
         if self.episode_over {
-            self.world.reset();
+            if in_place {
+                self.world.reset_in_place();
+            } else {
+                self.world.reset();
+            }
             self.last_reward = 0.0;
             self.episode_return = 0.0;
             self.outcome = TurtleOutcome::Running;
@@ -1086,10 +1179,7 @@ impl TurtleEpisodes {
             return;
         }
         self.stepped_trial = self.world.trial();
-        let step = match velocity {
-            Some((v, w)) => self.world.step_velocity(v, w),
-            None => self.world.hold(),
-        };
+        let step = step(&mut self.world);
         self.last_reward = step.reward;
         self.episode_return += step.reward;
         self.outcome = step.outcome;

@@ -3,7 +3,12 @@
 //! Sources and open questions: docs/design/ros2-link-research.md. The CDR payloads are
 //! the `cdr` crate's (the recorder's ROS 2 encoding, checked against the official readers).
 //!
-//! Not yet wired into the bridge (issue 19, part 3): this is the format, with golden tests.
+//! - [`codec`]: the messages (Twist, TwistStamped, LaserScan, Odometry) to and from
+//!   reflex samples;
+//! - [`endpoints`]: a bridge's ROS 2 node, its publishers and subscriptions.
+
+pub mod codec;
+pub mod endpoints;
 
 /// A ROS 2 message type as rmw_zenoh names it: package, name and RIHS01 type hash.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
