@@ -89,7 +89,16 @@ fn a_graph_drives_a_ros2_robot_through_its_own_topics_with_the_supervisor_in_bet
         "--set",
         &connect,
     ];
+    // Meanwhile a stranger on the robot's router sends /scan samples that rmw_zenoh would
+    // drop: one without the attachment, one that is not a LaserScan.
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stranger = std::thread::spawn({
+        let done = done.clone();
+        move || send_bad_scans(port, &done)
+    });
     let o = launch(&args, &domain("ros2-robot"), &out);
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let bad_sent = stranger.join().unwrap();
     common::kill(robot.id() as i32, nix::sys::signal::Signal::SIGTERM);
     assert!(robot.wait().unwrap().success());
     assert!(o.status.success(), "{}", stderr(&o));
@@ -190,7 +199,75 @@ fn a_graph_drives_a_ros2_robot_through_its_own_topics_with_the_supervisor_in_bet
     let c = &link["counters"];
     assert!(c["imported.robot/scan"].as_u64().unwrap() > 0, "{link}");
     assert!(c["imported.robot/odom"].as_u64().unwrap() > 0, "{link}");
-    assert!(c.get("refused.robot/scan").is_none(), "{link}");
+    // What the stranger sent was refused, never published.
+    let refused = c["refused.robot/scan"].as_u64().unwrap_or(0);
+    assert!(
+        bad_sent >= 2 && refused >= 2,
+        "{bad_sent} sent, {refused} refused: {link}"
+    );
+    let recorded = rec["/robot/scan"].len() as u64;
+    assert!(
+        recorded <= r["scan_sent"].as_u64().unwrap(),
+        "{recorded} scans recorded"
+    );
+}
+
+/// Sends, every 100 ms until `done`, a /scan sample without an attachment and one with an
+/// attachment whose payload is not a LaserScan; returns how many were sent.
+fn send_bad_scans(port: u16, done: &std::sync::atomic::AtomicBool) -> u64 {
+    use reflex_zenoh::ros2::{LASER_SCAN, RmwAttachment, data_key};
+    use zenoh::Wait;
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    let session = zenoh::open(c).wait().unwrap();
+    let key = data_key(0, "/scan", &LASER_SCAN);
+    let attachment = RmwAttachment {
+        sequence: 1,
+        timestamp_ns: 0,
+        gid: [7; 16],
+    };
+    let mut sent = 0;
+    while !done.load(std::sync::atomic::Ordering::Relaxed) {
+        session
+            .put(&key, vec![0u8, 1, 0, 0, 1, 2, 3])
+            .wait()
+            .unwrap();
+        session
+            .put(&key, vec![0u8, 1, 0, 0, 9])
+            .attachment(attachment.encode().to_vec())
+            .wait()
+            .unwrap();
+        sent += 2;
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let _ = session.close().wait();
+    sent
+}
+
+#[test]
+fn a_robot_that_sends_nothing_fails_the_start_naming_the_topic_and_the_router() {
+    let tmp = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let connect = format!("link.connect=[\"tcp/127.0.0.1:{port}\"]");
+    let graph = example();
+    let args = [
+        graph.as_str(),
+        "--set",
+        "link.peer_timeout_s=1",
+        "--set",
+        &connect,
+    ];
+    let o = launch(&args, &domain("ros2-no-robot"), &tmp.path().join("run"));
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("nothing on 0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_")
+            && e.contains(&format!("tcp/127.0.0.1:{port}"))
+            && e.contains("rmw_zenohd"),
+        "{e}"
+    );
 }
 
 #[test]
