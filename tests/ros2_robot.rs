@@ -14,7 +14,7 @@ use reflex_turtlebot::{TurtleCommand, TurtleState};
 use reflex_zenoh::ros2::endpoints::gid_of;
 
 mod common;
-use common::{all, domain, launch, read_mcap, reflex, stderr};
+use common::{all, domain, launch, official_report, read_mcap, reflex, stderr};
 
 fn example() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -194,6 +194,22 @@ fn a_graph_drives_a_ros2_robot_through_its_own_topics_with_the_supervisor_in_bet
         last.pose
     );
     assert!(!rec["/robot/scan"].is_empty() && !rec["/robot/odom"].is_empty());
+    // The official MCAP reader (mcap-ros2-support) decodes the robot's streams with their
+    // derived schemas, and the state's standard LaserScan copy.
+    let report = official_report(&out.join("recording.mcap"), &[]);
+    let odom = &report["channels"]["/robot/odom"];
+    assert_eq!(odom["schema"], "reflex_msgs/msg/Odometry", "{odom}");
+    assert_eq!(odom["count"], rec["/robot/odom"].len());
+    let x = odom["first"]["position"][0].as_f64().unwrap();
+    assert!((x - 1.55).abs() < 0.02, "{odom}");
+    let rays = report["channels"]["/robot/scan"]["first"]["ranges"]
+        .as_array()
+        .map(Vec::len);
+    assert_eq!(rays, Some(360), "a bounded sequence of the rays in use");
+    assert_eq!(
+        report["channels"]["/turtlebot/scan"]["schema"],
+        "sensor_msgs/msg/LaserScan"
+    );
 
     let link = node_stats(&out, "link");
     let c = &link["counters"];

@@ -174,13 +174,17 @@ impl TurtleRobot {
         Ok(())
     }
 
-    /// Scores the step under way (or, before the robot's first data, holds the world).
+    /// Scores the step under way. Without the robot's data (the link sends none), the
+    /// robot is taken to stand where it was: never the simulation's physics or LiDAR.
     fn step(&mut self) {
         let seen = self.observation();
         match (self.commanded.take(), seen) {
             (Some(omega), Some(seen)) => self.run.advance_observed(&seen, omega),
             (None, Some(seen)) if !self.seen_once => self.run.see(&seen),
-            (Some(_), None) => self.run.advance(None),
+            (Some(omega), None) => {
+                let standing = self.run.world().standing();
+                self.run.advance_observed(&standing, omega);
+            }
             (None, _) => {}
         }
         if self.observation().is_some() {

@@ -873,6 +873,17 @@ impl TurtleWorld {
         self.score(before, nearest_before, omega)
     }
 
+    /// The robot as it stands, still: what a real robot that has sent nothing new is
+    /// taken to report.
+    pub fn standing(&self) -> Observation {
+        Observation {
+            position: self.position,
+            heading: self.heading,
+            velocity: (0.0, 0.0),
+            scan: self.scan.clone(),
+        }
+    }
+
     /// Places the robot where a real one is seen, without stepping (the first tick).
     pub fn see(&mut self, seen: &Observation) {
         self.position = seen.position;
@@ -1201,6 +1212,44 @@ mod tests {
             range_noise_m: 0.0,
             ..TurtleConfig::default()
         }
+    }
+
+    #[test]
+    fn an_observed_robot_is_scored_by_the_simulations_rules_and_restarts_where_it_stands() {
+        let mut run = TurtleEpisodes::new(TurtleWorld::new(quiet(1), 7).unwrap());
+        let goal = run.world().goal();
+        let seen = |position: DVec2, nearest: f32| Observation {
+            position,
+            heading: 0.0,
+            velocity: (0.15, 0.0),
+            scan: vec![nearest; 24],
+        };
+        // Half way to the goal: a running step, paid for the progress.
+        run.advance_observed(&seen(goal * 0.5, 1.0), 0.0);
+        assert!(run.ended_trial().is_none() && run.world().goal_distance() > 0.2);
+        // A return under 0.13 m is a collision, whatever the odometry says.
+        run.advance_observed(&seen(goal * 0.5, 0.1), 0.0);
+        let mut s = TurtleState::default();
+        run.state(&mut s);
+        assert_eq!(
+            run.ended_trial().map(|t| t.outcome),
+            Some(TurtleOutcome::Collision)
+        );
+        assert_eq!(s.reward, run.world().config().collision_reward());
+        // The next episode starts where the robot is, not back at the start.
+        run.advance_observed(&seen(DVec2::ZERO, 1.0), 0.0);
+        assert_eq!(run.world().pose().0, goal * 0.5);
+        assert_eq!(run.world().episode(), 2);
+        // Reaching the goal: within 0.2 m of it.
+        run.advance_observed(&seen(run.world().goal(), 1.0), 0.0);
+        assert_eq!(
+            run.ended_trial().map(|t| t.outcome),
+            Some(TurtleOutcome::Goal)
+        );
+        // A robot that sends nothing stands still: no simulated motion or scan.
+        let standing = run.world().standing();
+        assert_eq!(standing.velocity, (0.0, 0.0));
+        assert_eq!(standing.scan, run.world().scan());
     }
 
     #[test]
