@@ -14,7 +14,7 @@ use reflex_runtime::samples::{EStop, SafetyEvent, SafetyRule};
 use reflex_zenoh::wire::{Attachment, topic_key};
 
 mod common;
-use common::{Running, domain, launch, read_mcap, stderr, summary};
+use common::{Running, domain, free_port, launch, read_mcap, stderr, summary};
 
 fn example(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -22,14 +22,6 @@ fn example(name: &str) -> String {
         .join(name)
         .display()
         .to_string()
-}
-
-/// A free TCP port on the loopback interface.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap()
 }
 
 /// `--set` arguments that put a link on `port` and name the other graph's domain.

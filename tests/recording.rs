@@ -13,7 +13,7 @@ use reflex_recordings::ros::Decoded;
 use reflex_runtime::samples::TrialResult;
 
 mod common;
-use common::{read_mcap, rrd_entities};
+use common::{free_port, read_mcap, rrd_entities};
 
 fn reflex() -> Command {
     Command::new(env!("CARGO_BIN_EXE_reflex"))
@@ -593,14 +593,6 @@ const PER_TICK: [&str; 6] = [
     "/trials/",
     "/world/trials",
 ];
-
-/// A free TCP port on the loopback interface, for a server the test starts.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap()
-}
 
 /// Waits until something listens on `port`, or fails the test after `limit`.
 fn wait_for_listener(port: u16, limit: Duration) {

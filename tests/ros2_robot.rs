@@ -14,20 +14,13 @@ use reflex_turtlebot::{TurtleCommand, TurtleState};
 use reflex_zenoh::ros2::endpoints::gid_of;
 
 mod common;
-use common::{all, domain, launch, official_report, read_mcap, reflex, stderr};
+use common::{all, domain, free_port, launch, official_report, read_mcap, reflex, stderr};
 
 fn example() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("examples/turtlebot3-robot/robot.toml")
         .display()
         .to_string()
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap()
 }
 
 fn node_stats(dir: &Path, node: &str) -> Value {

@@ -20,6 +20,14 @@ pub fn reflex() -> Command {
     Command::new(std::env::var_os("REFLEX_TEST_BIN").unwrap_or(env!("CARGO_BIN_EXE_reflex").into()))
 }
 
+/// A free TCP port on the loopback interface.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap()
+}
+
 pub fn domain(test: &str) -> String {
     format!("test-{test}-{}", std::process::id())
 }

@@ -144,74 +144,64 @@ impl Bridge {
         })
     }
 
-    /// Waits until the other host takes every export, up to `peer_timeout_s`; `false` on
-    /// a stop request.
+    /// Waits until the other host takes every export (lockstep); `false` on a stop
+    /// request.
     fn wait_for_peer(
         &self,
         ctx: &NodeContext,
         control: &TopicSubscriber<GraphControl>,
     ) -> Result<bool, RoleError> {
-        let deadline = Instant::now() + Duration::from_secs_f64(self.config.peer_timeout_s);
-        let ws = waitset()?;
-        let _guard = ws
-            .attach_notification(control.listener())
-            .map_err(ipc_err)?;
-        loop {
-            let Some(waiting) = self.exports.iter().find(|e| !e.matched()) else {
-                return Ok(true);
-            };
-            if Instant::now() >= deadline {
-                return Err(BridgeError::NoPeer {
-                    key: waiting.key().to_string(),
-                    seconds: self.config.peer_timeout_s,
-                    listen: self.config.listen.clone(),
-                    connect: self.config.connect.clone(),
-                }
-                .into());
-            }
-            let r = ws
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_millis(20),
-                )
-                .map_err(ipc_err)?;
-            if ctx.stop_requested(&r) {
-                return Ok(false);
-            }
-        }
+        self.wait_until(ctx, control, |b| {
+            let waiting = b.exports.iter().find(|e| !e.matched())?;
+            Some(BridgeError::NoPeer {
+                key: waiting.key().to_string(),
+                seconds: b.config.peer_timeout_s,
+                listen: b.config.listen.clone(),
+                connect: b.config.connect.clone(),
+            })
+        })
     }
 
-    /// Waits until every ROS 2 topic read into the graph has sent a sample, up to
-    /// `peer_timeout_s`, so that the graph's first tick sees the robot; `false` on a stop
-    /// request.
+    /// Waits until every ROS 2 topic read into the graph has sent a sample, so that the
+    /// graph's first tick sees the robot; `false` on a stop request.
     fn wait_for_robot(
         &self,
         ctx: &NodeContext,
         control: &TopicSubscriber<GraphControl>,
     ) -> Result<bool, RoleError> {
-        let Some(ros) = &self.ros else {
-            return Ok(true);
-        };
         let first_ros = self.config.import.len();
+        self.wait_until(ctx, control, |b| {
+            let subscriptions = b.ros.as_ref().map_or(&[][..], |r| &r.subscriptions[..]);
+            let imported = &b.imports.counters.imported[first_ros..];
+            let (waiting, _) = (subscriptions.iter().zip(imported))
+                .find(|(_, n)| n.load(Ordering::Relaxed) == 0)?;
+            Some(BridgeError::NoRobot {
+                key: waiting.key.clone(),
+                seconds: b.config.peer_timeout_s,
+                connect: b.config.connect.clone(),
+            })
+        })
+    }
+
+    /// Waits up to `peer_timeout_s` until `missing` finds nothing missing, and fails with
+    /// what it found missing at the deadline; `false` on a stop request.
+    fn wait_until(
+        &self,
+        ctx: &NodeContext,
+        control: &TopicSubscriber<GraphControl>,
+        missing: impl Fn(&Self) -> Option<BridgeError>,
+    ) -> Result<bool, RoleError> {
         let deadline = Instant::now() + Duration::from_secs_f64(self.config.peer_timeout_s);
         let ws = waitset()?;
         let _guard = ws
             .attach_notification(control.listener())
             .map_err(ipc_err)?;
         loop {
-            let silent = (ros.subscriptions.iter().enumerate()).find(|(i, _)| {
-                self.imports.counters.imported[first_ros + i].load(Ordering::Relaxed) == 0
-            });
-            let Some((_, waiting)) = silent else {
+            let Some(error) = missing(self) else {
                 return Ok(true);
             };
             if Instant::now() >= deadline {
-                return Err(BridgeError::NoRobot {
-                    key: waiting.key.clone(),
-                    seconds: self.config.peer_timeout_s,
-                    connect: self.config.connect.clone(),
-                }
-                .into());
+                return Err(error.into());
             }
             let r = ws
                 .wait_and_process_once_with_timeout(

@@ -44,6 +44,21 @@ pub fn graph_topic(ctx: &NodeContext, name: &str) -> Result<GraphTopic, BridgeEr
         .ok_or_else(|| BridgeError::Topic(name.to_string()))
 }
 
+/// A subscriber here to `topic`, of the topic's own type and buffer.
+pub fn local_subscriber(
+    ctx: &NodeContext,
+    topic: &GraphTopic,
+) -> Result<RawSubscriber, BridgeError> {
+    Ok(RawSubscriber::open_described(
+        &ctx.ipc,
+        &ctx.domain,
+        &topic.spec,
+        &topic.message,
+        topic.spec.subscriber_buffer,
+        false,
+    )?)
+}
+
 impl Export {
     /// Subscribes to `t` here and declares its publisher on the link. Lockstep blocks
     /// rather than drop (a loop waits for every tick); realtime drops the oldest.
@@ -53,14 +68,7 @@ impl Export {
         t: &BridgedTopic,
     ) -> Result<Self, BridgeError> {
         let topic = graph_topic(ctx, &t.topic)?;
-        let subscriber = RawSubscriber::open_described(
-            &ctx.ipc,
-            &ctx.domain,
-            &topic.spec,
-            &topic.message,
-            topic.spec.subscriber_buffer,
-            false,
-        )?;
+        let subscriber = local_subscriber(ctx, &topic)?;
         let key = topic_key(&ctx.domain, &t.topic);
         let congestion = match ctx.mode() {
             reflex_runtime::clock::ClockMode::Lockstep => CongestionControl::Block,

@@ -27,14 +27,13 @@ use reflex_runtime::clock::ClockMode;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Cx, Role, RoleError, Setup};
-use reflex_runtime::samples::TrialResult;
 use reflex_runtime::standard_samples::{LaserScan, Odometry};
 use reflex_runtime::topic::{Topic, TopicSpec};
 use reflex_runtime::topics;
 use reflex_runtime::world::{WorldPorts, WorldState};
 
 use crate::state::{TurtleCommand, TurtleState};
-use crate::world::{Observation, TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
+use crate::world::{Observation, TrialTally, TurtleConfig, TurtleEpisodes, TurtleWorld};
 
 /// A robot's sensor stream: a control stream whose newest sample waits for a subscriber
 /// that connects late (history 1), so the world's first tick sees the robot.
@@ -67,8 +66,7 @@ pub struct RobotPorts {
 pub struct TurtleRobot {
     run: TurtleEpisodes,
     budget: Option<u32>,
-    trials_done: u32,
-    successes: u32,
+    tally: TrialTally,
     sample: Box<TurtleState>,
     scan: Option<Box<LaserScan>>,
     odom: Option<Odometry>,
@@ -107,8 +105,7 @@ impl Role for TurtleRobot {
         Ok(Self {
             run: TurtleEpisodes::new(TurtleWorld::new(config, setup.seed())?),
             budget: setup.trials(),
-            trials_done: 0,
-            successes: 0,
+            tally: TrialTally::default(),
             sample: Box::default(),
             scan: None,
             odom: None,
@@ -215,24 +212,13 @@ impl ClockRole for TurtleRobot {
         self.run.state(&mut self.sample);
         p.world.state.publish(tick, *self.sample)?;
         if let Some(ended) = self.run.ended_trial() {
-            self.trials_done += 1;
-            if ended.outcome == TurtleOutcome::Goal {
-                self.successes += 1;
-            }
-            let result = TrialResult {
-                trial: ended.trial,
-                outcome: ended.outcome.as_trial().code(),
-                ticks: ended.steps,
-                successes: self.successes,
-                ..TrialResult::default()
-            };
-            p.world.trials.publish(tick, result)?;
+            p.world.trials.publish(tick, self.tally.count(&ended))?;
         }
         Ok(tick)
     }
 
     fn budget_spent(&self) -> bool {
-        self.run.ended_trial().is_some() && self.budget.is_some_and(|b| self.trials_done >= b)
+        self.run.ended_trial().is_some() && self.budget.is_some_and(|b| self.tally.done >= b)
     }
 
     fn advance(&mut self, applied: Option<&TurtleCommand>) {

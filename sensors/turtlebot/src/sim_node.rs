@@ -12,11 +12,10 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, PortSet};
 use reflex_runtime::role::{ClockRole, Params, Role, RoleError, Setup};
-use reflex_runtime::samples::TrialResult;
 use reflex_runtime::world::{WorldPorts, WorldState};
 
 use crate::state::{TurtleCommand, TurtleState};
-use crate::world::{TurtleConfig, TurtleEpisodes, TurtleOutcome, TurtleWorld};
+use crate::world::{TrialTally, TurtleConfig, TurtleEpisodes, TurtleWorld};
 
 impl Params for TurtleConfig {
     fn validate(&self) -> Result<(), String> {
@@ -29,8 +28,7 @@ impl Params for TurtleConfig {
 pub struct TurtleSim {
     run: TurtleEpisodes,
     budget: Option<u32>,
-    trials_done: u32,
-    successes: u32,
+    tally: TrialTally,
     sample: Box<TurtleState>,
 }
 
@@ -48,8 +46,7 @@ impl Role for TurtleSim {
         Ok(Self {
             run: TurtleEpisodes::new(TurtleWorld::new(config, setup.seed())?),
             budget: setup.trials(),
-            trials_done: 0,
-            successes: 0,
+            tally: TrialTally::default(),
             sample: Box::default(),
         })
     }
@@ -70,24 +67,13 @@ impl ClockRole for TurtleSim {
         self.run.state(&mut self.sample);
         p.state.publish(tick, *self.sample)?;
         if let Some(ended) = self.run.ended_trial() {
-            self.trials_done += 1;
-            if ended.outcome == TurtleOutcome::Goal {
-                self.successes += 1;
-            }
-            let result = TrialResult {
-                trial: ended.trial,
-                outcome: ended.outcome.as_trial().code(),
-                ticks: ended.steps,
-                successes: self.successes,
-                ..TrialResult::default()
-            };
-            p.trials.publish(tick, result)?;
+            p.trials.publish(tick, self.tally.count(&ended))?;
         }
         Ok(tick)
     }
 
     fn budget_spent(&self) -> bool {
-        self.run.ended_trial().is_some() && self.budget.is_some_and(|b| self.trials_done >= b)
+        self.run.ended_trial().is_some() && self.budget.is_some_and(|b| self.tally.done >= b)
     }
 
     fn advance(&mut self, applied: Option<&TurtleCommand>) {

@@ -36,7 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use reflex_runtime::samples::{Pose2, TrialOutcome};
+use reflex_runtime::samples::{Pose2, TrialOutcome, TrialResult};
 
 use crate::lidar::{Circle, Scene, Segment, square};
 use crate::state::{Cylinder, LIDAR_MAX_BEAMS, TURTLE_MAX_CYLINDERS, TurtleState};
@@ -858,16 +858,7 @@ impl TurtleWorld {
     pub fn observe(&mut self, seen: &Observation, omega: f64) -> TurtleStep {
         let before = self.goal_distance();
         let nearest_before = self.nearest().1;
-        self.position = seen.position;
-        self.heading = wrap(seen.heading);
-        self.velocity = seen.velocity;
-        let (lo, hi) = (
-            self.config.range_min_m as f32,
-            self.config.range_max_m as f32,
-        );
-        for (slot, r) in self.scan.iter_mut().zip(&seen.scan) {
-            *slot = r.clamp(lo, hi);
-        }
+        self.take(seen);
         self.time += self.config.step_s;
         self.steps += 1;
         self.score(before, nearest_before, omega)
@@ -886,6 +877,12 @@ impl TurtleWorld {
 
     /// Places the robot where a real one is seen, without stepping (the first tick).
     pub fn see(&mut self, seen: &Observation) {
+        self.take(seen);
+        self.goal_start_distance = self.goal.distance(self.position).max(1e-6);
+    }
+
+    /// The robot's pose, velocity and scan (clamped to the LiDAR's limits) from `seen`.
+    fn take(&mut self, seen: &Observation) {
         self.position = seen.position;
         self.heading = wrap(seen.heading);
         self.velocity = seen.velocity;
@@ -896,7 +893,6 @@ impl TurtleWorld {
         for (slot, r) in self.scan.iter_mut().zip(&seen.scan) {
             *slot = r.clamp(lo, hi);
         }
-        self.goal_start_distance = self.goal.distance(self.position).max(1e-6);
     }
 
     /// The reward and outcome of the step that brought the robot here, from the goal
@@ -1078,6 +1074,33 @@ impl TurtleWorld {
         s.angle_increment = (TAU / self.config.beams as f64) as f32;
         s.ranges = [0.0; LIDAR_MAX_BEAMS];
         s.ranges[..self.scan.len()].copy_from_slice(&self.scan);
+    }
+}
+
+/// The run's trials so far, as a world node counts them for `world/trials` and the
+/// graph's trial budget.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrialTally {
+    /// Trials ended.
+    pub done: u32,
+    /// Of them, goals reached.
+    pub successes: u32,
+}
+
+impl TrialTally {
+    /// Counts `ended`; returns its `world/trials` sample.
+    pub fn count(&mut self, ended: &EndedTrial) -> TrialResult {
+        self.done += 1;
+        if ended.outcome == TurtleOutcome::Goal {
+            self.successes += 1;
+        }
+        TrialResult {
+            trial: ended.trial,
+            outcome: ended.outcome.as_trial().code(),
+            ticks: ended.steps,
+            successes: self.successes,
+            ..TrialResult::default()
+        }
     }
 }
 

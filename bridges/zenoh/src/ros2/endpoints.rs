@@ -24,7 +24,7 @@ use super::codec::{RosMessage, TwistFields, odometry_to_cdr, scan_to_cdr, twist_
 use super::{EntityKind, Qos, RmwAttachment, RosNode, data_key};
 use crate::BridgeError;
 use crate::config::{Ros2Config, RosPublish};
-use crate::export::graph_topic;
+use crate::export::{graph_topic, local_subscriber};
 
 /// How a reflex sample becomes the ROS message.
 enum Encode {
@@ -255,14 +255,7 @@ impl RosPublisher {
                 )));
             }
         };
-        let subscriber = RawSubscriber::open_described(
-            &ctx.ipc,
-            &ctx.domain,
-            &topic.spec,
-            &topic.message,
-            topic.spec.subscriber_buffer,
-            false,
-        )?;
+        let subscriber = local_subscriber(ctx, &topic)?;
         let key = data_key(config.domain_id, &p.ros_topic, message.ros_type());
         let publisher = session
             .declare_publisher(key.clone())
