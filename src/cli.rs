@@ -81,6 +81,10 @@ struct LaunchArgs {
     /// Clock mode, overriding the graph file.
     #[arg(long)]
     mode: Option<ClockMode>,
+    /// How every node waits for samples, `events`, `futex` or `spin`, overriding the graph
+    /// file (default: futex in lockstep, events in realtime; docs/graph-file.md).
+    #[arg(long)]
+    wait: Option<reflex_runtime::wait::WaitStrategy>,
     /// Realtime tick rate in Hz, overriding the graph file.
     #[arg(long)]
     rate: Option<f64>,
@@ -456,6 +460,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
     }
     let overrides = Overrides {
         mode: args.mode,
+        wait: args.wait,
         rate_hz: args.rate,
         seed: args.seed,
         trials: args.trials,
@@ -724,20 +729,9 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 )?;
             }
             "loop" => {
-                // The raw hop the per-hop cost is compared with, measured now (on CPU 0,
-                // then back on every CPU, counted before pinning narrows the count).
-                let all: Vec<usize> = (0..online_cpus()).collect();
-                reflex_runtime::node::pin_to_cpus(&[0]).map_err(anyhow::Error::msg)?;
-                let hop_args = hop::HopArgs {
-                    transport: hop::Transport::Iceoryx2Typed,
-                    size: core::mem::size_of::<hop::BenchSample>(),
-                    iterations: if args.quick { 200 } else { 2000 },
-                    tag: format!("loophop{}", std::process::id()),
-                };
-                let raw = hop::run_driver(&hop_args, "same-core", peer(&hop_args, 0))?;
-                reflex_runtime::node::pin_to_cpus(&all).map_err(anyhow::Error::msg)?;
+                let baselines = graph_bench::measure_baselines(args.quick, peer)?;
                 let (trials, reps) = if args.quick { (20, 1) } else { (200, 3) };
-                let report = graph_bench::run_loop(&graph_bench, trials, reps, raw.p50_us, say)?;
+                let report = graph_bench::run_loop(&graph_bench, trials, reps, baselines, say)?;
                 write(
                     "loop",
                     serde_json::to_string_pretty(&report)?,
@@ -1233,6 +1227,7 @@ pub fn main(registry: Registry) -> ExitCode {
         None => launch(LaunchArgs {
             graph: "trailer".into(),
             mode: None,
+            wait: None,
             rate: None,
             trials: None,
             duration: None,

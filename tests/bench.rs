@@ -33,8 +33,8 @@ fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
     } else {
         1
     };
-    // 3 sizes × 2 slice transports + 2 typed transports, per placement.
-    assert_eq!(results.len(), placements * 8, "{report}");
+    // 3 sizes × 3 slice transports + 2 typed transports, per placement.
+    assert_eq!(results.len(), placements * 11, "{report}");
     for r in results {
         let (p50, p99, max) = (
             r["p50_us"].as_f64().unwrap(),
@@ -43,7 +43,13 @@ fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
         );
         assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{r}");
     }
-    for t in ["iceoryx2", "uds", "iceoryx2-typed", "reflex"] {
+    for t in [
+        "iceoryx2",
+        "iceoryx2-spin",
+        "uds",
+        "iceoryx2-typed",
+        "reflex",
+    ] {
         assert!(results.iter().any(|r| r["transport"] == t), "{t}");
     }
     let md = std::fs::read_to_string(out.join("hop.md")).unwrap();
@@ -72,8 +78,9 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     let lp: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("loop.json")).unwrap()).unwrap();
     let results = lp["results"].as_array().unwrap();
-    // One core, one core with the recorder, (spread,) unpinned, in one process.
-    assert!(results.len() >= 4, "{lp}");
+    // One core (both waits, with and without the recorder), (spread,) unpinned, in one
+    // process.
+    assert!(results.len() >= 7, "{lp}");
     for r in results {
         assert!(r["median_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
     }
@@ -81,7 +88,30 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         results.iter().any(|r| r["placement"].is_null()),
         "the in-process limit"
     );
-    assert!(lp["hop_same_core_us"].as_f64().unwrap() > 0.0);
+    for wait in ["events", "futex", "spin"] {
+        assert!(
+            results
+                .iter()
+                .any(|r| r["wait"] == wait && r["placement"] == "one-core"),
+            "one core, wait = {wait}: {lp}"
+        );
+    }
+    // Nothing lost, the recorder's runs included.
+    for r in results {
+        assert_eq!(r["samples_lost"], 0, "{r}");
+    }
+    let b = &lp["baselines"];
+    for key in [
+        "iceoryx2_typed_us",
+        "iceoryx2_64_us",
+        "iceoryx2_spin_64_us",
+        "uds_64_us",
+    ] {
+        assert!(b[key].as_f64().unwrap() > 0.0, "{key}: {b}");
+    }
+    for key in ["handoff_yield", "handoff_futex"] {
+        assert!(b[key]["p50_us"].as_f64().unwrap() > 0.0, "{key}: {b}");
+    }
 
     let rt: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("realtime.json")).unwrap()).unwrap();

@@ -105,6 +105,40 @@ fn outcomes(s: &Value) -> Vec<(String, u64)> {
 }
 
 #[test]
+fn every_wait_strategy_runs_the_same_trials_without_loss_and_doorbells_wake_their_nodes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("waits");
+    let mut runs = vec![];
+    for wait in ["events", "futex", "spin"] {
+        let out = tmp.path().join(wait);
+        let o = launch(&["trailer", "--trials", "10", "--wait", wait], &dom, &out);
+        assert!(o.status.success(), "{wait}: {}", stderr(&o));
+        let s = summary(&out);
+        assert_eq!(s["end_reason"], "completed", "{wait}");
+        for t in s["topics"].as_array().unwrap() {
+            assert_eq!(t["lost"], 0, "{wait}: {t}");
+        }
+        for name in ["sim", "learner", "supervisor", "bridge"] {
+            let path = out.join("nodes").join(format!("{name}.json"));
+            let n: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            assert_eq!(n["wait"], wait, "{name}: {n}");
+            assert_eq!(n["ticks_processed"], s["ticks"], "{name}: {n}");
+            if wait == "futex" {
+                // Each tick the node sleeps on its bell until the sample before it in the
+                // loop is published: rings, not the 1 ms poll, end those sleeps.
+                let c = &n["counters"];
+                let rung = c["doorbell_rung"].as_u64().unwrap_or(0);
+                assert!(rung >= s["ticks"].as_u64().unwrap() / 2, "{name}: {c}");
+            }
+        }
+        runs.push(outcomes(&s));
+    }
+    // How nodes wait changes nothing a lockstep run computes.
+    assert_eq!(runs[0], runs[1]);
+    assert_eq!(runs[0], runs[2]);
+}
+
+#[test]
 fn lockstep_runs_with_the_same_seed_are_identical() {
     let tmp = tempfile::tempdir().unwrap();
     let dom = domain("determinism");

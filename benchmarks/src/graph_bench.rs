@@ -12,7 +12,10 @@ use reflex_runtime::launcher::{LaunchOptions, launch};
 use reflex_runtime::role::RoleSpec;
 use reflex_runtime::summary::RunSummary;
 
-use crate::hop::{BenchError, quantile};
+use reflex_runtime::wait::WaitStrategy;
+
+use crate::handoff::{self, HandoffResult, HandoffWait};
+use crate::hop::{BenchError, BenchSample, HopArgs, Transport, quantile};
 
 /// What a graph benchmark needs from the binary: its roles, itself (the node binary),
 /// the graph text and where runs go.
@@ -146,6 +149,8 @@ impl GraphBench<'_> {
 pub struct LoopResult {
     /// Where the loop nodes ran (`None`: the in-process loop).
     pub placement: Option<Placement>,
+    /// How the nodes waited for samples (`None`: the in-process loop).
+    pub wait: Option<WaitStrategy>,
     /// Whether the recorder ran.
     pub recorder: bool,
     /// Whether the recorder also streamed live, to an address with no viewer.
@@ -156,19 +161,302 @@ pub struct LoopResult {
     pub median_steps_per_s: f64,
     /// Median time per tick, µs.
     pub tick_us: f64,
+    /// Samples a subscriber (the recorder included) never got, over every topic, summed
+    /// over the repetitions.
+    pub samples_lost: u64,
+}
+
+/// The floors a lockstep tick is measured against, all on one core in the same run.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopBaselines {
+    /// Two processes passing a token through one shared word, waiting with `sched_yield`.
+    pub handoff_yield: HandoffResult,
+    /// The same, waiting with `FUTEX_WAIT`/`FUTEX_WAKE`.
+    pub handoff_futex: HandoffResult,
+    /// Raw iceoryx2 one-way hop of the 1 KiB typed sample, event wake-up, p50 µs.
+    pub iceoryx2_typed_us: f64,
+    /// Raw iceoryx2 one-way hop, 64 B, event wake-up, p50 µs.
+    pub iceoryx2_64_us: f64,
+    /// Raw iceoryx2 one-way hop, 64 B, the receiver yield-spinning, p50 µs.
+    pub iceoryx2_spin_64_us: f64,
+    /// Unix-domain stream socket one-way hop, 64 B, p50 µs.
+    pub uds_64_us: f64,
 }
 
 /// The lockstep loop report.
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopReport {
+    /// The CPU model.
+    pub cpu: String,
     /// Trials per run.
     pub trials: u32,
     /// Repetitions per configuration.
     pub repetitions: usize,
     /// Every configuration.
     pub results: Vec<LoopResult>,
-    /// iceoryx2 one-way hop on one core, p50 µs (measured in the same run).
-    pub hop_same_core_us: f64,
+    /// The floors, measured in the same run.
+    pub baselines: LoopBaselines,
+}
+
+/// One lockstep configuration of [`run_loop`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct LoopConfig {
+    placement: Placement,
+    wait: WaitStrategy,
+    record: bool,
+    /// Streams live to an address nobody listens on, the worst case for the recorder (it
+    /// keeps retrying and dropping).
+    live: bool,
+}
+
+impl LoopConfig {
+    fn label(&self) -> String {
+        format!(
+            "lockstep, {}, wait = {}{}{}",
+            self.placement.as_str(),
+            self.wait.as_str(),
+            if self.record { ", recording" } else { "" },
+            if self.live { ", live sink" } else { "" }
+        )
+    }
+}
+
+fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
+    let c = |placement, wait, record, live| LoopConfig {
+        placement,
+        wait,
+        record,
+        live,
+    };
+    use Placement::*;
+    use WaitStrategy::*;
+    let mut v = vec![
+        c(OneCore, Events, false, false),
+        c(OneCore, Futex, false, false),
+        c(OneCore, Spin, false, false),
+        c(OneCore, Events, true, false),
+        c(OneCore, Futex, true, false),
+        c(OneCore, Futex, true, true),
+    ];
+    if two_cores {
+        v.push(c(Spread, Events, false, false));
+        v.push(c(Spread, Futex, false, false));
+        v.push(c(Spread, Spin, false, false));
+    }
+    v.push(c(Unpinned, Futex, false, false));
+    v
+}
+
+/// Samples some subscriber (the recorder included) never got in a run, over all topics.
+fn samples_lost(s: &RunSummary) -> u64 {
+    s.topics.iter().map(|t| t.lost).sum()
+}
+
+/// Lockstep throughput of the trailer graph in every placement and wait strategy, with
+/// and without the recorder, and in-process. The configurations alternate within each
+/// repetition, so a noisy minute on the VM hits all of them.
+pub fn run_loop(
+    bench: &GraphBench<'_>,
+    trials: u32,
+    repetitions: usize,
+    baselines: LoopBaselines,
+    mut progress: impl FnMut(&str),
+) -> Result<LoopReport, BenchError> {
+    let configs = loop_configs(reflex_runtime::node::online_cpus() > 1);
+    let mut steps = vec![Vec::new(); configs.len()];
+    let mut lost = vec![0u64; configs.len()];
+    let mut in_process = Vec::new();
+    let mut n = 0;
+    for rep in 0..repetitions {
+        for (i, cfg) in configs.iter().enumerate() {
+            n += 1;
+            let mut overrides = Overrides {
+                trials: Some(trials),
+                wait: Some(cfg.wait),
+                ..Overrides::default()
+            };
+            if cfg.live {
+                overrides
+                    .builtin_params
+                    .insert(bench.recorder.0.clone(), absent_viewer()?);
+            }
+            let s = bench.run(&format!("loop{n}"), cfg.placement, cfg.record, overrides)?;
+            steps[i].push(s.loop_steps_per_s);
+            lost[i] += samples_lost(&s);
+            progress(&format!(
+                "run {}/{repetitions}, {}: {:.0} steps/s",
+                rep + 1,
+                cfg.label(),
+                s.loop_steps_per_s
+            ));
+        }
+        in_process.push(in_process_steps_per_s(trials));
+    }
+    let mut results: Vec<LoopResult> = configs
+        .iter()
+        .zip(steps)
+        .zip(lost)
+        .map(|((cfg, steps), lost)| {
+            let m = median(&steps);
+            LoopResult {
+                placement: Some(cfg.placement),
+                wait: Some(cfg.wait),
+                recorder: cfg.record,
+                live_sink: cfg.live,
+                steps_per_s: steps,
+                median_steps_per_s: m,
+                tick_us: 1e6 / m,
+                samples_lost: lost,
+            }
+        })
+        .collect();
+    let m = median(&in_process);
+    progress(&format!("in one process: {m:.0} steps/s"));
+    results.push(LoopResult {
+        placement: None,
+        wait: None,
+        recorder: false,
+        live_sink: false,
+        steps_per_s: in_process,
+        median_steps_per_s: m,
+        tick_us: 1e6 / m,
+        samples_lost: 0,
+    });
+    Ok(LoopReport {
+        cpu: crate::suite::cpu_model(),
+        trials,
+        repetitions,
+        results,
+        baselines,
+    })
+}
+
+/// Measures the [`LoopBaselines`], this process and its peers pinned to CPU 0 (and back
+/// on every CPU afterwards). `peer(args, cpu)` builds a hop peer's command.
+pub fn measure_baselines(
+    quick: bool,
+    peer: impl Fn(&HopArgs, usize) -> std::process::Command,
+) -> Result<LoopBaselines, BenchError> {
+    let all: Vec<usize> = (0..reflex_runtime::node::online_cpus()).collect();
+    let pin = |cpus: &[usize]| {
+        reflex_runtime::node::pin_to_cpus(cpus).map_err(|e| BenchError::Argument(e.to_string()))
+    };
+    pin(&[0])?;
+    let measured = (|| {
+        let iterations = if quick { 200 } else { 2000 };
+        let hop = |transport, size| -> Result<f64, BenchError> {
+            let args = HopArgs {
+                transport,
+                size,
+                iterations,
+                tag: format!("loophop{}{}", std::process::id(), transport.as_str()),
+            };
+            Ok(crate::hop::run_driver(&args, "same-core", peer(&args, 0))?.p50_us)
+        };
+        let round_trips = if quick { 2_000 } else { 20_000 };
+        Ok(LoopBaselines {
+            handoff_yield: handoff::measure(HandoffWait::Yield, round_trips)?,
+            handoff_futex: handoff::measure(HandoffWait::Futex, round_trips)?,
+            iceoryx2_typed_us: hop(Transport::Iceoryx2Typed, size_of::<BenchSample>())?,
+            iceoryx2_64_us: hop(Transport::Iceoryx2, 64)?,
+            iceoryx2_spin_64_us: hop(Transport::Iceoryx2Spin, 64)?,
+            uds_64_us: hop(Transport::Uds, 64)?,
+        })
+    })();
+    pin(&all)?;
+    measured
+}
+
+/// Hand-offs on a lockstep tick's critical path in the trailer graph: state to learner,
+/// proposal to supervisor, approved command to bridge, applied actuation to the world.
+/// (The state also goes to the supervisor, off that path: it waits for the proposal.)
+pub const HANDOFFS_PER_TICK: f64 = 4.0;
+
+fn loop_name(x: &LoopResult) -> String {
+    let Some(p) = x.placement else {
+        return "the same components in one process".into();
+    };
+    format!(
+        "4 processes, {}, `wait = \"{}\"`{}{}",
+        p.as_str(),
+        x.wait.map_or("", WaitStrategy::as_str),
+        if x.recorder {
+            ", with the recorder"
+        } else {
+            ""
+        },
+        if x.live_sink {
+            " and a live sink (no viewer at the address)"
+        } else {
+            ""
+        }
+    )
+}
+
+/// The lockstep table, the baselines and the per-hop ratios.
+pub fn loop_markdown(r: &LoopReport) -> String {
+    let find = |wait, record| {
+        r.results.iter().find(|x| {
+            x.placement == Some(Placement::OneCore)
+                && x.wait == Some(wait)
+                && x.recorder == record
+                && !x.live_sink
+        })
+    };
+    let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);
+    let mut out = format!(
+        "CPU: {}. Trailer graph, lockstep, {} trials per run, median of {} runs (configurations alternating):\n\n\
+         | configuration | steps/s | µs per tick | ÷ one core, events | samples lost (all runs) |\n|---|---|---|---|---|\n",
+        r.cpu, r.trials, r.repetitions
+    );
+    for x in &r.results {
+        out.push_str(&format!(
+            "| {} | {:.0} | {:.2} | {:.2} | {} |\n",
+            loop_name(x),
+            x.median_steps_per_s,
+            x.tick_us,
+            x.median_steps_per_s / base,
+            if x.placement.is_some() {
+                x.samples_lost.to_string()
+            } else {
+                "–".into()
+            }
+        ));
+    }
+    let b = &r.baselines;
+    out.push_str(&format!(
+        "\nFloors, one core, same run (one-way, p50 µs): shared-word hand-off with `sched_yield` {:.2}, with futex wait/wake {:.2}; \
+         iceoryx2 64 B with event {:.2}, yield-spinning {:.2}; Unix socket 64 B {:.2}; iceoryx2 1 KiB typed sample with event {:.2}.\n",
+        b.handoff_yield.p50_us,
+        b.handoff_futex.p50_us,
+        b.iceoryx2_64_us,
+        b.iceoryx2_spin_64_us,
+        b.uds_64_us,
+        b.iceoryx2_typed_us
+    ));
+    let in_proc = r
+        .results
+        .iter()
+        .find(|x| x.placement.is_none())
+        .map_or(0.0, |x| x.tick_us);
+    for wait in [
+        WaitStrategy::Events,
+        WaitStrategy::Futex,
+        WaitStrategy::Spin,
+    ] {
+        if let Some(one) = find(wait, false) {
+            let per_hop = (one.tick_us - in_proc) / HANDOFFS_PER_TICK;
+            out.push_str(&format!(
+                "\nPer hop, one core, `wait = \"{}\"`: ({:.2} − {:.2}) µs / {HANDOFFS_PER_TICK} hand-offs = **{per_hop:.2} µs**: {:.2}× the yield hand-off, {:.2}× the futex hand-off.\n",
+                wait.as_str(),
+                one.tick_us,
+                in_proc,
+                per_hop / b.handoff_yield.p50_us,
+                per_hop / b.handoff_futex.p50_us
+            ));
+        }
+    }
+    out
 }
 
 /// The recorder's params for a live sink to a free loopback port nobody listens on.
@@ -214,145 +502,6 @@ pub fn in_process_steps_per_s(trials: u32) -> f64 {
         ticks += u64::from(lp.run_trial(&mut learner).ticks);
     }
     ticks as f64 / t.elapsed().as_secs_f64()
-}
-
-/// Lockstep throughput of the trailer graph in every placement, with and without the
-/// recorder, and in-process.
-pub fn run_loop(
-    bench: &GraphBench<'_>,
-    trials: u32,
-    repetitions: usize,
-    hop_same_core_us: f64,
-    mut progress: impl FnMut(&str),
-) -> Result<LoopReport, BenchError> {
-    let two = reflex_runtime::node::online_cpus() > 1;
-    // (placement, recorder, live sink): the live sink streams to an address nobody
-    // listens on, the worst case for the recorder (it keeps retrying and dropping).
-    let mut configs = vec![
-        (Placement::OneCore, false, false),
-        (Placement::OneCore, true, false),
-        (Placement::OneCore, true, true),
-    ];
-    if two {
-        configs.push((Placement::Spread, false, false));
-    }
-    configs.push((Placement::Unpinned, false, false));
-    let mut results = Vec::new();
-    let mut n = 0;
-    for (placement, record, live) in configs {
-        let mut steps = Vec::new();
-        for _ in 0..repetitions {
-            n += 1;
-            let mut overrides = Overrides {
-                trials: Some(trials),
-                ..Overrides::default()
-            };
-            if live {
-                overrides
-                    .builtin_params
-                    .insert(bench.recorder.0.clone(), absent_viewer()?);
-            }
-            let s = bench.run(&format!("loop{n}"), placement, record, overrides)?;
-            steps.push(s.loop_steps_per_s);
-        }
-        let m = median(&steps);
-        progress(&format!(
-            "lockstep, {}{}{}: {m:.0} steps/s",
-            placement.as_str(),
-            if record { ", recording" } else { "" },
-            if live { ", live sink" } else { "" }
-        ));
-        results.push(LoopResult {
-            placement: Some(placement),
-            recorder: record,
-            live_sink: live,
-            steps_per_s: steps,
-            median_steps_per_s: m,
-            tick_us: 1e6 / m,
-        });
-    }
-    let steps: Vec<f64> = (0..repetitions)
-        .map(|_| in_process_steps_per_s(trials))
-        .collect();
-    let m = median(&steps);
-    progress(&format!("in one process: {m:.0} steps/s"));
-    results.push(LoopResult {
-        placement: None,
-        recorder: false,
-        live_sink: false,
-        steps_per_s: steps,
-        median_steps_per_s: m,
-        tick_us: 1e6 / m,
-    });
-    Ok(LoopReport {
-        trials,
-        repetitions,
-        results,
-        hop_same_core_us,
-    })
-}
-
-/// Wake-ups per lockstep tick in the trailer graph: state to learner and supervisor,
-/// proposal to supervisor, approved command to bridge, applied actuation to the world.
-pub const WAKEUPS_PER_TICK: f64 = 5.0;
-
-/// The lockstep table.
-pub fn loop_markdown(r: &LoopReport) -> String {
-    let base = r
-        .results
-        .iter()
-        .find(|x| x.placement == Some(Placement::OneCore) && !x.recorder)
-        .map_or(f64::NAN, |x| x.median_steps_per_s);
-    let mut out = format!(
-        "Trailer graph, lockstep, {} trials per run, median of {} runs:\n\n\
-         | configuration | steps/s | µs per tick | ÷ one core |\n|---|---|---|---|\n",
-        r.trials, r.repetitions
-    );
-    for x in &r.results {
-        let name = match x.placement {
-            Some(p) => format!(
-                "4 processes, {}{}{}",
-                p.as_str(),
-                if x.recorder {
-                    ", with the recorder"
-                } else {
-                    ""
-                },
-                if x.live_sink {
-                    " and a live sink (no viewer at the address)"
-                } else {
-                    ""
-                }
-            ),
-            None => "the same components in one process".into(),
-        };
-        out.push_str(&format!(
-            "| {name} | {:.0} | {:.1} | {:.2} |\n",
-            x.median_steps_per_s,
-            x.tick_us,
-            x.median_steps_per_s / base
-        ));
-    }
-    if let Some(one) = r
-        .results
-        .iter()
-        .find(|x| x.placement == Some(Placement::OneCore) && !x.recorder)
-    {
-        let in_proc = r
-            .results
-            .iter()
-            .find(|x| x.placement.is_none())
-            .map_or(0.0, |x| x.tick_us);
-        let per_hop = (one.tick_us - in_proc) / WAKEUPS_PER_TICK;
-        out.push_str(&format!(
-            "\nPer hop on one core: ({:.1} − {:.1}) µs / {WAKEUPS_PER_TICK} wake-ups = **{per_hop:.1} µs**, against a raw iceoryx2 one-way hop of {:.1} µs measured in the same run (ratio {:.2}).\n",
-            one.tick_us,
-            in_proc,
-            r.hop_same_core_us,
-            per_hop / r.hop_same_core_us
-        ));
-    }
-    out
 }
 
 /// Percentiles in µs.

@@ -4,6 +4,8 @@
 //! Transports, all in the same run:
 //! - `iceoryx2`: raw iceoryx2, a `[u8]` slice loaned in shared memory and sent by
 //!   reference, with an event wake-up: zero-copy, so the time should not grow with size;
+//! - `iceoryx2-spin`: the same without the event, the receiver yield-spinning on its
+//!   queue (reflex's `wait = "spin"`);
 //! - `uds`: the same bytes written through a Unix-domain stream socket and read back into
 //!   a buffer: what a user who serializes over a socket pays (two copies per hop);
 //! - `reflex`: the reflex topic API (typed, fixed-size sample, header stamped, event
@@ -69,6 +71,9 @@ pub const DEADLINE: Duration = Duration::from_secs(10);
 pub enum Transport {
     /// Raw iceoryx2, `[u8]` slices, event wake-up.
     Iceoryx2,
+    /// Raw iceoryx2, `[u8]` slices, no event: the receiver yield-spins on its queue, as a
+    /// reflex node with `wait = "spin"` does.
+    Iceoryx2Spin,
     /// A Unix-domain stream socket (copies).
     Uds,
     /// Raw iceoryx2 with the typed [`BenchSample`].
@@ -84,6 +89,7 @@ impl Transport {
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Iceoryx2 => "iceoryx2",
+            Self::Iceoryx2Spin => "iceoryx2-spin",
             Self::Uds => "uds",
             Self::Iceoryx2Typed => "iceoryx2-typed",
             Self::Reflex => "reflex",
@@ -97,6 +103,7 @@ impl core::str::FromStr for Transport {
     fn from_str(s: &str) -> Result<Self, BenchError> {
         match s {
             "iceoryx2" => Ok(Self::Iceoryx2),
+            "iceoryx2-spin" => Ok(Self::Iceoryx2Spin),
             "uds" => Ok(Self::Uds),
             "iceoryx2-typed" => Ok(Self::Iceoryx2Typed),
             "reflex" => Ok(Self::Reflex),
@@ -189,7 +196,8 @@ struct SliceEnd {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], ()>,
-    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    /// `None`: the receiver spins on its queue, and the sender has nobody to notify.
+    listener: Option<iceoryx2::port::listener::Listener<ipc::Service>>,
     size: usize,
 }
 
@@ -199,6 +207,7 @@ impl SliceEnd {
         send: &str,
         recv: &str,
         size: usize,
+        listen: bool,
     ) -> Result<Self, BenchError> {
         let (out_ps, out_ev) = slice_services(node, send)?;
         let (in_ps, in_ev) = slice_services(node, recv)?;
@@ -217,7 +226,11 @@ impl SliceEnd {
                 .subscriber_builder()
                 .create()
                 .map_err(ipc("subscriber"))?,
-            listener: in_ev.listener_builder().create().map_err(ipc("listener"))?,
+            listener: if listen {
+                Some(in_ev.listener_builder().create().map_err(ipc("listener"))?)
+            } else {
+                None
+            },
             out: out_ps,
             size,
         })
@@ -254,9 +267,15 @@ impl SliceEnd {
             if left.is_zero() {
                 return Err(BenchError::Timeout(DEADLINE));
             }
-            self.listener
-                .timed_wait(|_| {}, left.min(Duration::from_millis(100)))
-                .map_err(ipc("wait"))?;
+            match &self.listener {
+                Some(l) => {
+                    l.timed_wait(|_| {}, left.min(Duration::from_millis(100)))
+                        .map_err(ipc("wait"))?;
+                }
+                None => {
+                    let _ = nix::sched::sched_yield();
+                }
+            }
         }
     }
 }
@@ -426,7 +445,7 @@ pub fn run_peer(args: &HopArgs) -> Result<(), BenchError> {
                 stream.write_all(&buf).map_err(io("write"))?;
             }
         }
-        Transport::Iceoryx2 => {
+        Transport::Iceoryx2 | Transport::Iceoryx2Spin => {
             let node = reflex_runtime::node::create_ipc_node("bench-peer").map_err(ipc("node"))?;
             let base = format!("reflex-bench/{}", args.tag);
             let end = SliceEnd::open(
@@ -434,6 +453,7 @@ pub fn run_peer(args: &HopArgs) -> Result<(), BenchError> {
                 &format!("{base}/pong"),
                 &format!("{base}/ping"),
                 args.size,
+                args.transport == Transport::Iceoryx2,
             )?;
             for _ in 0..total {
                 let seq = end.receive()?;
@@ -520,7 +540,7 @@ pub fn run_driver(
             }
             let _ = std::fs::remove_file(&path);
         }
-        Transport::Iceoryx2 => {
+        Transport::Iceoryx2 | Transport::Iceoryx2Spin => {
             let node =
                 reflex_runtime::node::create_ipc_node("bench-driver").map_err(ipc("node"))?;
             let base = format!("reflex-bench/{}", args.tag);
@@ -529,6 +549,7 @@ pub fn run_driver(
                 &format!("{base}/ping"),
                 &format!("{base}/pong"),
                 args.size,
+                args.transport == Transport::Iceoryx2,
             )?;
             child = peer.spawn().map_err(io("start the peer"))?;
             wait_until(|| end.peer_connected())?;

@@ -70,7 +70,7 @@ pub fn run_hop_suite(
             .map_err(|e| BenchError::Argument(format!("cannot pin to cpu {mine}: {e}")))?;
         let mut cases: Vec<(Transport, usize, usize)> = Vec::new();
         for &size in &sizes(opts.quick) {
-            for t in [Transport::Iceoryx2, Transport::Uds] {
+            for t in [Transport::Iceoryx2, Transport::Iceoryx2Spin, Transport::Uds] {
                 cases.push((t, size, slice_iterations));
             }
         }
@@ -141,7 +141,7 @@ pub fn markdown(r: &HopReport) -> String {
     for placement in &placements {
         out.push_str(&format!(
             "**{placement}**, one-way latency in µs (p50 / p99 / max), half a ping-pong round trip:\n\n\
-             | payload | iceoryx2 (zero-copy) | Unix socket (copies) | socket ÷ iceoryx2, p50 |\n|---|---|---|---|\n"
+             | payload | iceoryx2, event wake-up | iceoryx2, yield-spin (`wait = \"spin\"`) | Unix socket (copies) | socket ÷ iceoryx2, p50 | socket ÷ iceoryx2 spin, p50 |\n|---|---|---|---|---|---|\n"
         ));
         let mut sizes: Vec<usize> = r
             .results
@@ -151,22 +151,23 @@ pub fn markdown(r: &HopReport) -> String {
             .collect();
         sizes.dedup();
         for size in sizes {
-            let (Some(i), Some(u)) = (
+            let (Some(i), Some(sp), Some(u)) = (
                 find(r, Transport::Iceoryx2, size, placement),
+                find(r, Transport::Iceoryx2Spin, size, placement),
                 find(r, Transport::Uds, size, placement),
             ) else {
                 continue;
             };
+            let cell =
+                |x: &HopResult| format!("{:.1} / {:.1} / {:.0}", x.p50_us, x.p99_us, x.max_us);
             out.push_str(&format!(
-                "| {} | {:.1} / {:.1} / {:.0} | {:.1} / {:.1} / {:.0} | {:.2} |\n",
+                "| {} | {} | {} | {} | {:.2} | {:.2} |\n",
                 human(size),
-                i.p50_us,
-                i.p99_us,
-                i.max_us,
-                u.p50_us,
-                u.p99_us,
-                u.max_us,
-                u.p50_us / i.p50_us
+                cell(i),
+                cell(sp),
+                cell(u),
+                u.p50_us / i.p50_us,
+                u.p50_us / sp.p50_us
             ));
         }
         let size = core::mem::size_of::<crate::hop::BenchSample>();

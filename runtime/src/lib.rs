@@ -10,6 +10,7 @@ pub mod catalogue;
 pub mod checkpoint;
 pub mod clock;
 pub mod disk_space;
+pub mod doorbell;
 pub mod exec;
 pub mod graph;
 pub mod ipc_config;
@@ -29,6 +30,7 @@ pub mod summary;
 pub mod swap;
 pub mod topic;
 pub mod topics;
+pub mod wait;
 pub mod world;
 
 pub use iceoryx2;

@@ -114,6 +114,9 @@ pub struct NodeStats {
     /// Whether its memory was locked into RAM (realtime loop nodes).
     #[serde(default)]
     pub memory_locked: bool,
+    /// How it waited for samples: `events`, `futex`, `spin` (see `reflex_runtime::wait`).
+    #[serde(default)]
+    pub wait: String,
     /// The process's peak resident set size (`VmHWM`), KiB, when it wrote its stats.
     #[serde(default)]
     pub peak_rss_kib: u64,
@@ -188,6 +191,7 @@ pub struct NodeContext {
     /// runs in shadow mode until the supervisor authorizes it.
     pub swap_checkpoint: Option<PathBuf>,
     status: TopicPublisher<NodeStatus>,
+    wait: crate::wait::WaitStrategy,
     started: Instant,
     last_heartbeat: Instant,
     last_snapshot: Instant,
@@ -245,6 +249,9 @@ impl NodeContext {
                 }
             };
         let ipc = create_ipc_node(&format!("{}/{}", args.domain, args.node))?;
+        // Before any publisher opens: each takes the bells it rings from here.
+        let doorbells = crate::doorbell::install(&graph);
+        let wait = graph.wait_strategy(index);
         let index = index as u32;
         let incarnation: u32 = std::env::var("REFLEX_INCARNATION")
             .ok()
@@ -259,6 +266,10 @@ impl NodeContext {
             incarnation,
             scheduling: crate::realtime::scheduling_of(0),
             memory_locked,
+            wait: match (wait, doorbells) {
+                (crate::wait::WaitStrategy::Futex, false) => "futex (no doorbells: polling)".into(),
+                (w, _) => w.as_str().into(),
+            },
             ..NodeStats::default()
         };
         Ok(Self {
@@ -272,6 +283,7 @@ impl NodeContext {
             incarnation,
             swap_checkpoint: std::env::var_os(SWAP_CHECKPOINT_ENV).map(PathBuf::from),
             status,
+            wait,
             started: Instant::now(),
             last_heartbeat: Instant::now(),
             last_snapshot: Instant::now(),
@@ -316,6 +328,11 @@ impl NodeContext {
     /// Clock mode of the graph.
     pub fn mode(&self) -> ClockMode {
         self.graph.mode()
+    }
+
+    /// How this node waits for samples (see [`Graph::wait_strategy`]).
+    pub fn wait_strategy(&self) -> crate::wait::WaitStrategy {
+        self.wait
     }
 
     /// The node's params, parsed into the role's config type.
@@ -487,6 +504,7 @@ impl NodeContext {
         let s = &self.status;
         self.stats.record_publisher(s);
         self.stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
+        crate::doorbell::record(&mut self.stats.counters);
         write_stats_file(&self.run_dir, &self.stats)
     }
 }

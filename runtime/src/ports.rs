@@ -86,6 +86,9 @@ pub(crate) struct Opening<'a> {
     pub bindings: &'a BTreeMap<String, String>,
     /// The graph's topic table: a remapped port takes its topic's limits from it.
     pub topics: &'a [crate::graph::GraphTopic],
+    /// Whether inputs get event listeners: not for a node that spins on its queues
+    /// ([`crate::wait`]), so its publishers have nobody to notify.
+    pub listen: bool,
 }
 
 /// The ports a role declares; see the module docs.
@@ -93,7 +96,20 @@ pub struct PortSet<'a> {
     decls: Vec<PortDecl>,
     opening: Option<Opening<'a>>,
     listeners: Vec<Listener<ipc::Service>>,
+    queues: Vec<Rc<dyn Queue>>,
     stats: Vec<PortStats>,
+}
+
+/// An input's sample queue, as a spinning node looks at it.
+trait Queue {
+    /// Whether a sample waits; an error counts as yes, so the read that follows reports it.
+    fn has_samples(&self) -> bool;
+}
+
+impl<T: crate::samples::Stamped> Queue for TopicSubscriber<T> {
+    fn has_samples(&self) -> bool {
+        TopicSubscriber::has_samples(self).unwrap_or(true)
+    }
 }
 
 impl core::fmt::Debug for PortSet<'_> {
@@ -133,6 +149,7 @@ impl<'a> PortSet<'a> {
             decls: Vec::new(),
             opening: None,
             listeners: Vec::new(),
+            queues: Vec::new(),
             stats: Vec::new(),
         }
     }
@@ -181,20 +198,24 @@ impl<'a> PortSet<'a> {
         // No listener of its own: the framework's listener on the same event service wakes
         // the node, and consumes the wake-ups before the role reads.
         let sub = TopicSubscriber::open_polled(o.ipc, o.domain, &topic, spec.subscriber_buffer)?;
-        let listener = sub
-            .event_service()
-            .listener_builder()
-            .create()
-            .map_err(|e| TopicError::Open {
-                topic: spec.name.to_string(),
-                what: "listener",
-                reason: format!("{e:?}"),
-            })?;
-        self.listeners.push(listener);
+        if o.listen {
+            let listener = sub
+                .event_service()
+                .listener_builder()
+                .create()
+                .map_err(|e| TopicError::Open {
+                    topic: spec.name.to_string(),
+                    what: "listener",
+                    reason: format!("{e:?}"),
+                })?;
+            self.listeners.push(listener);
+        }
         self.stats.push(PortStats::Input(
             spec.name.to_string(),
             sub.counters_handle(),
         ));
+        let sub = Rc::new(sub);
+        self.queues.push(sub.clone());
         Ok(Input { sub: Some(sub) })
     }
 
@@ -229,6 +250,7 @@ impl<'a> PortSet<'a> {
     pub(crate) fn into_opened(self) -> Opened {
         Opened {
             listeners: self.listeners,
+            queues: self.queues,
             stats: self.stats,
         }
     }
@@ -238,6 +260,7 @@ impl<'a> PortSet<'a> {
 /// input) and every port's counters.
 pub(crate) struct Opened {
     listeners: Vec<Listener<ipc::Service>>,
+    queues: Vec<Rc<dyn Queue>>,
     stats: Vec<PortStats>,
 }
 
@@ -245,6 +268,11 @@ impl Opened {
     /// The listeners that wake the node.
     pub(crate) fn listeners(&self) -> &[Listener<ipc::Service>] {
         &self.listeners
+    }
+
+    /// Whether a sample waits on any input: what a spinning node looks at.
+    pub(crate) fn pending(&self) -> bool {
+        self.queues.iter().any(|q| q.has_samples())
     }
 
     /// Consumes every pending wake-up, so that a sample published after this leaves its
@@ -281,7 +309,7 @@ impl Opened {
 
 /// An input port: the samples of its topic, read when the node wakes.
 pub struct Input<T: Message> {
-    sub: Option<TopicSubscriber<T>>,
+    sub: Option<Rc<TopicSubscriber<T>>>,
 }
 
 impl<T: Message> core::fmt::Debug for Input<T> {
@@ -297,6 +325,13 @@ impl<T: Message> Input<T> {
             Some(s) => s.drain(on_sample),
             None => Ok(0),
         }
+    }
+
+    /// Whether a sample waits (without taking it).
+    pub fn pending(&self) -> bool {
+        self.sub
+            .as_ref()
+            .is_some_and(|s| s.has_samples().unwrap_or(true))
     }
 
     /// Every pending sample, oldest first.

@@ -32,6 +32,7 @@ use crate::role::{ClockRole, Cx, LoopRole, RoleError, RoleResult, Setup, parse_a
 use crate::samples::{ControlCommand, GraphControl, LifecycleState, Stamped};
 use crate::topic::TopicSubscriber;
 use crate::topics;
+use crate::wait::{Spun, WaitStrategy};
 
 /// Ticks an incoming learner answers in shadow mode before it reports ready.
 pub const SHADOW_TICKS: u64 = 10;
@@ -58,6 +59,7 @@ fn open<R: crate::role::Role>(
         incarnation: ctx.incarnation,
         bindings: &bindings,
         topics: ctx.graph.topics(),
+        listen: ctx.wait_strategy() == WaitStrategy::Events,
     });
     let ports = R::ports(&mut set)?;
     Ok((params, ports, set.into_opened()))
@@ -77,6 +79,26 @@ fn wait(
         Ok(r) => Ok(!ctx.stop_requested(&r)),
         Err(e) => Err(ipc_err(e)),
     }
+}
+
+/// Waits for the next thing to do in the node's way ([`crate::wait`]): on `ws` when it
+/// blocks, else spinning until `ready`. Either ends at `deadline`; `Ok(false)` on a stop
+/// request.
+fn wait_next(
+    ctx: &NodeContext,
+    ws: &WaitSet<ipc::Service>,
+    ready: impl FnMut() -> bool,
+    deadline: Option<Instant>,
+) -> Result<bool, NodeError> {
+    let spun = match ctx.wait_strategy() {
+        WaitStrategy::Events => {
+            let limit = deadline.map(|d| d.saturating_duration_since(Instant::now()));
+            return wait(ctx, ws, limit);
+        }
+        WaitStrategy::Futex => crate::doorbell::wait(ctx.index, ready, deadline),
+        WaitStrategy::Spin => crate::doorbell::spin_then_sleep(ctx.index, ready, deadline),
+    };
+    Ok(spun != Spun::Terminated)
 }
 
 /// One learner process's place in its node's succession (restarts and hot-swaps).
@@ -185,15 +207,18 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
         role.on_ready(&mut ports, &mut cx(&mut ctx, &[], stopping))?;
         ctx.report_ready()?;
     }
+    let events = ctx.wait_strategy() == WaitStrategy::Events;
     let ws = waitset()?;
     let mut guards = Vec::new();
     for l in opened.listeners() {
         guards.push(ws.attach_notification(l).map_err(ipc_err)?);
     }
-    guards.push(
-        ws.attach_notification(control.listener())
-            .map_err(ipc_err)?,
-    );
+    if events {
+        guards.push(
+            ws.attach_notification(control.listener())
+                .map_err(ipc_err)?,
+        );
+    }
     let mut writer = R::SWAPPABLE.then(|| {
         CheckpointWriter::<Box<dyn SavedState>>::new(checkpoint_path(&ctx.run_dir, ctx.name()))
     });
@@ -202,7 +227,11 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     loop {
         opened.consume_wakeups()?;
         let mut commands: Vec<GraphControl> = Vec::new();
-        control.drain(|c| commands.push(*c))?;
+        // Without events the control topic's wake-ups need no consuming, and an empty
+        // queue costs no read of its listener's socket.
+        if events || control.has_samples()? {
+            control.drain(|c| commands.push(*c))?;
+        }
         stopping |= commands
             .iter()
             .any(|c| c.command == ControlCommand::Stop as u32);
@@ -248,17 +277,16 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             role.on_ready(&mut ports, &mut cx(&mut ctx, &[], stopping))?;
             ctx.report_ready()?;
         }
-        let limit = role
-            .deadline()
-            .map(|d| d.saturating_duration_since(Instant::now()));
         // A hand-over being written is looked at again soon, so its report is not late.
-        let limit = match (&handover, limit) {
-            (Some(_), l) => Some(l.map_or(Duration::from_millis(5), |l| {
-                l.min(Duration::from_millis(5))
-            })),
-            (None, l) => l,
+        let soon = handover
+            .as_ref()
+            .map(|_| Instant::now() + Duration::from_millis(5));
+        let deadline = match (role.deadline(), soon) {
+            (Some(d), Some(s)) => Some(d.min(s)),
+            (d, s) => d.or(s),
         };
-        match wait(&ctx, &ws, limit) {
+        let ready = || opened.pending() || control.has_samples().unwrap_or(true);
+        match wait_next(&ctx, &ws, ready, deadline) {
             Ok(true) => {}
             Ok(false) => break,
             Err(e) => {
@@ -379,7 +407,9 @@ fn lockstep<R: ClockRole>(
     let mut tick = 0u64;
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
-        control.drain(|_| {})?;
+        if control.has_samples()? {
+            control.drain(|_| {})?;
+        }
         if !pacing.hold(ctx, tick)? {
             return Ok(false);
         }
@@ -395,7 +425,7 @@ fn lockstep<R: ClockRole>(
             if answer.is_some() {
                 break;
             }
-            if !wait(ctx, &ws, None)? {
+            if !wait_next(ctx, &ws, || R::actuation(ports).pending(), None)? {
                 return Ok(false);
             }
         }

@@ -323,6 +323,8 @@ pub struct TopicPublisher<T: Stamped> {
     next_sequence: u64,
     /// Samples published, shared with whoever reports the node's statistics.
     published: std::rc::Rc<core::cell::Cell<u64>>,
+    /// The doorbells of the graph's nodes that wait on futexes for this topic.
+    ringer: Option<crate::doorbell::Ringer>,
 }
 
 impl<T: Stamped> core::fmt::Debug for TopicPublisher<T> {
@@ -369,6 +371,7 @@ impl<T: Stamped> TopicPublisher<T> {
             incarnation: 0,
             next_sequence: 0,
             published: Default::default(),
+            ringer: crate::doorbell::ringer(topic.spec.name),
         })
     }
 
@@ -407,6 +410,9 @@ impl<T: Stamped> TopicPublisher<T> {
         self.notifier
             .notify()
             .map_err(|e| io_err(&self.topic, "notify", e))?;
+        if let Some(r) = &self.ringer {
+            r.ring();
+        }
         Ok(())
     }
 
@@ -621,6 +627,13 @@ impl<T: Stamped> TopicSubscriber<T> {
             n += 1;
         }
         Ok(n)
+    }
+
+    /// Whether a sample waits in the queue (without taking it).
+    pub fn has_samples(&self) -> Result<bool, TopicError> {
+        self.subscriber
+            .has_samples()
+            .map_err(|e| io_err(&self.topic, "look at the queue", e))
     }
 
     fn account(&self, header: &SampleHeader, publisher: u128) {

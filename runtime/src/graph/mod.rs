@@ -11,6 +11,7 @@ use toml::Spanned;
 
 use crate::clock::ClockMode;
 use crate::role::RoleSpec;
+use crate::wait::WaitStrategy;
 
 mod topology;
 
@@ -118,6 +119,9 @@ pub struct NodeSpec {
     /// graph's `realtime_priority`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub priority: Option<Spanned<u8>>,
+    /// How this node waits for samples (`block` or `spin`), overriding the graph's `wait`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wait: Option<Spanned<WaitStrategy>>,
     /// What to do when the process fails.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -165,6 +169,7 @@ impl NodeSpec {
             args: Vec::new(),
             cpu: None,
             priority: None,
+            wait: None,
             restart: RestartPolicy::default(),
             params: None,
             remap: BTreeMap::new(),
@@ -208,6 +213,10 @@ pub struct GraphFile {
     /// `priority` overrides it.
     #[serde(default = "default_realtime_priority")]
     pub realtime_priority: Spanned<u8>,
+    /// How the nodes wait for samples: `spin` (lockstep's default) or `block` (realtime's,
+    /// and the only one realtime takes). See `reflex_runtime::wait`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wait: Option<Spanned<WaitStrategy>>,
     /// The world of a graph without a clock of its own, whose ticks come from another
     /// host over a link (`zenoh-bridge`): it picks each role's variant, as a clock role
     /// does elsewhere.
@@ -238,6 +247,8 @@ fn default_rate() -> Spanned<f64> {
 pub struct Overrides {
     /// `--mode`.
     pub mode: Option<ClockMode>,
+    /// `--wait`: every node's wait strategy.
+    pub wait: Option<WaitStrategy>,
     /// `--rate`.
     pub rate_hz: Option<f64>,
     /// `--seed`.
@@ -499,6 +510,44 @@ impl Graph {
             .map_or(*self.file.realtime_priority.get_ref(), |p| *p.get_ref());
         (p > 0).then_some(p)
     }
+    /// How node `index` waits for samples: its own `wait`, else the graph's, else the
+    /// mode's default.
+    ///
+    /// `futex` becomes `events` for a node with an input an `exec` node publishes: such a
+    /// publisher notifies iceoryx2 listeners and may not ring doorbells.
+    ///
+    /// A background role (the recorder) waits on events unless its node says otherwise:
+    /// it sleeps until its own timer, and spinning would only burn its core.
+    pub fn wait_strategy(&self, index: usize) -> WaitStrategy {
+        let node = self.file.nodes.get(index).and_then(|n| n.wait.as_ref());
+        if node.is_none() && self.is_background(index) {
+            return WaitStrategy::Events;
+        }
+        let chosen = node
+            .or(self.file.wait.as_ref())
+            .map_or(WaitStrategy::default_for(self.mode()), |w| *w.get_ref());
+        if chosen == WaitStrategy::Futex && self.has_exec_publisher(index) {
+            return WaitStrategy::Events;
+        }
+        chosen
+    }
+
+    fn has_exec_publisher(&self, index: usize) -> bool {
+        let Some(me) = self.node_name(index) else {
+            return false;
+        };
+        let is_exec = |name: &str| {
+            self.file
+                .nodes
+                .iter()
+                .position(|n| n.name() == name)
+                .is_some_and(|i| self.role_of(i).is_none())
+        };
+        self.topics
+            .iter()
+            .filter(|t| t.subscribers.iter().any(|s| s == me))
+            .any(|t| t.publishers.iter().any(|p| is_exec(p)))
+    }
     /// The graph as TOML, overrides applied: the run directory's `graph.toml`.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(&self.file).unwrap_or_else(|e| format!("# unserializable: {e}\n"))
@@ -716,6 +765,12 @@ fn apply_overrides(
     if let Some(mode) = overrides.mode {
         file.mode = mode;
     }
+    if let Some(wait) = overrides.wait {
+        file.wait = Some(Spanned::new(0..0, wait));
+        for node in &mut file.nodes {
+            node.wait = None;
+        }
+    }
     if let Some(rate) = overrides.rate_hz {
         file.rate_hz = Spanned::new(0..0, rate);
     }
@@ -769,6 +824,37 @@ fn apply_overrides(
 }
 
 /// The graph-wide settings and the nodes' names and priorities.
+/// Realtime takes only `wait = "events"`: its clock waits on a timer, which only an
+/// event wait set can, and a node spinning at `SCHED_FIFO` would starve every normal
+/// process on its core (see [`crate::wait`]).
+fn check_wait(file: &GraphFile, loc: &Locator) -> Result<(), GraphError> {
+    if file.mode != ClockMode::Realtime {
+        return Ok(());
+    }
+    let graph = file.wait.as_ref().map(|w| (w, "wait".to_string()));
+    let nodes = file
+        .nodes
+        .iter()
+        .enumerate()
+        .filter_map(|(i, n)| n.wait.as_ref().map(|w| (w, format!("nodes[{i}].wait"))));
+    for (w, field) in graph.into_iter().chain(nodes) {
+        if *w.get_ref() != WaitStrategy::Events {
+            return Err(loc.at(
+                w.span(),
+                field,
+                format!(
+                    "wait = {:?} is for lockstep; realtime nodes wait on events (the clock \
+                     waits on its timer, and a node spinning at SCHED_FIFO would starve the \
+                     recorder and every other normal process on its core): remove it, set \
+                     \"events\", or run with --mode lockstep",
+                    w.get_ref().as_str()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn check_settings(file: &GraphFile, loc: &Locator) -> Result<(), GraphError> {
     if !valid_identifier(file.name.get_ref()) {
         return Err(loc.at(
@@ -808,6 +894,7 @@ fn check_settings(file: &GraphFile, loc: &Locator) -> Result<(), GraphError> {
             priority_range(p, format!("nodes[{i}].priority"))?;
         }
     }
+    check_wait(file, loc)?;
     if let Some(t) = &file.trials {
         if *t.get_ref() == 0 {
             return Err(loc.at(t.span(), "trials", "trials must be at least 1"));
@@ -1472,6 +1559,47 @@ role = "bridge"
         let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\ncpu = 7")).unwrap_err();
         assert_eq!(e.field, "nodes[0].cpu");
         assert!(e.to_string().starts_with("g.toml:6:"), "{e}");
+    }
+
+    #[test]
+    fn wait_strategies_follow_node_graph_and_mode_and_realtime_refuses_spinning() {
+        let g = parse_str(GOOD).unwrap();
+        assert_eq!(g.wait_strategy(0), WaitStrategy::Spin);
+        let g = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nwait = \"futex\"")).unwrap();
+        assert_eq!(g.wait_strategy(1), WaitStrategy::Futex);
+        let g =
+            parse_str(&GOOD.replace("role = \"bridge\"", "role = \"bridge\"\nwait = \"events\""))
+                .unwrap();
+        assert_eq!(
+            (g.wait_strategy(1), g.wait_strategy(2)),
+            (WaitStrategy::Spin, WaitStrategy::Events)
+        );
+        let realtime = Overrides {
+            mode: Some(ClockMode::Realtime),
+            ..Overrides::default()
+        };
+        let g = parse("g.toml", GOOD, &realtime, &roles(), 2).unwrap();
+        assert_eq!(g.wait_strategy(0), WaitStrategy::Events);
+        let spinning = GOOD
+            .replace("role = \"sup\"", "role = \"supervisor\"")
+            .replace(
+                "role = \"supervisor\"",
+                "role = \"supervisor\"\nwait = \"spin\"",
+            );
+        let e = parse("g.toml", &spinning, &realtime, &roles(), 2).unwrap_err();
+        assert_eq!(e.field, "nodes[1].wait");
+        assert!(e.message.contains("lockstep"), "{e}");
+        // `--wait` replaces every node's own.
+        let all = Overrides {
+            wait: Some(WaitStrategy::Futex),
+            ..Overrides::default()
+        };
+        let g = parse("g.toml", &spinning, &all, &roles(), 2).unwrap();
+        assert_eq!(g.wait_strategy(1), WaitStrategy::Futex);
+        let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\nwait = \"busy\""))
+            .unwrap_err();
+        assert_eq!(e.field, "toml");
+        assert!(e.message.contains("busy"), "{e}");
     }
 
     #[test]

@@ -84,6 +84,9 @@ pub(super) struct Spawner<'a> {
     pub run_dir: PathBuf,
     /// The graph image the nodes read (`graph.json`).
     pub graph_path: PathBuf,
+    /// The run's futex doorbells, inherited by every node (`None` if the kernel refused a
+    /// memfd: futex waits then poll).
+    pub doorbells: Option<crate::doorbell::Doorbells>,
 }
 
 impl NodeProcess {
@@ -256,6 +259,12 @@ impl Spawner<'_> {
             .env("REFLEX_DOMAIN", &self.domain)
             .env("REFLEX_RUN_DIR", &self.run_dir)
             .env("REFLEX_INCARNATION", p.incarnation.to_string())
+            .env(
+                crate::doorbell::DOORBELLS_ENV,
+                self.doorbells
+                    .as_ref()
+                    .map_or(String::new(), |d| d.env_value()),
+            )
             .stdin(Stdio::null())
             .stdout(log)
             .stderr(log2)

@@ -199,6 +199,11 @@ impl<'a> Run<'a> {
             domain: domain.clone(),
             run_dir: run_dir.clone(),
             graph_path: run_dir.join(GRAPH_IMAGE_FILE),
+            doorbells: crate::doorbell::Doorbells::create(n)
+                .inspect_err(|e| {
+                    crate::log_line!("reflex: no futex doorbells ({e}); futex waits will poll")
+                })
+                .ok(),
         };
         Ok(Self {
             opts,

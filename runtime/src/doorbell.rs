@@ -1,0 +1,362 @@
+//! Futex doorbells: how a node with `wait = "futex"` sleeps until a sample is published
+//! for it, at the cost of one futex wake-up instead of an iceoryx2 event.
+//!
+//! The launcher makes one shared-memory page per run (a memfd every node inherits,
+//! [`DOORBELLS_ENV`]) holding one bell per node: a counter and a count of sleepers. A
+//! publisher in a graph process rings, after each send, the bells of the nodes the graph
+//! says subscribe to its topic ([`install`] works that out once per process): an atomic
+//! increment, and `FUTEX_WAKE` only if the node sleeps. A waiting node reads its bell,
+//! looks at its queues, and sleeps in `FUTEX_WAIT` on the value it read, so a ring between
+//! the look and the sleep ends the sleep at once.
+//!
+//! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
+//! `exec` node in another language) do not ring. A futex wait therefore never sleeps
+//! longer than [`POLL`], and a node whose inputs have an `exec` publisher waits on events
+//! instead ([`crate::graph::Graph::wait_strategy`]).
+
+use std::collections::BTreeMap;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::graph::Graph;
+use crate::wait::{SPIN_FOR, Spun, spin_until, termination_requested};
+
+/// Environment variable carrying the doorbell memfd's descriptor number to the nodes.
+pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
+
+/// The longest a futex wait sleeps before it looks at the queues again: the latency of a
+/// sample from a publisher that does not ring, and how often a stop is looked for.
+pub const POLL: Duration = Duration::from_millis(1);
+
+/// This process's doorbell sleeps, and those that ended with the bell rung.
+static SLEEPS: AtomicU64 = AtomicU64::new(0);
+static RUNG: AtomicU64 = AtomicU64::new(0);
+
+/// Adds `doorbell_sleeps` and `doorbell_rung` (sleeps that ended with the bell rung rather
+/// than by the [`POLL`] timeout) to a node's counters, if it slept on its bell.
+pub fn record(counters: &mut BTreeMap<String, u64>) {
+    let sleeps = SLEEPS.load(Ordering::Relaxed);
+    if sleeps > 0 {
+        counters.insert("doorbell_sleeps".into(), sleeps);
+        counters.insert("doorbell_rung".into(), RUNG.load(Ordering::Relaxed));
+    }
+}
+
+/// One node's bell, alone on its cache line so that ringing one never slows another.
+#[repr(C, align(64))]
+struct Bell {
+    rung: AtomicU32,
+    sleepers: AtomicU32,
+}
+
+/// The shared page of bells, one per node index.
+#[derive(Debug)]
+pub struct Doorbells {
+    base: *const Bell,
+    len: usize,
+    /// The memfd, kept open by the launcher for the children it starts.
+    fd: OwnedFd,
+}
+
+// SAFETY: the mapping is only ever accessed through atomics.
+unsafe impl Send for Doorbells {}
+// SAFETY: as above.
+unsafe impl Sync for Doorbells {}
+
+fn map(fd: &OwnedFd, len: usize) -> std::io::Result<*const Bell> {
+    // SAFETY: a shared mapping of the whole memfd, checked for failure; it is unmapped
+    // in Drop and only accessed as `len` aligned `Bell`s of atomics.
+    let ptr = unsafe {
+        libc::mmap(
+            core::ptr::null_mut(),
+            len * size_of::<Bell>(),
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED,
+            fd.as_raw_fd(),
+            0,
+        )
+    };
+    if ptr == libc::MAP_FAILED {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(ptr.cast())
+}
+
+impl Doorbells {
+    /// Makes the bells of a graph of `nodes` nodes (the launcher). The memfd is inherited
+    /// by every child: pass [`Doorbells::env_value`] in [`DOORBELLS_ENV`].
+    pub fn create(nodes: usize) -> std::io::Result<Self> {
+        let len = nodes.max(1);
+        // SAFETY: a plain memfd_create; without MFD_CLOEXEC, so children inherit it.
+        let raw = unsafe { libc::memfd_create(c"reflex-doorbells".as_ptr(), 0) };
+        if raw < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: a descriptor just returned to us, owned from here on.
+        let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+        // SAFETY: sizing the memfd we own; zero-filled by the kernel.
+        if unsafe { libc::ftruncate(fd.as_raw_fd(), (len * size_of::<Bell>()) as libc::off_t) } < 0
+        {
+            return Err(std::io::Error::last_os_error());
+        }
+        let base = map(&fd, len)?;
+        Ok(Self { base, len, fd })
+    }
+
+    /// The value of [`DOORBELLS_ENV`] for the children: the descriptor number.
+    pub fn env_value(&self) -> String {
+        self.fd.as_raw_fd().to_string()
+    }
+
+    /// The bells the launcher passed down, if it did and they can be mapped.
+    fn from_env() -> Option<Self> {
+        let raw: i32 = std::env::var(DOORBELLS_ENV).ok()?.parse().ok()?;
+        // Only the launcher's memfd: a descriptor number inherited further down (a child
+        // of a node) may name another file by now.
+        let target = std::fs::read_link(format!("/proc/self/fd/{raw}")).ok()?;
+        if !target
+            .to_string_lossy()
+            .starts_with("/memfd:reflex-doorbells")
+        {
+            return None;
+        }
+        // SAFETY: fstat on a descriptor number; a bad one fails and is refused.
+        let mut st: libc::stat = unsafe { core::mem::zeroed() };
+        if unsafe { libc::fstat(raw, &mut st) } < 0 {
+            return None;
+        }
+        let len = st.st_size as usize / size_of::<Bell>();
+        if len == 0 {
+            return None;
+        }
+        // SAFETY: the launcher's memfd, inherited; this process owns its copy of it.
+        let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+        let base = map(&fd, len).ok()?;
+        Some(Self { base, len, fd })
+    }
+
+    fn bell(&self, node: u32) -> Option<&Bell> {
+        // SAFETY: in bounds, inside the mapping that lives as long as self.
+        ((node as usize) < self.len).then(|| unsafe { &*self.base.add(node as usize) })
+    }
+
+    /// Rings node `node`'s bell: wakes it if it sleeps on it.
+    pub fn ring(&self, node: u32) {
+        let Some(b) = self.bell(node) else { return };
+        b.rung.fetch_add(1, Ordering::SeqCst);
+        // SeqCst on both sides: either the sleeper's count is seen here, or the sleeper's
+        // futex_wait sees the new value and does not sleep.
+        if b.sleepers.load(Ordering::SeqCst) > 0 {
+            futex(&b.rung, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        }
+    }
+
+    /// Waits on node `node`'s bell until `ready`, `deadline` or a termination request.
+    pub fn wait(
+        &self,
+        node: u32,
+        mut ready: impl FnMut() -> bool,
+        deadline: Option<Instant>,
+    ) -> Spun {
+        let Some(b) = self.bell(node) else {
+            return poll(ready, deadline);
+        };
+        loop {
+            let seen = b.rung.load(Ordering::SeqCst);
+            if ready() {
+                return Spun::Ready;
+            }
+            let now = Instant::now();
+            if deadline.is_some_and(|d| now >= d) {
+                return Spun::Deadline;
+            }
+            if termination_requested() {
+                return Spun::Terminated;
+            }
+            let sleep = deadline.map_or(POLL, |d| POLL.min(d - now));
+            b.sleepers.fetch_add(1, Ordering::SeqCst);
+            futex(&b.rung, libc::FUTEX_WAIT, seen, Some(sleep));
+            b.sleepers.fetch_sub(1, Ordering::SeqCst);
+            SLEEPS.fetch_add(1, Ordering::Relaxed);
+            if b.rung.load(Ordering::SeqCst) != seen {
+                RUNG.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+impl Drop for Doorbells {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, no longer referenced.
+        unsafe { libc::munmap(self.base as *mut libc::c_void, self.len * size_of::<Bell>()) };
+    }
+}
+
+fn futex(word: &AtomicU32, op: libc::c_int, value: u32, timeout: Option<Duration>) {
+    let ts = timeout.map(|t| libc::timespec {
+        tv_sec: t.as_secs() as libc::time_t,
+        tv_nsec: t.subsec_nanos() as libc::c_long,
+    });
+    let tsp = ts
+        .as_ref()
+        .map_or(core::ptr::null(), |t| t as *const libc::timespec);
+    // SAFETY: FUTEX_WAIT/FUTEX_WAKE on an aligned u32 in a live shared mapping (not
+    // FUTEX_PRIVATE: the waiters are in other processes); a relative timeout or none.
+    // EAGAIN, EINTR and ETIMEDOUT all mean "look again", which the caller does.
+    unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), op, value, tsp);
+    }
+}
+
+/// This process's doorbells and, per topic, the nodes to ring when it publishes.
+#[derive(Debug)]
+pub struct DoorbellRoute {
+    bells: Doorbells,
+    subscribers: BTreeMap<String, Vec<u32>>,
+}
+
+static ROUTE: OnceLock<DoorbellRoute> = OnceLock::new();
+
+/// Sets up this node process's doorbells from the launcher's memfd and the graph's topic
+/// table. Without them (a node started by hand) publishers ring nobody, and futex waits
+/// fall back to polling every [`POLL`].
+/// Returns whether there are bells.
+pub fn install(graph: &Graph) -> bool {
+    let Some(bells) = Doorbells::from_env() else {
+        return false;
+    };
+    let index: BTreeMap<&str, u32> = graph
+        .nodes()
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.name(), i as u32))
+        .collect();
+    let subscribers = graph
+        .topics()
+        .iter()
+        .map(|t| {
+            let nodes = t
+                .subscribers
+                .iter()
+                .filter_map(|s| index.get(s.as_str()).copied())
+                // The recorder polls on its own timer: ringing it would wake it per sample.
+                .filter(|&i| !graph.is_background(i as usize))
+                .filter(|&i| {
+                    use crate::wait::WaitStrategy::{Futex, Spin};
+                    matches!(graph.wait_strategy(i as usize), Futex | Spin)
+                })
+                .collect();
+            (t.name.clone(), nodes)
+        })
+        .collect();
+    let _ = ROUTE.set(DoorbellRoute { bells, subscribers });
+    true
+}
+
+/// The bells a publisher on `topic` (relative name) rings, if any.
+pub(crate) fn ringer(topic: &str) -> Option<Ringer> {
+    let route = ROUTE.get()?;
+    let nodes = route.subscribers.get(topic)?.clone();
+    (!nodes.is_empty()).then_some(Ringer { route, nodes })
+}
+
+/// A publisher's bells to ring.
+#[derive(Debug)]
+pub(crate) struct Ringer {
+    route: &'static DoorbellRoute,
+    nodes: Vec<u32>,
+}
+
+impl Ringer {
+    /// Rings every subscriber's bell.
+    pub(crate) fn ring(&self) {
+        for &n in &self.nodes {
+            self.route.bells.ring(n);
+        }
+    }
+}
+
+/// Waits on this process's bell for node `node` (see [`Doorbells::wait`]); polls every
+/// [`POLL`] where there are no bells.
+pub(crate) fn wait(node: u32, ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
+    match ROUTE.get() {
+        Some(r) => r.bells.wait(node, ready, deadline),
+        None => poll(ready, deadline),
+    }
+}
+
+/// `wait = "spin"`: yields for [`SPIN_FOR`], then sleeps on node `node`'s doorbell.
+pub(crate) fn spin_then_sleep(
+    node: u32,
+    mut ready: impl FnMut() -> bool,
+    deadline: Option<Instant>,
+) -> Spun {
+    let spin_end = Instant::now() + SPIN_FOR;
+    let spun = spin_until(
+        &mut ready,
+        Some(deadline.map_or(spin_end, |d| d.min(spin_end))),
+    );
+    match spun {
+        Spun::Deadline if deadline.is_none_or(|d| Instant::now() < d) => {
+            wait(node, ready, deadline)
+        }
+        other => other,
+    }
+}
+
+fn poll(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
+    loop {
+        if ready() {
+            return Spun::Ready;
+        }
+        let now = Instant::now();
+        if deadline.is_some_and(|d| now >= d) {
+            return Spun::Deadline;
+        }
+        if termination_requested() {
+            return Spun::Terminated;
+        }
+        std::thread::sleep(deadline.map_or(POLL, |d| POLL.min(d - now)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    #[test]
+    fn a_ring_wakes_a_sleeper_well_before_its_poll() {
+        let bells = Arc::new(Doorbells::create(4).unwrap());
+        let flag = Arc::new(AtomicBool::new(false));
+        let waiter = {
+            let (bells, flag) = (bells.clone(), flag.clone());
+            std::thread::spawn(move || {
+                let deadline = Instant::now() + Duration::from_secs(10);
+                bells.wait(2, || flag.load(Ordering::SeqCst), Some(deadline))
+            })
+        };
+        // Until the waiter sleeps on the bell, a ring cannot show that it wakes it.
+        let t = Instant::now();
+        while bells.bell(2).unwrap().sleepers.load(Ordering::SeqCst) == 0 {
+            assert!(t.elapsed() < Duration::from_secs(10), "never slept");
+            std::thread::yield_now();
+        }
+        flag.store(true, Ordering::SeqCst);
+        bells.ring(2);
+        assert_eq!(waiter.join().unwrap(), Spun::Ready);
+    }
+
+    #[test]
+    fn a_wait_ends_at_its_deadline_and_out_of_range_bells_are_ignored() {
+        let bells = Doorbells::create(1).unwrap();
+        bells.ring(7);
+        let t = Instant::now();
+        let r = bells.wait(0, || false, Some(t + Duration::from_millis(5)));
+        assert_eq!(r, Spun::Deadline);
+        assert!(t.elapsed() >= Duration::from_millis(5));
+    }
+}
