@@ -235,15 +235,15 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         c(OneCore, Futex, false, false),
         c(OneCore, Spin, false, false),
         c(OneCore, Events, true, false),
-        c(OneCore, Futex, true, false),
-        c(OneCore, Futex, true, true),
+        c(OneCore, Spin, true, false),
+        c(OneCore, Spin, true, true),
     ];
     if two_cores {
         v.push(c(Spread, Events, false, false));
         v.push(c(Spread, Futex, false, false));
         v.push(c(Spread, Spin, false, false));
     }
-    v.push(c(Unpinned, Futex, false, false));
+    v.push(c(Unpinned, Spin, false, false));
     v
 }
 

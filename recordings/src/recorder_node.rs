@@ -4,8 +4,9 @@
 //! The control loop never waits on the recorder, nor pays for it:
 //! - it records every topic whatever its type, from the type's description; its
 //!   subscribers have no event listeners ([`RawSubscriber`], polled), so no
-//!   publisher sends it a wake-up; a timer at [`POLL_HZ`] drains them instead, and their
-//!   [`RECORDER_BUFFER`]-deep queues hold far more than one poll period of samples;
+//!   publisher sends it a wake-up; a timer at [`POLL_HZ`] ([`BUSY_POLL_HZ`] while samples
+//!   pour in) drains them instead, and their [`RECORDER_BUFFER`]-deep queues hold far more
+//!   than one poll period of samples;
 //! - the main thread only drains and encodes to CDR; a writer thread, fed through an
 //!   unbounded crossbeam channel, owns the file, so a slow disk grows the channel, not the
 //!   loop's latency;
@@ -37,9 +38,20 @@ use crate::rerun_view::RerunView;
 use crate::ros::Decoded;
 use crate::world_view::{DerivedChannel, NoView, WorldView};
 
-/// How often the recorder drains its subscribers. At 20 k ticks/s a 2 ms period leaves
-/// about 40 samples per topic queued, against [`RECORDER_BUFFER`].
+/// How often the recorder drains its subscribers while little arrives (a realtime loop).
+/// At 1 kHz a 2 ms period leaves 2 samples per topic queued, against [`RECORDER_BUFFER`].
 pub const POLL_HZ: f64 = 500.0;
+
+/// How often it drains them while samples pour in (a lockstep loop, [`BUSY_DRAIN`] or
+/// more at the last drain). Every sample the recorder has not read yet holds a chunk of
+/// its publisher's memory: drained every 2 ms at 30 k ticks/s, the chunks in flight no
+/// longer fit the publishers' cache, and the one-core loop ran at half its speed
+/// (`reflex bench loop`); drained every 0.2 ms, the recorder costs the loop nothing
+/// measurable.
+pub const BUSY_POLL_HZ: f64 = 5000.0;
+
+/// Samples one drain must take for the next to come at [`BUSY_POLL_HZ`].
+pub const BUSY_DRAIN: u64 = 32;
 
 /// The file name of the MCAP recording in a run directory.
 pub const MCAP_FILE: &str = "recording.mcap";
@@ -318,9 +330,9 @@ impl<V: WorldView> Role for Recorder<V> {
 }
 
 impl<V> Recorder<V> {
-    /// Drains every queue, then says how far it got.
-    fn drain_all(&mut self) -> Result<(), RoleError> {
-        let Some(tx) = &self.tx else { return Ok(()) };
+    /// Drains every queue, then says how far it got; returns how many samples it took.
+    fn drain_all(&mut self) -> Result<u64, RoleError> {
+        let Some(tx) = &self.tx else { return Ok(0) };
         let (mut drained, mut newest) = (0, 0);
         for r in &self.recorded {
             let (n, tick) = r.drain(tx)?;
@@ -335,7 +347,7 @@ impl<V> Recorder<V> {
             };
             self.progress.publish(newest, p)?;
         }
-        Ok(())
+        Ok(drained)
     }
 }
 
@@ -345,8 +357,13 @@ impl<V: WorldView> LoopRole for Recorder<V> {
     fn on_wake(&mut self, _: &mut (), _: &mut Cx) -> Result<(), RoleError> {
         let now = Instant::now();
         if now >= self.next_poll {
-            self.next_poll = now + Duration::from_secs_f64(1.0 / POLL_HZ);
-            self.drain_all()?;
+            let drained = self.drain_all()?;
+            let hz = if drained >= BUSY_DRAIN {
+                BUSY_POLL_HZ
+            } else {
+                POLL_HZ
+            };
+            self.next_poll = now + Duration::from_secs_f64(1.0 / hz);
         }
         if self.writer.as_ref().is_none_or(|w| w.is_finished()) {
             self.tx = None;
@@ -368,7 +385,7 @@ impl<V: WorldView> LoopRole for Recorder<V> {
 
     fn finish(&mut self, _: &mut (), cx: &mut Cx) -> Result<(), RoleError> {
         // Whatever arrived before the stop is still written.
-        let drained = self.drain_all();
+        let drained = self.drain_all().map(|_| ());
         if let Some(queued) = self.tx.as_ref().map(|tx| tx.len()).filter(|n| *n > 10_000) {
             reflex_runtime::log_line!(
                 "{}: finishing the recording: {queued} messages still to write",
