@@ -211,6 +211,7 @@ fn vocabulary_graph() -> impl Strategy<Value = String> {
         prop::sample::select(vec![
             "name",
             "mode",
+            "wait",
             "rate_hz",
             "seed",
             "trials",

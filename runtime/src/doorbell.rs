@@ -165,17 +165,10 @@ impl Doorbells {
         };
         loop {
             let seen = b.rung.load(Ordering::SeqCst);
-            if ready() {
-                return Spun::Ready;
-            }
-            let now = Instant::now();
-            if deadline.is_some_and(|d| now >= d) {
-                return Spun::Deadline;
-            }
-            if termination_requested() {
-                return Spun::Terminated;
-            }
-            let sleep = deadline.map_or(POLL, |d| POLL.min(d - now));
+            let sleep = match look(&mut ready, deadline) {
+                Ok(sleep) => sleep,
+                Err(end) => return end,
+            };
             b.sleepers.fetch_add(1, Ordering::SeqCst);
             futex(&b.rung, libc::FUTEX_WAIT, seen, Some(sleep));
             b.sleepers.fetch_sub(1, Ordering::SeqCst);
@@ -306,19 +299,27 @@ pub(crate) fn spin_then_sleep(
     }
 }
 
+/// One look before a sleep: how the wait ends, or how long to sleep before the next look.
+fn look(ready: &mut impl FnMut() -> bool, deadline: Option<Instant>) -> Result<Duration, Spun> {
+    if ready() {
+        return Err(Spun::Ready);
+    }
+    let now = Instant::now();
+    if deadline.is_some_and(|d| now >= d) {
+        return Err(Spun::Deadline);
+    }
+    if termination_requested() {
+        return Err(Spun::Terminated);
+    }
+    Ok(deadline.map_or(POLL, |d| POLL.min(d - now)))
+}
+
 fn poll(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
     loop {
-        if ready() {
-            return Spun::Ready;
+        match look(&mut ready, deadline) {
+            Ok(sleep) => std::thread::sleep(sleep),
+            Err(end) => return end,
         }
-        let now = Instant::now();
-        if deadline.is_some_and(|d| now >= d) {
-            return Spun::Deadline;
-        }
-        if termination_requested() {
-            return Spun::Terminated;
-        }
-        std::thread::sleep(deadline.map_or(POLL, |d| POLL.min(d - now)));
     }
 }
 
