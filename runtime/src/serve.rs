@@ -81,9 +81,9 @@ fn wait(
     }
 }
 
-/// Waits for the next thing to do in the node's way ([`crate::wait`]): on `ws` when it
-/// blocks, else spinning until `ready`. Either ends at `deadline`; `Ok(false)` on a stop
-/// request.
+/// Waits for the next thing to do in the node's way ([`crate::wait`]): on `ws` for
+/// events, else on the node's doorbell (spinning first for `spin`) until `ready`. Each
+/// ends at `deadline`; `Ok(false)` on a stop request.
 fn wait_next(
     ctx: &NodeContext,
     ws: &WaitSet<ipc::Service>,
