@@ -118,6 +118,10 @@ fn every_wait_strategy_runs_the_same_trials_without_loss_and_doorbells_wake_thei
         for t in s["topics"].as_array().unwrap() {
             assert_eq!(t["lost"], 0, "{wait}: {t}");
         }
+        // The end-of-run SIGTERM is caught by every node, spinning or not.
+        for n in s["nodes"].as_array().unwrap() {
+            assert_eq!(n["exit_status"], "exit 0", "{wait}: {n}");
+        }
         for name in ["sim", "learner", "supervisor", "bridge"] {
             let path = out.join("nodes").join(format!("{name}.json"));
             let n: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();

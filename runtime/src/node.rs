@@ -211,6 +211,8 @@ impl NodeContext {
     /// Brings a node up: reads the graph's image (`graph.json`), pins the CPU, creates the
     /// iceoryx2 node and the status publisher. `roles` are this process's, to find its own.
     pub fn start(args: &NodeArgs, roles: &[RoleSpec]) -> Result<Self, NodeError> {
+        // First: a SIGTERM from here on ends the node through its loop, stats written.
+        crate::wait::catch_termination();
         let path = args.graph.display().to_string();
         let text = std::fs::read_to_string(&args.graph).map_err(|e| NodeError::Graph {
             path: path.clone(),

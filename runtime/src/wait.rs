@@ -96,6 +96,14 @@ pub fn termination_requested() -> bool {
     asked
 }
 
+/// Installs iceoryx2's SIGINT/SIGTERM handler now. It is otherwise installed at the first
+/// look at it: a wait set looks at every wait, but a spinning node looks only every
+/// [`SIGNAL_EVERY`] idle looks, and a fast loop may never get there, so the launcher's
+/// SIGTERM at the end of a run would kill the node before it writes its stats.
+pub fn catch_termination() {
+    let _ = termination_requested();
+}
+
 /// What ended a spin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Spun {
