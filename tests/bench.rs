@@ -109,8 +109,14 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     ] {
         assert!(b[key].as_f64().unwrap() > 0.0, "{key}: {b}");
     }
-    for key in ["handoff_yield", "handoff_futex"] {
+    for (key, processes) in [
+        ("handoff_yield", 2),
+        ("handoff_futex", 2),
+        ("ring_yield", 4),
+        ("ring_futex", 4),
+    ] {
         assert!(b[key]["p50_us"].as_f64().unwrap() > 0.0, "{key}: {b}");
+        assert_eq!(b[key]["processes"], processes, "{key}: {b}");
     }
 
     let rt: Value =

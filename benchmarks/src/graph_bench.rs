@@ -173,6 +173,11 @@ pub struct LoopBaselines {
     pub handoff_yield: HandoffResult,
     /// The same, waiting with `FUTEX_WAIT`/`FUTEX_WAKE`.
     pub handoff_futex: HandoffResult,
+    /// A token going round a ring of as many processes as the loop has, yielding: a
+    /// yield may go to a process whose turn it is not, as in the loop.
+    pub ring_yield: HandoffResult,
+    /// The same ring, each process sleeping on its own futex word.
+    pub ring_futex: HandoffResult,
     /// Raw iceoryx2 one-way hop of the 1 KiB typed sample, event wake-up, p50 µs.
     pub iceoryx2_typed_us: f64,
     /// Raw iceoryx2 one-way hop, 64 B, event wake-up, p50 µs.
@@ -357,6 +362,8 @@ pub fn measure_baselines(
         Ok(LoopBaselines {
             handoff_yield: handoff::measure(HandoffWait::Yield, round_trips)?,
             handoff_futex: handoff::measure(HandoffWait::Futex, round_trips)?,
+            ring_yield: handoff::measure_ring(HandoffWait::Yield, LOOP_PROCESSES, round_trips)?,
+            ring_futex: handoff::measure_ring(HandoffWait::Futex, LOOP_PROCESSES, round_trips)?,
             iceoryx2_typed_us: hop(Transport::Iceoryx2Typed, size_of::<BenchSample>())?,
             iceoryx2_64_us: hop(Transport::Iceoryx2, 64)?,
             iceoryx2_spin_64_us: hop(Transport::Iceoryx2Spin, 64)?,
@@ -371,6 +378,9 @@ pub fn measure_baselines(
 /// proposal to supervisor, approved command to bridge, applied actuation to the world.
 /// (The state also goes to the supervisor, off that path: it waits for the proposal.)
 pub const HANDOFFS_PER_TICK: f64 = 4.0;
+
+/// The trailer graph's loop processes: sim, learner, supervisor, bridge.
+const LOOP_PROCESSES: usize = 4;
 
 fn loop_name(x: &LoopResult) -> String {
     let Some(p) = x.placement else {
@@ -426,9 +436,12 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     let b = &r.baselines;
     out.push_str(&format!(
         "\nFloors, one core, same run (one-way, p50 µs): shared-word hand-off with `sched_yield` {:.2}, with futex wait/wake {:.2}; \
+         a ring of {LOOP_PROCESSES} processes, per hand-off, yielding {:.2}, on futexes {:.2}; \
          iceoryx2 64 B with event {:.2}, yield-spinning {:.2}; Unix socket 64 B {:.2}; iceoryx2 1 KiB typed sample with event {:.2}.\n",
         b.handoff_yield.p50_us,
         b.handoff_futex.p50_us,
+        b.ring_yield.p50_us,
+        b.ring_futex.p50_us,
         b.iceoryx2_64_us,
         b.iceoryx2_spin_64_us,
         b.uds_64_us,
@@ -447,12 +460,14 @@ pub fn loop_markdown(r: &LoopReport) -> String {
         if let Some(one) = find(wait, false) {
             let per_hop = (one.tick_us - in_proc) / HANDOFFS_PER_TICK;
             out.push_str(&format!(
-                "\nPer hop, one core, `wait = \"{}\"`: ({:.2} − {:.2}) µs / {HANDOFFS_PER_TICK} hand-offs = **{per_hop:.2} µs**: {:.2}× the yield hand-off, {:.2}× the futex hand-off.\n",
+                "\nPer hop, one core, `wait = \"{}\"`: ({:.2} − {:.2}) µs / {HANDOFFS_PER_TICK} hand-offs = **{per_hop:.2} µs**: {:.2}× the yield hand-off, {:.2}× the futex hand-off; {:.2}× and {:.2}× the {LOOP_PROCESSES}-process ring's.\n",
                 wait.as_str(),
                 one.tick_us,
                 in_proc,
                 per_hop / b.handoff_yield.p50_us,
-                per_hop / b.handoff_futex.p50_us
+                per_hop / b.handoff_futex.p50_us,
+                per_hop / b.ring_yield.p50_us,
+                per_hop / b.ring_futex.p50_us
             ));
         }
     }

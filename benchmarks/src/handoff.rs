@@ -1,5 +1,5 @@
-//! The floor under a hop: two processes on one core passing a token through one shared
-//! word, nothing else. What any shared-memory transport pays at least, measured in the
+//! The floor under a hop: processes on one core passing a token through shared words,
+//! nothing else: two (a hand-off) or a ring of as many as a lockstep loop has. What any shared-memory transport pays at least, measured in the
 //! same run as the transports it is the baseline of.
 //!
 //! - `yield`: the waiter looks at the word and calls `sched_yield` until its turn;
@@ -36,25 +36,31 @@ impl HandoffWait {
 /// One hand-off measurement.
 #[derive(Debug, Clone, Serialize)]
 pub struct HandoffResult {
-    /// How the waiter waited.
+    /// How the waiters waited.
     pub wait: HandoffWait,
-    /// Round trips timed.
+    /// Processes in the ring the token went round (2: a plain hand-off).
+    pub processes: usize,
+    /// Laps of the ring timed.
     pub round_trips: usize,
-    /// Median time of one hand-off (half a round trip), µs.
+    /// Median time of one hand-off (a lap over the processes), µs.
     pub p50_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
 }
 
-/// The shared word: odd while the child holds the token, even while the parent does.
-struct SharedWord {
-    ptr: *mut AtomicU32,
+/// Processes a ring may have: one 64-byte word each in one page.
+const MAX_PROCESSES: usize = 4096 / 64;
+
+/// One word per process, each on its own cache line: process `k`'s word holds the last
+/// ticket handed to it; ticket `t` belongs to process `t % n`.
+struct SharedWords {
+    ptr: *mut u8,
 }
 
-impl SharedWord {
+impl SharedWords {
     fn map() -> Result<Self, BenchError> {
         // SAFETY: an anonymous shared mapping of one page, checked for failure; it is
-        // unmapped in Drop and only ever used as an AtomicU32 (page-aligned, zeroed).
+        // unmapped in Drop and only ever used as AtomicU32s (page-aligned, zeroed).
         let ptr = unsafe {
             libc::mmap(
                 core::ptr::null_mut(),
@@ -74,13 +80,15 @@ impl SharedWord {
         Ok(Self { ptr: ptr.cast() })
     }
 
-    fn word(&self) -> &AtomicU32 {
-        // SAFETY: the mapping lives as long as self and holds a zeroed, aligned u32.
-        unsafe { &*self.ptr }
+    fn word(&self, k: usize) -> &AtomicU32 {
+        assert!(k < MAX_PROCESSES);
+        // SAFETY: the mapping lives as long as self; offset k*64 < 4096 holds a zeroed,
+        // aligned u32.
+        unsafe { &*self.ptr.add(k * 64).cast::<AtomicU32>() }
     }
 }
 
-impl Drop for SharedWord {
+impl Drop for SharedWords {
     fn drop(&mut self) {
         // SAFETY: the mapping made in `map`, no longer referenced.
         unsafe { libc::munmap(self.ptr.cast(), 4096) };
@@ -121,64 +129,98 @@ fn wait_for(word: &AtomicU32, want: u32, how: HandoffWait, deadline: Instant) ->
     }
 }
 
-fn hand_to(word: &AtomicU32, value: u32, how: HandoffWait) {
-    word.store(value, Ordering::Release);
+fn hand_to(word: &AtomicU32, ticket: u32, how: HandoffWait) {
+    word.store(ticket, Ordering::Release);
     if how == HandoffWait::Futex {
         futex(word, libc::FUTEX_WAKE, 1);
     }
 }
 
-/// Warm-up round trips before timing.
+/// Warm-up laps before timing.
 const WARMUP: u32 = 100;
 
 /// Times `round_trips` token round trips between this process and a forked child on this
-/// process's CPUs (the caller pins it to one core first). The child runs only atomics and
-/// system calls, then `_exit`s, so forking a threaded process is safe here.
+/// process's CPUs (the caller pins it to one core first).
 pub fn measure(how: HandoffWait, round_trips: usize) -> Result<HandoffResult, BenchError> {
-    let shared = SharedWord::map()?;
-    let word = shared.word();
-    let total = WARMUP + round_trips as u32;
+    measure_ring(how, 2, round_trips)
+}
+
+/// Times `laps` laps of a token round a ring of `processes` (this one and forked
+/// children), each waiting for its turn with `how`: the floor under a lockstep loop of
+/// that many processes on one core, where a yield may also go to a process whose turn it
+/// is not. The children run only atomics and system calls, then `_exit`, so forking a
+/// threaded process is safe here.
+pub fn measure_ring(
+    how: HandoffWait,
+    processes: usize,
+    laps: usize,
+) -> Result<HandoffResult, BenchError> {
+    if !(2..=MAX_PROCESSES).contains(&processes) {
+        return Err(BenchError::Argument(format!(
+            "a hand-off ring needs 2 to {MAX_PROCESSES} processes, not {processes}"
+        )));
+    }
+    let shared = SharedWords::map()?;
+    let n = processes as u32;
+    let total = WARMUP + laps as u32;
     let deadline = Instant::now() + Duration::from_secs(30);
-    // SAFETY: see above; the child never returns into Rust code that could allocate.
-    let child = unsafe { libc::fork() };
-    if child < 0 {
-        return Err(BenchError::Io {
-            what: "fork the hand-off peer".into(),
-            source: std::io::Error::last_os_error(),
-        });
-    }
-    if child == 0 {
-        let mut ok = true;
-        for i in 0..total {
-            ok = ok && wait_for(word, 2 * i + 1, how, deadline);
-            hand_to(word, 2 * i + 2, how);
+    let mut children = Vec::new();
+    for k in 1..n {
+        // SAFETY: see above; the child never returns into Rust code that could allocate.
+        let child = unsafe { libc::fork() };
+        if child < 0 {
+            let source = std::io::Error::last_os_error();
+            reap(&children);
+            return Err(BenchError::Io {
+                what: "fork a hand-off peer".into(),
+                source,
+            });
         }
-        // SAFETY: ends the child without running the parent's destructors.
-        unsafe { libc::_exit(i32::from(!ok)) };
+        if child == 0 {
+            let mut ok = true;
+            for lap in 0..total {
+                let ticket = lap * n + k;
+                ok = ok && wait_for(shared.word(k as usize), ticket, how, deadline);
+                hand_to(shared.word(((k + 1) % n) as usize), ticket + 1, how);
+            }
+            // SAFETY: ends the child without running the parent's destructors.
+            unsafe { libc::_exit(i32::from(!ok)) };
+        }
+        children.push(child);
     }
-    let mut rtts = Vec::with_capacity(round_trips);
+    let mut per_handoff = Vec::with_capacity(laps);
     let mut ok = true;
-    for i in 0..total {
+    for lap in 0..total {
         let t = Instant::now();
-        hand_to(word, 2 * i + 1, how);
-        ok = ok && wait_for(word, 2 * i + 2, how, deadline);
-        if i >= WARMUP {
-            rtts.push(t.elapsed().as_secs_f64() * 0.5e6);
+        hand_to(shared.word(1), lap * n + 1, how);
+        ok = ok && wait_for(shared.word(0), (lap + 1) * n, how, deadline);
+        if lap >= WARMUP {
+            per_handoff.push(t.elapsed().as_secs_f64() * 1e6 / f64::from(n));
         }
     }
-    let mut status = 0;
-    // SAFETY: waits for the child forked above.
-    unsafe { libc::waitpid(child, &mut status, 0) };
-    if !ok || !libc::WIFEXITED(status) || libc::WEXITSTATUS(status) != 0 {
+    if !reap(&children) || !ok {
         return Err(BenchError::Timeout(Duration::from_secs(30)));
     }
-    rtts.sort_by(f64::total_cmp);
+    per_handoff.sort_by(f64::total_cmp);
     Ok(HandoffResult {
         wait: how,
-        round_trips,
-        p50_us: quantile(&rtts, 0.5),
-        p99_us: quantile(&rtts, 0.99),
+        processes,
+        round_trips: laps,
+        p50_us: quantile(&per_handoff, 0.5),
+        p99_us: quantile(&per_handoff, 0.99),
     })
+}
+
+/// Waits for every forked peer; whether all exited cleanly.
+fn reap(children: &[libc::pid_t]) -> bool {
+    let mut clean = true;
+    for &child in children {
+        let mut status = 0;
+        // SAFETY: waits for a child forked by measure_ring.
+        unsafe { libc::waitpid(child, &mut status, 0) };
+        clean &= libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0;
+    }
+    clean
 }
 
 #[cfg(test)]
@@ -192,5 +234,16 @@ mod tests {
             assert_eq!(r.round_trips, 200);
             assert!(r.p50_us > 0.0 && r.p50_us <= r.p99_us, "{r:?}");
         }
+    }
+
+    #[test]
+    fn a_ring_of_four_passes_every_ticket_and_refuses_one_process() {
+        for how in [HandoffWait::Yield, HandoffWait::Futex] {
+            let r = measure_ring(how, 4, 100).expect("ring runs");
+            assert_eq!((r.processes, r.round_trips), (4, 100));
+            assert!(r.p50_us > 0.0 && r.p50_us <= r.p99_us, "{r:?}");
+        }
+        let e = measure_ring(HandoffWait::Yield, 1, 10).unwrap_err();
+        assert!(e.to_string().contains("not 1"), "{e}");
     }
 }

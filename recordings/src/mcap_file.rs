@@ -105,6 +105,10 @@ impl McapRecording {
         })?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // In the writer thread itself: zstd's worker threads (one per physical CPU by
+            // default) cost more per message than they save on 1 MiB chunks, and they
+            // would share the recorder's CPUs (`reflex bench recorder`).
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_SIZE))
             .profile("ros2")
             .create(BufWriter::new(file))

@@ -54,8 +54,13 @@ impl WorldState for TrailerState {
             return Err(format!("trailer_count {}", self.trailer_count));
         }
         plausible("goal_angle", self.goal_angle)?;
-        for (i, a) in self.hitch_angles.iter().enumerate() {
-            plausible(&format!("hitch_angles[{i}]"), *a)?;
+        // The field is named only on failure: this runs on every tick of every reader.
+        if let Some(i) = self
+            .hitch_angles
+            .iter()
+            .position(|a| plausible("", *a).is_err())
+        {
+            plausible(&format!("hitch_angles[{i}]"), self.hitch_angles[i])?;
         }
         Ok(())
     }
