@@ -96,9 +96,24 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
             "one core, wait = {wait}: {lp}"
         );
     }
-    // Nothing lost, the recorder's runs included.
+    // Nothing lost, the recorder's runs included; every graph run's processes used CPU,
+    // and the recorder's whenever it ran.
     for r in results {
         assert_eq!(r["samples_lost"], 0, "{r}");
+        let graph = !r["placement"].is_null();
+        assert_eq!(
+            r["loop_cpu_us_per_tick"].as_f64().is_some_and(|v| v > 0.0),
+            graph,
+            "{r}"
+        );
+        let recorded = r["recorder"] == true;
+        assert_eq!(
+            r["recorder_cpu_us_per_message"]
+                .as_f64()
+                .is_some_and(|v| v > 0.0),
+            recorded,
+            "{r}"
+        );
     }
     let b = &lp["baselines"];
     for key in [
@@ -144,13 +159,22 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     // Recorder, quick: every payload written, and it came back out of zstd whole.
     let rec: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
-    assert_eq!(rec.as_array().unwrap().len(), 3, "{rec}");
-    for r in rec.as_array().unwrap() {
+    // Four payloads, each with zstd (the recorder's), zstd level 1 and LZ4.
+    let rec = rec.as_array().unwrap();
+    assert_eq!(rec.len(), 12, "{rec:?}");
+    assert_eq!(
+        rec.iter().filter(|r| r["recorder_default"] == true).count(),
+        4
+    );
+    for r in rec {
         assert!(r["messages_per_s"].as_f64().unwrap() > 0.0, "{r}");
-        assert!(
-            r["file_ratio"].as_f64().unwrap() > 0.5,
-            "random data does not compress: {r}"
-        );
+        assert_eq!(r["repetitions"].as_array().unwrap().len(), 3, "{r}");
+        let ratio = r["file_ratio"].as_f64().unwrap();
+        if r["payload"].as_str().unwrap().contains("smooth") {
+            assert!(ratio < 0.9, "a smooth state compresses: {r}");
+        } else {
+            assert!(ratio > 0.5, "random data does not compress: {r}");
+        }
     }
 
     // Scaling, quick: control and scan payloads to 1 and 2 subscriber processes.

@@ -42,6 +42,13 @@ fn stage_1_trains_through_the_graph_beats_random_frozen_and_is_recorded() {
     for n in ["recorder", "sim", "learner", "supervisor", "bridge"] {
         let rss = node(&s, n)["peak_rss_kib"].as_u64().unwrap();
         assert!(rss > 1000 && rss < 1_000_000, "{n}: {rss} KiB");
+        // Every process worked, and none for longer than the run's wall time per core.
+        let cpu = node(&s, n)["cpu_s"].as_f64().unwrap();
+        let wall = s["wall_time_s"].as_f64().unwrap();
+        assert!(
+            cpu > 0.0 && cpu < wall * 2.5,
+            "{n}: {cpu} s CPU in {wall} s"
+        );
     }
 
     let mcap = out.join("recording.mcap");

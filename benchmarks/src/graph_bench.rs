@@ -164,6 +164,31 @@ pub struct LoopResult {
     /// Samples a subscriber (the recorder included) never got, over every topic, summed
     /// over the repetitions.
     pub samples_lost: u64,
+    /// CPU time of the loop processes (user and system) per tick, µs, median over the
+    /// repetitions: what waiting costs the machine, which the steps/s do not show.
+    pub loop_cpu_us_per_tick: Option<f64>,
+    /// The recorder's CPU time (all its threads) per message it recorded, µs, median
+    /// over the repetitions: 1e6 / this is what one recorder core keeps up with.
+    pub recorder_cpu_us_per_message: Option<f64>,
+}
+
+/// CPU per tick of the loop processes and, when it ran, the recorder's CPU per message
+/// recorded, both µs, from a run's summary; start-up not counted.
+fn cpu_costs(s: &RunSummary, recorder: &str) -> (f64, Option<f64>) {
+    let loop_cpu: f64 = s
+        .nodes
+        .iter()
+        .filter(|n| n.name != recorder)
+        .map(|n| n.cpu_running_s)
+        .sum();
+    let messages: u64 = s.topics.iter().map(|t| t.published).sum();
+    let rec = s
+        .nodes
+        .iter()
+        .find(|n| n.name == recorder)
+        .filter(|_| messages > 0)
+        .map(|n| n.cpu_running_s * 1e6 / messages as f64);
+    (loop_cpu * 1e6 / s.ticks.max(1) as f64, rec)
 }
 
 /// The floors a lockstep tick is measured against, all on one core in the same run.
@@ -270,6 +295,8 @@ pub fn run_loop(
     let configs = loop_configs(reflex_runtime::node::online_cpus() > 1);
     let mut steps = vec![Vec::new(); configs.len()];
     let mut lost = vec![0u64; configs.len()];
+    let mut loop_cpu = vec![Vec::new(); configs.len()];
+    let mut recorder_cpu = vec![Vec::new(); configs.len()];
     let mut in_process = Vec::new();
     let mut n = 0;
     for rep in 0..repetitions {
@@ -288,6 +315,9 @@ pub fn run_loop(
             let s = bench.run(&format!("loop{n}"), cfg.placement, cfg.record, overrides)?;
             steps[i].push(s.loop_steps_per_s);
             lost[i] += samples_lost(&s);
+            let (per_tick, per_message) = cpu_costs(&s, &bench.recorder.0);
+            loop_cpu[i].push(per_tick);
+            recorder_cpu[i].extend(per_message);
             progress(&format!(
                 "run {}/{repetitions}, {}: {:.0} steps/s",
                 rep + 1,
@@ -301,8 +331,10 @@ pub fn run_loop(
         .iter()
         .zip(steps)
         .zip(lost)
-        .map(|((cfg, steps), lost)| {
+        .zip(loop_cpu.iter().zip(&recorder_cpu))
+        .map(|(((cfg, steps), lost), (loop_cpu, recorder_cpu))| {
             let m = median(&steps);
+            let med = |v: &Vec<f64>| (!v.is_empty()).then(|| median(v));
             LoopResult {
                 placement: Some(cfg.placement),
                 wait: Some(cfg.wait),
@@ -312,6 +344,8 @@ pub fn run_loop(
                 median_steps_per_s: m,
                 tick_us: 1e6 / m,
                 samples_lost: lost,
+                loop_cpu_us_per_tick: med(loop_cpu),
+                recorder_cpu_us_per_message: med(recorder_cpu),
             }
         })
         .collect();
@@ -326,6 +360,8 @@ pub fn run_loop(
         median_steps_per_s: m,
         tick_us: 1e6 / m,
         samples_lost: 0,
+        loop_cpu_us_per_tick: None,
+        recorder_cpu_us_per_message: None,
     });
     Ok(LoopReport {
         cpu: crate::suite::cpu_model(),
@@ -416,12 +452,12 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);
     let mut out = format!(
         "CPU: {}. Trailer graph, lockstep, {} trials per run, median of {} runs (configurations alternating):\n\n\
-         | configuration | steps/s | µs per tick | ÷ one core, events | samples lost (all runs) |\n|---|---|---|---|---|\n",
+         | configuration | steps/s | µs per tick | ÷ one core, events | samples lost (all runs) | loop processes' CPU per tick, µs | recorder's CPU per message, µs |\n|---|---|---|---|---|---|---|\n",
         r.cpu, r.trials, r.repetitions
     );
     for x in &r.results {
         out.push_str(&format!(
-            "| {} | {:.0} | {:.2} | {:.2} | {} |\n",
+            "| {} | {:.0} | {:.2} | {:.2} | {} | {} | {} |\n",
             loop_name(x),
             x.median_steps_per_s,
             x.tick_us,
@@ -430,7 +466,11 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 x.samples_lost.to_string()
             } else {
                 "–".into()
-            }
+            },
+            x.loop_cpu_us_per_tick
+                .map_or("–".into(), |v| format!("{v:.1}")),
+            x.recorder_cpu_us_per_message
+                .map_or("–".into(), |v| format!("{v:.2}")),
         ));
     }
     let b = &r.baselines;

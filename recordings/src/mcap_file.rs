@@ -82,9 +82,42 @@ fn io_disk_full(e: &mcap::McapError) -> bool {
     matches!(e, mcap::McapError::Io(io) if disk_space::is_disk_full(io))
 }
 
+/// How a recording's chunks are compressed. Every MCAP reader (the `mcap` Python package,
+/// rosbag2's MCAP storage, Foxglove) reads all of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChunkCompression {
+    /// zstd at this level (0: zstd's default, 3).
+    Zstd(u32),
+    /// LZ4 frames.
+    Lz4,
+}
+
+impl ChunkCompression {
+    /// The name in tables: `zstd-1`, `zstd-3` (zstd's default), `lz4`.
+    pub fn name(self) -> String {
+        match self {
+            Self::Zstd(0) => "zstd-3".into(),
+            Self::Zstd(level) => format!("zstd-{level}"),
+            Self::Lz4 => "lz4".into(),
+        }
+    }
+}
+
+/// What the recorder writes with: zstd at level 1. A trailer run's real messages
+/// compress to 0.274 of their size at level 1 and 0.272 at zstd's default (3), and level 1
+/// compresses them 2.8× as fast; LZ4 is faster again but leaves 0.41 (`reflex bench
+/// recorder`, BENCHMARKS.md).
+pub const COMPRESSION: ChunkCompression = ChunkCompression::Zstd(1);
+
 impl McapRecording {
-    /// Creates `path`, holding [`MIN_RESERVE`] for closing it.
+    /// Creates `path` with the recorder's [`COMPRESSION`], holding [`MIN_RESERVE`] for
+    /// closing it.
     pub fn create(path: &Path) -> Result<Self, McapError> {
+        Self::create_with(path, COMPRESSION)
+    }
+
+    /// [`create`](Self::create) with chunks compressed by `compression`.
+    pub fn create_with(path: &Path, compression: ChunkCompression) -> Result<Self, McapError> {
         let err = |reason: String, disk_full: bool| McapError {
             path: path.to_path_buf(),
             reason,
@@ -103,8 +136,13 @@ impl McapRecording {
                 true,
             )
         })?;
+        let (codec, level) = match compression {
+            ChunkCompression::Zstd(level) => (mcap::Compression::Zstd, level),
+            ChunkCompression::Lz4 => (mcap::Compression::Lz4, 0),
+        };
         let writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(Some(codec))
+            .compression_level(level)
             // In the writer thread itself: zstd's worker threads (one per physical CPU by
             // default) cost more per message than they save on 1 MiB chunks, and they
             // would share the recorder's CPUs (`reflex bench recorder`).

@@ -120,6 +120,13 @@ pub struct NodeStats {
     /// The process's peak resident set size (`VmHWM`), KiB, when it wrote its stats.
     #[serde(default)]
     pub peak_rss_kib: u64,
+    /// CPU time the process had used (user and system, all its threads), seconds, when it
+    /// wrote its stats: what a node costs the machine, spinning included.
+    #[serde(default)]
+    pub cpu_s: f64,
+    /// The part of [`cpu_s`](Self::cpu_s) spent before it reported ready (start-up).
+    #[serde(default)]
+    pub cpu_at_ready_s: f64,
 }
 
 impl NodeStats {
@@ -381,6 +388,7 @@ impl NodeContext {
             }
             self.stats.scheduling = crate::realtime::scheduling_of(0);
         }
+        self.stats.cpu_at_ready_s = cpu_seconds();
         self.report(LifecycleState::Ready)
     }
 
@@ -506,9 +514,23 @@ impl NodeContext {
         let s = &self.status;
         self.stats.record_publisher(s);
         self.stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
+        self.stats.cpu_s = cpu_seconds();
         crate::doorbell::record(&mut self.stats.counters);
         write_stats_file(&self.run_dir, &self.stats)
     }
+}
+
+/// CPU time this process has used, user and system over all its threads, seconds.
+pub fn cpu_seconds() -> f64 {
+    let mut u = core::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage fills the struct it is given; RUSAGE_SELF is always valid.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) } != 0 {
+        return 0.0;
+    }
+    // SAFETY: initialised by the successful call above (and zeroed before it).
+    let u = unsafe { u.assume_init() };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(u.ru_utime) + secs(u.ru_stime)
 }
 
 /// This process's peak resident set size, KiB (`VmHWM` in `/proc/self/status`); `None`
@@ -619,6 +641,7 @@ impl StatsSnapshots {
                 let mut failed = false;
                 for mut stats in rx {
                     stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
+                    stats.cpu_s = cpu_seconds();
                     // A full disk costs the snapshot, never the node; said once.
                     if let Err(e) = write_stats_file_via(&run_dir, &stats, "snapshot.tmp") {
                         if !failed {

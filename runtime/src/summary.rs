@@ -47,6 +47,14 @@ pub struct NodeRecord {
     /// Peak resident set size over its incarnations, KiB (0 if it wrote no stats).
     #[serde(default)]
     pub peak_rss_kib: u64,
+    /// CPU time, user and system, summed over its incarnations, seconds (as of each
+    /// one's last stats file).
+    #[serde(default)]
+    pub cpu_s: f64,
+    /// The part of `cpu_s` after each incarnation reported ready: the node's running cost,
+    /// without its start-up.
+    #[serde(default)]
+    pub cpu_running_s: f64,
 }
 
 /// One topic's traffic.

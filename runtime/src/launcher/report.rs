@@ -51,6 +51,8 @@ pub(super) fn build_summary(
                 scheduling: s.scheduling.clone(),
                 memory_locked: s.memory_locked,
                 peak_rss_kib: s.peak_rss_kib,
+                cpu_s: s.cpu_s,
+                cpu_running_s: s.cpu_s - s.cpu_at_ready_s,
             }
         })
         .collect();
@@ -129,6 +131,8 @@ fn merge_incarnations(all: Vec<NodeStats>) -> Option<NodeStats> {
         merged.tick_gaps += s.tick_gaps;
         merged.deadline_misses += s.deadline_misses;
         merged.peak_rss_kib = merged.peak_rss_kib.max(s.peak_rss_kib);
+        merged.cpu_s += s.cpu_s;
+        merged.cpu_at_ready_s += s.cpu_at_ready_s;
         merged.last_tick = s.last_tick.or(merged.last_tick);
         if s.loop_steps_per_s > 0.0 {
             merged.loop_steps_per_s = s.loop_steps_per_s;
