@@ -82,7 +82,7 @@ struct LaunchArgs {
     #[arg(long)]
     mode: Option<ClockMode>,
     /// How every node waits for samples, `events`, `futex` or `spin`, overriding the graph
-    /// file (default: futex in lockstep, events in realtime; docs/graph-file.md).
+    /// file (default: spin in lockstep, events in realtime; docs/graph-file.md).
     #[arg(long)]
     wait: Option<reflex_runtime::wait::WaitStrategy>,
     /// Realtime tick rate in Hz, overriding the graph file.
