@@ -611,15 +611,15 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
     let tmp = tempfile::tempdir().unwrap();
     let saved = tmp.path().join("live.rrd");
     let port = free_port();
-    let mut server = Command::new(common::rerun_cli())
-        .arg("--save")
-        .arg(&saved)
-        .args(["--port", &port.to_string()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let server = common::ProcessGroup::spawn(
+        Command::new(common::rerun_cli())
+            .arg("--save")
+            .arg(&saved)
+            .args(["--port", &port.to_string()])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
     wait_for_listener(port, Duration::from_secs(60));
     let out = tmp.path().join("run");
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
@@ -652,8 +652,7 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
         std::thread::sleep(Duration::from_millis(50));
         live = rrd_entities(&saved);
     }
-    server.kill().unwrap();
-    server.wait().unwrap();
+    drop(server);
     for (entity, rows) in &file {
         let got = live.get(entity).copied().unwrap_or(0);
         assert!(got > 0, "{entity}: nothing live ({dropped} dropped)");

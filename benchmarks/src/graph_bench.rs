@@ -181,7 +181,13 @@ fn cpu_costs(s: &RunSummary, recorder: &str) -> (f64, Option<f64>) {
         .filter(|n| n.name != recorder)
         .map(|n| n.cpu_running_s)
         .sum();
-    let messages: u64 = s.topics.iter().map(|t| t.published).sum();
+    // What the recorder recorded: the topics it subscribed to.
+    let messages: u64 = s
+        .topics
+        .iter()
+        .filter(|t| t.subscribers.iter().any(|n| n == recorder))
+        .map(|t| t.published)
+        .sum();
     let rec = s
         .nodes
         .iter()

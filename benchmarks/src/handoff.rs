@@ -95,15 +95,22 @@ impl Drop for SharedWords {
     }
 }
 
+/// The longest a futex wait sleeps before it looks at the deadline again.
+const FUTEX_NAP: libc::timespec = libc::timespec {
+    tv_sec: 0,
+    tv_nsec: 100_000_000,
+};
+
 fn futex(word: &AtomicU32, op: libc::c_int, value: u32) {
-    // SAFETY: FUTEX_WAIT/FUTEX_WAKE on a valid, aligned u32 in shared memory; no timeout.
+    // SAFETY: FUTEX_WAIT/FUTEX_WAKE on a valid, aligned u32 in shared memory; the timeout
+    // (read by FUTEX_WAIT only) outlives the call.
     unsafe {
         libc::syscall(
             libc::SYS_futex,
             word.as_ptr(),
             op,
             value,
-            core::ptr::null::<libc::timespec>(),
+            &FUTEX_NAP as *const libc::timespec,
         );
     }
 }
@@ -117,7 +124,8 @@ fn wait_for(word: &AtomicU32, want: u32, how: HandoffWait, deadline: Instant) ->
             return true;
         }
         looks = looks.wrapping_add(1);
-        if looks.is_multiple_of(1024) && Instant::now() > deadline {
+        // A futex wait ends at least every FUTEX_NAP, so each look can afford the clock.
+        if (how == HandoffWait::Futex || looks.is_multiple_of(1024)) && Instant::now() > deadline {
             return false;
         }
         match how {
@@ -160,9 +168,16 @@ pub fn measure_ring(
             "a hand-off ring needs 2 to {MAX_PROCESSES} processes, not {processes}"
         )));
     }
-    let shared = SharedWords::map()?;
     let n = processes as u32;
-    let total = WARMUP + laps as u32;
+    // Tickets are u32s, up to total * n.
+    let total = u32::try_from(laps)
+        .ok()
+        .and_then(|l| l.checked_add(WARMUP))
+        .filter(|t| t.checked_mul(n).is_some())
+        .ok_or_else(|| {
+            BenchError::Argument(format!("{laps} laps of {processes} processes is too many"))
+        })?;
+    let shared = SharedWords::map()?;
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut children = Vec::new();
     for k in 1..n {
@@ -170,7 +185,7 @@ pub fn measure_ring(
         let child = unsafe { libc::fork() };
         if child < 0 {
             let source = std::io::Error::last_os_error();
-            reap(&children);
+            stop(&children);
             return Err(BenchError::Io {
                 what: "fork a hand-off peer".into(),
                 source,
@@ -180,7 +195,11 @@ pub fn measure_ring(
             let mut ok = true;
             for lap in 0..total {
                 let ticket = lap * n + k;
-                ok = ok && wait_for(shared.word(k as usize), ticket, how, deadline);
+                // A peer that gave up hands nothing on: the ring stops, it does not skip.
+                ok = wait_for(shared.word(k as usize), ticket, how, deadline);
+                if !ok {
+                    break;
+                }
                 hand_to(shared.word(((k + 1) % n) as usize), ticket + 1, how);
             }
             // SAFETY: ends the child without running the parent's destructors.
@@ -193,12 +212,19 @@ pub fn measure_ring(
     for lap in 0..total {
         let t = Instant::now();
         hand_to(shared.word(1), lap * n + 1, how);
-        ok = ok && wait_for(shared.word(0), (lap + 1) * n, how, deadline);
+        ok = wait_for(shared.word(0), (lap + 1) * n, how, deadline);
+        if !ok {
+            break;
+        }
         if lap >= WARMUP {
             per_handoff.push(t.elapsed().as_secs_f64() * 1e6 / f64::from(n));
         }
     }
-    if !reap(&children) || !ok {
+    if !ok {
+        stop(&children);
+        return Err(BenchError::Timeout(Duration::from_secs(30)));
+    }
+    if !reap(&children) {
         return Err(BenchError::Timeout(Duration::from_secs(30)));
     }
     per_handoff.sort_by(f64::total_cmp);
@@ -209,6 +235,15 @@ pub fn measure_ring(
         p50_us: quantile(&per_handoff, 0.5),
         p99_us: quantile(&per_handoff, 0.99),
     })
+}
+
+/// Kills and reaps the forked peers of a ring that failed.
+fn stop(children: &[libc::pid_t]) {
+    for &child in children {
+        // SAFETY: a child forked by measure_ring, not yet reaped.
+        unsafe { libc::kill(child, libc::SIGKILL) };
+    }
+    reap(children);
 }
 
 /// Waits for every forked peer; whether all exited cleanly.
@@ -245,5 +280,8 @@ mod tests {
         }
         let e = measure_ring(HandoffWait::Yield, 1, 10).unwrap_err();
         assert!(e.to_string().contains("not 1"), "{e}");
+        // More tickets than a u32 holds: refused before anything is forked.
+        let e = measure_ring(HandoffWait::Yield, 4, usize::MAX).unwrap_err();
+        assert!(e.to_string().contains("too many"), "{e}");
     }
 }

@@ -432,6 +432,28 @@ pub fn rerun_cli() -> PathBuf {
     tools_python().with_file_name("rerun")
 }
 
+/// A process started in a process group of its own, killed with everything it started
+/// when dropped (a passing test, a failing one alike). The venv's `rerun` is a Python
+/// entry point that runs the real binary as its child: killing the script alone left the
+/// server running.
+pub struct ProcessGroup(Child);
+
+impl ProcessGroup {
+    /// Spawns `cmd` as the leader of a new process group.
+    pub fn spawn(cmd: &mut Command) -> Self {
+        use std::os::unix::process::CommandExt;
+        Self(cmd.process_group(0).spawn().unwrap())
+    }
+}
+
+impl Drop for ProcessGroup {
+    fn drop(&mut self) {
+        let group = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::killpg(group, nix::sys::signal::Signal::SIGKILL);
+        let _ = self.0.wait();
+    }
+}
+
 /// The official reader's report on `mcap` (see `python/tools/mcap_ros2_check.py`), with
 /// every message of the topics `all`.
 pub fn official_report(mcap: &Path, all: &[&str]) -> Value {
