@@ -97,6 +97,16 @@ impl GraphBench<'_> {
                 summary.end_reason, summary.run_dir
             )));
         }
+        // A node killed before its last stats file would make every figure of the run
+        // short (a clock's: 0 steps/s).
+        let killed =
+            |n: &&reflex_runtime::summary::NodeRecord| n.role != "exec" && n.stats != "exit";
+        if let Some(n) = summary.nodes.iter().find(killed) {
+            return Err(BenchError::Argument(format!(
+                "run {label}: node {} ended with {} and left {} stats; see {}",
+                n.name, n.exit_status, n.stats, summary.run_dir
+            )));
+        }
         Ok(summary)
     }
 
@@ -155,6 +165,8 @@ pub struct LoopResult {
     pub recorder: bool,
     /// Whether the recorder also streamed live, to an address with no viewer.
     pub live_sink: bool,
+    /// Whether a busy thread shared the loop's core ([`CoreHog`]).
+    pub contended: bool,
     /// Ticks per second of each repetition.
     pub steps_per_s: Vec<f64>,
     /// Their median.
@@ -243,16 +255,23 @@ struct LoopConfig {
     /// Streams live to an address nobody listens on, the worst case for the recorder (it
     /// keeps retrying and dropping).
     live: bool,
+    /// A busy thread shares CPU 0 with the loop for the run: another job on the machine.
+    contended: bool,
 }
 
 impl LoopConfig {
     fn label(&self) -> String {
         format!(
-            "lockstep, {}, wait = {}{}{}",
+            "lockstep, {}, wait = {}{}{}{}",
             self.placement.as_str(),
             self.wait.as_str(),
             if self.record { ", recording" } else { "" },
-            if self.live { ", live sink" } else { "" }
+            if self.live { ", live sink" } else { "" },
+            if self.contended {
+                ", a busy process on CPU 0"
+            } else {
+                ""
+            }
         )
     }
 }
@@ -263,6 +282,11 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         wait,
         record,
         live,
+        contended: false,
+    };
+    let contended = |wait| LoopConfig {
+        contended: true,
+        ..c(Placement::OneCore, wait, false, false)
     };
     use Placement::*;
     use WaitStrategy::*;
@@ -280,6 +304,8 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         v.push(c(Spread, Spin, false, false));
     }
     v.push(c(Unpinned, Spin, false, false));
+    v.push(contended(Futex));
+    v.push(contended(Spin));
     v
 }
 
@@ -318,7 +344,10 @@ pub fn run_loop(
                     .builtin_params
                     .insert(bench.recorder.0.clone(), absent_viewer()?);
             }
-            let s = bench.run(&format!("loop{n}"), cfg.placement, cfg.record, overrides)?;
+            let hog = cfg.contended.then(|| CoreHog::start(0));
+            let s = bench.run(&format!("loop{n}"), cfg.placement, cfg.record, overrides);
+            drop(hog);
+            let s = s?;
             steps[i].push(s.loop_steps_per_s);
             lost[i] += samples_lost(&s);
             let (per_tick, per_message) = cpu_costs(&s, &bench.recorder.0);
@@ -346,6 +375,7 @@ pub fn run_loop(
                 wait: Some(cfg.wait),
                 recorder: cfg.record,
                 live_sink: cfg.live,
+                contended: cfg.contended,
                 steps_per_s: steps,
                 median_steps_per_s: m,
                 tick_us: 1e6 / m,
@@ -362,6 +392,7 @@ pub fn run_loop(
         wait: None,
         recorder: false,
         live_sink: false,
+        contended: false,
         steps_per_s: in_process,
         median_steps_per_s: m,
         tick_us: 1e6 / m,
@@ -429,7 +460,7 @@ fn loop_name(x: &LoopResult) -> String {
         return "the same components in one process".into();
     };
     format!(
-        "4 processes, {}, `wait = \"{}\"`{}{}",
+        "4 processes, {}, `wait = \"{}\"`{}{}{}",
         p.as_str(),
         x.wait.map_or("", WaitStrategy::as_str),
         if x.recorder {
@@ -441,8 +472,50 @@ fn loop_name(x: &LoopResult) -> String {
             " and a live sink (no viewer at the address)"
         } else {
             ""
+        },
+        if x.contended {
+            ", a busy process on the same core"
+        } else {
+            ""
         }
     )
+}
+
+/// A thread that keeps one CPU busy until dropped: the other job a robot computer or a
+/// shared machine runs beside the loop, which a spinning wait must not lose the core to.
+pub struct CoreHog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl CoreHog {
+    /// Starts keeping CPU `cpu` busy.
+    pub fn start(cpu: usize) -> Self {
+        use std::sync::atomic::Ordering;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let _ = reflex_runtime::node::pin_to_cpus(&[cpu]);
+                while !stop.load(Ordering::Relaxed) {
+                    core::hint::spin_loop();
+                }
+            })
+        };
+        Self {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for CoreHog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// The lockstep table, the baselines and the per-hop ratios.
@@ -453,6 +526,7 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 && x.wait == Some(wait)
                 && x.recorder == record
                 && !x.live_sink
+                && !x.contended
         })
     };
     let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);
@@ -516,6 +590,18 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 per_hop / b.ring_futex.p50_us
             ));
         }
+    }
+    let busy = |wait| {
+        r.results
+            .iter()
+            .find(|x| x.contended && x.wait == Some(wait))
+            .map(|x| x.median_steps_per_s)
+    };
+    if let (Some(spin), Some(futex)) = (busy(WaitStrategy::Spin), busy(WaitStrategy::Futex)) {
+        out.push_str(&format!(
+            "\nWith a busy process on the loop's core: `spin` {spin:.0} steps/s, `futex` {futex:.0}: spin ÷ futex = **{:.2}**.\n",
+            spin / futex
+        ));
     }
     out
 }

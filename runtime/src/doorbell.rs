@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::graph::Graph;
-use crate::wait::{SPIN_FOR, Spun, spin_until, termination_requested};
+use crate::wait::{SPIN_FOR, Spun, spin_pays, spin_until, termination_requested};
 
 /// Environment variable carrying the doorbell memfd's descriptor number to the nodes.
 pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
@@ -280,21 +280,27 @@ pub(crate) fn wait(node: u32, ready: impl FnMut() -> bool, deadline: Option<Inst
     }
 }
 
-/// `wait = "spin"`: yields for [`SPIN_FOR`], then sleeps on node `node`'s doorbell.
+/// `wait = "spin"`: yields for [`SPIN_FOR`], then sleeps on node `node`'s doorbell; sleeps
+/// at once while the node's core is contested ([`crate::wait::spin_pays`]).
 pub(crate) fn spin_then_sleep(
     node: u32,
     mut ready: impl FnMut() -> bool,
     deadline: Option<Instant>,
 ) -> Spun {
-    let spin_end = Instant::now() + SPIN_FOR;
+    let now = Instant::now();
+    if !spin_pays(now) {
+        return wait(node, ready, deadline);
+    }
+    let spin_end = now + SPIN_FOR;
     let spun = spin_until(
         &mut ready,
         Some(deadline.map_or(spin_end, |d| d.min(spin_end))),
     );
     match spun {
-        Spun::Deadline if deadline.is_none_or(|d| Instant::now() < d) => {
+        Spun::Deadline | Spun::Contested if deadline.is_none_or(|d| Instant::now() < d) => {
             wait(node, ready, deadline)
         }
+        Spun::Contested => Spun::Deadline,
         other => other,
     }
 }

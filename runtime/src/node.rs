@@ -127,6 +127,10 @@ pub struct NodeStats {
     /// The part of [`cpu_s`](Self::cpu_s) spent before it reported ready (start-up).
     #[serde(default)]
     pub cpu_at_ready_s: f64,
+    /// Written as the process exited. `false`: a snapshot taken while it ran (at most
+    /// [`STATS_EVERY`] old), all that is left of a process that was killed.
+    #[serde(default)]
+    pub at_exit: bool,
 }
 
 impl NodeStats {
@@ -304,12 +308,9 @@ impl NodeContext {
     /// interrupted wait (EINTR) behind which iceoryx2 saw SIGTERM or SIGINT. Any other
     /// signal, such as the SIGCONT that resumes a stopped process, is not a stop.
     pub fn stop_requested(&self, result: &WaitSetRunResult) -> bool {
-        match result {
-            WaitSetRunResult::TerminationRequest => true,
-            // `Node::wait` fails when iceoryx2's handler recorded SIGTERM or SIGINT.
-            WaitSetRunResult::Interrupt => self.ipc.wait(core::time::Duration::ZERO).is_err(),
-            _ => false,
-        }
+        // Latched (`crate::wait::termination_requested`): another wait may have read the
+        // signal that this one would otherwise report.
+        *result == WaitSetRunResult::TerminationRequest || crate::wait::termination_requested()
     }
 
     /// Records that `tick` was handled (see [`NodeStats::tick`]) and, about once a second,
@@ -434,7 +435,7 @@ impl NodeContext {
             if started {
                 return Ok(true);
             }
-            match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
+            match crate::wait::wait_set_once(&ws, None, |_| CallbackProgression::Continue) {
                 Ok(r) if self.stop_requested(&r) => {
                     return Ok(false);
                 }
@@ -455,7 +456,7 @@ impl NodeContext {
             .map_err(ipc_err)?;
         loop {
             control.drain(|_| {})?;
-            match ws.wait_and_process_once(|_| CallbackProgression::Continue) {
+            match crate::wait::wait_set_once(&ws, None, |_| CallbackProgression::Continue) {
                 Ok(r) if self.stop_requested(&r) => {
                     return Ok(());
                 }
@@ -516,6 +517,8 @@ impl NodeContext {
         self.stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
         self.stats.cpu_s = cpu_seconds();
         crate::doorbell::record(&mut self.stats.counters);
+        crate::wait::record(&mut self.stats.counters);
+        self.stats.at_exit = true;
         write_stats_file(&self.run_dir, &self.stats)
     }
 }

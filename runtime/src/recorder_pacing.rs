@@ -110,9 +110,10 @@ impl RecorderPacing {
                 );
                 break Ok(true);
             }
-            let r = ws
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, WAIT_SLICE)
-                .map_err(ipc_err)?;
+            let r = crate::wait::wait_set_once(&ws, Some(WAIT_SLICE), |_| {
+                CallbackProgression::Continue
+            })
+            .map_err(ipc_err)?;
             if ctx.stop_requested(&r) {
                 break Ok(false);
             }

@@ -71,11 +71,7 @@ fn wait(
     ws: &WaitSet<ipc::Service>,
     limit: Option<Duration>,
 ) -> Result<bool, NodeError> {
-    let r = match limit {
-        Some(l) => ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, l),
-        None => ws.wait_and_process_once(|_| CallbackProgression::Continue),
-    };
-    match r {
+    match crate::wait::wait_set_once(ws, limit, |_| CallbackProgression::Continue) {
         Ok(r) => Ok(!ctx.stop_requested(&r)),
         Err(e) => Err(ipc_err(e)),
     }
@@ -461,7 +457,7 @@ fn realtime<R: ClockRole>(
     loop {
         control.drain(|_| {})?;
         let mut fired = false;
-        let result = ws.wait_and_process_once(|id| {
+        let result = crate::wait::wait_set_once(&ws, None, |id| {
             if id.has_event_from(&timer_guard) {
                 fired = true;
             }

@@ -55,6 +55,11 @@ pub struct NodeRecord {
     /// without its start-up.
     #[serde(default)]
     pub cpu_running_s: f64,
+    /// Where its counters come from: `exit` (the stats file it wrote as it exited),
+    /// `snapshot` (the last one it wrote while running: it was killed, and its counts stop
+    /// up to a second short) or `none` (it left no stats file).
+    #[serde(default)]
+    pub stats: String,
 }
 
 /// One topic's traffic.

@@ -14,9 +14,11 @@
 //! which only a wait set can, and its nodes run at `SCHED_FIFO`, where a yield gives the
 //! core only to tasks of the same priority, so a spinning node would starve the recorder.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 use serde::{Deserialize, Serialize};
 
 use crate::clock::ClockMode;
@@ -76,6 +78,84 @@ impl core::str::FromStr for WaitStrategy {
 /// that a held loop (by the recorder, a slow learner) costs little CPU.
 pub const SPIN_FOR: Duration = Duration::from_micros(500);
 
+/// A yield that comes back this late gave the core to a process outside the loop for a
+/// whole time slice (up to a scheduler tick, 4 ms on this project's VMs): a loop peer's
+/// turn (a step, a learner's update) is far shorter. See [`Contention`].
+pub const LATE_YIELD: Duration = Duration::from_micros(400);
+
+/// The longest a node that found its core contested waits on its doorbell before it
+/// tries a spin again.
+pub const CONTESTED_BACKOFF_MAX: Duration = Duration::from_secs(1);
+
+/// Whether spinning pays on this node's core, learnt from its own yields.
+///
+/// On a core shared with a process that always has work (another job, a build), each
+/// yield hands that process a whole time slice, and a lockstep tick makes four: a loop that
+/// spins there runs 10–100× slower than one that sleeps on futexes (`reflex bench loop`
+/// measures it). So after a [`LATE_YIELD`] a spin stops (sleeping on the doorbell if its
+/// sample is not there yet), and the node's next waits skip the spin for a back-off that
+/// doubles, from 1 ms up to [`CONTESTED_BACKOFF_MAX`], while the core stays contested.
+/// [`CLEAN_SPINS`] spins in a row without a late yield clear it: on a contested core only
+/// some yields are late (the other process is not always picked), so one clean spin proves
+/// nothing. Per thread: a node's loop waits on one thread.
+#[derive(Debug, Clone, Copy, Default)]
+struct Contention {
+    /// No spinning before this.
+    until: Option<Instant>,
+    backoff: Duration,
+    /// Spins since the last late yield.
+    clean: u32,
+}
+
+/// Spins in a row without a late yield that end a back-off for good.
+pub const CLEAN_SPINS: u32 = 64;
+
+thread_local! {
+    static CONTENTION: core::cell::Cell<Contention> = const {
+        core::cell::Cell::new(Contention { until: None, backoff: Duration::ZERO, clean: 0 })
+    };
+}
+
+/// Late yields this process saw, each the start or the doubling of a back-off
+/// ([`Contention`]).
+static CONTESTED: AtomicU64 = AtomicU64::new(0);
+
+/// Whether this thread's next wait should spin at all.
+pub fn spin_pays(now: Instant) -> bool {
+    CONTENTION.with(|c| c.get().until.is_none_or(|u| now >= u))
+}
+
+fn contested(now: Instant) {
+    CONTESTED.fetch_add(1, Ordering::Relaxed);
+    CONTENTION.with(|c| {
+        let mut k = c.get();
+        k.backoff = (k.backoff * 2).clamp(Duration::from_millis(1), CONTESTED_BACKOFF_MAX);
+        k.until = Some(now + k.backoff);
+        k.clean = 0;
+        c.set(k);
+    });
+}
+
+fn uncontested() {
+    CONTENTION.with(|c| {
+        let mut k = c.get();
+        k.clean = k.clean.saturating_add(1);
+        if k.clean >= CLEAN_SPINS {
+            k.backoff = Duration::ZERO;
+        }
+        c.set(k);
+    });
+}
+
+/// Adds `spins_contested` (late yields, each a back-off from spinning, [`Contention`]) to
+/// a node's counters, if there were any.
+pub fn record(counters: &mut std::collections::BTreeMap<String, u64>) {
+    let n = CONTESTED.load(Ordering::Relaxed);
+    if n > 0 {
+        counters.insert("spins_contested".into(), n);
+    }
+}
+
 /// Looks between two checks for SIGINT/SIGTERM while yielding.
 const SIGNAL_EVERY: u32 = 64;
 
@@ -96,6 +176,29 @@ pub fn termination_requested() -> bool {
     asked
 }
 
+/// One wait on a wait set, up to `timeout` (`None`: until something happens), that
+/// answers [`WaitSetRunResult::TerminationRequest`] at once when this process has already
+/// seen SIGINT or SIGTERM. iceoryx2 forgets a signal once it has been read, so a node that
+/// read it while spinning and then waits on a wait set (for the launcher's stop, for the
+/// recorder) would otherwise sleep there until it is SIGKILLed, without its stats.
+pub fn wait_set_once<S: iceoryx2::service::Service>(
+    ws: &WaitSet<S>,
+    timeout: Option<Duration>,
+    on_event: impl FnMut(WaitSetAttachmentId<S>) -> CallbackProgression,
+) -> Result<WaitSetRunResult, WaitSetRunError> {
+    if termination_requested() {
+        return Ok(WaitSetRunResult::TerminationRequest);
+    }
+    let r = match timeout {
+        Some(t) => ws.wait_and_process_once_with_timeout(on_event, t)?,
+        None => ws.wait_and_process_once(on_event)?,
+    };
+    if r == WaitSetRunResult::TerminationRequest {
+        TERMINATION.store(true, Ordering::Relaxed);
+    }
+    Ok(r)
+}
+
 /// Installs iceoryx2's SIGINT/SIGTERM handler now. It is otherwise installed at the first
 /// look at it: a wait set looks at every wait, but a spinning node looks only every
 /// [`SIGNAL_EVERY`] idle looks, and a fast loop may never get there, so the launcher's
@@ -113,22 +216,43 @@ pub enum Spun {
     Deadline,
     /// SIGINT or SIGTERM.
     Terminated,
+    /// A yield came back [`LATE_YIELD`] late without the sample: the core is contested,
+    /// and the caller should sleep instead ([`Contention`]).
+    Contested,
 }
 
-/// Polls `ready` until it holds, `deadline` passes or the process is asked to stop,
-/// yielding the core between looks. [`crate::doorbell::spin_then_sleep`] bounds it.
+/// Polls `ready` until it holds, `deadline` passes, the core turns out to be contested
+/// ([`Contention`]) or the process is asked to stop, yielding the core between looks.
+/// [`crate::doorbell::spin_then_sleep`] bounds it.
 pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
     let mut looks = 0u32;
+    let mut before = Instant::now();
     loop {
         // Yield before the first look: the sample this node waits for comes from another
         // process, which has not run yet; and an input the node leaves unread cannot make
         // the wait a hot loop that keeps the core from everyone else.
         let _ = nix::sched::sched_yield();
+        let now = Instant::now();
+        // Late even if the sample is there now: on a shared core the loop's other
+        // processes run their turns in the same stolen time, so by the end of it the
+        // sample usually is.
+        let late = now - before >= LATE_YIELD;
+        if late {
+            contested(now);
+        }
         if ready() {
+            if !late {
+                uncontested();
+            }
             return Spun::Ready;
         }
+        if late {
+            return Spun::Contested;
+        }
+        before = now;
         looks = looks.wrapping_add(1);
-        if deadline.is_some_and(|d| Instant::now() >= d) {
+        if deadline.is_some_and(|d| now >= d) {
+            uncontested();
             return Spun::Deadline;
         }
         if looks.is_multiple_of(SIGNAL_EVERY) && termination_requested() {
@@ -164,15 +288,59 @@ mod tests {
             std::thread::spawn(move || flag.store(1, Ordering::Release))
         };
         let deadline = Instant::now() + Duration::from_secs(10);
-        let r = spin_until(|| flag.load(Ordering::Acquire) == 1, Some(deadline));
+        // On a loaded machine a yield may come back late before the setter has run.
+        let r = loop {
+            match spin_until(|| flag.load(Ordering::Acquire) == 1, Some(deadline)) {
+                Spun::Contested => continue,
+                other => break other,
+            }
+        };
         setter.join().unwrap();
         assert_eq!(r, Spun::Ready);
     }
 
     #[test]
+    fn a_spin_gives_up_a_core_another_thread_keeps_busy_and_backs_off() {
+        // This thread and a busy one on the same CPU: every yield hands the busy one a
+        // whole slice.
+        let cpu = crate::node::online_cpus() - 1;
+        crate::node::pin_to_cpus(&[cpu]).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let hog = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                crate::node::pin_to_cpus(&[cpu]).unwrap();
+                while !stop.load(Ordering::Relaxed) {
+                    core::hint::spin_loop();
+                }
+            })
+        };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let r = spin_until(|| false, Some(deadline));
+        stop.store(true, Ordering::Relaxed);
+        hog.join().unwrap();
+        assert_eq!(r, Spun::Contested);
+        assert!(!spin_pays(Instant::now()), "backs off");
+        assert!(spin_pays(Instant::now() + CONTESTED_BACKOFF_MAX));
+        // Clean spins in a row end it for good (a loaded machine may make a yield late
+        // and start the count again).
+        let forgotten = (0..100 * CLEAN_SPINS).any(|_| {
+            assert_eq!(spin_until(|| true, None), Spun::Ready);
+            CONTENTION.with(|c| c.get().backoff) == Duration::ZERO
+        });
+        assert!(forgotten);
+    }
+
+    #[test]
     fn a_spin_ends_at_its_deadline() {
         let t = Instant::now();
-        let r = spin_until(|| false, Some(t + SPIN_FOR));
+        let r = loop {
+            match spin_until(|| false, Some(t + SPIN_FOR)) {
+                // A late yield on a loaded machine; the deadline still holds.
+                Spun::Contested => continue,
+                other => break other,
+            }
+        };
         assert_eq!(r, Spun::Deadline);
         assert!(t.elapsed() >= SPIN_FOR);
     }

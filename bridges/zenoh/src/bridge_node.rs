@@ -27,6 +27,7 @@ use reflex_runtime::role::{RoleError, RoleKind, RoleResult, RoleSpec, parse_and_
 use reflex_runtime::samples::GraphControl;
 use reflex_runtime::topic::TopicSubscriber;
 use reflex_runtime::topics;
+use reflex_runtime::wait::wait_set_once;
 
 use crate::BridgeError;
 use crate::config::{ZenohBridgeConfig, topics_from_params};
@@ -203,12 +204,10 @@ impl Bridge {
             if Instant::now() >= deadline {
                 return Err(error.into());
             }
-            let r = ws
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_millis(20),
-                )
-                .map_err(ipc_err)?;
+            let r = wait_set_once(&ws, Some(Duration::from_millis(20)), |_| {
+                CallbackProgression::Continue
+            })
+            .map_err(ipc_err)?;
             if ctx.stop_requested(&r) {
                 return Ok(false);
             }
@@ -245,8 +244,7 @@ impl Bridge {
         );
         let mut clock = StandIn::default();
         loop {
-            let r = ws
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, IDLE)
+            let r = wait_set_once(&ws, Some(IDLE), |_| CallbackProgression::Continue)
                 .map_err(ipc_err)?;
             if ctx.stop_requested(&r) {
                 return Ok(());

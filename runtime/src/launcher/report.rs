@@ -33,8 +33,8 @@ pub(super) fn build_summary(
     let nodes = procs
         .iter()
         .zip(&stats)
-        .map(|(p, s)| {
-            let s = s.clone().unwrap_or_default();
+        .map(|(p, stats_of)| {
+            let s = stats_of.clone().unwrap_or_default();
             NodeRecord {
                 name: p.name.clone(),
                 role: p.role.clone(),
@@ -53,6 +53,12 @@ pub(super) fn build_summary(
                 peak_rss_kib: s.peak_rss_kib,
                 cpu_s: s.cpu_s,
                 cpu_running_s: s.cpu_s - s.cpu_at_ready_s,
+                stats: match stats_of {
+                    None => "none",
+                    Some(s) if s.at_exit => "exit",
+                    Some(_) => "snapshot",
+                }
+                .into(),
             }
         })
         .collect();
@@ -134,6 +140,7 @@ fn merge_incarnations(all: Vec<NodeStats>) -> Option<NodeStats> {
         merged.cpu_s += s.cpu_s;
         merged.cpu_at_ready_s += s.cpu_at_ready_s;
         merged.last_tick = s.last_tick.or(merged.last_tick);
+        merged.at_exit = s.at_exit;
         if s.loop_steps_per_s > 0.0 {
             merged.loop_steps_per_s = s.loop_steps_per_s;
         }

@@ -779,6 +779,21 @@ impl<'a> Run<'a> {
             &end,
         );
         summary.swaps = std::mem::take(&mut self.swap_records);
+        for n in summary.nodes.iter().filter(|n| n.role != "exec") {
+            if n.stats != "exit" {
+                eprintln!(
+                    "reflex: warning: node {} ended with {} before it wrote its stats; \
+                     its counts in the summary are {}",
+                    n.name,
+                    n.exit_status,
+                    if n.stats == "none" {
+                        "missing"
+                    } else {
+                        "from its last snapshot, up to a second short"
+                    }
+                );
+            }
+        }
         let path = self.run_dir.join(SUMMARY_FILE);
         let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
         let written = match self.summary_file.take() {
