@@ -584,6 +584,65 @@ fn a_run_directory_without_room_for_the_summary_is_refused_before_anything_start
     assert!(!kept.join("logs/sim.log").exists(), "no node started");
 }
 
+#[test]
+fn a_decimated_rrd_says_so_and_the_mcap_keeps_every_sample() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (full, tenth) = (tmp.path().join("full"), tmp.path().join("tenth"));
+    let run = ["--trials", "20", "--seed", "5"];
+    launch(&run, "rrd-full", &full);
+    let decimate = ["--set", "recorder.rrd_every=10"];
+    launch(&[&run[..], &decimate[..]].concat(), "rrd-tenth", &tenth);
+    // Lockstep with one seed: the same run twice.
+    let ticks = summary(&full)["ticks"].as_u64().unwrap() as usize;
+    let s = summary(&tenth);
+    assert_eq!(s["ticks"].as_u64().unwrap() as usize, ticks);
+    for t in s["topics"].as_array().unwrap() {
+        assert_eq!(t["lost"], 0, "{t}");
+    }
+    // The MCAP has every sample, and says what the .rrd beside it shows.
+    let rec = read_mcap(&tenth.join("recording.mcap"), true);
+    for t in ["/trailer/state", "/learner/command", "/actuator/applied"] {
+        assert_eq!(rec[t].len(), ticks, "{t}");
+    }
+    let bytes = std::fs::read(tenth.join("recording.mcap")).unwrap();
+    let summary_section = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let run_meta = summary_section
+        .metadata_indexes
+        .iter()
+        .map(|m| mcap::read::metadata(&bytes, m).unwrap())
+        .find(|m| m.name == "run")
+        .expect("run metadata");
+    assert_eq!(run_meta.metadata["rrd_every"], "10");
+    // The .rrd: per-tick streams every 10th tick (and their static row), events in full,
+    // and a note saying so.
+    let (f, t) = (
+        rrd_entities(&full.join("recording.rrd")),
+        rrd_entities(&tenth.join("recording.rrd")),
+    );
+    for e in [
+        "/trailer/state",
+        "/learner/command",
+        "/signals/goal_angle_deg",
+    ] {
+        assert_eq!(f[e], ticks + 1, "{e}, every tick");
+        assert_eq!(t[e], ticks.div_ceil(10) + 1, "{e}, every 10th tick");
+    }
+    for e in [
+        "/trials/outcome",
+        "/world/trials",
+        "/learner/partition/cells",
+    ] {
+        assert_eq!(t.get(e), f.get(e), "{e}: events in full");
+    }
+    assert!(t.contains_key("/recording/about"), "{t:?}");
+    let stats = reflex_runtime::node::read_incarnation_stats(&tenth, "recorder");
+    assert!(
+        stats[0].counters["rrd_skipped"] > 0,
+        "{:?}",
+        stats[0].counters
+    );
+}
+
 /// The trailer `.rrd`'s entities with a row per tick or per trial.
 const PER_TICK: [&str; 6] = [
     "/trailer/",

@@ -167,6 +167,8 @@ pub struct LoopResult {
     pub live_sink: bool,
     /// Whether a busy thread shared the loop's core ([`CoreHog`]).
     pub contended: bool,
+    /// Whether the recorder's `.rrd` showed every [`DECIMATED_RRD`]th tick only.
+    pub rrd_decimated: bool,
     /// Ticks per second of each repetition.
     pub steps_per_s: Vec<f64>,
     /// Their median.
@@ -257,22 +259,31 @@ struct LoopConfig {
     live: bool,
     /// A busy thread shares CPU 0 with the loop for the run: another job on the machine.
     contended: bool,
+    /// The recorder's `.rrd` shows every [`DECIMATED_RRD`]th tick (the MCAP stays whole).
+    decimated: bool,
 }
+
+/// The recorder's `rrd_every` in the decimated configuration.
+pub const DECIMATED_RRD: u64 = 10;
 
 impl LoopConfig {
     fn label(&self) -> String {
-        format!(
-            "lockstep, {}, wait = {}{}{}{}",
+        let mut s = format!(
+            "lockstep, {}, wait = {}",
             self.placement.as_str(),
-            self.wait.as_str(),
-            if self.record { ", recording" } else { "" },
-            if self.live { ", live sink" } else { "" },
-            if self.contended {
-                ", a busy process on CPU 0"
-            } else {
-                ""
+            self.wait.as_str()
+        );
+        for (on, what) in [
+            (self.record, ", recording"),
+            (self.live, ", live sink"),
+            (self.contended, ", a busy process on CPU 0"),
+            (self.decimated, ", .rrd decimated"),
+        ] {
+            if on {
+                s.push_str(what);
             }
-        )
+        }
+        s
     }
 }
 
@@ -283,6 +294,7 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         record,
         live,
         contended: false,
+        decimated: false,
     };
     let contended = |wait| LoopConfig {
         contended: true,
@@ -297,6 +309,10 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         c(OneCore, Events, true, false),
         c(OneCore, Spin, true, false),
         c(OneCore, Spin, true, true),
+        LoopConfig {
+            decimated: true,
+            ..c(OneCore, Spin, true, false)
+        },
     ];
     if two_cores {
         v.push(c(Spread, Events, false, false));
@@ -339,10 +355,20 @@ pub fn run_loop(
                 wait: Some(cfg.wait),
                 ..Overrides::default()
             };
+            let mut recorder = toml::Table::new();
             if cfg.live {
+                recorder.insert("live".into(), absent_viewer()?);
+            }
+            if cfg.decimated {
+                recorder.insert(
+                    "rrd_every".into(),
+                    toml::Value::Integer(DECIMATED_RRD as i64),
+                );
+            }
+            if !recorder.is_empty() {
                 overrides
                     .builtin_params
-                    .insert(bench.recorder.0.clone(), absent_viewer()?);
+                    .insert(bench.recorder.0.clone(), recorder);
             }
             let hog = cfg.contended.then(|| CoreHog::start(0));
             let s = bench.run(&format!("loop{n}"), cfg.placement, cfg.record, overrides);
@@ -376,6 +402,7 @@ pub fn run_loop(
                 recorder: cfg.record,
                 live_sink: cfg.live,
                 contended: cfg.contended,
+                rrd_decimated: cfg.decimated,
                 steps_per_s: steps,
                 median_steps_per_s: m,
                 tick_us: 1e6 / m,
@@ -393,6 +420,7 @@ pub fn run_loop(
         recorder: false,
         live_sink: false,
         contended: false,
+        rrd_decimated: false,
         steps_per_s: in_process,
         median_steps_per_s: m,
         tick_us: 1e6 / m,
@@ -459,26 +487,23 @@ fn loop_name(x: &LoopResult) -> String {
     let Some(p) = x.placement else {
         return "the same components in one process".into();
     };
-    format!(
-        "4 processes, {}, `wait = \"{}\"`{}{}{}",
+    let mut s = format!(
+        "4 processes, {}, `wait = \"{}\"`",
         p.as_str(),
-        x.wait.map_or("", WaitStrategy::as_str),
-        if x.recorder {
-            ", with the recorder"
-        } else {
-            ""
-        },
-        if x.live_sink {
-            " and a live sink (no viewer at the address)"
-        } else {
-            ""
-        },
-        if x.contended {
-            ", a busy process on the same core"
-        } else {
-            ""
+        x.wait.map_or("", WaitStrategy::as_str)
+    );
+    let decimated = format!(", `.rrd` every {DECIMATED_RRD}th tick (MCAP whole)");
+    for (on, what) in [
+        (x.recorder, ", with the recorder"),
+        (x.live_sink, " and a live sink (no viewer at the address)"),
+        (x.rrd_decimated, decimated.as_str()),
+        (x.contended, ", a busy process on the same core"),
+    ] {
+        if on {
+            s.push_str(what);
         }
-    )
+    }
+    s
 }
 
 /// A thread that keeps one CPU busy until dropped: the other job a robot computer or a
@@ -527,6 +552,7 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 && x.recorder == record
                 && !x.live_sink
                 && !x.contended
+                && !x.rrd_decimated
         })
     };
     let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);
@@ -606,8 +632,8 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     out
 }
 
-/// The recorder's params for a live sink to a free loopback port nobody listens on.
-fn absent_viewer() -> Result<toml::Table, BenchError> {
+/// A live sink's address: a free loopback port nobody listens on.
+fn absent_viewer() -> Result<toml::Value, BenchError> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
@@ -615,12 +641,9 @@ fn absent_viewer() -> Result<toml::Table, BenchError> {
             what: "find a free port".into(),
             source,
         })?;
-    let mut t = toml::Table::new();
-    t.insert(
-        "live".into(),
-        toml::Value::String(format!("rerun+http://127.0.0.1:{port}/proxy")),
-    );
-    Ok(t)
+    Ok(toml::Value::String(format!(
+        "rerun+http://127.0.0.1:{port}/proxy"
+    )))
 }
 
 /// The median of `v`.

@@ -69,17 +69,36 @@ enum WriteError {
 }
 
 /// Recorder parameters.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecorderConfig {
     /// Also stream the Rerun view live to a viewer's gRPC proxy at this address,
     /// `rerun+http://HOST:9876/proxy` (what `reflex launch --viewer` and `--rerun-connect`
     /// set). A slow or absent viewer loses live messages, never the file's or a tick.
     pub live: Option<String>,
+    /// The Rerun view (file and live) shows every this many ticks of a per-tick stream:
+    /// every tick at 1, every 10th at 10. Sparse topics (one sample per trial), events
+    /// (trials, safety events, e-stops, lifecycle) and lossless topics keep every sample.
+    /// The `.rrd` says so (`recording/about`); `recording.mcap` always has every sample.
+    /// The Rerun side is about a third of the recorder's CPU: above 1 a recorder keeps
+    /// up with a faster lockstep loop.
+    pub rrd_every: u64,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            live: None,
+            rrd_every: 1,
+        }
+    }
 }
 
 impl Params for RecorderConfig {
     fn validate(&self) -> Result<(), String> {
+        if self.rrd_every == 0 {
+            return Err("rrd_every is 0; it is a number of ticks, at least 1".into());
+        }
         match &self.live {
             Some(url) => crate::live_sink::check_url(url)
                 .map(|_| ())
@@ -106,6 +125,50 @@ struct RecordedTopic {
     channel: u16,
     /// The standard-type copies of each sample, with their MCAP channels.
     derived: Vec<(DerivedChannel, u16)>,
+    /// Which samples the Rerun view shows.
+    view: ViewDecimation,
+}
+
+/// The Rerun view's share of one topic ([`RecorderConfig::rrd_every`]): a sample that
+/// follows the topic's previous one by a single tick (a per-tick stream) is shown only
+/// `every` or more ticks after the last one shown; any other (a sparse topic's: one per
+/// trial, an intervention) always is.
+struct ViewDecimation {
+    every: u64,
+    /// The tick of the last sample shown.
+    shown: core::cell::Cell<Option<u64>>,
+    /// The tick of the last sample seen.
+    seen: core::cell::Cell<Option<u64>>,
+    /// Samples left out of the view.
+    skipped: core::cell::Cell<u64>,
+}
+
+impl ViewDecimation {
+    fn new(every: u64) -> Self {
+        Self {
+            every,
+            shown: Default::default(),
+            seen: Default::default(),
+            skipped: Default::default(),
+        }
+    }
+
+    /// Whether the sample of `tick` is shown; counts it if not.
+    fn shows(&self, tick: u64) -> bool {
+        let streaming = self.seen.replace(Some(tick)).is_some_and(|s| tick == s + 1);
+        // An earlier tick than the last shown (a replay into a running graph) starts over.
+        let show = !streaming
+            || self
+                .shown
+                .get()
+                .is_none_or(|l| tick < l || tick - l >= self.every);
+        if show {
+            self.shown.set(Some(tick));
+        } else {
+            self.skipped.set(self.skipped.get() + 1);
+        }
+        show
+    }
 }
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
@@ -116,6 +179,7 @@ impl RecordedTopic {
         mcap: &mut McapRecording,
         topic: &GraphTopic,
         derived_channels: fn(&str, &MessageType) -> &'static [DerivedChannel],
+        rrd_every: u64,
     ) -> Result<Self, BoxError> {
         let ty = &topic.message;
         let subscriber = RawSubscriber::open_described(
@@ -142,6 +206,14 @@ impl RecordedTopic {
             ty: Arc::new(ty.clone()),
             channel,
             derived,
+            // Events and lossless topics in full, whatever the decimation.
+            view: ViewDecimation::new(
+                if topic.spec.lossless || crate::rerun_view::shown_in_full(ty) {
+                    1
+                } else {
+                    rrd_every
+                },
+            ),
         })
     }
 
@@ -167,8 +239,11 @@ impl RecordedTopic {
                 }
                 Err(e) => failure = Some(e.into()),
             };
-            let decoded = Decoded::new(self.subscriber.topic(), self.ty.clone(), bytes.to_vec());
-            send(self.channel, cdr::encode(&self.ty, bytes), Some(decoded));
+            let decoded = self
+                .view
+                .shows(h.tick)
+                .then(|| Decoded::new(self.subscriber.topic(), self.ty.clone(), bytes.to_vec()));
+            send(self.channel, cdr::encode(&self.ty, bytes), decoded);
             for (d, channel) in &self.derived {
                 send(*channel, (d.encode)(bytes), None);
             }
@@ -181,6 +256,11 @@ impl RecordedTopic {
 
     fn record_stats(&self, cx: &mut Cx) {
         cx.received(self.subscriber.topic(), self.subscriber.counters());
+    }
+
+    /// Samples of this topic the Rerun view left out.
+    fn view_skipped(&self) -> u64 {
+        self.view.skipped.get()
     }
 }
 
@@ -213,7 +293,7 @@ impl<V> core::fmt::Debug for Recorder<V> {
 }
 
 /// The MCAP file with the graph attached and the run's parameters as metadata.
-fn open_mcap(setup: &Setup) -> Result<McapRecording, McapError> {
+fn open_mcap(setup: &Setup, config: &RecorderConfig) -> Result<McapRecording, McapError> {
     let graph = setup.graph();
     let mut mcap = McapRecording::create(&setup.run_dir().join(MCAP_FILE))?;
     mcap.attach("graph.toml", "application/toml", graph.to_toml().as_bytes())?;
@@ -226,6 +306,8 @@ fn open_mcap(setup: &Setup) -> Result<McapRecording, McapError> {
         ("seed", graph.seed().to_string()),
         ("git_revision", GIT_REVISION.to_string()),
         ("reflex_version", env!("CARGO_PKG_VERSION").to_string()),
+        // What the .rrd beside it shows: every sample at 1 (this file always has all).
+        ("rrd_every", config.rrd_every.to_string()),
     ] {
         run_params.insert(k.to_string(), v);
     }
@@ -298,14 +380,22 @@ impl<V: WorldView> Role for Recorder<V> {
                     .map_err(|e| format!("cannot keep to CPUs {free:?}: {e}"))?;
             }
         }
-        let mut mcap = open_mcap(setup)?;
+        let mut mcap = open_mcap(setup, &config)?;
         // The graph's topics, whatever their types (a user's included): the launcher's
         // table, checked before anything started.
         let recorded: Vec<RecordedTopic> = setup
             .graph()
             .topics()
             .iter()
-            .map(|topic| RecordedTopic::open(setup, &mut mcap, topic, V::derived_channels))
+            .map(|topic| {
+                RecordedTopic::open(
+                    setup,
+                    &mut mcap,
+                    topic,
+                    V::derived_channels,
+                    config.rrd_every,
+                )
+            })
             .collect::<Result<_, _>>()?;
         let graph = setup.graph();
         let rerun = RerunView::create(
@@ -313,6 +403,7 @@ impl<V: WorldView> Role for Recorder<V> {
             graph.name(),
             V::for_graph(graph),
             config.live.as_deref(),
+            config.rrd_every,
         )?;
         let live_dropped = rerun.live_dropped();
         let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
@@ -396,6 +487,10 @@ impl<V: WorldView> LoopRole for Recorder<V> {
         for r in &self.recorded {
             r.record_stats(cx);
         }
+        let skipped: u64 = self.recorded.iter().map(RecordedTopic::view_skipped).sum();
+        if skipped > 0 {
+            cx.counter("rrd_skipped", skipped);
+        }
         let written = match self.writer.take().map(JoinHandle::join) {
             Some(Ok(Ok(n))) => {
                 cx.counter("mcap_messages", n);
@@ -410,5 +505,25 @@ impl<V: WorldView> LoopRole for Recorder<V> {
             None => Ok(()),
         };
         drained.and(written)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ViewDecimation;
+
+    fn shown(every: u64, ticks: impl IntoIterator<Item = u64>) -> Vec<u64> {
+        let d = ViewDecimation::new(every);
+        ticks.into_iter().filter(|&t| d.shows(t)).collect()
+    }
+
+    #[test]
+    fn a_per_tick_stream_is_shown_every_nth_tick_and_a_sparse_one_in_full() {
+        assert_eq!(shown(10, 0..25), [0, 10, 20]);
+        assert_eq!(shown(1, 0..3), [0, 1, 2]);
+        // One sample per trial, trials a few ticks long: all of them.
+        assert_eq!(shown(10, [3, 7, 12, 14]), [3, 7, 12, 14]);
+        // A stream that stops and starts again shows its first sample after the gap.
+        assert_eq!(shown(10, (0..5).chain(30..35)), [0, 30]);
     }
 }

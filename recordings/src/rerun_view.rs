@@ -35,6 +35,39 @@ pub const RERUN_VERSION: &str = "0.36";
 /// The SDK release the workspace pins (Cargo.lock), for install lines.
 pub const RERUN_PIN: &str = "0.36.3";
 
+/// The entity that says what the recording holds (every sample, or which).
+pub const ABOUT_ENTITY: &str = "recording/about";
+
+/// The text of [`ABOUT_ENTITY`] for a view of every `every`-th tick of each topic.
+pub fn about(every: u64) -> String {
+    if every <= 1 {
+        "This view shows every sample of every topic, as does recording.mcap.".into()
+    } else {
+        format!(
+            "Decimated: this view shows a topic's sample only {every} or more ticks after \
+             the last one it showed (recorder parameter rrd_every = {every}), so per-tick \
+             streams appear every {every}th tick and sparse ones (trials, safety events) \
+             in full. recording.mcap, beside this file, holds every sample."
+        )
+    }
+}
+
+/// Whether the view shows every sample of a topic of type `ty` whatever the decimation:
+/// the types it logs as events (trials, lifecycle, safety events, e-stops, the launcher's
+/// commands).
+pub fn shown_in_full(ty: &reflex_runtime::message::MessageType) -> bool {
+    use reflex_runtime::message::Described;
+    [
+        TrialResult::message_type(),
+        NodeStatus::message_type(),
+        SafetyEvent::message_type(),
+        EStop::message_type(),
+        GraphControl::message_type(),
+    ]
+    .iter()
+    .any(|t| t.type_name == ty.type_name)
+}
+
 /// Why the `.rrd` file could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("recording {path}: {reason}")]
@@ -71,6 +104,7 @@ impl<V: WorldView> RerunView<V> {
         app: &str,
         world: Option<V>,
         live: Option<&str>,
+        every: u64,
     ) -> Result<Self, RerunError> {
         let err = |reason: String| RerunError {
             path: path.display().to_string(),
@@ -110,6 +144,8 @@ impl<V: WorldView> RerunView<V> {
         layout
             .send(&rec, &app_id)
             .map_err(|e| err(format!("blueprint: {e}")))?;
+        rec.log_static(ABOUT_ENTITY, &rerun::TextDocument::new(about(every)))
+            .map_err(|e| err(format!("{ABOUT_ENTITY}: {e}")))?;
         Ok(Self {
             rec,
             live_dropped,

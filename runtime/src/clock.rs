@@ -34,13 +34,7 @@ impl ClockMode {
 impl core::str::FromStr for ClockMode {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "lockstep" => Ok(Self::Lockstep),
-            "realtime" => Ok(Self::Realtime),
-            other => Err(format!(
-                "unknown clock mode {other:?}; expected \"lockstep\" or \"realtime\""
-            )),
-        }
+        crate::serde_name::parse(s)
     }
 }
 

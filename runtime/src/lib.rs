@@ -24,6 +24,7 @@ pub mod recorder_pacing;
 pub mod registry;
 pub mod role;
 pub mod samples;
+pub mod serde_name;
 pub mod serve;
 pub mod standard_samples;
 pub mod summary;

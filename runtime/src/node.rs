@@ -637,6 +637,7 @@ impl StatsSnapshots {
         let thread = std::thread::Builder::new()
             .name("stats-snapshots".into())
             .spawn(move || {
+                crate::wait::leave_termination_to_other_threads();
                 crate::realtime::set_normal_for_this_thread();
                 if let Some(free) = free_cpus {
                     let _ = pin_to_cpus(&free);

@@ -62,14 +62,7 @@ impl WaitStrategy {
 impl core::str::FromStr for WaitStrategy {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "events" => Ok(Self::Events),
-            "futex" => Ok(Self::Futex),
-            "spin" => Ok(Self::Spin),
-            other => Err(format!(
-                "unknown wait strategy {other:?}; expected \"events\", \"futex\" or \"spin\""
-            )),
-        }
+        crate::serde_name::parse(s)
     }
 }
 
@@ -176,27 +169,61 @@ pub fn termination_requested() -> bool {
     asked
 }
 
-/// One wait on a wait set, up to `timeout` (`None`: until something happens), that
-/// answers [`WaitSetRunResult::TerminationRequest`] at once when this process has already
-/// seen SIGINT or SIGTERM. iceoryx2 forgets a signal once it has been read, so a node that
-/// read it while spinning and then waits on a wait set (for the launcher's stop, for the
-/// recorder) would otherwise sleep there until it is SIGKILLed, without its stats.
+/// The longest a wait-set wait sleeps before it looks for SIGTERM/SIGINT again
+/// ([`wait_set_once`]).
+pub const SIGNAL_LOOK: Duration = Duration::from_millis(50);
+
+/// One wait on a wait set, up to `timeout` (`None`: until something happens), that ends
+/// with [`WaitSetRunResult::TerminationRequest`] once this process has seen SIGINT or
+/// SIGTERM, however the signal came:
+/// - iceoryx2 forgets a signal once it has been read, so a node that read it while
+///   spinning would otherwise sleep here until it is SIGKILLed, without its stats;
+/// - a signal to the process goes to any one of its threads, and when that is not the
+///   waiting one (a node's stats-snapshot thread, a library's), the wait is not
+///   interrupted: it sleeps at most [`SIGNAL_LOOK`] at a time and looks again.
 pub fn wait_set_once<S: iceoryx2::service::Service>(
     ws: &WaitSet<S>,
     timeout: Option<Duration>,
-    on_event: impl FnMut(WaitSetAttachmentId<S>) -> CallbackProgression,
+    mut on_event: impl FnMut(WaitSetAttachmentId<S>) -> CallbackProgression,
 ) -> Result<WaitSetRunResult, WaitSetRunError> {
-    if termination_requested() {
-        return Ok(WaitSetRunResult::TerminationRequest);
+    let deadline = timeout.map(|t| Instant::now() + t);
+    loop {
+        if termination_requested() {
+            return Ok(WaitSetRunResult::TerminationRequest);
+        }
+        let now = Instant::now();
+        let slice = deadline.map_or(SIGNAL_LOOK, |d| {
+            d.saturating_duration_since(now).min(SIGNAL_LOOK)
+        });
+        let mut fired = false;
+        let r = ws.wait_and_process_once_with_timeout(
+            |id| {
+                fired = true;
+                on_event(id)
+            },
+            slice,
+        )?;
+        if r == WaitSetRunResult::TerminationRequest {
+            TERMINATION.store(true, Ordering::Relaxed);
+        }
+        // A slice that passed with nothing to report is not the end of the wait.
+        let slice_only = !fired
+            && r == WaitSetRunResult::AllEventsHandled
+            && deadline.is_none_or(|d| Instant::now() < d);
+        if !slice_only {
+            return Ok(r);
+        }
     }
-    let r = match timeout {
-        Some(t) => ws.wait_and_process_once_with_timeout(on_event, t)?,
-        None => ws.wait_and_process_once(on_event)?,
-    };
-    if r == WaitSetRunResult::TerminationRequest {
-        TERMINATION.store(true, Ordering::Relaxed);
-    }
-    Ok(r)
+}
+
+/// Blocks SIGINT and SIGTERM in the calling thread, so that the process's signal goes to a
+/// thread that waits for it: for reflex's own helper threads.
+pub fn leave_termination_to_other_threads() {
+    use nix::sys::signal::{SigSet, Signal};
+    let mut set = SigSet::empty();
+    set.add(Signal::SIGINT);
+    set.add(Signal::SIGTERM);
+    let _ = set.thread_block();
 }
 
 /// Installs iceoryx2's SIGINT/SIGTERM handler now. It is otherwise installed at the first

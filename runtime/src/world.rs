@@ -41,10 +41,16 @@ pub trait WorldState: Message + Copy + Send + 'static {
 /// values (returns, squared distances, a network's activations in `f32`) overflow.
 pub const MAX_MAGNITUDE: f64 = 1e9;
 
+/// Whether `v` is finite and no larger than [`MAX_MAGNITUDE`]: the test of [`plausible`],
+/// for a check that names the field only once it has found one that fails.
+pub fn is_plausible(v: f64) -> bool {
+    v.is_finite() && v.abs() <= MAX_MAGNITUDE
+}
+
 /// Finite and no larger than [`MAX_MAGNITUDE`], or the error naming `field`: a helper
 /// for [`WorldState::check`].
 pub fn plausible(field: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() && v.abs() <= MAX_MAGNITUDE {
+    if is_plausible(v) {
         Ok(())
     } else {
         Err(format!("{field} is {v}"))

@@ -9,7 +9,7 @@ use reflex_runtime::actuation::Actuation;
 use reflex_runtime::samples::{Pose2, TrialOutcome};
 use reflex_runtime::topic::Topic;
 use reflex_runtime::topics;
-use reflex_runtime::world::{WorldState, plausible};
+use reflex_runtime::world::{WorldState, is_plausible, plausible};
 
 /// The trailer simulation's state at one tick (stream `trailer/state`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Message)]
@@ -55,14 +55,10 @@ impl WorldState for TrailerState {
         }
         plausible("goal_angle", self.goal_angle)?;
         // The field is named only on failure: this runs on every tick of every reader.
-        if let Some(i) = self
-            .hitch_angles
-            .iter()
-            .position(|a| plausible("", *a).is_err())
-        {
-            plausible(&format!("hitch_angles[{i}]"), self.hitch_angles[i])?;
+        match self.hitch_angles.iter().position(|a| !is_plausible(*a)) {
+            Some(i) => plausible(&format!("hitch_angles[{i}]"), self.hitch_angles[i]),
+            None => Ok(()),
         }
-        Ok(())
     }
 }
 
