@@ -641,6 +641,17 @@ fn a_decimated_rrd_says_so_and_the_mcap_keeps_every_sample() {
         "{:?}",
         stats[0].counters
     );
+    // A decimation of 0 is refused before anything starts, naming the --set.
+    let o = reflex()
+        .args(["launch", "trailer", "-q", "--set", "recorder.rrd_every=0"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("--set recorder.rrd_every=0") && e.contains("at least 1"),
+        "{e}"
+    );
 }
 
 /// The trailer `.rrd`'s entities with a row per tick or per trial.

@@ -699,10 +699,28 @@ pub fn parse(
             )
         })?;
         let mut node = NodeSpec::builtin(name, role);
-        if let Some(params) = overrides.builtin_params.get(name) {
-            (spec.validate_params)(params)
-                .map_err(|e| loc.nowhere("params", format!("the launcher's node {name:?}: {e}")))?;
-            node.params = Some(Spanned::new(0..0, params.clone()));
+        let mut params = overrides
+            .builtin_params
+            .get(name)
+            .cloned()
+            .unwrap_or_default();
+        let mut origins = Vec::new();
+        for o in &overrides.params {
+            if matches!(&o.target, ParamTarget::Node(n) if n == name) {
+                params.insert(o.key.clone(), o.value.clone());
+                origins.push(o.origin.as_str());
+            }
+        }
+        if !params.is_empty() {
+            (spec.validate_params)(&params).map_err(|e| {
+                let by = if origins.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", origins.join(", "))
+                };
+                loc.nowhere("params", format!("the launcher's node {name:?}{by}: {e}"))
+            })?;
+            node.params = Some(Spanned::new(0..0, params));
         }
         file.nodes.insert(0, node);
         info.insert(
@@ -804,7 +822,11 @@ fn apply_overrides(
             table.insert(o.key.clone(), o.value.clone());
             node.params = Some(Spanned::new(span, table));
         }
-        if !hit {
+        // The launcher's own nodes (the recorder) join after validation; their `--set`s
+        // are applied there.
+        let launchers = matches!(&o.target, ParamTarget::Node(n)
+            if overrides.prepend_nodes.iter().any(|(p, _)| p == n));
+        if !hit && !launchers {
             let (what, name) = match &o.target {
                 ParamTarget::Node(n) => ("node named", n),
                 ParamTarget::Role(r) => ("node with role", r),
@@ -1503,6 +1525,25 @@ role = "bridge"
             e.contains("--set nobody.x=1") && e.contains("sim, sup, bridge"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_set_reaches_the_launchers_own_node() {
+        let o = Overrides {
+            params: vec![ParamOverride::parse_assignment("recorder.every=3").unwrap()],
+            prepend_nodes: vec![("recorder".into(), "rec".into())],
+            ..Overrides::default()
+        };
+        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
+        assert_eq!(g.nodes()[0].name(), "recorder");
+        assert_eq!(g.nodes()[0].params()["every"].as_integer(), Some(3));
+        // Without the recorder (--no-record) there is no such node.
+        let o = Overrides {
+            prepend_nodes: vec![],
+            ..o
+        };
+        let e = parse("g.toml", GOOD, &o, &roles(), 2).unwrap_err();
+        assert!(e.to_string().contains("no node named \"recorder\""), "{e}");
     }
 
     #[test]
