@@ -99,9 +99,7 @@ impl GraphBench<'_> {
         }
         // A node killed before its last stats file would make every figure of the run
         // short (a clock's: 0 steps/s).
-        let killed =
-            |n: &&reflex_runtime::summary::NodeRecord| n.role != "exec" && n.stats != "exit";
-        if let Some(n) = summary.nodes.iter().find(killed) {
+        if let Some(n) = summary.nodes.iter().find(|n| !n.counts_are_final()) {
             return Err(BenchError::Argument(format!(
                 "run {label}: node {} ended with {} and left {} stats; see {}",
                 n.name, n.exit_status, n.stats, summary.run_dir

@@ -129,8 +129,8 @@ struct RecordedTopic {
     view: ViewDecimation,
 }
 
-/// The Rerun view's share of one topic ([`RecorderConfig::rrd_every`]): a sample that
-/// follows the topic's previous one by a single tick (a per-tick stream) is shown only
+/// The Rerun view's share of one topic ([`RecorderConfig::rrd_every`]): a sample in the
+/// same tick as the topic's previous one or the next (a per-tick stream) is shown only
 /// `every` or more ticks after the last one shown; any other (a sparse topic's: one per
 /// trial, an intervention) always is.
 struct ViewDecimation {
@@ -155,13 +155,17 @@ impl ViewDecimation {
 
     /// Whether the sample of `tick` is shown; counts it if not.
     fn shows(&self, tick: u64) -> bool {
-        let streaming = self.seen.replace(Some(tick)).is_some_and(|s| tick == s + 1);
-        // An earlier tick than the last shown (a replay into a running graph) starts over.
+        // The same tick again (two publishers, a hot-swap's shadow) streams too; an earlier
+        // one (a replay into a running graph) starts over.
+        let streaming = self
+            .seen
+            .replace(Some(tick))
+            .is_some_and(|s| tick == s || tick == s + 1);
         let show = !streaming
             || self
                 .shown
                 .get()
-                .is_none_or(|l| tick < l || tick - l >= self.every);
+                .is_none_or(|l| tick.saturating_sub(l) >= self.every);
         if show {
             self.shown.set(Some(tick));
         } else {
@@ -525,5 +529,7 @@ mod tests {
         assert_eq!(shown(10, [3, 7, 12, 14]), [3, 7, 12, 14]);
         // A stream that stops and starts again shows its first sample after the gap.
         assert_eq!(shown(10, (0..5).chain(30..35)), [0, 30]);
+        // Two samples a tick stream as one; a jump back starts over.
+        assert_eq!(shown(10, [0, 0, 1, 1, 10, 10, 3, 4]), [0, 10, 3]);
     }
 }

@@ -44,17 +44,17 @@ pub fn about(every: u64) -> String {
         "This view shows every sample of every topic, as does recording.mcap.".into()
     } else {
         format!(
-            "Decimated: this view shows a topic's sample only {every} or more ticks after \
-             the last one it showed (recorder parameter rrd_every = {every}), so per-tick \
-             streams appear every {every}th tick and sparse ones (trials, safety events) \
-             in full. recording.mcap, beside this file, holds every sample."
+            "Decimated (recorder parameter rrd_every = {every}): per-tick streams are \
+             shown once every {every} ticks; sparse topics (one sample per trial), events \
+             (trials, safety events, e-stops, lifecycle) and lossless topics in full. \
+             recording.mcap, beside this file, holds every sample."
         )
     }
 }
 
 /// Whether the view shows every sample of a topic of type `ty` whatever the decimation:
 /// the types it logs as events (trials, lifecycle, safety events, e-stops, the launcher's
-/// commands).
+/// commands). Keep it in step with [`RerunView::log`]'s dispatch.
 pub fn shown_in_full(ty: &reflex_runtime::message::MessageType) -> bool {
     use reflex_runtime::message::Described;
     [

@@ -304,13 +304,12 @@ impl NodeContext {
         })
     }
 
-    /// Whether a `WaitSet` result means the node should stop: a termination request, or an
-    /// interrupted wait (EINTR) behind which iceoryx2 saw SIGTERM or SIGINT. Any other
-    /// signal, such as the SIGCONT that resumes a stopped process, is not a stop.
+    /// Whether the result of a [`crate::wait::wait_set_once`] means the node should stop:
+    /// a termination request, which it reports however SIGTERM or SIGINT came, or one seen
+    /// since. Any other signal, such as the SIGCONT that resumes a stopped process, is not
+    /// a stop.
     pub fn stop_requested(&self, result: &WaitSetRunResult) -> bool {
-        // Latched (`crate::wait::termination_requested`): another wait may have read the
-        // signal that this one would otherwise report.
-        *result == WaitSetRunResult::TerminationRequest || crate::wait::termination_requested()
+        *result == WaitSetRunResult::TerminationRequest || crate::wait::termination_latched()
     }
 
     /// Records that `tick` was handled (see [`NodeStats::tick`]) and, about once a second,

@@ -1,5 +1,5 @@
-//! Command-line words parsed through the serde names that graph files use, so a clock
-//! mode or a wait strategy is spelled in one place (its `#[serde(rename_all)]`).
+//! Command-line words parsed through the serde names that graph files use, so that the
+//! command line accepts exactly what a graph file does (a type's `#[serde(rename_all)]`).
 
 use serde::de::{DeserializeOwned, IntoDeserializer, value::Error};
 

@@ -62,6 +62,14 @@ pub struct NodeRecord {
     pub stats: String,
 }
 
+impl NodeRecord {
+    /// Whether its counts are whole: a role node's come from the stats file it wrote as it
+    /// exited (an `exec` node, which writes none, is taken as it is).
+    pub fn counts_are_final(&self) -> bool {
+        self.role == "exec" || self.stats == "exit"
+    }
+}
+
 /// One topic's traffic.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TopicRecord {

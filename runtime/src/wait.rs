@@ -35,8 +35,8 @@ pub enum WaitStrategy {
     /// ([`crate::doorbell`]): a futex wake-up per hop. Lockstep only.
     Futex,
     /// Poll the sample queues between `sched_yield`s for up to [`SPIN_FOR`], then sleep on
-    /// the futex doorbell: no wake-up at all while the loop runs. Lockstep only, and its
-    /// default.
+    /// the futex doorbell: no wake-up at all while the loop runs. Sleeps at once while the
+    /// node's core is contested ([`Contention`]). Lockstep only, and its default.
     Spin,
 }
 
@@ -91,7 +91,7 @@ pub const CONTESTED_BACKOFF_MAX: Duration = Duration::from_secs(1);
 /// [`CLEAN_SPINS`] spins in a row without a late yield clear it: on a contested core only
 /// some yields are late (the other process is not always picked), so one clean spin proves
 /// nothing. Per thread: a node's loop waits on one thread.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct Contention {
     /// No spinning before this.
     until: Option<Instant>,
@@ -109,8 +109,7 @@ thread_local! {
     };
 }
 
-/// Late yields this process saw, each the start or the doubling of a back-off
-/// ([`Contention`]).
+/// Late yields this process saw, each starting or lengthening a back-off ([`Contention`]).
 static CONTESTED: AtomicU64 = AtomicU64::new(0);
 
 /// Whether this thread's next wait should spin at all.
@@ -169,26 +168,32 @@ pub fn termination_requested() -> bool {
     asked
 }
 
+/// Whether this process is known to have seen SIGINT or SIGTERM, without asking iceoryx2
+/// (whose signal state sits behind a mutex): for results that already asked it.
+pub fn termination_latched() -> bool {
+    TERMINATION.load(Ordering::Relaxed)
+}
+
 /// The longest a wait-set wait sleeps before it looks for SIGTERM/SIGINT again
 /// ([`wait_set_once`]).
 pub const SIGNAL_LOOK: Duration = Duration::from_millis(50);
 
 /// One wait on a wait set, up to `timeout` (`None`: until something happens), that ends
 /// with [`WaitSetRunResult::TerminationRequest`] once this process has seen SIGINT or
-/// SIGTERM, however the signal came:
+/// SIGTERM, however the signal came (another signal still ends it with `Interrupt`):
 /// - iceoryx2 forgets a signal once it has been read, so a node that read it while
 ///   spinning would otherwise sleep here until it is SIGKILLed, without its stats;
 /// - a signal to the process goes to any one of its threads, and when that is not the
-///   waiting one (a node's stats-snapshot thread, a library's), the wait is not
-///   interrupted: it sleeps at most [`SIGNAL_LOOK`] at a time and looks again.
+///   waiting one (a library's thread), the wait is not interrupted: it sleeps at most
+///   [`SIGNAL_LOOK`] at a time, and iceoryx2 looks for the signal before each slice.
 pub fn wait_set_once<S: iceoryx2::service::Service>(
     ws: &WaitSet<S>,
     timeout: Option<Duration>,
     mut on_event: impl FnMut(WaitSetAttachmentId<S>) -> CallbackProgression,
 ) -> Result<WaitSetRunResult, WaitSetRunError> {
-    let deadline = timeout.map(|t| Instant::now() + t);
+    let deadline = timeout.and_then(|t| Instant::now().checked_add(t));
     loop {
-        if termination_requested() {
+        if termination_latched() {
             return Ok(WaitSetRunResult::TerminationRequest);
         }
         let now = Instant::now();
@@ -203,8 +208,12 @@ pub fn wait_set_once<S: iceoryx2::service::Service>(
             },
             slice,
         )?;
-        if r == WaitSetRunResult::TerminationRequest {
+        // A SIGTERM on this very thread interrupts the wait before iceoryx2 looks.
+        if r == WaitSetRunResult::TerminationRequest
+            || (r == WaitSetRunResult::Interrupt && termination_requested())
+        {
             TERMINATION.store(true, Ordering::Relaxed);
+            return Ok(WaitSetRunResult::TerminationRequest);
         }
         // A slice that passed with nothing to report is not the end of the wait.
         let slice_only = !fired
@@ -217,7 +226,8 @@ pub fn wait_set_once<S: iceoryx2::service::Service>(
 }
 
 /// Blocks SIGINT and SIGTERM in the calling thread, so that the process's signal goes to a
-/// thread that waits for it: for reflex's own helper threads.
+/// thread that waits for it: for a helper thread that runs all through a node's life (the
+/// stats snapshots). Elsewhere [`wait_set_once`]'s slices bound what a stray signal costs.
 pub fn leave_termination_to_other_threads() {
     use nix::sys::signal::{SigSet, Signal};
     let mut set = SigSet::empty();

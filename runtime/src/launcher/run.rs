@@ -779,8 +779,8 @@ impl<'a> Run<'a> {
             &end,
         );
         summary.swaps = std::mem::take(&mut self.swap_records);
-        for n in summary.nodes.iter().filter(|n| n.role != "exec") {
-            if n.stats != "exit" {
+        for n in &summary.nodes {
+            if !n.counts_are_final() {
                 eprintln!(
                     "reflex: warning: node {} ended with {} before it wrote its stats; \
                      its counts in the summary are {}",
