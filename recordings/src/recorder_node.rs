@@ -130,9 +130,10 @@ struct RecordedTopic {
 }
 
 /// The Rerun view's share of one topic ([`RecorderConfig::rrd_every`]): a sample in the
-/// same tick as the topic's previous one or the next (a per-tick stream) is shown only
-/// `every` or more ticks after the last one shown; any other (a sparse topic's: one per
-/// trial, an intervention) always is.
+/// same tick as the topic's previous one or the next (a per-tick stream) is shown only in
+/// the tick of the last one shown or `every` or more ticks after it; any other (a sparse
+/// topic's: one per trial, an intervention) always is. A tick is shown whole, so with
+/// `every` = 1 every sample is.
 struct ViewDecimation {
     every: u64,
     /// The tick of the last sample shown.
@@ -165,7 +166,7 @@ impl ViewDecimation {
             || self
                 .shown
                 .get()
-                .is_none_or(|l| tick.saturating_sub(l) >= self.every);
+                .is_none_or(|l| tick == l || tick.saturating_sub(l) >= self.every);
         if show {
             self.shown.set(Some(tick));
         } else {
@@ -525,11 +526,14 @@ mod tests {
     fn a_per_tick_stream_is_shown_every_nth_tick_and_a_sparse_one_in_full() {
         assert_eq!(shown(10, 0..25), [0, 10, 20]);
         assert_eq!(shown(1, 0..3), [0, 1, 2]);
+        // Undecimated, several samples in one tick (graph/status at the end of a run) all are.
+        assert_eq!(shown(1, [5, 5, 5, 6, 6]), [5, 5, 5, 6, 6]);
         // One sample per trial, trials a few ticks long: all of them.
         assert_eq!(shown(10, [3, 7, 12, 14]), [3, 7, 12, 14]);
         // A stream that stops and starts again shows its first sample after the gap.
         assert_eq!(shown(10, (0..5).chain(30..35)), [0, 30]);
-        // Two samples a tick stream as one; a jump back starts over.
-        assert_eq!(shown(10, [0, 0, 1, 1, 10, 10, 3, 4]), [0, 10, 3]);
+        // Two samples a tick stream as one, and a shown tick is shown whole (a hot-swap's
+        // shadow beside the active learner); a jump back starts over.
+        assert_eq!(shown(10, [0, 0, 1, 1, 10, 10, 3, 4]), [0, 0, 10, 10, 3]);
     }
 }

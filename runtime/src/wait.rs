@@ -148,8 +148,32 @@ pub fn record(counters: &mut std::collections::BTreeMap<String, u64>) {
     }
 }
 
-/// Looks between two checks for SIGINT/SIGTERM while yielding.
-const SIGNAL_EVERY: u32 = 64;
+/// The longest a spinning thread goes without looking for SIGINT/SIGTERM. Bounded in
+/// time, not in idle looks: in a loop whose every wait is short (its peers answer within
+/// a few yields) a count of idle looks would never run out, and the node would keep
+/// ticking after the launcher's SIGTERM until it is SIGKILLed, without its stats.
+pub const SPIN_SIGNAL_LOOK: Duration = Duration::from_millis(1);
+
+thread_local! {
+    /// When this thread's spin next looks for SIGINT/SIGTERM ([`SPIN_SIGNAL_LOOK`]).
+    static NEXT_SIGNAL_LOOK: core::cell::Cell<Option<Instant>> = const { core::cell::Cell::new(None) };
+}
+
+/// Whether SIGINT or SIGTERM has come, asking iceoryx2 at most every [`SPIN_SIGNAL_LOOK`]
+/// on this thread (its signal state sits behind a mutex).
+fn termination_due(now: Instant) -> bool {
+    if termination_latched() {
+        return true;
+    }
+    let due = NEXT_SIGNAL_LOOK.with(|n| {
+        let due = n.get().is_none_or(|t| now >= t);
+        if due {
+            n.set(Some(now + SPIN_SIGNAL_LOOK));
+        }
+        due
+    });
+    due && termination_requested()
+}
 
 /// Set once this process has seen SIGINT or SIGTERM: iceoryx2's handler forgets a signal
 /// once it has been read, and the process must go on knowing.
@@ -237,9 +261,9 @@ pub fn leave_termination_to_other_threads() {
 }
 
 /// Installs iceoryx2's SIGINT/SIGTERM handler now. It is otherwise installed at the first
-/// look at it: a wait set looks at every wait, but a spinning node looks only every
-/// [`SIGNAL_EVERY`] idle looks, and a fast loop may never get there, so the launcher's
-/// SIGTERM at the end of a run would kill the node before it writes its stats.
+/// look at it: a wait set looks at every wait, but a spinning node only every
+/// [`SPIN_SIGNAL_LOOK`], and the launcher's SIGTERM at the end of a short run could come
+/// first and kill the node before it writes its stats.
 pub fn catch_termination() {
     let _ = termination_requested();
 }
@@ -262,7 +286,6 @@ pub enum Spun {
 /// ([`Contention`]) or the process is asked to stop, yielding the core between looks.
 /// [`crate::doorbell::spin_then_sleep`] bounds it.
 pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
-    let mut looks = 0u32;
     let mut before = Instant::now();
     loop {
         // Yield before the first look: the sample this node waits for comes from another
@@ -277,6 +300,10 @@ pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) ->
         if late {
             contested(now);
         }
+        // Before `ready`: a loop that never idles must still hear the launcher.
+        if termination_due(now) {
+            return Spun::Terminated;
+        }
         if ready() {
             if !late {
                 uncontested();
@@ -287,13 +314,9 @@ pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) ->
             return Spun::Contested;
         }
         before = now;
-        looks = looks.wrapping_add(1);
         if deadline.is_some_and(|d| now >= d) {
             uncontested();
             return Spun::Deadline;
-        }
-        if looks.is_multiple_of(SIGNAL_EVERY) && termination_requested() {
-            return Spun::Terminated;
         }
     }
 }
