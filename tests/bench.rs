@@ -8,7 +8,7 @@ use std::sync::Mutex;
 
 use serde_json::Value;
 
-use common::{reflex, stderr};
+use common::{reflex, refused, stderr};
 
 /// One benchmark at a time: two side by side would measure each other (the hop
 /// benchmark's pinned peer once missed its 10 s deadline beside a full-speed loop).
@@ -55,9 +55,8 @@ fn the_quick_hop_benchmark_measures_every_transport_and_placement() {
     let md = std::fs::read_to_string(out.join("hop.md")).unwrap();
     assert!(md.contains("reflex topic API over raw iceoryx2"), "{md}");
 
-    let o = reflex().args(["bench", "nonsense"]).output().unwrap();
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("unknown benchmark"), "{}", stderr(&o));
+    let e = refused(reflex().args(["bench", "nonsense"]));
+    assert!(e.contains("unknown benchmark"), "{e}");
 }
 
 #[test]

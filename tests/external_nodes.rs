@@ -125,12 +125,10 @@ fn an_exec_node_of_its_own_is_checked_remapped_recorded_and_echoed() {
     let bad = example_graph("imu-exec.toml", tmp.path(), |t| {
         t.replace("bias = 0.01", "bias = 5.0")
     });
-    let o = common::reflex().arg("check").arg(&bad).output().unwrap();
-    assert!(!o.status.success());
+    let e = common::refused(common::reflex().arg("check").arg(&bad));
     assert!(
-        stderr(&o).contains("bias = 5: must be within ±1 rad/s") && stderr(&o).contains("imu"),
-        "{}",
-        stderr(&o)
+        e.contains("bias = 5: must be within ±1 rad/s") && e.contains("imu"),
+        "{e}"
     );
 
     let graph = example_graph("imu-exec.toml", tmp.path(), |t| t);

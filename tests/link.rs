@@ -257,9 +257,7 @@ fn an_unreachable_peer_fails_a_lockstep_start_naming_the_key_and_endpoints() {
     let args = hosts.robot_args(&["--set", "link.peer_timeout_s=1", "-q"]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let started = Instant::now();
-    let o = launch(&args, &hosts.robot_dom, &out);
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = common::failed(&launch(&args, &hosts.robot_dom, &out));
     assert!(e.contains("no host took"), "{e}");
     assert!(e.contains(&format!("tcp/127.0.0.1:{}", hosts.port)), "{e}");
     assert!(e.contains("trailer/state"), "{e}");
@@ -269,28 +267,21 @@ fn an_unreachable_peer_fails_a_lockstep_start_naming_the_key_and_endpoints() {
 #[test]
 fn bad_endpoints_and_unguarded_safety_imports_are_refused_before_anything_starts() {
     let robot = example("robot.toml");
-    let o = common::reflex()
-        .args([
-            "launch",
-            &robot,
-            "--set",
-            "link.listen=[\"udp/0.0.0.0:7447\"]",
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = common::refused(common::reflex().args([
+        "launch",
+        &robot,
+        "--set",
+        "link.listen=[\"udp/0.0.0.0:7447\"]",
+    ]));
     assert!(
         e.contains("listen[0]") && e.contains("udp/0.0.0.0:7447"),
         "{e}"
     );
-    let o = common::reflex()
-        .args(["launch", &robot])
-        .args(["--set", "link.import=[{ topic = \"actuator/command\" }]"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = common::refused(
+        common::reflex()
+            .args(["launch", &robot])
+            .args(["--set", "link.import=[{ topic = \"actuator/command\" }]"]),
+    );
     assert!(
         e.contains("actuator/command") && e.contains("safety_override"),
         "{e}"
@@ -348,7 +339,6 @@ fn check_warns_about_a_safety_topic_imported_with_an_override() {
         .unwrap()
         .replace(", safety_override = true", "");
     std::fs::write(&path, plain).unwrap();
-    let o = common::reflex().arg("check").arg(&path).output().unwrap();
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("safety_override"), "{}", stderr(&o));
+    let e = common::refused(common::reflex().arg("check").arg(&path));
+    assert!(e.contains("safety_override"), "{e}");
 }

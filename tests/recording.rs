@@ -13,18 +13,10 @@ use reflex_recordings::ros::Decoded;
 use reflex_runtime::samples::TrialResult;
 
 mod common;
-use common::{free_port, read_mcap, rrd_entities};
-
-fn reflex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reflex"))
-}
+use common::{free_port, read_mcap, reflex, refused, rrd_entities, stderr};
 
 fn domain(test: &str) -> String {
     format!("test-rec-{test}-{}", std::process::id())
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Runs `reflex launch trailer <args> -q` in its own domain into `out` and checks it
@@ -469,27 +461,17 @@ fn a_graph_runs_its_learner_against_a_recording_in_place_of_the_simulation() {
     assert_eq!(got["/world/trials"], want["/world/trials"]);
 
     // Without a recording named, the launch stops before anything starts and says why.
-    let o = reflex()
-        .args(["launch", "trailer-replay", "-q", "--set"])
-        .arg("replay.recording=/nonexistent/run")
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = refused(
+        reflex()
+            .args(["launch", "trailer-replay", "-q", "--set"])
+            .arg("replay.recording=/nonexistent/run"),
+    );
     assert!(
         e.contains("/nonexistent/run") && e.contains("replay"),
         "{e}"
     );
-    let o = reflex()
-        .args(["launch", "trailer-replay", "-q"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("--set replay.recording="),
-        "{}",
-        stderr(&o)
-    );
+    let e = refused(reflex().args(["launch", "trailer-replay", "-q"]));
+    assert!(e.contains("--set replay.recording="), "{e}");
 }
 
 /// Runs `reflex launch <args> --out <disk>/run` with `disk` a fresh tmpfs of `size`,
@@ -642,12 +624,7 @@ fn a_decimated_rrd_says_so_and_the_mcap_keeps_every_sample() {
         stats[0].counters
     );
     // A decimation of 0 is refused before anything starts, naming the --set.
-    let o = reflex()
-        .args(["launch", "trailer", "-q", "--set", "recorder.rrd_every=0"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = refused(reflex().args(["launch", "trailer", "-q", "--set", "recorder.rrd_every=0"]));
     assert!(
         e.contains("--set recorder.rrd_every=0") && e.contains("at least 1"),
         "{e}"
@@ -735,13 +712,11 @@ fn a_live_viewer_receives_the_runs_entities_over_rerun_grpc() {
 #[test]
 fn viewer_without_a_rerun_on_path_names_the_install_line() {
     let empty = tempfile::tempdir().unwrap();
-    let o = reflex()
-        .args(["launch", "trailer", "--viewer", "--trials", "2", "-q"])
-        .env("PATH", empty.path())
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = refused(
+        reflex()
+            .args(["launch", "trailer", "--viewer", "--trials", "2", "-q"])
+            .env("PATH", empty.path()),
+    );
     assert!(e.contains("pip install rerun-sdk==0.36.3"), "{e}");
 }
 
@@ -787,12 +762,10 @@ fn an_absent_live_viewer_costs_the_file_nothing() {
 
 #[test]
 fn a_bad_live_viewer_address_is_refused_before_the_run_starts() {
-    let o = reflex()
-        .args(["launch", "trailer", "--trials", "2", "-q"])
-        .args(["--rerun-connect", "http://nowhere"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = refused(
+        reflex()
+            .args(["launch", "trailer", "--trials", "2", "-q"])
+            .args(["--rerun-connect", "http://nowhere"]),
+    );
     assert!(e.contains("rerun+http://HOST:PORT/proxy"), "{e}");
 }

@@ -14,7 +14,9 @@ use reflex_turtlebot::{TurtleCommand, TurtleState};
 use reflex_zenoh::ros2::endpoints::gid_of;
 
 mod common;
-use common::{all, domain, free_port, launch, official_report, read_mcap, reflex, stderr};
+use common::{
+    all, domain, failed, free_port, launch, official_report, read_mcap, reflex, refused, stderr,
+};
 
 fn example() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -268,9 +270,11 @@ fn a_robot_that_sends_nothing_fails_the_start_naming_the_topic_and_the_router() 
         "--set",
         &connect,
     ];
-    let o = launch(&args, &domain("ros2-no-robot"), &tmp.path().join("run"));
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = failed(&launch(
+        &args,
+        &domain("ros2-no-robot"),
+        &tmp.path().join("run"),
+    ));
     assert!(
         e.contains("nothing on 0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_")
             && e.contains(&format!("tcp/127.0.0.1:{port}"))
@@ -287,9 +291,7 @@ fn a_ros_type_the_link_does_not_carry_is_named_before_anything_starts() {
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("bad.toml");
     std::fs::write(&path, text).unwrap();
-    let o = reflex().arg("check").arg(&path).output().unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = refused(reflex().arg("check").arg(&path));
     assert!(
         e.contains("ros2.subscribe[0].ros_type")
             && e.contains("PointCloud2")

@@ -13,7 +13,7 @@ use reflex_runtime::topic::{TopicError, TopicPublisher};
 use reflex_runtime::topics;
 use reflex_trailer::{TrailerCommand, TrailerState};
 
-use common::{Running, domain, kill, node, read_mcap, reflex, stderr, summary};
+use common::{Running, domain, failed, kill, node, read_mcap, reflex, stderr, summary};
 
 /// A trailer graph with `learner_role` as the learner and `extra` appended to the file.
 fn graph(dir: &Path, learner: &str, extra: &str) -> PathBuf {
@@ -179,9 +179,7 @@ fn only_the_supervisor_can_command_the_actuators() {
         text.contains("who may connect: any process of user") && text.contains("mode 0600"),
         "{text}"
     );
-    let o = reflex().arg("check").arg(&g).output().unwrap();
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = common::refused(reflex().arg("check").arg(&g));
     assert!(
         e.contains("actuator/command") && e.contains("admits 1"),
         "{e}"
@@ -208,9 +206,7 @@ fn a_replay_into_a_running_graph_is_refused_unless_asked_for_and_never_for_its_c
             .unwrap()
     };
     // Not asked for: refused, saying how.
-    let o = replay(&["--topics", "learner/command"]);
-    assert!(!o.status.success());
-    let e = stderr(&o);
+    let e = failed(&replay(&["--topics", "learner/command"]));
     assert!(
         e.contains("a graph is running in domain") && e.contains("--into-running-graph"),
         "{e}"
@@ -335,16 +331,8 @@ fn the_estop_latches_until_released() {
     assert!(during > 0 && moving_after > 0, "{during} {moving_after}");
 
     // Nobody to stop: a clear error, not a silent success.
-    let o = reflex()
-        .args(["estop", "--domain", "no-such-graph-here"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("no safety supervisor"),
-        "{}",
-        stderr(&o)
-    );
+    let e = common::refused(reflex().args(["estop", "--domain", "no-such-graph-here"]));
+    assert!(e.contains("no safety supervisor"), "{e}");
 }
 
 #[test]

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use common::{Running, domain, reflex, stderr};
+use common::{Running, domain, failed, reflex, stderr};
 
 fn topic(args: &[&str]) -> Output {
     reflex().arg("topic").args(args).output().unwrap()
@@ -126,13 +126,15 @@ fn topic_commands_see_a_running_graph() {
     assert!(last["stats"]["max_s"].as_f64().unwrap() < 0.1);
 
     // A topic reflex does not define is named in the error.
-    let o = topic(&["echo", "trailer/stat", "--domain", &dom, "--count", "1"]);
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("unknown topic \"trailer/stat\""),
-        "{}",
-        stderr(&o)
-    );
+    let e = failed(&topic(&[
+        "echo",
+        "trailer/stat",
+        "--domain",
+        &dom,
+        "--count",
+        "1",
+    ]));
+    assert!(e.contains("unknown topic \"trailer/stat\""), "{e}");
 
     run.stop(Duration::from_secs(30));
 }

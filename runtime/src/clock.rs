@@ -121,7 +121,10 @@ mod tests {
         assert_eq!("lockstep".parse::<ClockMode>(), Ok(ClockMode::Lockstep));
         assert_eq!("realtime".parse::<ClockMode>(), Ok(ClockMode::Realtime));
         assert!("fast".parse::<ClockMode>().unwrap_err().contains("fast"));
-        assert_eq!(ClockMode::Realtime.as_str(), "realtime");
+        // `as_str` spells serde's names (graph files), for every variant.
+        for m in [ClockMode::Lockstep, ClockMode::Realtime] {
+            assert_eq!(serde_json::to_value(m).unwrap(), m.as_str());
+        }
     }
 
     #[test]

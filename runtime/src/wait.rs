@@ -338,6 +338,15 @@ mod tests {
             WaitStrategy::Events
         );
         assert!("busy".parse::<WaitStrategy>().unwrap_err().contains("busy"));
+        // `as_str` spells serde's names (graph files), for every variant.
+        for w in [
+            WaitStrategy::Events,
+            WaitStrategy::Futex,
+            WaitStrategy::Spin,
+        ] {
+            assert_eq!(serde_json::to_value(w).unwrap(), w.as_str());
+            assert_eq!(w.as_str().parse::<WaitStrategy>(), Ok(w));
+        }
     }
 
     #[test]

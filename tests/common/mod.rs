@@ -74,6 +74,23 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// The stderr of a command that must have failed (bad input, refused before anything
+/// starts); the test fails, showing what the command printed, if it succeeded.
+pub fn failed(o: &Output) -> String {
+    let e = stderr(o);
+    assert!(
+        !o.status.success(),
+        "expected a failure, got {}: {e}",
+        o.status
+    );
+    e
+}
+
+/// Runs `cmd`, which must fail, and returns its stderr ([`failed`]).
+pub fn refused(cmd: &mut Command) -> String {
+    failed(&cmd.output().unwrap())
+}
+
 /// A launched graph with its stderr lines arriving on a channel.
 pub struct Running {
     /// The launcher process.
