@@ -105,6 +105,12 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
             graph,
             "{r}"
         );
+        // On one core every tick hands the core from process to process.
+        let switches = r["loop_switches_per_tick"].as_f64();
+        assert_eq!(switches.is_some(), graph, "{r}");
+        if r["placement"] == "one-core" {
+            assert!(switches.is_some_and(|v| v >= 1.0), "{r}");
+        }
         let recorded = r["recorder"] == true;
         assert_eq!(
             r["recorder_cpu_us_per_message"]

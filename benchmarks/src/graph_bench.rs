@@ -179,20 +179,30 @@ pub struct LoopResult {
     /// CPU time of the loop processes (user and system) per tick, µs, median over the
     /// repetitions: what waiting costs the machine, which the steps/s do not show.
     pub loop_cpu_us_per_tick: Option<f64>,
+    /// Context switches of the loop processes per tick, median over the repetitions: on
+    /// one core a tick needs one per hand-off, and each one more is a turn given to a node
+    /// whose sample was not there yet.
+    pub loop_switches_per_tick: Option<f64>,
     /// The recorder's CPU time (all its threads) per message it recorded, µs, median
     /// over the repetitions: 1e6 / this is what one recorder core keeps up with.
     pub recorder_cpu_us_per_message: Option<f64>,
 }
 
-/// CPU per tick of the loop processes and, when it ran, the recorder's CPU per message
-/// recorded, both µs, from a run's summary; start-up not counted.
-fn cpu_costs(s: &RunSummary, recorder: &str) -> (f64, Option<f64>) {
-    let loop_cpu: f64 = s
-        .nodes
-        .iter()
-        .filter(|n| n.name != recorder)
-        .map(|n| n.cpu_running_s)
-        .sum();
+/// What a run's processes used, from its summary; start-up not counted.
+#[derive(Debug, Clone, Copy)]
+struct RunCosts {
+    /// CPU of the loop processes per tick, µs.
+    loop_cpu_us_per_tick: f64,
+    /// Context switches of the loop processes per tick.
+    loop_switches_per_tick: f64,
+    /// The recorder's CPU per message it recorded, µs, when it ran.
+    recorder_cpu_us_per_message: Option<f64>,
+}
+
+fn run_costs(s: &RunSummary, recorder: &str) -> RunCosts {
+    let loop_nodes = || s.nodes.iter().filter(|n| n.name != recorder);
+    let loop_cpu: f64 = loop_nodes().map(|n| n.cpu_running_s).sum();
+    let switches: u64 = loop_nodes().map(|n| n.context_switches_running).sum();
     // What the recorder recorded: the topics it subscribed to.
     let messages: u64 = s
         .topics
@@ -206,7 +216,12 @@ fn cpu_costs(s: &RunSummary, recorder: &str) -> (f64, Option<f64>) {
         .find(|n| n.name == recorder)
         .filter(|_| messages > 0)
         .map(|n| n.cpu_running_s * 1e6 / messages as f64);
-    (loop_cpu * 1e6 / s.ticks.max(1) as f64, rec)
+    let ticks = s.ticks.max(1) as f64;
+    RunCosts {
+        loop_cpu_us_per_tick: loop_cpu * 1e6 / ticks,
+        loop_switches_per_tick: switches as f64 / ticks,
+        recorder_cpu_us_per_message: rec,
+    }
 }
 
 /// The floors a lockstep tick is measured against, all on one core in the same run.
@@ -342,6 +357,7 @@ pub fn run_loop(
     let mut steps = vec![Vec::new(); configs.len()];
     let mut lost = vec![0u64; configs.len()];
     let mut loop_cpu = vec![Vec::new(); configs.len()];
+    let mut switches = vec![Vec::new(); configs.len()];
     let mut recorder_cpu = vec![Vec::new(); configs.len()];
     let mut in_process = Vec::new();
     let mut n = 0;
@@ -374,9 +390,10 @@ pub fn run_loop(
             let s = s?;
             steps[i].push(s.loop_steps_per_s);
             lost[i] += samples_lost(&s);
-            let (per_tick, per_message) = cpu_costs(&s, &bench.recorder.0);
-            loop_cpu[i].push(per_tick);
-            recorder_cpu[i].extend(per_message);
+            let costs = run_costs(&s, &bench.recorder.0);
+            loop_cpu[i].push(costs.loop_cpu_us_per_tick);
+            switches[i].push(costs.loop_switches_per_tick);
+            recorder_cpu[i].extend(costs.recorder_cpu_us_per_message);
             progress(&format!(
                 "run {}/{repetitions}, {}: {:.0} steps/s",
                 rep + 1,
@@ -390,25 +407,28 @@ pub fn run_loop(
         .iter()
         .zip(steps)
         .zip(lost)
-        .zip(loop_cpu.iter().zip(&recorder_cpu))
-        .map(|(((cfg, steps), lost), (loop_cpu, recorder_cpu))| {
-            let m = median(&steps);
-            let med = |v: &Vec<f64>| (!v.is_empty()).then(|| median(v));
-            LoopResult {
-                placement: Some(cfg.placement),
-                wait: Some(cfg.wait),
-                recorder: cfg.record,
-                live_sink: cfg.live,
-                contended: cfg.contended,
-                rrd_decimated: cfg.decimated,
-                steps_per_s: steps,
-                median_steps_per_s: m,
-                tick_us: 1e6 / m,
-                samples_lost: lost,
-                loop_cpu_us_per_tick: med(loop_cpu),
-                recorder_cpu_us_per_message: med(recorder_cpu),
-            }
-        })
+        .zip(loop_cpu.iter().zip(&switches).zip(&recorder_cpu))
+        .map(
+            |(((cfg, steps), lost), ((loop_cpu, switches), recorder_cpu))| {
+                let m = median(&steps);
+                let med = |v: &Vec<f64>| (!v.is_empty()).then(|| median(v));
+                LoopResult {
+                    placement: Some(cfg.placement),
+                    wait: Some(cfg.wait),
+                    recorder: cfg.record,
+                    live_sink: cfg.live,
+                    contended: cfg.contended,
+                    rrd_decimated: cfg.decimated,
+                    steps_per_s: steps,
+                    median_steps_per_s: m,
+                    tick_us: 1e6 / m,
+                    samples_lost: lost,
+                    loop_cpu_us_per_tick: med(loop_cpu),
+                    loop_switches_per_tick: med(switches),
+                    recorder_cpu_us_per_message: med(recorder_cpu),
+                }
+            },
+        )
         .collect();
     let m = median(&in_process);
     progress(&format!("in one process: {m:.0} steps/s"));
@@ -424,6 +444,7 @@ pub fn run_loop(
         tick_us: 1e6 / m,
         samples_lost: 0,
         loop_cpu_us_per_tick: None,
+        loop_switches_per_tick: None,
         recorder_cpu_us_per_message: None,
     });
     Ok(LoopReport {
@@ -556,12 +577,12 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);
     let mut out = format!(
         "CPU: {}. Trailer graph, lockstep, {} trials per run, median of {} runs (configurations alternating):\n\n\
-         | configuration | steps/s | µs per tick | ÷ one core, events | samples lost (all runs) | loop processes' CPU per tick, µs | recorder's CPU per message, µs |\n|---|---|---|---|---|---|---|\n",
+         | configuration | steps/s | µs per tick | ÷ one core, events | samples lost (all runs) | loop processes' CPU per tick, µs | loop processes' context switches per tick | recorder's CPU per message, µs |\n|---|---|---|---|---|---|---|---|\n",
         r.cpu, r.trials, r.repetitions
     );
     for x in &r.results {
         out.push_str(&format!(
-            "| {} | {:.0} | {:.2} | {:.2} | {} | {} | {} |\n",
+            "| {} | {:.0} | {:.2} | {:.2} | {} | {} | {} | {} |\n",
             loop_name(x),
             x.median_steps_per_s,
             x.tick_us,
@@ -573,6 +594,8 @@ pub fn loop_markdown(r: &LoopReport) -> String {
             },
             x.loop_cpu_us_per_tick
                 .map_or("–".into(), |v| format!("{v:.1}")),
+            x.loop_switches_per_tick
+                .map_or("–".into(), |v| format!("{v:.2}")),
             x.recorder_cpu_us_per_message
                 .map_or("–".into(), |v| format!("{v:.2}")),
         ));

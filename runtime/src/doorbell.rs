@@ -9,6 +9,12 @@
 //! looks at its queues, and sleeps in `FUTEX_WAIT` on the value it read, so a ring between
 //! the look and the sleep ends the sleep at once.
 //!
+//! The same page holds one turn slot per CPU ([`CoreTurns`]): the node that last began a
+//! spinning yield there. A spinning node learns from it that a peer on its core had a
+//! turn while it yielded, and its sample is still not there: it is ahead of its place in
+//! the core's yield rotation and sleeps on its bell, whose ring puts it right behind its
+//! publisher ([`crate::wait::Spun::OutOfTurn`]).
+//!
 //! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
 //! `exec` node in another language) do not ring. A futex wait therefore never sleeps
 //! longer than [`POLL`], and a node whose inputs have an `exec` publisher waits on events
@@ -21,7 +27,7 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::graph::Graph;
-use crate::wait::{SPIN_FOR, Spun, spin_pays, spin_until, termination_requested};
+use crate::wait::{CoreTurns, SPIN_FOR, Spun, spin_in_turn, spin_pays, termination_requested};
 
 /// Environment variable carrying the doorbell memfd's descriptor number to the nodes.
 pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
@@ -51,11 +57,32 @@ struct Bell {
     sleepers: AtomicU32,
 }
 
-/// The shared page of bells, one per node index.
+/// The page's first line: how many bells and turn slots follow.
+#[repr(C, align(64))]
+struct Layout {
+    bells: AtomicU32,
+    cpus: AtomicU32,
+}
+
+/// One CPU's turn slot: 1 + the index of the node that last began a spinning yield on it
+/// (0: none yet). Alone on its line: every yield on that CPU writes it.
+#[repr(C, align(64))]
+struct Turn {
+    node: AtomicU32,
+}
+
+const LINE: usize = 64;
+const _: () = assert!(size_of::<Bell>() == LINE && size_of::<Layout>() == LINE);
+const _: () = assert!(size_of::<Turn>() == LINE);
+
+/// The shared page of bells, one per node index, and of turn slots, one per CPU.
 #[derive(Debug)]
 pub struct Doorbells {
-    base: *const Bell,
-    len: usize,
+    base: *const u8,
+    /// Lines mapped.
+    lines: usize,
+    bells: usize,
+    cpus: usize,
     /// The memfd, kept open by the launcher for the children it starts.
     fd: OwnedFd,
 }
@@ -65,13 +92,13 @@ unsafe impl Send for Doorbells {}
 // SAFETY: as above.
 unsafe impl Sync for Doorbells {}
 
-fn map(fd: &OwnedFd, len: usize) -> std::io::Result<*const Bell> {
+fn map(fd: &OwnedFd, lines: usize) -> std::io::Result<*const u8> {
     // SAFETY: a shared mapping of the whole memfd, checked for failure; it is unmapped
-    // in Drop and only accessed as `len` aligned `Bell`s of atomics.
+    // in Drop and only accessed as aligned 64-byte lines of atomics.
     let ptr = unsafe {
         libc::mmap(
             core::ptr::null_mut(),
-            len * size_of::<Bell>(),
+            lines * LINE,
             libc::PROT_READ | libc::PROT_WRITE,
             libc::MAP_SHARED,
             fd.as_raw_fd(),
@@ -84,11 +111,18 @@ fn map(fd: &OwnedFd, len: usize) -> std::io::Result<*const Bell> {
     Ok(ptr.cast())
 }
 
+/// The CPUs the kernel may ever run this machine's tasks on (configured, not only online).
+fn possible_cpus() -> usize {
+    // SAFETY: sysconf has no preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
 impl Doorbells {
     /// Makes the bells of a graph of `nodes` nodes (the launcher). The memfd is inherited
     /// by every child: pass [`Doorbells::env_value`] in [`DOORBELLS_ENV`].
     pub fn create(nodes: usize) -> std::io::Result<Self> {
-        let len = nodes.max(1);
+        let (bells, cpus) = (nodes.max(1), possible_cpus());
         // SAFETY: a plain memfd_create; without MFD_CLOEXEC, so children inherit it.
         let raw = unsafe { libc::memfd_create(c"reflex-doorbells".as_ptr(), 0) };
         if raw < 0 {
@@ -96,13 +130,22 @@ impl Doorbells {
         }
         // SAFETY: a descriptor just returned to us, owned from here on.
         let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+        let lines = 1 + bells + cpus;
         // SAFETY: sizing the memfd we own; zero-filled by the kernel.
-        if unsafe { libc::ftruncate(fd.as_raw_fd(), (len * size_of::<Bell>()) as libc::off_t) } < 0
-        {
+        if unsafe { libc::ftruncate(fd.as_raw_fd(), (lines * LINE) as libc::off_t) } < 0 {
             return Err(std::io::Error::last_os_error());
         }
-        let base = map(&fd, len)?;
-        Ok(Self { base, len, fd })
+        let base = map(&fd, lines)?;
+        let made = Self {
+            base,
+            lines,
+            bells,
+            cpus,
+            fd,
+        };
+        made.layout().bells.store(bells as u32, Ordering::SeqCst);
+        made.layout().cpus.store(cpus as u32, Ordering::SeqCst);
+        Ok(made)
     }
 
     /// The value of [`DOORBELLS_ENV`] for the children: the descriptor number.
@@ -127,19 +170,51 @@ impl Doorbells {
         if unsafe { libc::fstat(raw, &mut st) } < 0 {
             return None;
         }
-        let len = st.st_size as usize / size_of::<Bell>();
-        if len == 0 {
+        let lines = st.st_size as usize / LINE;
+        if lines == 0 {
             return None;
         }
         // SAFETY: the launcher's memfd, inherited; this process owns its copy of it.
         let fd = unsafe { OwnedFd::from_raw_fd(raw) };
-        let base = map(&fd, len).ok()?;
-        Some(Self { base, len, fd })
+        let base = map(&fd, lines).ok()?;
+        let mut found = Self {
+            base,
+            lines,
+            bells: 0,
+            cpus: 0,
+            fd,
+        };
+        let (bells, cpus) = (
+            found.layout().bells.load(Ordering::SeqCst) as usize,
+            found.layout().cpus.load(Ordering::SeqCst) as usize,
+        );
+        // A page that does not hold what its first line says is not used at all.
+        (1 + bells + cpus <= lines).then(|| {
+            (found.bells, found.cpus) = (bells, cpus);
+            found
+        })
+    }
+
+    fn layout(&self) -> &Layout {
+        // SAFETY: the first line of the mapping, which lives as long as self.
+        unsafe { &*self.base.cast::<Layout>() }
     }
 
     fn bell(&self, node: u32) -> Option<&Bell> {
-        // SAFETY: in bounds, inside the mapping that lives as long as self.
-        ((node as usize) < self.len).then(|| unsafe { &*self.base.add(node as usize) })
+        let i = node as usize;
+        // SAFETY: in bounds (line 1 + i of the mapping), which lives as long as self.
+        (i < self.bells).then(|| unsafe { &*self.base.add((1 + i) * LINE).cast::<Bell>() })
+    }
+
+    fn turn(&self, cpu: usize) -> Option<&Turn> {
+        // SAFETY: in bounds (after the bells), inside the mapping that lives as long as self.
+        (cpu < self.cpus)
+            .then(|| unsafe { &*self.base.add((1 + self.bells + cpu) * LINE).cast::<Turn>() })
+    }
+
+    /// Node `node`'s view of the turn slots.
+    pub fn turns(&self, node: u32) -> NodeTurns<'_> {
+        NodeTurns { bells: self, node }
     }
 
     /// Rings node `node`'s bell: wakes it if it sleeps on it.
@@ -180,10 +255,42 @@ impl Doorbells {
     }
 }
 
+/// One node's use of the turn slots ([`CoreTurns`]).
+#[derive(Debug, Clone, Copy)]
+pub struct NodeTurns<'a> {
+    bells: &'a Doorbells,
+    node: u32,
+}
+
+fn current_cpu() -> Option<usize> {
+    // SAFETY: no preconditions; glibc answers from rseq or the vDSO, without a system call.
+    usize::try_from(unsafe { libc::sched_getcpu() }).ok()
+}
+
+impl CoreTurns for NodeTurns<'_> {
+    fn claim(&self) -> Option<usize> {
+        let cpu = current_cpu()?;
+        self.bells
+            .turn(cpu)?
+            .node
+            .store(self.node + 1, Ordering::Relaxed);
+        Some(cpu)
+    }
+
+    fn taken(&self, cpu: usize) -> bool {
+        // Moved to another CPU: whoever ran on this one says nothing about the order there.
+        current_cpu() == Some(cpu)
+            && self
+                .bells
+                .turn(cpu)
+                .is_some_and(|t| t.node.load(Ordering::Relaxed) != self.node + 1)
+    }
+}
+
 impl Drop for Doorbells {
     fn drop(&mut self) {
         // SAFETY: the mapping made in `map`, no longer referenced.
-        unsafe { libc::munmap(self.base as *mut libc::c_void, self.len * size_of::<Bell>()) };
+        unsafe { libc::munmap(self.base as *mut libc::c_void, self.lines * LINE) };
     }
 }
 
@@ -208,6 +315,9 @@ fn futex(word: &AtomicU32, op: libc::c_int, value: u32, timeout: Option<Duration
 pub struct DoorbellRoute {
     bells: Doorbells,
     subscribers: BTreeMap<String, Vec<u32>>,
+    /// The nodes whose spins watch their core's turn slot
+    /// ([`Graph::fed_from_own_core`]).
+    turn_takers: Vec<u32>,
 }
 
 static ROUTE: OnceLock<DoorbellRoute> = OnceLock::new();
@@ -244,7 +354,15 @@ pub fn install(graph: &Graph) -> bool {
             (t.name.clone(), nodes)
         })
         .collect();
-    let _ = ROUTE.set(DoorbellRoute { bells, subscribers });
+    let turn_takers = (0..graph.nodes().len())
+        .filter(|&i| graph.fed_from_own_core(i))
+        .map(|i| i as u32)
+        .collect();
+    let _ = ROUTE.set(DoorbellRoute {
+        bells,
+        subscribers,
+        turn_takers,
+    });
     true
 }
 
@@ -281,7 +399,9 @@ pub(crate) fn wait(node: u32, ready: impl FnMut() -> bool, deadline: Option<Inst
 }
 
 /// `wait = "spin"`: yields for [`SPIN_FOR`], then sleeps on node `node`'s doorbell; sleeps
-/// at once while the node's core is contested ([`crate::wait::spin_pays`]).
+/// at once while the node's core is contested ([`crate::wait::spin_pays`]); and a node fed
+/// from its own core ([`Graph::fed_from_own_core`]) as soon as a peer there had a turn
+/// before its sample came ([`Spun::OutOfTurn`]).
 pub(crate) fn spin_then_sleep(
     node: u32,
     mut ready: impl FnMut() -> bool,
@@ -291,16 +411,20 @@ pub(crate) fn spin_then_sleep(
     if !spin_pays(now) {
         return wait(node, ready, deadline);
     }
-    let spin_end = now + SPIN_FOR;
-    let spun = spin_until(
-        &mut ready,
-        Some(deadline.map_or(spin_end, |d| d.min(spin_end))),
-    );
+    let spin_end = Some(deadline.map_or(now + SPIN_FOR, |d| d.min(now + SPIN_FOR)));
+    let spun = match ROUTE.get() {
+        Some(r) if r.turn_takers.contains(&node) => {
+            spin_in_turn(&mut ready, spin_end, &r.bells.turns(node))
+        }
+        _ => spin_in_turn(&mut ready, spin_end, &crate::wait::NoTurns),
+    };
     match spun {
-        Spun::Deadline | Spun::Contested if deadline.is_none_or(|d| Instant::now() < d) => {
+        Spun::Deadline | Spun::Contested | Spun::OutOfTurn
+            if deadline.is_none_or(|d| Instant::now() < d) =>
+        {
             wait(node, ready, deadline)
         }
-        Spun::Contested => Spun::Deadline,
+        Spun::Contested | Spun::OutOfTurn => Spun::Deadline,
         other => other,
     }
 }
@@ -355,6 +479,27 @@ mod tests {
         flag.store(true, Ordering::SeqCst);
         bells.ring(2);
         assert_eq!(waiter.join().unwrap(), Spun::Ready);
+    }
+
+    #[test]
+    fn a_turn_slot_tells_a_node_that_a_peer_began_a_yield_on_its_core() {
+        // Both "nodes" on this thread, pinned: the same CPU for each claim.
+        let cpu = crate::node::online_cpus() - 1;
+        crate::node::pin_to_cpus(&[cpu]).unwrap();
+        let bells = Doorbells::create(3).unwrap();
+        let (a, b) = (bells.turns(0), bells.turns(2));
+        assert_eq!(a.claim(), Some(cpu));
+        assert!(!a.taken(cpu), "its own claim is not a peer's");
+        assert_eq!(b.claim(), Some(cpu));
+        assert!(a.taken(cpu));
+        assert!(!b.taken(cpu));
+        // Another CPU's slot says nothing about this one.
+        assert!(!a.taken(cpu + 1));
+        // The bells and the turn slots do not overlap.
+        bells.ring(0);
+        bells.ring(2);
+        assert!(a.taken(cpu) && !b.taken(cpu));
+        assert_eq!(bells.bell(2).unwrap().rung.load(Ordering::SeqCst), 1);
     }
 
     #[test]

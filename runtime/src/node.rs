@@ -127,6 +127,13 @@ pub struct NodeStats {
     /// The part of [`cpu_s`](Self::cpu_s) spent before it reported ready (start-up).
     #[serde(default)]
     pub cpu_at_ready_s: f64,
+    /// Context switches of the process (voluntary and involuntary, all its threads) when
+    /// it wrote its stats: on a shared core, how many times the core changed hands.
+    #[serde(default)]
+    pub context_switches: u64,
+    /// The part of [`context_switches`](Self::context_switches) before it reported ready.
+    #[serde(default)]
+    pub context_switches_at_ready: u64,
     /// Written as the process exited. `false`: a snapshot taken while it ran (at most
     /// [`STATS_EVERY`] old), all that is left of a process that was killed.
     #[serde(default)]
@@ -134,6 +141,14 @@ pub struct NodeStats {
 }
 
 impl NodeStats {
+    /// Records what the process has used so far ([`process_usage`]) and its peak RSS.
+    fn record_usage(&mut self) {
+        let used = process_usage();
+        self.peak_rss_kib = peak_rss_kib().unwrap_or(0);
+        self.cpu_s = used.cpu_s;
+        self.context_switches = used.context_switches;
+    }
+
     /// Records that `tick` was handled, counting out-of-order ticks.
     pub fn tick(&mut self, tick: u64) {
         if let Some(last) = self.last_tick {
@@ -388,7 +403,9 @@ impl NodeContext {
             }
             self.stats.scheduling = crate::realtime::scheduling_of(0);
         }
-        self.stats.cpu_at_ready_s = cpu_seconds();
+        let used = process_usage();
+        self.stats.cpu_at_ready_s = used.cpu_s;
+        self.stats.context_switches_at_ready = used.context_switches;
         self.report(LifecycleState::Ready)
     }
 
@@ -513,8 +530,7 @@ impl NodeContext {
         self.leave_loop();
         let s = &self.status;
         self.stats.record_publisher(s);
-        self.stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
-        self.stats.cpu_s = cpu_seconds();
+        self.stats.record_usage();
         crate::doorbell::record(&mut self.stats.counters);
         crate::wait::record(&mut self.stats.counters);
         self.stats.at_exit = true;
@@ -522,17 +538,29 @@ impl NodeContext {
     }
 }
 
-/// CPU time this process has used, user and system over all its threads, seconds.
-pub fn cpu_seconds() -> f64 {
+/// What this process has used so far, over all its threads (`getrusage`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ProcessUsage {
+    /// CPU time, user and system, seconds.
+    pub cpu_s: f64,
+    /// Context switches, voluntary and involuntary.
+    pub context_switches: u64,
+}
+
+/// This process's [`ProcessUsage`]; zero where the kernel refuses to say.
+pub fn process_usage() -> ProcessUsage {
     let mut u = core::mem::MaybeUninit::<libc::rusage>::zeroed();
     // SAFETY: getrusage fills the struct it is given; RUSAGE_SELF is always valid.
     if unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) } != 0 {
-        return 0.0;
+        return ProcessUsage::default();
     }
     // SAFETY: initialised by the successful call above (and zeroed before it).
     let u = unsafe { u.assume_init() };
     let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    secs(u.ru_utime) + secs(u.ru_stime)
+    ProcessUsage {
+        cpu_s: secs(u.ru_utime) + secs(u.ru_stime),
+        context_switches: (u.ru_nvcsw.max(0) + u.ru_nivcsw.max(0)) as u64,
+    }
 }
 
 /// This process's peak resident set size, KiB (`VmHWM` in `/proc/self/status`); `None`
@@ -643,8 +671,7 @@ impl StatsSnapshots {
                 }
                 let mut failed = false;
                 for mut stats in rx {
-                    stats.peak_rss_kib = peak_rss_kib().unwrap_or(0);
-                    stats.cpu_s = cpu_seconds();
+                    stats.record_usage();
                     // A full disk costs the snapshot, never the node; said once.
                     if let Err(e) = write_stats_file_via(&run_dir, &stats, "snapshot.tmp") {
                         if !failed {

@@ -55,6 +55,10 @@ pub struct NodeRecord {
     /// without its start-up.
     #[serde(default)]
     pub cpu_running_s: f64,
+    /// The process's context switches after it reported ready, summed over its
+    /// incarnations: divided by the ticks, how often a tick hands a shared core over.
+    #[serde(default)]
+    pub context_switches_running: u64,
     /// Where its counters come from: `exit` (the stats file it wrote as it exited),
     /// `snapshot` (the last one it wrote while running: it was killed, and its counts stop
     /// up to a second short) or `none` (it left no stats file).

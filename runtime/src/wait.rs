@@ -8,7 +8,10 @@
 //! core the core goes to whichever process has work, and a sample is seen as soon as its
 //! reader runs; on a core of its own, it is seen at once. Once it has been idle for
 //! [`SPIN_FOR`] it sleeps on its doorbell, so a held graph (by the recorder, or a
-//! learner's long update) does not burn a core. `reflex bench loop` measures all three.
+//! learner's long update) does not burn a core; and once a yield gave its core to a peer
+//! before its sample came, it sleeps on its doorbell too, which puts the core's rotation
+//! of spinners in the graph's data-flow order ([`CoreTurns`]). `reflex bench loop`
+//! measures all three.
 //!
 //! Lockstep spins by default. Realtime always waits on events: its clock waits on a timer,
 //! which only a wait set can, and its nodes run at `SCHED_FIFO`, where a yield gives the
@@ -139,12 +142,17 @@ fn uncontested() {
     });
 }
 
-/// Adds `spins_contested` (late yields, each a back-off from spinning, [`Contention`]) to
-/// a node's counters, if there were any.
+/// Adds `spins_contested` (late yields, each a back-off from spinning, [`Contention`]) and
+/// `spins_out_of_turn` ([`Spun::OutOfTurn`]) to a node's counters, if there were any.
 pub fn record(counters: &mut std::collections::BTreeMap<String, u64>) {
-    let n = CONTESTED.load(Ordering::Relaxed);
-    if n > 0 {
-        counters.insert("spins_contested".into(), n);
+    for (name, n) in [
+        ("spins_contested", &CONTESTED),
+        ("spins_out_of_turn", &OUT_OF_TURN),
+    ] {
+        let n = n.load(Ordering::Relaxed);
+        if n > 0 {
+            counters.insert(name.into(), n);
+        }
     }
 }
 
@@ -280,17 +288,66 @@ pub enum Spun {
     /// A yield came back [`LATE_YIELD`] late without the sample: the core is contested,
     /// and the caller should sleep instead ([`Contention`]).
     Contested,
+    /// Another of the graph's nodes had a turn on this core while this one yielded, and
+    /// the sample is still not there ([`CoreTurns`]): the caller should sleep until its
+    /// publisher wakes it.
+    OutOfTurn,
 }
+
+/// Which of the graph's nodes last had each core, for a spinning node to learn whether a
+/// yield gave its core to a peer.
+///
+/// On one core a yield hands the core to the next runnable process in a fixed rotation:
+/// the scheduler keeps the order in which the spinners came, and yields do not change it.
+/// When that order is not the graph's data flow, a node often gets its turn before its
+/// sample, and a tick of the four-process trailer loop takes 8 or 12 context switches
+/// instead of 4 (`perf record -e sched:sched_switch`, 2026-12-17). A node that got a turn
+/// too early leaves the rotation: it sleeps on its doorbell, and its publisher's ring puts
+/// it back right behind the publisher, where it stays. After a few such sleeps the order
+/// is the data flow's, whatever it was.
+pub trait CoreTurns {
+    /// Marks this node as the last to begin a yield on its CPU; the CPU, if known.
+    fn claim(&self) -> Option<usize>;
+    /// Whether another node began a yield on `cpu` since this one's [`CoreTurns::claim`].
+    fn taken(&self, cpu: usize) -> bool;
+}
+
+/// No turn slots (a node started without the launcher's page): no [`Spun::OutOfTurn`].
+#[derive(Debug, Clone, Copy)]
+pub struct NoTurns;
+
+impl CoreTurns for NoTurns {
+    fn claim(&self) -> Option<usize> {
+        None
+    }
+    fn taken(&self, _: usize) -> bool {
+        false
+    }
+}
+
+/// Spins that ended [`Spun::OutOfTurn`] in this process.
+static OUT_OF_TURN: AtomicU64 = AtomicU64::new(0);
 
 /// Polls `ready` until it holds, `deadline` passes, the core turns out to be contested
 /// ([`Contention`]) or the process is asked to stop, yielding the core between looks.
 /// [`crate::doorbell::spin_then_sleep`] bounds it.
-pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
+pub fn spin_until(ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spun {
+    spin_in_turn(ready, deadline, &NoTurns)
+}
+
+/// [`spin_until`], which also ends [`Spun::OutOfTurn`] when a yield gave the core to
+/// another of the graph's nodes and `ready` still says no ([`CoreTurns`]).
+pub fn spin_in_turn(
+    mut ready: impl FnMut() -> bool,
+    deadline: Option<Instant>,
+    turns: &impl CoreTurns,
+) -> Spun {
     let mut before = Instant::now();
     loop {
         // Yield before the first look: the sample this node waits for comes from another
         // process, which has not run yet; and an input the node leaves unread cannot make
         // the wait a hot loop that keeps the core from everyone else.
+        let claimed = turns.claim();
         let _ = nix::sched::sched_yield();
         let now = Instant::now();
         // Late even if the sample is there now: on a shared core the loop's other
@@ -312,6 +369,10 @@ pub fn spin_until(mut ready: impl FnMut() -> bool, deadline: Option<Instant>) ->
         }
         if late {
             return Spun::Contested;
+        }
+        if claimed.is_some_and(|cpu| turns.taken(cpu)) {
+            OUT_OF_TURN.fetch_add(1, Ordering::Relaxed);
+            return Spun::OutOfTurn;
         }
         before = now;
         if deadline.is_some_and(|d| now >= d) {
@@ -398,6 +459,48 @@ mod tests {
             CONTENTION.with(|c| c.get().backoff) == Duration::ZERO
         });
         assert!(forgotten);
+    }
+
+    /// Turn slots that say a peer always had the core meanwhile, and count the claims.
+    struct PeerAlwaysRan(core::cell::Cell<u32>);
+
+    impl CoreTurns for PeerAlwaysRan {
+        fn claim(&self) -> Option<usize> {
+            self.0.set(self.0.get() + 1);
+            Some(0)
+        }
+        fn taken(&self, cpu: usize) -> bool {
+            cpu == 0
+        }
+    }
+
+    #[test]
+    fn a_spin_whose_core_went_to_a_peer_ends_out_of_turn_unless_its_sample_came() {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let peer = PeerAlwaysRan(core::cell::Cell::new(0));
+        let r = loop {
+            match spin_in_turn(|| false, Some(deadline), &peer) {
+                // A late yield on a loaded machine comes first.
+                Spun::Contested => continue,
+                other => break other,
+            }
+        };
+        assert_eq!(r, Spun::OutOfTurn);
+        assert!(OUT_OF_TURN.load(Ordering::Relaxed) >= 1);
+        let mut counters = std::collections::BTreeMap::new();
+        record(&mut counters);
+        assert!(counters["spins_out_of_turn"] >= 1);
+        // The sample is there: the turn was the node's own.
+        assert_eq!(spin_in_turn(|| true, None, &peer), Spun::Ready);
+        // Without turn slots a spin only ends at its deadline.
+        let t = Instant::now();
+        let r = loop {
+            match spin_in_turn(|| false, Some(t + SPIN_FOR), &NoTurns) {
+                Spun::Contested => continue,
+                other => break other,
+            }
+        };
+        assert_eq!(r, Spun::Deadline);
     }
 
     #[test]

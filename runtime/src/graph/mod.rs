@@ -532,6 +532,34 @@ impl Graph {
         chosen
     }
 
+    /// Whether node `index` and every graph node that publishes one of its inputs are
+    /// pinned to one and the same CPU (publishers outside the graph, the launcher and
+    /// operators, and background nodes do not count). There a spinning node that gets a
+    /// turn before its sample is ahead of its publisher in the core's rotation, and sleeps
+    /// until it rings ([`crate::wait::CoreTurns`]); a node fed from another core only
+    /// ever waits for that core, and gives its own to its neighbours meanwhile.
+    pub fn fed_from_own_core(&self, index: usize) -> bool {
+        let cpu_of = |i: usize| {
+            self.file
+                .nodes
+                .get(i)
+                .and_then(|n| n.cpu.as_ref())
+                .map(|c| *c.get_ref())
+        };
+        let (Some(me), Some(cpu)) = (self.node_name(index), cpu_of(index)) else {
+            return false;
+        };
+        let mut feeders = self
+            .topics
+            .iter()
+            .filter(|t| t.subscribers.iter().any(|s| s == me))
+            .flat_map(|t| &t.publishers)
+            .filter_map(|p| self.file.nodes.iter().position(|n| n.name() == p))
+            .filter(|&i| i != index && !self.is_background(i))
+            .peekable();
+        feeders.peek().is_some() && feeders.all(|i| cpu_of(i) == Some(cpu))
+    }
+
     fn has_exec_publisher(&self, index: usize) -> bool {
         let Some(me) = self.node_name(index) else {
             return false;
@@ -1641,6 +1669,28 @@ role = "bridge"
             .unwrap_err();
         assert_eq!(e.field, "toml");
         assert!(e.message.contains("busy"), "{e}");
+    }
+
+    #[test]
+    fn a_node_is_fed_from_its_own_core_when_it_and_its_publishers_share_one_cpu() {
+        let pinned = |cpus: [usize; 3]| {
+            let mut text = GOOD.to_string();
+            for (role, cpu) in ["sim", "supervisor", "bridge"].iter().zip(cpus) {
+                text = text.replace(
+                    &format!("role = \"{role}\"\n"),
+                    &format!("role = \"{role}\"\ncpu = {cpu}\n"),
+                );
+            }
+            let g = parse_str(&text).unwrap();
+            [0, 1, 2].map(|i| g.fed_from_own_core(i))
+        };
+        // Unpinned: nobody knows where its publishers run.
+        let g = parse_str(GOOD).unwrap();
+        assert_eq!([0, 1, 2].map(|i| g.fed_from_own_core(i)), [false; 3]);
+        assert_eq!(pinned([0, 0, 0]), [true; 3]);
+        // sim ← bridge (CPU 1), sup ← sim (CPU 0), bridge (CPU 1) ← sup (CPU 0).
+        assert_eq!(pinned([0, 0, 1]), [false, true, false]);
+        assert_eq!(pinned([1, 0, 1]), [true, false, false]);
     }
 
     #[test]

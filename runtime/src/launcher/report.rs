@@ -53,6 +53,9 @@ pub(super) fn build_summary(
                 peak_rss_kib: s.peak_rss_kib,
                 cpu_s: s.cpu_s,
                 cpu_running_s: s.cpu_s - s.cpu_at_ready_s,
+                context_switches_running: s
+                    .context_switches
+                    .saturating_sub(s.context_switches_at_ready),
                 stats: match stats_of {
                     None => "none",
                     Some(s) if s.at_exit => "exit",
@@ -139,6 +142,8 @@ fn merge_incarnations(all: Vec<NodeStats>) -> Option<NodeStats> {
         merged.peak_rss_kib = merged.peak_rss_kib.max(s.peak_rss_kib);
         merged.cpu_s += s.cpu_s;
         merged.cpu_at_ready_s += s.cpu_at_ready_s;
+        merged.context_switches += s.context_switches;
+        merged.context_switches_at_ready += s.context_switches_at_ready;
         merged.last_tick = s.last_tick.or(merged.last_tick);
         merged.at_exit = s.at_exit;
         if s.loop_steps_per_s > 0.0 {
