@@ -461,12 +461,11 @@ mod tests {
         assert!(forgotten);
     }
 
-    /// Turn slots that say a peer always had the core meanwhile, and count the claims.
-    struct PeerAlwaysRan(core::cell::Cell<u32>);
+    /// Turn slots that say a peer always had the core meanwhile.
+    struct PeerAlwaysRan;
 
     impl CoreTurns for PeerAlwaysRan {
         fn claim(&self) -> Option<usize> {
-            self.0.set(self.0.get() + 1);
             Some(0)
         }
         fn taken(&self, cpu: usize) -> bool {
@@ -477,7 +476,7 @@ mod tests {
     #[test]
     fn a_spin_whose_core_went_to_a_peer_ends_out_of_turn_unless_its_sample_came() {
         let deadline = Instant::now() + Duration::from_secs(10);
-        let peer = PeerAlwaysRan(core::cell::Cell::new(0));
+        let peer = PeerAlwaysRan;
         let r = loop {
             match spin_in_turn(|| false, Some(deadline), &peer) {
                 // A late yield on a loaded machine comes first.
