@@ -134,10 +134,13 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         ("handoff_futex", 2),
         ("ring_yield", 4),
         ("ring_futex", 4),
+        ("ring_yield_reversed", 4),
     ] {
         assert!(b[key]["p50_us"].as_f64().unwrap() > 0.0, "{key}: {b}");
         assert_eq!(b[key]["processes"], processes, "{key}: {b}");
     }
+    assert_eq!(b["ring_yield_reversed"]["fork_order"], "reversed", "{b}");
+    assert_eq!(b["ring_yield"]["fork_order"], "token", "{b}");
 
     let rt: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("realtime.json")).unwrap()).unwrap();

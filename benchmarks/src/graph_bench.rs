@@ -14,7 +14,7 @@ use reflex_runtime::summary::RunSummary;
 
 use reflex_runtime::wait::WaitStrategy;
 
-use crate::handoff::{self, HandoffResult, HandoffWait};
+use crate::handoff::{self, ForkOrder, HandoffResult, HandoffWait};
 use crate::hop::{BenchError, BenchSample, HopArgs, Transport, quantile};
 
 /// What a graph benchmark needs from the binary: its roles, itself (the node binary),
@@ -234,6 +234,9 @@ pub struct LoopBaselines {
     /// A token going round a ring of as many processes as the loop has, yielding: a
     /// yield may go to a process whose turn it is not, as in the loop.
     pub ring_yield: HandoffResult,
+    /// The same ring yielding, its peers forked against the token's order: what a loop
+    /// pays whose nodes' rotation on the core is not its data flow's.
+    pub ring_yield_reversed: HandoffResult,
     /// The same ring, each process sleeping on its own futex word.
     pub ring_futex: HandoffResult,
     /// Raw iceoryx2 one-way hop of the 1 KiB typed sample, event wake-up, p50 µs.
@@ -484,6 +487,12 @@ pub fn measure_baselines(
             handoff_futex: handoff::measure(HandoffWait::Futex, round_trips)?,
             ring_yield: handoff::measure_ring(HandoffWait::Yield, LOOP_PROCESSES, round_trips)?,
             ring_futex: handoff::measure_ring(HandoffWait::Futex, LOOP_PROCESSES, round_trips)?,
+            ring_yield_reversed: handoff::measure_ring_forked(
+                HandoffWait::Yield,
+                LOOP_PROCESSES,
+                round_trips,
+                ForkOrder::Reversed,
+            )?,
             iceoryx2_typed_us: hop(Transport::Iceoryx2Typed, size_of::<BenchSample>())?,
             iceoryx2_64_us: hop(Transport::Iceoryx2, 64)?,
             iceoryx2_spin_64_us: hop(Transport::Iceoryx2Spin, 64)?,
@@ -603,11 +612,12 @@ pub fn loop_markdown(r: &LoopReport) -> String {
     let b = &r.baselines;
     out.push_str(&format!(
         "\nFloors, one core, same run (one-way, p50 µs): shared-word hand-off with `sched_yield` {:.2}, with futex wait/wake {:.2}; \
-         a ring of {LOOP_PROCESSES} processes, per hand-off, yielding {:.2}, on futexes {:.2}; \
+         a ring of {LOOP_PROCESSES} processes, per hand-off, yielding {:.2} (forked against the token's order {:.2}), on futexes {:.2}; \
          iceoryx2 64 B with event {:.2}, yield-spinning {:.2}; Unix socket 64 B {:.2}; iceoryx2 1 KiB typed sample with event {:.2}.\n",
         b.handoff_yield.p50_us,
         b.handoff_futex.p50_us,
         b.ring_yield.p50_us,
+        b.ring_yield_reversed.p50_us,
         b.ring_futex.p50_us,
         b.iceoryx2_64_us,
         b.iceoryx2_spin_64_us,

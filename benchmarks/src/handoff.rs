@@ -33,6 +33,18 @@ impl HandoffWait {
     }
 }
 
+/// The order a ring's peers are forked in. On one core the scheduler's yield rotation
+/// keeps the order in which the waiters first came, so it decides how many waiters a
+/// yield passes before the one whose turn it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ForkOrder {
+    /// In the token's order: each yield goes to the next holder.
+    Token,
+    /// Against it, as a lockstep graph's nodes may come up.
+    Reversed,
+}
+
 /// One hand-off measurement.
 #[derive(Debug, Clone, Serialize)]
 pub struct HandoffResult {
@@ -40,6 +52,8 @@ pub struct HandoffResult {
     pub wait: HandoffWait,
     /// Processes in the ring the token went round (2: a plain hand-off).
     pub processes: usize,
+    /// The order the peers were forked in.
+    pub fork_order: ForkOrder,
     /// Laps of the ring timed.
     pub round_trips: usize,
     /// Median time of one hand-off (a lap over the processes), µs.
@@ -163,6 +177,16 @@ pub fn measure_ring(
     processes: usize,
     laps: usize,
 ) -> Result<HandoffResult, BenchError> {
+    measure_ring_forked(how, processes, laps, ForkOrder::Token)
+}
+
+/// [`measure_ring`] with the peers forked in `order`.
+pub fn measure_ring_forked(
+    how: HandoffWait,
+    processes: usize,
+    laps: usize,
+    order: ForkOrder,
+) -> Result<HandoffResult, BenchError> {
     if !(2..=MAX_PROCESSES).contains(&processes) {
         return Err(BenchError::Argument(format!(
             "a hand-off ring needs 2 to {MAX_PROCESSES} processes, not {processes}"
@@ -180,7 +204,11 @@ pub fn measure_ring(
     let shared = SharedWords::map()?;
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut children = Vec::new();
-    for k in 1..n {
+    let peers: Vec<u32> = match order {
+        ForkOrder::Token => (1..n).collect(),
+        ForkOrder::Reversed => (1..n).rev().collect(),
+    };
+    for k in peers {
         // SAFETY: see above; the child never returns into Rust code that could allocate.
         let child = unsafe { libc::fork() };
         if child < 0 {
@@ -231,6 +259,7 @@ pub fn measure_ring(
     Ok(HandoffResult {
         wait: how,
         processes,
+        fork_order: order,
         round_trips: laps,
         p50_us: quantile(&per_handoff, 0.5),
         p99_us: quantile(&per_handoff, 0.99),
@@ -278,6 +307,8 @@ mod tests {
             assert_eq!((r.processes, r.round_trips), (4, 100));
             assert!(r.p50_us > 0.0 && r.p50_us <= r.p99_us, "{r:?}");
         }
+        let r = measure_ring_forked(HandoffWait::Yield, 4, 100, ForkOrder::Reversed).unwrap();
+        assert_eq!((r.fork_order, r.round_trips), (ForkOrder::Reversed, 100));
         let e = measure_ring(HandoffWait::Yield, 1, 10).unwrap_err();
         assert!(e.to_string().contains("not 1"), "{e}");
         // More tickets than a u32 holds: refused before anything is forked.
