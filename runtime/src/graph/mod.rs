@@ -550,31 +550,24 @@ impl Graph {
             return false;
         };
         let mut feeders = self
-            .topics
-            .iter()
-            .filter(|t| t.subscribers.iter().any(|s| s == me))
-            .flat_map(|t| &t.publishers)
-            .filter_map(|p| self.file.nodes.iter().position(|n| n.name() == p))
+            .feeders(me)
             .filter(|&i| i != index && !self.is_background(i))
             .peekable();
         feeders.peek().is_some() && feeders.all(|i| cpu_of(i) == Some(cpu))
     }
 
-    fn has_exec_publisher(&self, index: usize) -> bool {
-        let Some(me) = self.node_name(index) else {
-            return false;
-        };
-        let is_exec = |name: &str| {
-            self.file
-                .nodes
-                .iter()
-                .position(|n| n.name() == name)
-                .is_some_and(|i| self.role_of(i).is_none())
-        };
+    /// The graph nodes that publish a topic node `me` subscribes to, once per topic.
+    fn feeders<'g>(&'g self, me: &'g str) -> impl Iterator<Item = usize> + 'g {
         self.topics
             .iter()
-            .filter(|t| t.subscribers.iter().any(|s| s == me))
-            .any(|t| t.publishers.iter().any(|p| is_exec(p)))
+            .filter(move |t| t.subscribers.iter().any(|s| s == me))
+            .flat_map(|t| &t.publishers)
+            .filter_map(|p| self.file.nodes.iter().position(|n| n.name() == p))
+    }
+
+    fn has_exec_publisher(&self, index: usize) -> bool {
+        self.node_name(index)
+            .is_some_and(|me| self.feeders(me).any(|i| self.role_of(i).is_none()))
     }
     /// The graph as TOML, overrides applied: the run directory's `graph.toml`.
     pub fn to_toml(&self) -> String {
@@ -1691,6 +1684,28 @@ role = "bridge"
         // sim ← bridge (CPU 1), sup ← sim (CPU 0), bridge (CPU 1) ← sup (CPU 0).
         assert_eq!(pinned([0, 0, 1]), [false, true, false]);
         assert_eq!(pinned([1, 0, 1]), [true, false, false]);
+    }
+
+    #[test]
+    fn futex_becomes_events_for_a_node_an_exec_node_feeds() {
+        let text = r#"
+name = "t"
+wait = "futex"
+[[nodes]]
+name = "sim"
+role = "sim"
+[[nodes]]
+name = "sup"
+role = "supervisor"
+[[nodes]]
+name = "driver"
+exec = "/bin/true"
+publishes = ["actuator/applied"]
+"#;
+        let g = parse_str(text).unwrap();
+        // The sim's `applied` comes from the exec node, which may not ring doorbells.
+        assert_eq!(g.wait_strategy(0), WaitStrategy::Events);
+        assert_eq!(g.wait_strategy(1), WaitStrategy::Futex);
     }
 
     #[test]
