@@ -1688,21 +1688,14 @@ role = "bridge"
 
     #[test]
     fn futex_becomes_events_for_a_node_an_exec_node_feeds() {
-        let text = r#"
-name = "t"
-wait = "futex"
-[[nodes]]
-name = "sim"
-role = "sim"
-[[nodes]]
-name = "sup"
-role = "supervisor"
-[[nodes]]
-name = "driver"
-exec = "/bin/true"
-publishes = ["actuator/applied"]
-"#;
-        let g = parse_str(text).unwrap();
+        // GOOD with the bridge replaced by an exec node that publishes what it did.
+        let text = GOOD
+            .replace("name = \"t\"", "name = \"t\"\nwait = \"futex\"")
+            .replace(
+                "name = \"bridge\"\nrole = \"bridge\"",
+                "name = \"driver\"\nexec = \"/bin/true\"\npublishes = [\"actuator/applied\"]",
+            );
+        let g = parse_str(&text).unwrap();
         // The sim's `applied` comes from the exec node, which may not ring doorbells.
         assert_eq!(g.wait_strategy(0), WaitStrategy::Events);
         assert_eq!(g.wait_strategy(1), WaitStrategy::Futex);
