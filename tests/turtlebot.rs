@@ -109,6 +109,19 @@ fn stage_1_trains_through_the_graph_beats_random_frozen_and_is_recorded() {
     let events = rec.get("/safety/events").map_or(0, |v| v.len() as u64);
     assert_eq!(proximity, events);
 
+    // In lockstep the recorder runs at idle priority where it can come back from it.
+    if reflex_runtime::realtime::can_leave_idle() {
+        assert_eq!(node(&s, "recorder")["scheduling"], "idle");
+    }
+    // The loop prepared the learner's updates while the world stepped, and they were used
+    // (a test of the unprepared path alone would pass everything above).
+    let c = &json(&out.join("nodes/learner.json"))["counters"];
+    let (updates, prepared) = (c["updates"].as_u64(), c["updates_prepared"].as_u64());
+    assert!(
+        prepared.zip(updates).is_some_and(|(p, u)| p * 10 >= u * 9),
+        "{c}"
+    );
+
     let ckpt = json(&out.join("checkpoints/learner.json"));
     assert_eq!(ckpt["learner"], "dqn");
     assert_eq!(ckpt["state"]["sizes"], serde_json::json!([26, 64, 64, 5]));

@@ -1,8 +1,8 @@
 //! The DQN's cost: gradient updates per second of the ROBOTIS network (26 → 64 → 64 → 5,
 //! batch 64, Adam) with the `matrixmultiply` kernel against the plain triple loop, measured
 //! alternately in one run; and TurtleBot3 stage 1 training through the four-process graph
-//! (lockstep, recording on, the graph's defaults) against the same loop in one process,
-//! with every node's peak RSS.
+//! (lockstep, recording on, the graph's defaults and its own CPU layout) against the same
+//! loop in one process, alternating, with every node's peak RSS.
 //!
 //! One update is what the learner does per environment step: a forward pass for the
 //! action, then a sampled batch through the target network, the online network forward
@@ -159,12 +159,14 @@ pub fn run(
     let mut walls = Vec::new();
     let mut ticks = 0u64;
     let mut rss: std::collections::BTreeMap<String, u64> = Default::default();
+    let mut in_process = Vec::new();
+    // Alternating, so that a change in the machine's load falls on both.
     for i in 0..train_reps {
         let t = Instant::now();
         let summary = bench.run_text(
             &format!("dqn{i}"),
             stage1_graph,
-            Placement::OneCore,
+            Placement::AsWritten,
             true,
             Overrides {
                 trials: Some(trials),
@@ -182,9 +184,6 @@ pub fn run(
             "stage 1 through the graph: {} steps at {:.0} steps/s",
             summary.ticks, summary.loop_steps_per_s
         ));
-    }
-    let mut in_process = Vec::new();
-    for _ in 0..train_reps {
         in_process.push(in_process_steps_per_s(ticks)?);
         progress(&format!(
             "stage 1 in-process: {ticks} steps at {:.0} steps/s",
@@ -232,6 +231,14 @@ pub fn markdown(r: &DqnReport) -> String {
         s += &format!(
             "| {} | {:.0} | {:.0}× | {:.1} |\n",
             t.how, t.median_steps_per_s, t.times_real_time, t.wall_s
+        );
+    }
+    if let [graph, one, ..] = r.training.as_slice() {
+        s += &format!(
+            "\n{} / {}: {:.2}×\n",
+            graph.how,
+            one.how,
+            graph.median_steps_per_s / one.median_steps_per_s
         );
     }
     s += &format!(

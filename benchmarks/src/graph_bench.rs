@@ -43,14 +43,18 @@ pub enum Placement {
     Spread,
     /// No pinning: the kernel decides.
     Unpinned,
+    /// Where the graph file puts each node (a shipped layout).
+    AsWritten,
 }
 
 impl Placement {
-    fn cpu(self, i: usize) -> Option<usize> {
+    /// Node `i`'s CPU, or `None` (unpinned); `Err` keeps the file's.
+    fn cpu(self, i: usize) -> Result<Option<usize>, ()> {
         match self {
-            Self::OneCore => Some(0),
-            Self::Spread => Some(i % 2),
-            Self::Unpinned => None,
+            Self::OneCore => Ok(Some(0)),
+            Self::Spread => Ok(Some(i % 2)),
+            Self::Unpinned => Ok(None),
+            Self::AsWritten => Err(()),
         }
     }
 
@@ -60,6 +64,7 @@ impl Placement {
             Self::OneCore => "one core",
             Self::Spread => "spread over two cores",
             Self::Unpinned => "unpinned",
+            Self::AsWritten => "as the graph file places them",
         }
     }
 }
@@ -120,7 +125,9 @@ impl GraphBench<'_> {
         let mut file: GraphFile = toml::from_str(text)
             .map_err(|e| BenchError::Argument(format!("graph {label}: {e}")))?;
         for (i, node) in file.nodes.iter_mut().enumerate() {
-            node.cpu = placement.cpu(i).map(|c| toml::Spanned::new(0..0, c));
+            if let Ok(cpu) = placement.cpu(i) {
+                node.cpu = cpu.map(|c| toml::Spanned::new(0..0, c));
+            }
         }
         let text = toml::to_string(&file).map_err(|e| BenchError::Argument(e.to_string()))?;
         let overrides = Overrides {

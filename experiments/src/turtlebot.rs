@@ -140,7 +140,12 @@ pub fn train(
 ) -> Result<(DqnLearner<TurtleState>, LoopTally), String> {
     let mut lp = TurtleLoop::new(world.clone(), seed, supervisor)?;
     let mut dqn = fresh_learner(&mut lp, learner, seed)?;
-    let tally = lp.run(steps, trials, |s| Ok(dqn.on_state(s)?.action))?;
+    // The node's calls in the node's order: `prepare` as its loop makes it after each wake.
+    let tally = lp.run(steps, trials, |s| {
+        let action = dqn.on_state(s)?.action;
+        dqn.prepare();
+        Ok(action)
+    })?;
     Ok((dqn, tally))
 }
 

@@ -16,7 +16,7 @@ use reflex_runtime::checkpoint::Checkpointable;
 use crate::mlp::{Activations, Mlp, MlpError};
 use crate::n_step::NStepReturns;
 use crate::optimizer::{Optimizer, OptimizerKind};
-use crate::replay::ReplayBuffer;
+use crate::replay::{Moment, ReplayBuffer};
 
 /// The regression loss on the TD error.
 #[derive(
@@ -236,21 +236,45 @@ pub struct DqnAgent {
     episodes: u32,
     steps: u64,
     updates: u64,
+    /// Updates whose forward half [`DqnAgent::prepare_update`] had done.
+    prepared_updates: u64,
     scratch: Scratch,
     episode: EpisodeAccumulator,
 }
 
 #[derive(Debug, Clone, Default)]
 struct Scratch {
+    /// One row's forward pass (acting).
     acts: Activations,
-    acts_next: Activations,
-    acts_online_next: Activations,
+    batch: Batch,
+    prepared: Option<PreparedUpdate>,
+    d_out: Vec<f32>,
+    grad: Vec<f32>,
+}
+
+/// A sampled batch on its way through a gradient step.
+#[derive(Debug, Clone, Default)]
+struct Batch {
     indices: Vec<usize>,
     states: Vec<f32>,
     nexts: Vec<f32>,
+    actions: Vec<usize>,
     targets: Vec<f32>,
-    d_out: Vec<f32>,
-    grad: Vec<f32>,
+    /// The online network's pass over `states`, kept for the backward pass.
+    acts: Activations,
+    acts_next: Activations,
+    acts_online_next: Activations,
+}
+
+/// The forward half of the next gradient step, taken before the transition it follows
+/// is stored ([`DqnAgent::prepare_update`]); `scratch.batch` holds its work.
+#[derive(Debug, Clone)]
+struct PreparedUpdate {
+    /// The random stream as the step must find it, and as the step leaves it.
+    rng_before: ChaCha8Rng,
+    rng_after: ChaCha8Rng,
+    /// The replay buffer's push count the step must find: exactly one more transition.
+    pushes: u64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -305,6 +329,7 @@ impl DqnAgent {
             episodes: 0,
             steps: 0,
             updates: 0,
+            prepared_updates: 0,
             scratch: Scratch::default(),
             episode: EpisodeAccumulator::default(),
         })
@@ -364,6 +389,7 @@ impl DqnAgent {
             episodes: state.episodes,
             steps: state.steps,
             updates: state.updates,
+            prepared_updates: 0,
             scratch: Scratch::default(),
             episode: EpisodeAccumulator::default(),
         })
@@ -426,6 +452,12 @@ impl DqnAgent {
         self.updates
     }
 
+    /// Updates whose forward half [`DqnAgent::prepare_update`] had done before their
+    /// transition came.
+    pub fn prepared_updates(&self) -> u64 {
+        self.prepared_updates
+    }
+
     /// Transitions in the replay buffer.
     pub fn replay_len(&self) -> usize {
         self.replay.len()
@@ -465,6 +497,7 @@ impl DqnAgent {
         next: &[f32],
         terminal: bool,
     ) -> Option<f64> {
+        let prepared = self.scratch.prepared.take();
         let action = action.min(self.actions() - 1);
         let replay = &mut self.replay;
         self.n_step
@@ -473,12 +506,15 @@ impl DqnAgent {
             });
         self.steps += 1;
         let mut loss = None;
-        if self.replay.len() >= self.config.train_start.max(1)
-            && self
-                .steps
-                .is_multiple_of(u64::from(self.config.train_every))
-        {
-            loss = Some(self.train_batch());
+        if self.update_due(self.replay.len(), self.steps) {
+            loss = Some(match prepared {
+                Some(p) if p.pushes == self.replay.pushes() && p.rng_before == self.rng => {
+                    self.rng = p.rng_after;
+                    self.prepared_updates += 1;
+                    self.finish_update()
+                }
+                _ => self.train_batch(),
+            });
         }
         if self.steps.is_multiple_of(self.config.target_update) {
             self.target.copy_from(&self.online);
@@ -486,52 +522,99 @@ impl DqnAgent {
         loss
     }
 
+    fn update_due(&self, replay_len: usize, steps: u64) -> bool {
+        replay_len >= self.config.train_start.max(1)
+            && steps.is_multiple_of(u64::from(self.config.train_every))
+    }
+
+    /// Does the part of the next [`DqnAgent::observe`]'s gradient step that its
+    /// transition cannot change: draws the batch and runs the forward passes, reading the
+    /// replay buffer as it will be once that transition is in. Call it after
+    /// [`DqnAgent::act`], while the world steps: a learner on a core of its own then
+    /// overlaps the batch's forward passes with the rest of the loop. The step is the
+    /// same to the bit as without it (same batch, same networks, same random stream);
+    /// when anything it assumed has changed by then (a draw from the random stream, more
+    /// or fewer than one stored transition, a batch that holds the new transition
+    /// itself), `observe` does the whole step instead.
+    pub fn prepare_update(&mut self) {
+        self.scratch.prepared = None;
+        let after = Moment::AfterPush;
+        if !self.update_due(self.replay.len_at(after), self.steps + 1) {
+            return;
+        }
+        let rng_before = self.rng.clone();
+        let mut rng = self.rng.clone();
+        if self.forward_batch(after, &mut rng) {
+            self.scratch.prepared = Some(PreparedUpdate {
+                rng_before,
+                rng_after: rng,
+                pushes: self.replay.pushes() + 1,
+            });
+        }
+    }
+
     /// One gradient step on a sampled batch; returns its loss.
     pub fn train_batch(&mut self) -> f64 {
+        let mut rng = self.rng.clone();
+        let drawn = self.forward_batch(Moment::Now, &mut rng);
+        debug_assert!(drawn, "every transition is in the buffer now");
+        self.rng = rng;
+        self.finish_update()
+    }
+
+    /// Draws a batch from the buffer as it is at `m` and runs its forward passes into
+    /// `scratch.batch`: the targets, then the online pass that the backward pass needs.
+    /// False if the batch holds the transition the push at `m` brings, not there yet.
+    fn forward_batch(&mut self, m: Moment, rng: &mut ChaCha8Rng) -> bool {
+        let n = self.config.batch_size;
+        let k = self.actions();
+        let b = &mut self.scratch.batch;
+        self.replay.sample_indices_at(m, n, rng, &mut b.indices);
+        b.states.clear();
+        b.nexts.clear();
+        b.actions.clear();
+        for &i in &b.indices {
+            let Some(t) = self.replay.get_at(m, i) else {
+                return false;
+            };
+            b.states.extend_from_slice(t.state);
+            b.nexts.extend_from_slice(t.next);
+            b.actions.push(t.action);
+        }
+        let next_q = self.target.forward(&b.nexts, n, &mut b.acts_next);
+        let online_next = self
+            .config
+            .double
+            .then(|| self.online.forward(&b.nexts, n, &mut b.acts_online_next));
+        b.targets.clear();
+        for (row, &i) in b.indices.iter().enumerate() {
+            let Some(t) = self.replay.get_at(m, i) else {
+                return false;
+            };
+            let next_row = &next_q[row * k..(row + 1) * k];
+            let v = match online_next {
+                _ if t.terminal => 0.0,
+                Some(o) => next_row[argmax(&o[row * k..(row + 1) * k])],
+                None => next_row.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            };
+            b.targets.push(t.reward + t.discount * v);
+        }
+        self.online.forward(&b.states, n, &mut b.acts);
+        true
+    }
+
+    /// The rest of a gradient step on `scratch.batch`, whose forward passes are done: the
+    /// loss, the backward pass and the optimizer's step. Returns the loss.
+    fn finish_update(&mut self) -> f64 {
         let n = self.config.batch_size;
         let k = self.actions();
         let s = &mut self.scratch;
-        self.replay.sample_indices(n, &mut self.rng, &mut s.indices);
-        s.states.clear();
-        s.nexts.clear();
-        for &i in &s.indices {
-            let t = self.replay.get(i);
-            s.states.extend_from_slice(t.state);
-            s.nexts.extend_from_slice(t.next);
-        }
-        // Targets first: the online forward pass below must stay last for backward.
-        let next_q = self.target.forward(&s.nexts, n, &mut s.acts_next);
-        s.targets.clear();
-        if self.config.double {
-            let online_next = self.online.forward(&s.nexts, n, &mut s.acts_online_next);
-            for (row, &i) in s.indices.iter().enumerate() {
-                let t = self.replay.get(i);
-                let pick = argmax(&online_next[row * k..(row + 1) * k]);
-                let v = if t.terminal {
-                    0.0
-                } else {
-                    next_q[row * k + pick]
-                };
-                s.targets.push(t.reward + t.discount * v);
-            }
-        } else {
-            for (row, &i) in s.indices.iter().enumerate() {
-                let t = self.replay.get(i);
-                let best = next_q[row * k..(row + 1) * k]
-                    .iter()
-                    .copied()
-                    .fold(f32::NEG_INFINITY, f32::max);
-                let v = if t.terminal { 0.0 } else { best };
-                s.targets.push(t.reward + t.discount * v);
-            }
-        }
-        let q = self.online.forward(&s.states, n, &mut s.acts);
+        let q = s.batch.acts.output();
         s.d_out.clear();
         s.d_out.resize(n * k, 0.0);
         let mut loss = 0.0f64;
-        for (row, &i) in s.indices.iter().enumerate() {
-            let a = self.replay.get(i).action;
-            let err = q[row * k + a] - s.targets[row];
+        for (row, (&a, &y)) in s.batch.actions.iter().zip(&s.batch.targets).enumerate() {
+            let err = q[row * k + a] - y;
             loss += f64::from(err) * f64::from(err);
             let g = match self.config.loss {
                 DqnLoss::Mse => 2.0 * err,
@@ -540,7 +623,8 @@ impl DqnAgent {
             s.d_out[row * k + a] = g / n as f32;
         }
         s.grad.resize(self.online.params().len(), 0.0);
-        self.online.backward(&mut s.acts, &s.d_out, &mut s.grad);
+        self.online
+            .backward(&mut s.batch.acts, &s.d_out, &mut s.grad);
         if let Some(clip) = self.config.grad_clip {
             let norm = s
                 .grad
@@ -601,6 +685,12 @@ mod tests {
     /// end pays 1 and ends the episode. Q* (γ = 0.9) for "right" at distance d from the
     /// end is 0.9^(d−1).
     fn corridor_run(double: bool, n_step: usize) -> DqnAgent {
+        corridor_run_with(double, n_step, false, 100_000)
+    }
+
+    /// A corridor run; `prepare` calls [`DqnAgent::prepare_update`] after each action,
+    /// as the node does.
+    fn corridor_run_with(double: bool, n_step: usize, prepare: bool, replay: usize) -> DqnAgent {
         let n = 5;
         let one_hot = |i: usize| {
             let mut v = vec![0.0f32; n];
@@ -616,6 +706,7 @@ mod tests {
             target_update: 50,
             epsilon_decay: 0.9,
             n_step,
+            replay_capacity: replay,
             ..DqnConfig::default()
         };
         let mut agent = DqnAgent::new(cfg, n, 2, 3).unwrap();
@@ -624,6 +715,9 @@ mod tests {
             for _ in 0..30 {
                 let s = one_hot(pos);
                 let a = agent.act(&s);
+                if prepare {
+                    agent.prepare_update();
+                }
                 let next = if a == 1 {
                     pos + 1
                 } else {
@@ -639,6 +733,38 @@ mod tests {
             agent.end_episode();
         }
         agent
+    }
+
+    #[test]
+    fn a_prepared_update_is_the_same_update_to_the_bit() {
+        // One-step, Double and 3-step DQN; a buffer that never fills and one that wraps
+        // (its indices move with every push).
+        for (double, n_step) in [(false, 1), (true, 1), (false, 3)] {
+            for replay in [100_000, 300] {
+                let plain = corridor_run_with(double, n_step, false, replay);
+                let prepared = corridor_run_with(double, n_step, true, replay);
+                let (a, b) = (plain.state(), prepared.state());
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let case = format!("double {double}, n_step {n_step}, replay {replay}");
+                assert_eq!(bits(&a.online), bits(&b.online), "{case}");
+                assert_eq!(bits(&a.target), bits(&b.target), "{case}");
+                assert_eq!(
+                    (a.updates, a.steps, a.epsilon),
+                    (b.updates, b.steps, b.epsilon)
+                );
+                // The prepared path did most of the work (a test of the plain path alone
+                // would pass too); with n-step returns, fewer: an episode's first steps
+                // store nothing and its last stores several.
+                assert_eq!(plain.prepared_updates(), 0);
+                let share = if n_step == 1 { 8 } else { 2 };
+                assert!(
+                    prepared.prepared_updates() * 10 > prepared.updates() * share,
+                    "{case}: {} of {} updates prepared",
+                    prepared.prepared_updates(),
+                    prepared.updates()
+                );
+            }
+        }
     }
 
     #[test]

@@ -260,6 +260,17 @@ impl<S: FeatureTask> DqnLearner<S> {
     }
 }
 
+impl<S> DqnLearner<S> {
+    /// Work the next state cannot change, for the wait before it: the forward half of the
+    /// gradient step it brings ([`DqnAgent::prepare_update`]). Nothing while no action
+    /// is waiting for its transition (an episode's end, frozen).
+    pub fn prepare(&mut self) {
+        if self.learning && self.pending.is_some() {
+            self.agent.prepare_update();
+        }
+    }
+}
+
 /// Every key the role's params take.
 pub const PARAM_KEYS: &[&str] = &[
     "variant",
@@ -452,6 +463,12 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
         Ok(())
     }
 
+    fn prepare(&mut self) {
+        if let Some(l) = self.learner.as_mut() {
+            l.prepare();
+        }
+    }
+
     fn checkpoint(&self) -> Option<Box<dyn SavedState>> {
         let l = self.learner.as_ref().filter(|_| self.cfg.learning)?;
         Some(Box::new(l.agent().state()))
@@ -461,6 +478,7 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
         if let Some(a) = self.learner.as_ref().map(DqnLearner::agent) {
             cx.counter("episodes_learned", u64::from(a.episodes()));
             cx.counter("updates", a.updates());
+            cx.counter("updates_prepared", a.prepared_updates());
         }
         Ok(())
     }

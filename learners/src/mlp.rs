@@ -142,6 +142,13 @@ pub struct Activations {
     delta_prev: Vec<f32>,
 }
 
+impl Activations {
+    /// The outputs of the forward pass these hold (`batch × outputs`); empty before one.
+    pub fn output(&self) -> &[f32] {
+        self.values.last().map_or(&[], Vec::as_slice)
+    }
+}
+
 impl Mlp {
     fn layout(sizes: &[usize]) -> Result<(Vec<Layer>, usize), MlpError> {
         if sizes.len() < 2 || sizes.contains(&0) {

@@ -21,6 +21,17 @@ pub struct TransitionRef<'a> {
     pub discount: f32,
 }
 
+/// Which state of a buffer an index counts in: as it is, or as it will be once one more
+/// transition is pushed (a batch read before its newest transition arrives,
+/// [`crate::dqn::DqnAgent::prepare_update`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Moment {
+    /// The buffer as it is.
+    Now,
+    /// The buffer after one more push.
+    AfterPush,
+}
+
 /// The buffer. Storage is allocated once, at `capacity`, so its memory is fixed.
 #[derive(Debug, Clone)]
 pub struct ReplayBuffer {
@@ -28,6 +39,8 @@ pub struct ReplayBuffer {
     capacity: usize,
     len: usize,
     next_slot: usize,
+    /// Transitions ever pushed.
+    pushes: u64,
     states: Vec<f32>,
     nexts: Vec<f32>,
     actions: Vec<u32>,
@@ -45,6 +58,7 @@ impl ReplayBuffer {
             capacity,
             len: 0,
             next_slot: 0,
+            pushes: 0,
             states: vec![0.0; width * capacity],
             nexts: vec![0.0; width * capacity],
             actions: vec![0; capacity],
@@ -88,16 +102,40 @@ impl ReplayBuffer {
         self.discounts[i] = t.discount;
         self.next_slot = (i + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
+        self.pushes += 1;
     }
 
-    /// Transition `i` (0 is the oldest held).
-    pub fn get(&self, i: usize) -> TransitionRef<'_> {
-        assert!(i < self.len);
-        let slot = if self.len < self.capacity {
-            i
-        } else {
-            (self.next_slot + i) % self.capacity
+    /// Transitions ever pushed, overwritten ones included.
+    pub fn pushes(&self) -> u64 {
+        self.pushes
+    }
+
+    /// How many transitions the buffer holds at `m`.
+    pub fn len_at(&self, m: Moment) -> usize {
+        match m {
+            Moment::Now => self.len,
+            Moment::AfterPush => (self.len + 1).min(self.capacity),
+        }
+    }
+
+    /// Transition `i` (0 the oldest held) as [`ReplayBuffer::get`] will count it at `m`;
+    /// `None` for the transition the push at [`Moment::AfterPush`] brings, which is not
+    /// here yet.
+    pub fn get_at(&self, m: Moment, i: usize) -> Option<TransitionRef<'_>> {
+        let len = self.len_at(m);
+        assert!(i < len);
+        let slot = match m {
+            Moment::Now if len < self.capacity => i,
+            Moment::Now => (self.next_slot + i) % self.capacity,
+            Moment::AfterPush if i == len - 1 => return None,
+            Moment::AfterPush if self.len < self.capacity => i,
+            // Full: the push overwrites the oldest, and every index moves up one slot.
+            Moment::AfterPush => (self.next_slot + 1 + i) % self.capacity,
         };
+        Some(self.at_slot(slot))
+    }
+
+    fn at_slot(&self, slot: usize) -> TransitionRef<'_> {
         let w = self.width;
         TransitionRef {
             state: &self.states[slot * w..(slot + 1) * w],
@@ -109,13 +147,25 @@ impl ReplayBuffer {
         }
     }
 
+    /// Transition `i` (0 is the oldest held).
+    pub fn get(&self, i: usize) -> TransitionRef<'_> {
+        self.get_at(Moment::Now, i)
+            .expect("every index below len is held now")
+    }
+
     /// `n` indices drawn uniformly, with replacement, into `out`.
     pub fn sample_indices(&self, n: usize, rng: &mut impl Rng, out: &mut Vec<usize>) {
+        self.sample_indices_at(Moment::Now, n, rng, out);
+    }
+
+    /// [`ReplayBuffer::sample_indices`] from the buffer as it is at `m`.
+    pub fn sample_indices_at(&self, m: Moment, n: usize, rng: &mut impl Rng, out: &mut Vec<usize>) {
         out.clear();
-        if self.len == 0 {
+        let len = self.len_at(m);
+        if len == 0 {
             return;
         }
-        out.extend((0..n).map(|_| rng.random_range(0..self.len)));
+        out.extend((0..n).map(|_| rng.random_range(0..len)));
     }
 }
 
@@ -154,6 +204,40 @@ mod tests {
         assert!(idx.iter().all(|i| *i < 3));
         for i in 0..3 {
             assert!(idx.contains(&i));
+        }
+    }
+
+    #[test]
+    fn after_a_push_indices_count_as_get_will_count_them() {
+        for capacity in [3, 8] {
+            let mut b = ReplayBuffer::new(2, capacity);
+            for v in 0..7 {
+                let ahead: Vec<Option<usize>> = (0..b.len_at(Moment::AfterPush))
+                    .map(|i| b.get_at(Moment::AfterPush, i).map(|t| t.action))
+                    .collect();
+                let (s, n) = t(v as f32);
+                let pushes = b.pushes();
+                b.push(TransitionRef {
+                    state: &s,
+                    action: v,
+                    reward: 0.0,
+                    next: &n,
+                    terminal: false,
+                    discount: 0.9,
+                });
+                assert_eq!(b.pushes(), pushes + 1);
+                let now: Vec<usize> = (0..b.len()).map(|i| b.get(i).action).collect();
+                // The newest is the one not there before the push; the rest match.
+                assert_eq!(ahead.last(), Some(&None));
+                assert_eq!(
+                    ahead[..ahead.len() - 1],
+                    now[..now.len() - 1]
+                        .iter()
+                        .map(|a| Some(*a))
+                        .collect::<Vec<_>>()[..]
+                );
+                assert_eq!(now.last(), Some(&v));
+            }
         }
     }
 }

@@ -12,6 +12,7 @@ pub mod live_sink;
 pub mod mcap_file;
 pub mod plots;
 pub mod recorder_node;
+pub mod recorder_priority;
 pub mod replay;
 pub mod replay_node;
 pub mod rerun_view;

@@ -10,6 +10,9 @@
 //! - the main thread only drains and encodes to CDR; a writer thread, fed through an
 //!   unbounded crossbeam channel, owns the file, so a slow disk grows the channel, not the
 //!   loop's latency;
+//! - in lockstep it runs under `SCHED_IDLE` while it keeps up, so on a core it shares
+//!   with loop nodes a waking node takes the core back at once
+//!   ([`crate::recorder_priority`]);
 //! - after each poll it publishes how far it got (`recorder/progress`). A realtime loop
 //!   ignores it; a lockstep loop, which runs as fast as the CPU lets it, waits while it
 //!   is more than half a queue ahead, so a loaded machine slows a training run rather
@@ -34,6 +37,7 @@ use reflex_runtime::topic::{RECORDER_BUFFER, TopicPublisher};
 use reflex_runtime::topics::RECORDER_PROGRESS;
 
 use crate::mcap_file::{McapError, McapRecording};
+use crate::recorder_priority::RecorderPriority;
 use crate::rerun_view::RerunView;
 use crate::ros::Decoded;
 use crate::world_view::{DerivedChannel, NoView, WorldView};
@@ -284,6 +288,7 @@ pub struct Recorder<V = NoView> {
     /// How far it has got, for a lockstep clock that must not outrun it.
     progress: TopicPublisher<RecorderProgress>,
     drained: u64,
+    priority: RecorderPriority,
     /// Messages a live viewer did not keep up with (`live` set).
     live_dropped: Option<Arc<AtomicU64>>,
     _view: core::marker::PhantomData<V>,
@@ -412,11 +417,14 @@ impl<V: WorldView> Role for Recorder<V> {
         )?;
         let live_dropped = rerun.live_dropped();
         let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
+        let writer = spawn_writer(mcap, rerun, rx)?;
         Ok(Self {
             live_dropped,
             recorded,
             tx: Some(tx),
-            writer: Some(spawn_writer(mcap, rerun, rx)?),
+            writer: Some(writer),
+            // Once every thread is started: the priority is set for each.
+            priority: RecorderPriority::start(graph.mode()),
             next_poll: Instant::now(),
             progress: setup.publisher(&RECORDER_PROGRESS)?,
             drained: 0,
@@ -429,12 +437,14 @@ impl<V> Recorder<V> {
     /// Drains every queue, then says how far it got; returns how many samples it took.
     fn drain_all(&mut self) -> Result<u64, RoleError> {
         let Some(tx) = &self.tx else { return Ok(0) };
-        let (mut drained, mut newest) = (0, 0);
+        let (mut drained, mut newest, mut fullest) = (0, 0, 0);
         for r in &self.recorded {
             let (n, tick) = r.drain(tx)?;
             drained += n as u64;
             newest = newest.max(tick);
+            fullest = fullest.max(n);
         }
+        self.priority.after_drain(fullest, tx.len());
         if drained > 0 {
             self.drained += drained;
             let p = RecorderProgress {
@@ -491,6 +501,9 @@ impl<V: WorldView> LoopRole for Recorder<V> {
         self.tx = None;
         for r in &self.recorded {
             r.record_stats(cx);
+        }
+        if self.priority.catch_ups() > 0 {
+            cx.counter("priority_catch_ups", self.priority.catch_ups());
         }
         let skipped: u64 = self.recorded.iter().map(RecordedTopic::view_skipped).sum();
         if skipped > 0 {

@@ -47,7 +47,60 @@ pub fn set_normal_for_this_thread() {
     }
 }
 
-/// How process `pid` (0 = the caller) is scheduled: `fifo:80`, `rr:10` or `other`.
+/// How a background process (the recorder) is scheduled, set for all its threads at once
+/// ([`set_background_priority`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackgroundPriority {
+    /// `SCHED_IDLE`: CPU time no other task wants, and a waking loop node takes the core
+    /// at once. So on a core it shares with loop nodes it never delays their step.
+    Idle,
+    /// The normal scheduler, for catching up when idle time was not enough.
+    Normal,
+}
+
+/// Whether this process may leave `SCHED_IDLE` again once in it: that takes
+/// `CAP_SYS_NICE` or an `RLIMIT_NICE` of 20, which root has. Tried on a thread of its own.
+pub fn can_leave_idle() -> bool {
+    std::thread::spawn(|| {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: pid 0 names this short-lived thread; `param` is only read.
+        unsafe {
+            libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0
+                && libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0
+        }
+    })
+    .join()
+    .unwrap_or(false)
+}
+
+/// Puts every thread of this process (and, by inheritance, those they start later) under
+/// `priority`. Errors if a thread refused; threads that ended meanwhile are skipped.
+pub fn set_background_priority(priority: BackgroundPriority) -> io::Result<()> {
+    let policy = match priority {
+        BackgroundPriority::Idle => libc::SCHED_IDLE,
+        BackgroundPriority::Normal => libc::SCHED_OTHER,
+    };
+    let param = libc::sched_param { sched_priority: 0 };
+    for task in std::fs::read_dir("/proc/self/task")? {
+        let Some(tid) = task?
+            .file_name()
+            .to_str()
+            .and_then(|t| t.parse::<libc::pid_t>().ok())
+        else {
+            continue;
+        };
+        // SAFETY: `tid` names a thread of this process; `param` is only read.
+        if unsafe { libc::sched_setscheduler(tid, policy, &param) } != 0 {
+            let e = io::Error::last_os_error();
+            if e.raw_os_error() != Some(libc::ESRCH) {
+                return Err(e);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// How process `pid` (0 = the caller) is scheduled: `fifo:80`, `rr:10`, `idle` or `other`.
 pub fn scheduling_of(pid: u32) -> String {
     let pid = pid as libc::pid_t;
     // SAFETY: both calls only read the kernel's view of `pid` into locals.
@@ -57,6 +110,7 @@ pub fn scheduling_of(pid: u32) -> String {
     match policy {
         libc::SCHED_FIFO if got == 0 => format!("fifo:{}", param.sched_priority),
         libc::SCHED_RR if got == 0 => format!("rr:{}", param.sched_priority),
+        libc::SCHED_IDLE => "idle".to_string(),
         -1 => "unknown".to_string(),
         _ => "other".to_string(),
     }

@@ -197,6 +197,8 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     let (params, mut ports, opened) = open::<R>(&ctx)?;
     let control = ctx.subscriber(&topics::GRAPH_CONTROL)?;
     let mut role = R::new(params, &mut Setup { ctx: &ctx })?;
+    // A role may set its own scheduling (the recorder's idle priority).
+    ctx.stats.scheduling = crate::realtime::scheduling_of(0);
     let mut succession = Succession::of(&ctx);
     let mut stopping = false;
     if !succession.shadowing {
@@ -220,6 +222,9 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     });
     let mut handover: Option<Handover> = None;
     let mut result: RoleResult = Ok(());
+    // Time in `on_wake` and `prepare`: the rest of the loop's wall time is waiting.
+    let mut busy = Duration::ZERO;
+    let mut preparing_for = Duration::ZERO;
     loop {
         opened.consume_wakeups()?;
         let mut commands: Vec<GraphControl> = Vec::new();
@@ -241,10 +246,16 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             finish_handover(&mut ctx, &mut handover)?;
         }
         let mut c = cx(&mut ctx, &commands, stopping);
+        let woke = Instant::now();
         if let Err(e) = role.on_wake(&mut ports, &mut c) {
             result = Err(e);
             break;
         }
+        let preparing = Instant::now();
+        role.prepare();
+        let prepared = Instant::now();
+        busy += prepared - woke;
+        preparing_for += prepared - preparing;
         let wants_checkpoint = c.checkpoint_requested;
         ctx.snapshot_stats(|s| {
             opened.record(s);
@@ -293,6 +304,14 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     }
     drop(guards);
     ctx.leave_loop();
+    ctx.stats
+        .counters
+        .insert("busy_us".into(), busy.as_micros() as u64);
+    if !preparing_for.is_zero() {
+        ctx.stats
+            .counters
+            .insert("prepare_us".into(), preparing_for.as_micros() as u64);
+    }
     let mut c = cx(&mut ctx, &[], true);
     if let Err(e) = role.finish(&mut ports, &mut c) {
         result = result.and(Err(e));

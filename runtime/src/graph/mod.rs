@@ -802,6 +802,13 @@ fn apply_overrides(
     loc: &Locator,
 ) -> Result<HashMap<String, Vec<String>>, GraphError> {
     if let Some(mode) = overrides.mode {
+        // A lockstep file's waits are for lockstep: `--mode realtime` runs it on events.
+        if mode == ClockMode::Realtime && file.mode == ClockMode::Lockstep {
+            file.wait = None;
+            for node in &mut file.nodes {
+                node.wait = None;
+            }
+        }
         file.mode = mode;
     }
     if let Some(wait) = overrides.wait {
@@ -1642,15 +1649,24 @@ role = "bridge"
         };
         let g = parse("g.toml", GOOD, &realtime, &roles(), 2).unwrap();
         assert_eq!(g.wait_strategy(0), WaitStrategy::Events);
+        // A lockstep file's own waits give way to `--mode realtime`.
+        let futex = GOOD.replace("name = \"t\"", "name = \"t\"\nwait = \"futex\"");
+        let g = parse("g.toml", &futex, &realtime, &roles(), 2).unwrap();
+        assert_eq!(g.wait_strategy(1), WaitStrategy::Events);
         let spinning = GOOD
             .replace("role = \"sup\"", "role = \"supervisor\"")
             .replace(
                 "role = \"supervisor\"",
                 "role = \"supervisor\"\nwait = \"spin\"",
             );
-        let e = parse("g.toml", &spinning, &realtime, &roles(), 2).unwrap_err();
+        // A realtime file that asks a node to spin is refused, naming the field.
+        let realtime_file = format!("mode = \"realtime\"\n{spinning}");
+        let e = parse_str(&realtime_file).unwrap_err();
         assert_eq!(e.field, "nodes[1].wait");
         assert!(e.message.contains("lockstep"), "{e}");
+        // From a lockstep file, `--mode realtime` puts it on events.
+        let g = parse("g.toml", &spinning, &realtime, &roles(), 2).unwrap();
+        assert_eq!(g.wait_strategy(1), WaitStrategy::Events);
         // `--wait` replaces every node's own.
         let all = Overrides {
             wait: Some(WaitStrategy::Futex),
