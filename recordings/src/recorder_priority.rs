@@ -115,7 +115,7 @@ mod tests {
             eprintln!("skipped: this process cannot leave SCHED_IDLE (no CAP_SYS_NICE)");
             return;
         }
-        let _worker = std::thread::spawn(|| std::thread::park());
+        let _worker = std::thread::spawn(std::thread::park);
         let mut p = RecorderPriority::start(ClockMode::Lockstep);
         assert!(p.idle() && realtime::scheduling_of(0) == "idle");
         p.after_drain(2, 10);
