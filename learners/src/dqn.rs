@@ -236,7 +236,7 @@ pub struct DqnAgent {
     episodes: u32,
     steps: u64,
     updates: u64,
-    /// Updates whose forward half [`DqnAgent::prepare_update`] had done.
+    /// Updates that [`DqnAgent::prepare_update`] had computed.
     prepared_updates: u64,
     scratch: Scratch,
     episode: EpisodeAccumulator,
@@ -266,8 +266,8 @@ struct Batch {
     acts_online_next: Activations,
 }
 
-/// The forward half of the next gradient step, taken before the transition it follows
-/// is stored ([`DqnAgent::prepare_update`]); `scratch.batch` holds its work.
+/// The next gradient step up to the optimizer's step, taken before the transition it
+/// follows is stored ([`DqnAgent::prepare_update`]); `scratch` holds its batch and gradient.
 #[derive(Debug, Clone)]
 struct PreparedUpdate {
     /// The random stream as the step must find it, and as the step leaves it.
@@ -275,6 +275,8 @@ struct PreparedUpdate {
     rng_after: ChaCha8Rng,
     /// The replay buffer's push count the step must find: exactly one more transition.
     pushes: u64,
+    /// The batch's loss; its gradient is in `scratch.grad`.
+    loss: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -452,7 +454,7 @@ impl DqnAgent {
         self.updates
     }
 
-    /// Updates whose forward half [`DqnAgent::prepare_update`] had done before their
+    /// Updates that [`DqnAgent::prepare_update`] had computed before their
     /// transition came.
     pub fn prepared_updates(&self) -> u64 {
         self.prepared_updates
@@ -511,7 +513,7 @@ impl DqnAgent {
                 Some(p) if p.pushes == self.replay.pushes() && p.rng_before == self.rng => {
                     self.rng = p.rng_after;
                     self.prepared_updates += 1;
-                    self.finish_update()
+                    self.apply_gradient(p.loss)
                 }
                 _ => self.train_batch(),
             });
@@ -528,14 +530,16 @@ impl DqnAgent {
     }
 
     /// Does the part of the next [`DqnAgent::observe`]'s gradient step that its
-    /// transition cannot change: draws the batch and runs the forward passes, reading the
-    /// replay buffer as it will be once that transition is in. Call it after
-    /// [`DqnAgent::act`], while the world steps: a learner on a core of its own then
-    /// overlaps the batch's forward passes with the rest of the loop. The step is the
-    /// same to the bit as without it (same batch, same networks, same random stream);
-    /// when anything it assumed has changed by then (a draw from the random stream, more
-    /// or fewer than one stored transition, a batch that holds the new transition
-    /// itself), `observe` does the whole step instead.
+    /// transition cannot change: draws the batch, reading the replay buffer as it will be
+    /// once that transition is in, and computes the loss and its gradient. `observe` then
+    /// only takes the optimizer's step. Call it after [`DqnAgent::act`], while the world
+    /// steps: a learner on a core of its own then takes most of each update off the loop's
+    /// path. The step is the same to the bit as without it (same batch, same networks, same
+    /// random stream). When anything it assumed has changed by then (a draw from the random
+    /// stream, more or fewer than one stored transition), or the batch holds the new
+    /// transition itself, `observe` does the whole step instead. The networks do not change
+    /// until `observe`, so acting, checkpoints and a transition that never comes see them
+    /// as they were.
     pub fn prepare_update(&mut self) {
         self.scratch.prepared = None;
         let after = Moment::AfterPush;
@@ -545,10 +549,12 @@ impl DqnAgent {
         let rng_before = self.rng.clone();
         let mut rng = self.rng.clone();
         if self.forward_batch(after, &mut rng) {
+            let loss = self.batch_gradient();
             self.scratch.prepared = Some(PreparedUpdate {
                 rng_before,
                 rng_after: rng,
                 pushes: self.replay.pushes() + 1,
+                loss,
             });
         }
     }
@@ -559,7 +565,8 @@ impl DqnAgent {
         let drawn = self.forward_batch(Moment::Now, &mut rng);
         debug_assert!(drawn, "every transition is in the buffer now");
         self.rng = rng;
-        self.finish_update()
+        let loss = self.batch_gradient();
+        self.apply_gradient(loss)
     }
 
     /// Draws a batch from the buffer as it is at `m` and runs its forward passes into
@@ -603,9 +610,9 @@ impl DqnAgent {
         true
     }
 
-    /// The rest of a gradient step on `scratch.batch`, whose forward passes are done: the
-    /// loss, the backward pass and the optimizer's step. Returns the loss.
-    fn finish_update(&mut self) -> f64 {
+    /// The loss of `scratch.batch`, whose forward passes are done, and its gradient into
+    /// `scratch.grad` (clipped if configured). The networks are left as they are.
+    fn batch_gradient(&mut self) -> f64 {
         let n = self.config.batch_size;
         let k = self.actions();
         let s = &mut self.scratch;
@@ -639,9 +646,15 @@ impl DqnAgent {
                 }
             }
         }
-        self.optimizer.step(self.online.params_mut(), &s.grad);
+        loss / n as f64
+    }
+
+    /// The optimizer's step with `scratch.grad`, the gradient of a batch whose loss was
+    /// `loss`. Returns the loss.
+    fn apply_gradient(&mut self, loss: f64) -> f64 {
+        self.optimizer
+            .step(self.online.params_mut(), &self.scratch.grad);
         self.updates += 1;
-        let loss = loss / n as f64;
         self.episode.loss_sum += loss;
         self.episode.updates += 1;
         loss

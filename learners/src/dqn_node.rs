@@ -261,9 +261,9 @@ impl<S: FeatureTask> DqnLearner<S> {
 }
 
 impl<S> DqnLearner<S> {
-    /// Work the next state cannot change, for the wait before it: the forward half of the
-    /// gradient step it brings ([`DqnAgent::prepare_update`]). Nothing while no action
-    /// is waiting for its transition (an episode's end, frozen).
+    /// Work the next state cannot change, for the wait before it: the gradient step it
+    /// brings, all but the optimizer's step ([`DqnAgent::prepare_update`]). Nothing while
+    /// no action is waiting for its transition (an episode's end, frozen).
     pub fn prepare(&mut self) {
         if self.learning && self.pending.is_some() {
             self.agent.prepare_update();

@@ -134,8 +134,8 @@ pub trait LoopRole: Role {
     fn on_wake(&mut self, ports: &mut Self::Ports, cx: &mut Cx) -> Result<(), RoleError>;
 
     /// Called after every [`LoopRole::on_wake`], before the node waits again: for work
-    /// that the next input cannot change, such as the forward half of a learner's next
-    /// gradient step. While it runs, what this wake published goes round the rest of the
+    /// that the next input cannot change, such as most of a learner's next gradient step.
+    /// While it runs, what this wake published goes round the rest of the
     /// loop, so on a core of its own the work leaves the loop's path; on a shared core it
     /// only runs sooner. copper-rs's `postprocess` is the same place in its loop, there
     /// for work off the critical path (statistics); here the next wake uses the result.
