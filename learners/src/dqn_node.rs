@@ -463,6 +463,8 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
         Ok(())
     }
 
+    const PREPARES: bool = true;
+
     fn prepare(&mut self) {
         if let Some(l) = self.learner.as_mut() {
             l.prepare();

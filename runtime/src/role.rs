@@ -141,6 +141,10 @@ pub trait LoopRole: Role {
     /// for work off the critical path (statistics); here the next wake uses the result.
     fn prepare(&mut self) {}
 
+    /// Whether [`LoopRole::prepare`] does anything: only then does the loop call it, and
+    /// time it (`prepare_us` in the node's stats).
+    const PREPARES: bool = false;
+
     /// When to wake even if nothing arrives (a timeout, a watchdog, a poll timer).
     fn deadline(&self) -> Option<Instant> {
         None

@@ -222,8 +222,7 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     });
     let mut handover: Option<Handover> = None;
     let mut result: RoleResult = Ok(());
-    // Time in `on_wake` and `prepare`: the rest of the loop's wall time is waiting.
-    let mut busy = Duration::ZERO;
+    // Time in `prepare`, off the loop's path when the node has a core of its own.
     let mut preparing_for = Duration::ZERO;
     loop {
         opened.consume_wakeups()?;
@@ -246,16 +245,15 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             finish_handover(&mut ctx, &mut handover)?;
         }
         let mut c = cx(&mut ctx, &commands, stopping);
-        let woke = Instant::now();
         if let Err(e) = role.on_wake(&mut ports, &mut c) {
             result = Err(e);
             break;
         }
-        let preparing = Instant::now();
-        role.prepare();
-        let prepared = Instant::now();
-        busy += prepared - woke;
-        preparing_for += prepared - preparing;
+        if R::PREPARES {
+            let preparing = Instant::now();
+            role.prepare();
+            preparing_for += preparing.elapsed();
+        }
         let wants_checkpoint = c.checkpoint_requested;
         ctx.snapshot_stats(|s| {
             opened.record(s);
@@ -304,10 +302,7 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     }
     drop(guards);
     ctx.leave_loop();
-    ctx.stats
-        .counters
-        .insert("busy_us".into(), busy.as_micros() as u64);
-    if !preparing_for.is_zero() {
+    if R::PREPARES {
         ctx.stats
             .counters
             .insert("prepare_us".into(), preparing_for.as_micros() as u64);
