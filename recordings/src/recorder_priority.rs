@@ -5,8 +5,8 @@
 //! of its own and everything else on the other), its drain timer cuts into a node's turn
 //! each time it fires, and the step waits for the drain. Under `SCHED_IDLE` it runs on
 //! time no loop node wants, and a waking node takes the core back at once: the stage 1
-//! graph in that layout ran at 9 200–9 550 steps/s with a normal recorder and 10 800–11 300
-//! with an idle one (BENCHMARKS.md, DQN). Idle time can run short (a busy machine, nodes
+//! graph in that layout ran at 9 200–9 800 steps/s with a normal or batch recorder, and at
+//! 10 400–11 300 with an idle one (BENCHMARKS.md, DQN). Idle time can run short (a busy machine, nodes
 //! that spin), so a drain that finds a queue [`CATCH_UP_QUEUE`] deep, or a writer
 //! [`CATCH_UP_BACKLOG`] messages behind, puts the recorder back under the normal scheduler
 //! until its drains are small again. Nothing is lost either way: a lockstep clock holds
