@@ -490,6 +490,7 @@ impl<V: WorldView> LoopRole for Recorder<V> {
     }
 
     fn finish(&mut self, _: &mut (), cx: &mut Cx) -> Result<(), RoleError> {
+        self.priority.finish();
         // Whatever arrived before the stop is still written.
         let drained = self.drain_all().map(|_| ());
         if let Some(queued) = self.tx.as_ref().map(|tx| tx.len()).filter(|n| *n > 10_000) {

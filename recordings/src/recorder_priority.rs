@@ -85,6 +85,14 @@ impl RecorderPriority {
         }
     }
 
+    /// Back to the normal scheduler for good, for closing the files: a busy machine must
+    /// not starve the end of a recording past the launcher's deadline.
+    pub fn finish(&mut self) {
+        if self.now.take() == Some(BackgroundPriority::Idle) {
+            let _ = realtime::set_background_priority(BackgroundPriority::Normal);
+        }
+    }
+
     /// Whether it runs under `SCHED_IDLE` now.
     pub fn idle(&self) -> bool {
         self.now == Some(BackgroundPriority::Idle)
@@ -131,6 +139,13 @@ mod tests {
         assert!(p.idle());
         p.after_drain(0, CATCH_UP_BACKLOG);
         assert_eq!(p.catch_ups(), 2, "a writer behind is a catch-up too");
+        p.after_drain(0, 0);
+        assert!(p.idle());
+        // Closing the files runs normal, and stays so.
+        p.finish();
+        assert!(!p.idle() && all_threads_are("other"));
+        p.after_drain(0, 0);
+        assert!(!p.idle());
         // Realtime never goes idle.
         let _ = realtime::set_background_priority(BackgroundPriority::Normal);
         let mut r = RecorderPriority::start(ClockMode::Realtime);
