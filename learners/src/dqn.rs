@@ -15,7 +15,7 @@ use reflex_runtime::checkpoint::Checkpointable;
 
 use crate::mlp::{Activations, Mlp, MlpError};
 use crate::n_step::NStepReturns;
-use crate::optimizer::{Optimizer, OptimizerKind};
+use crate::optimizer::{Optimizer, OptimizerKind, PreparedStep};
 use crate::replay::{Moment, ReplayBuffer};
 
 /// The regression loss on the TD error.
@@ -250,6 +250,8 @@ struct Scratch {
     prepared: Option<PreparedUpdate>,
     d_out: Vec<f32>,
     grad: Vec<f32>,
+    /// The optimizer's step along `grad`, computed ahead by [`DqnAgent::prepare_update`].
+    step: PreparedStep,
 }
 
 /// A sampled batch on its way through a gradient step.
@@ -259,6 +261,8 @@ struct Batch {
     states: Vec<f32>,
     nexts: Vec<f32>,
     actions: Vec<usize>,
+    /// Each row's reward, discount and whether it ended its episode.
+    returns: Vec<(f32, f32, bool)>,
     targets: Vec<f32>,
     /// The online network's pass over `states`, kept for the backward pass.
     acts: Activations,
@@ -513,7 +517,7 @@ impl DqnAgent {
                 Some(p) if p.pushes == self.replay.pushes() && p.rng_before == self.rng => {
                     self.rng = p.rng_after;
                     self.prepared_updates += 1;
-                    self.apply_gradient(p.loss)
+                    self.apply_prepared(p.loss)
                 }
                 _ => self.train_batch(),
             });
@@ -537,7 +541,8 @@ impl DqnAgent {
     /// path. The step is the same to the bit as without it (same batch, same networks, same
     /// random stream). When anything it assumed has changed by then (a draw from the random
     /// stream, more or fewer than one stored transition), or the batch holds the new
-    /// transition itself, `observe` does the whole step instead. The networks do not change
+    /// transition itself, `observe` does the whole step instead. The optimizer's step is
+    /// computed here too, so `observe` only subtracts it. The networks do not change
     /// until `observe`, so acting, checkpoints and a transition that never comes see them
     /// as they were.
     pub fn prepare_update(&mut self) {
@@ -550,6 +555,8 @@ impl DqnAgent {
         let mut rng = self.rng.clone();
         if self.forward_batch(after, &mut rng) {
             let loss = self.batch_gradient();
+            self.optimizer
+                .prepare(&self.scratch.grad, &mut self.scratch.step);
             self.scratch.prepared = Some(PreparedUpdate {
                 rng_before,
                 rng_after: rng,
@@ -580,6 +587,7 @@ impl DqnAgent {
         b.states.clear();
         b.nexts.clear();
         b.actions.clear();
+        b.returns.clear();
         for &i in &b.indices {
             let Some(t) = self.replay.get_at(m, i) else {
                 return false;
@@ -587,6 +595,7 @@ impl DqnAgent {
             b.states.extend_from_slice(t.state);
             b.nexts.extend_from_slice(t.next);
             b.actions.push(t.action);
+            b.returns.push((t.reward, t.discount, t.terminal));
         }
         let next_q = self.target.forward(&b.nexts, n, &mut b.acts_next);
         let online_next = self
@@ -594,17 +603,14 @@ impl DqnAgent {
             .double
             .then(|| self.online.forward(&b.nexts, n, &mut b.acts_online_next));
         b.targets.clear();
-        for (row, &i) in b.indices.iter().enumerate() {
-            let Some(t) = self.replay.get_at(m, i) else {
-                return false;
-            };
+        for (row, &(reward, discount, terminal)) in b.returns.iter().enumerate() {
             let next_row = &next_q[row * k..(row + 1) * k];
             let v = match online_next {
-                _ if t.terminal => 0.0,
+                _ if terminal => 0.0,
                 Some(o) => next_row[argmax(&o[row * k..(row + 1) * k])],
                 None => next_row.iter().copied().fold(f32::NEG_INFINITY, f32::max),
             };
-            b.targets.push(t.reward + t.discount * v);
+            b.targets.push(reward + discount * v);
         }
         self.online.forward(&b.states, n, &mut b.acts);
         true
@@ -654,6 +660,20 @@ impl DqnAgent {
     fn apply_gradient(&mut self, loss: f64) -> f64 {
         self.optimizer
             .step(self.online.params_mut(), &self.scratch.grad);
+        self.count_update(loss)
+    }
+
+    /// [`DqnAgent::apply_gradient`] with the optimizer's step already computed.
+    fn apply_prepared(&mut self, loss: f64) -> f64 {
+        let params = self.online.params_mut();
+        if !self.optimizer.commit(params, &mut self.scratch.step) {
+            // Not prepared from this optimizer state: the gradient still is.
+            return self.apply_gradient(loss);
+        }
+        self.count_update(loss)
+    }
+
+    fn count_update(&mut self, loss: f64) -> f64 {
         self.updates += 1;
         self.episode.loss_sum += loss;
         self.episode.updates += 1;

@@ -73,37 +73,119 @@ impl Optimizer {
 
     /// One descent step on `params` along `grad`.
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
-        assert_eq!(params.len(), grad.len());
-        assert!(
-            self.fits(params.len()),
-            "optimizer state sized for another network"
-        );
+        self.check(params.len(), grad.len());
         self.t += 1;
         match self.kind {
             OptimizerKind::Adam => {
-                let t = self.t.min(i32::MAX as u64) as i32;
-                let c1 = 1.0 - ADAM_BETA1.powi(t);
-                let c2 = 1.0 - ADAM_BETA2.powi(t);
-                // Keras's form: the bias corrections folded into the step size.
-                let step = self.lr * c2.sqrt() / c1;
+                let size = adam_step_size(self.lr, self.t);
                 for ((p, g), (m, v)) in params
                     .iter_mut()
                     .zip(grad)
                     .zip(self.m.iter_mut().zip(self.v.iter_mut()))
                 {
-                    *m = ADAM_BETA1 * *m + (1.0 - ADAM_BETA1) * g;
-                    *v = ADAM_BETA2 * *v + (1.0 - ADAM_BETA2) * g * g;
-                    *p -= step * *m / (v.sqrt() + ADAM_EPS);
+                    let d;
+                    (*m, *v, d) = adam(*m, *v, *g, size);
+                    *p -= d;
                 }
             }
             OptimizerKind::Rmsprop => {
                 for ((p, g), v) in params.iter_mut().zip(grad).zip(self.v.iter_mut()) {
-                    *v = RMSPROP_RHO * *v + (1.0 - RMSPROP_RHO) * g * g;
-                    *p -= self.lr * g / (v.sqrt() + RMSPROP_EPS);
+                    let d;
+                    (*v, d) = rmsprop(*v, *g, self.lr);
+                    *p -= d;
                 }
             }
         }
     }
+
+    /// Computes the next [`Optimizer::step`] along `grad` into `out` without taking it:
+    /// the moments it leaves and each parameter's change. The change does not depend on
+    /// the parameters, so it can be computed while they are still in use;
+    /// [`Optimizer::commit`] then only subtracts it, the same step to the bit.
+    pub fn prepare(&self, grad: &[f32], out: &mut PreparedStep) {
+        self.check(grad.len(), grad.len());
+        out.t = self.t + 1;
+        out.v.clear();
+        out.delta.clear();
+        out.m.clear();
+        match self.kind {
+            OptimizerKind::Adam => {
+                let size = adam_step_size(self.lr, out.t);
+                for (g, (m, v)) in grad.iter().zip(self.m.iter().zip(&self.v)) {
+                    let (m, v, d) = adam(*m, *v, *g, size);
+                    out.m.push(m);
+                    out.v.push(v);
+                    out.delta.push(d);
+                }
+            }
+            OptimizerKind::Rmsprop => {
+                for (g, v) in grad.iter().zip(&self.v) {
+                    let (v, d) = rmsprop(*v, *g, self.lr);
+                    out.v.push(v);
+                    out.delta.push(d);
+                }
+            }
+        }
+    }
+
+    /// Takes the step `prepared` holds, if it was prepared from this state (false, and
+    /// nothing changes, if a step was taken since).
+    pub fn commit(&mut self, params: &mut [f32], prepared: &mut PreparedStep) -> bool {
+        if prepared.t != self.t + 1 || prepared.delta.len() != params.len() {
+            return false;
+        }
+        for (p, d) in params.iter_mut().zip(&prepared.delta) {
+            *p -= d;
+        }
+        std::mem::swap(&mut self.v, &mut prepared.v);
+        if self.kind == OptimizerKind::Adam {
+            std::mem::swap(&mut self.m, &mut prepared.m);
+        }
+        self.t += 1;
+        true
+    }
+
+    fn check(&self, params: usize, grad: usize) {
+        assert_eq!(params, grad);
+        assert!(
+            self.fits(params),
+            "optimizer state sized for another network"
+        );
+    }
+}
+
+/// An [`Optimizer::prepare`]d step: the moments it leaves and the change to each parameter.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PreparedStep {
+    /// The optimizer's step count once it is taken.
+    t: u64,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    delta: Vec<f32>,
+}
+
+/// Adam's step size at step `t`: Keras's form, the bias corrections folded into it.
+fn adam_step_size(lr: f32, t: u64) -> f32 {
+    let t = t.min(i32::MAX as u64) as i32;
+    let c1 = 1.0 - ADAM_BETA1.powi(t);
+    let c2 = 1.0 - ADAM_BETA2.powi(t);
+    lr * c2.sqrt() / c1
+}
+
+/// One parameter's Adam update: the new moments and the change to subtract. The one
+/// definition behind both [`Optimizer::step`] and [`Optimizer::prepare`].
+#[inline(always)]
+fn adam(m: f32, v: f32, g: f32, size: f32) -> (f32, f32, f32) {
+    let m = ADAM_BETA1 * m + (1.0 - ADAM_BETA1) * g;
+    let v = ADAM_BETA2 * v + (1.0 - ADAM_BETA2) * g * g;
+    (m, v, size * m / (v.sqrt() + ADAM_EPS))
+}
+
+/// One parameter's RMSprop update: the new average and the change to subtract.
+#[inline(always)]
+fn rmsprop(v: f32, g: f32, lr: f32) -> (f32, f32) {
+    let v = RMSPROP_RHO * v + (1.0 - RMSPROP_RHO) * g * g;
+    (v, lr * g / (v.sqrt() + RMSPROP_EPS))
 }
 
 #[cfg(test)]
@@ -140,5 +222,26 @@ mod tests {
             assert!((p[0] - 1.0).abs() < 0.05, "{kind:?}: {}", p[0]);
         }
         assert!("sgd".parse::<OptimizerKind>().is_err());
+    }
+
+    #[test]
+    fn a_prepared_step_is_the_same_step_to_the_bit() {
+        for kind in [OptimizerKind::Adam, OptimizerKind::Rmsprop] {
+            let mut stepped = Optimizer::new(kind, 0.01, 3);
+            let mut prepared = stepped.clone();
+            let (mut p1, mut p2) = ([0.5f32, -2.0, 3.0], [0.5f32, -2.0, 3.0]);
+            let mut ahead = PreparedStep::default();
+            for i in 0..50 {
+                let g = [p1[0].sin(), 0.1 * i as f32, -p1[2]];
+                stepped.step(&mut p1, &g);
+                prepared.prepare(&g, &mut ahead);
+                assert!(prepared.commit(&mut p2, &mut ahead));
+                assert_eq!(p1, p2, "{kind:?} at step {i}");
+                assert_eq!(stepped, prepared, "{kind:?} at step {i}");
+                // Prepared for a step that is now taken: refused, nothing changes.
+                assert!(!prepared.commit(&mut p2, &mut ahead));
+                assert_eq!(p1, p2);
+            }
+        }
     }
 }
