@@ -50,6 +50,38 @@ fn counts(s: &serde_json::Value) -> &serde_json::Map<String, serde_json::Value> 
         .expect("safety_interventions")
 }
 
+/// A run that reaches its end still fails when a node fails while the graph stops (a
+/// recorder that cannot close its files): exit 1, `node-failed`, and the node named.
+#[test]
+fn a_node_that_fails_while_stopping_fails_a_completed_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = graph(
+        tmp.path(),
+        "role = \"chaos-learner\"\nparams = { fault = \"none\", fail_on_stop = true }",
+        "",
+    );
+    let out = tmp.path().join("run");
+    let o = reflex()
+        .arg("launch")
+        .arg(&g)
+        .args(["--trials", "2", "-q", "--no-record", "--domain"])
+        .arg(domain("failstop"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("\"learner\" ended with exit 2 while stopping")
+            && err.contains("fail_on_stop"),
+        "the node and its log are named:\n{err}"
+    );
+    let s = summary(&out);
+    assert_eq!(s["end_reason"], "node-failed", "{s}");
+    assert_eq!(s["trials"], 2, "the run itself ran: {s}");
+}
+
 #[test]
 fn a_faulty_learner_is_contained_and_every_intervention_is_recorded() {
     let tmp = tempfile::tempdir().unwrap();

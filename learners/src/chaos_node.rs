@@ -10,7 +10,8 @@
 //! - `mixed`: the four in turn, tick by tick, with one good tick between.
 //!
 //! `every` (default 1) applies the fault on every n-th tick only; `from_tick` (default 0)
-//! delays the first one.
+//! delays the first one. `fail_on_stop` makes the node end with an error when the graph
+//! stops, as a node that cannot close its files would: the run then fails.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +54,8 @@ pub struct ChaosConfig {
     /// The drive of the good commands, as a fraction of the drive control's default bound
     /// (−1 = full reverse, as the trailer learners back up).
     pub drive: f64,
+    /// End with an error when the graph stops (default false).
+    pub fail_on_stop: bool,
 }
 
 impl Default for ChaosConfig {
@@ -62,6 +65,7 @@ impl Default for ChaosConfig {
             every: 1,
             from_tick: 0,
             drive: -1.0,
+            fail_on_stop: false,
         }
     }
 }
@@ -179,6 +183,13 @@ impl<S: WorldState> LoopRole for ChaosNode<S> {
                 p.commands.publish(tick, c)?;
             }
             cx.tick(tick);
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &mut ChaosPorts<S>, _: &mut Cx) -> Result<(), RoleError> {
+        if self.config.fail_on_stop {
+            return Err("failing on stop, as `fail_on_stop` asks".into());
         }
         Ok(())
     }

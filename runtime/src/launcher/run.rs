@@ -687,7 +687,9 @@ impl<'a> Run<'a> {
     }
 
     /// Stops every process, blocking: the clock first, then the rest in reverse order.
-    pub fn stop_all(&mut self) {
+    /// Returns which nodes were still running (or not yet collected) when asked to stop.
+    pub fn stop_all(&mut self) -> Vec<bool> {
+        let running = self.procs.iter().map(NodeProcess::is_running).collect();
         let timeout = self.opts.stop_timeout;
         // The clock stops first, so no tick runs past the end of the run (a `--duration`
         // run would otherwise keep ticking while the others stop).
@@ -701,6 +703,22 @@ impl<'a> Run<'a> {
             p.stop(timeout);
         }
         self.retiring.clear();
+        running
+    }
+
+    /// Why the run fails after all, if a node that was `stopped` (running when asked to
+    /// stop) ended badly: the first such node, with its log's last lines.
+    fn failed_while_stopping(&self, stopped: &[bool]) -> Option<String> {
+        self.procs.iter().zip(stopped).find_map(|(p, &stopped)| {
+            let st = p.last_exit.filter(|st| stopped && !st.success())?;
+            Some(format!(
+                "node {:?} ended with {} while stopping; last lines of {}:\n{}",
+                p.name,
+                describe(&st),
+                p.log.display(),
+                log_tail(&p.log, 8)
+            ))
+        })
     }
 
     /// Ends a swap the run outlived: the incoming learner goes, and the caller hears why.
@@ -747,7 +765,20 @@ impl<'a> Run<'a> {
             RunEnd::NodeFailed(msg) => eprintln!("reflex: {msg}"),
             RunEnd::Completed => {}
         }
-        self.stop_all();
+        let stopped = self.stop_all();
+        // A run that reached its end still fails if a node failed while stopping: the
+        // recorder closing its files on a disk that filled, a node that could not write
+        // its stats, one killed for overrunning the stop timeout.
+        let end = match end {
+            RunEnd::Completed => match self.failed_while_stopping(&stopped) {
+                Some(msg) => {
+                    eprintln!("reflex: {msg}");
+                    RunEnd::NodeFailed(msg)
+                }
+                None => RunEnd::Completed,
+            },
+            other => other,
+        };
         // Trial results published just before the stop are still queued.
         let trials = &mut self.trials;
         let _ = self.trials_sub.drain(|t| trials.add(t, true));
