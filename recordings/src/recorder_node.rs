@@ -7,9 +7,11 @@
 //!   publisher sends it a wake-up; a timer at [`POLL_HZ`] ([`BUSY_POLL_HZ`] while samples
 //!   pour in) drains them instead, and their [`RECORDER_BUFFER`]-deep queues hold far more
 //!   than one poll period of samples;
-//! - the main thread only drains and encodes to CDR; a writer thread, fed through an
-//!   unbounded crossbeam channel, owns the file, so a slow disk grows the channel, not the
-//!   loop's latency;
+//! - the main thread only drains and encodes to CDR; a writer thread, fed through a
+//!   crossbeam channel, owns the file, so a slow disk grows the channel, not the loop's
+//!   latency. In realtime the channel is unbounded; in lockstep, past
+//!   [`LOCKSTEP_WRITER_BACKLOG`] messages the recorder stops draining until the writer
+//!   catches up, and the loop waits (below);
 //! - in lockstep it runs under `SCHED_IDLE` while it keeps up, so on a core it shares
 //!   with loop nodes a waking node takes the core back at once
 //!   ([`crate::recorder_priority`]);
@@ -26,6 +28,7 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
+use reflex_runtime::clock::ClockMode;
 use reflex_runtime::graph::GraphTopic;
 use reflex_runtime::message::{MessageType, cdr};
 use reflex_runtime::node::NodeError;
@@ -56,6 +59,15 @@ pub const BUSY_POLL_HZ: f64 = 5000.0;
 
 /// Samples one drain must take for the next to come at [`BUSY_POLL_HZ`].
 pub const BUSY_DRAIN: u64 = 32;
+
+/// In lockstep, the most messages waiting for the writer thread before the recorder stops
+/// draining its queues. The loop can always wait for the disk: the queues fill, the
+/// recorder's progress stalls and the clock holds ([`reflex_runtime::recorder_pacing`]),
+/// so the backlog stays bounded in memory and a run cannot end with most of its
+/// recording still unwritten (a disk that fills while closing, after the run was called
+/// a success). About 0.1 s of writing; twice the backlog at which the recorder leaves
+/// `SCHED_IDLE` ([`crate::recorder_priority::CATCH_UP_BACKLOG`]), so it catches up first.
+pub const LOCKSTEP_WRITER_BACKLOG: usize = 2 * crate::recorder_priority::CATCH_UP_BACKLOG;
 
 /// The file name of the MCAP recording in a run directory.
 pub const MCAP_FILE: &str = "recording.mcap";
@@ -288,6 +300,8 @@ pub struct Recorder<V = NoView> {
     /// How far it has got, for a lockstep clock that must not outrun it.
     progress: TopicPublisher<RecorderProgress>,
     drained: u64,
+    /// Lockstep: the writer's backlog is bounded ([`LOCKSTEP_WRITER_BACKLOG`]).
+    lockstep: bool,
     priority: RecorderPriority,
     /// Messages a live viewer did not keep up with (`live` set).
     live_dropped: Option<Arc<AtomicU64>>,
@@ -428,6 +442,7 @@ impl<V: WorldView> Role for Recorder<V> {
             next_poll: Instant::now(),
             progress: setup.publisher(&RECORDER_PROGRESS)?,
             drained: 0,
+            lockstep: graph.mode() == ClockMode::Lockstep,
             _view: core::marker::PhantomData,
         })
     }
@@ -435,8 +450,14 @@ impl<V: WorldView> Role for Recorder<V> {
 
 impl<V> Recorder<V> {
     /// Drains every queue, then says how far it got; returns how many samples it took.
-    fn drain_all(&mut self) -> Result<u64, RoleError> {
+    /// While `bounded` and the writer is more than [`LOCKSTEP_WRITER_BACKLOG`] behind in
+    /// lockstep, it takes none.
+    fn drain_all(&mut self, bounded: bool) -> Result<u64, RoleError> {
         let Some(tx) = &self.tx else { return Ok(0) };
+        if bounded && self.lockstep && tx.len() >= LOCKSTEP_WRITER_BACKLOG {
+            self.priority.after_drain(0, tx.len());
+            return Ok(0);
+        }
         let (mut drained, mut newest, mut fullest) = (0, 0, 0);
         for r in &self.recorded {
             let (n, tick) = r.drain(tx)?;
@@ -463,8 +484,14 @@ impl<V: WorldView> LoopRole for Recorder<V> {
     fn on_wake(&mut self, _: &mut (), _: &mut Cx) -> Result<(), RoleError> {
         let now = Instant::now();
         if now >= self.next_poll {
-            let drained = self.drain_all()?;
-            let hz = if drained >= BUSY_DRAIN {
+            let drained = self.drain_all(true)?;
+            // Held back by the writer: look again soon, the loop is waiting.
+            let held = self.lockstep
+                && self
+                    .tx
+                    .as_ref()
+                    .is_some_and(|tx| tx.len() >= LOCKSTEP_WRITER_BACKLOG);
+            let hz = if drained >= BUSY_DRAIN || held {
                 BUSY_POLL_HZ
             } else {
                 POLL_HZ
@@ -492,7 +519,7 @@ impl<V: WorldView> LoopRole for Recorder<V> {
     fn finish(&mut self, _: &mut (), cx: &mut Cx) -> Result<(), RoleError> {
         self.priority.finish();
         // Whatever arrived before the stop is still written.
-        let drained = self.drain_all().map(|_| ());
+        let drained = self.drain_all(false).map(|_| ());
         if let Some(queued) = self.tx.as_ref().map(|tx| tx.len()).filter(|n| *n > 10_000) {
             reflex_runtime::log_line!(
                 "{}: finishing the recording: {queued} messages still to write",
