@@ -48,13 +48,12 @@ pub enum Placement {
 }
 
 impl Placement {
-    /// Node `i`'s CPU, or `None` (unpinned); `Err` keeps the file's.
-    fn cpu(self, i: usize) -> Result<Option<usize>, ()> {
+    /// Node `i`'s CPU, or `None` (unpinned); [`Placement::AsWritten`] is never asked.
+    fn cpu(self, i: usize) -> Option<usize> {
         match self {
-            Self::OneCore => Ok(Some(0)),
-            Self::Spread => Ok(Some(i % 2)),
-            Self::Unpinned => Ok(None),
-            Self::AsWritten => Err(()),
+            Self::OneCore => Some(0),
+            Self::Spread => Some(i % 2),
+            Self::Unpinned | Self::AsWritten => None,
         }
     }
 
@@ -124,9 +123,9 @@ impl GraphBench<'_> {
     ) -> Result<RunSummary, BenchError> {
         let mut file: GraphFile = toml::from_str(text)
             .map_err(|e| BenchError::Argument(format!("graph {label}: {e}")))?;
-        for (i, node) in file.nodes.iter_mut().enumerate() {
-            if let Ok(cpu) = placement.cpu(i) {
-                node.cpu = cpu.map(|c| toml::Spanned::new(0..0, c));
+        if placement != Placement::AsWritten {
+            for (i, node) in file.nodes.iter_mut().enumerate() {
+                node.cpu = placement.cpu(i).map(|c| toml::Spanned::new(0..0, c));
             }
         }
         let text = toml::to_string(&file).map_err(|e| BenchError::Argument(e.to_string()))?;

@@ -12,12 +12,17 @@ use std::io;
 /// Needs root or `CAP_SYS_NICE` (or an `RLIMIT_RTPRIO` of at least `priority`); the error
 /// is then `EPERM`.
 pub fn set_fifo(pid: u32, priority: u8) -> io::Result<()> {
+    set_policy(pid as libc::pid_t, libc::SCHED_FIFO, i32::from(priority))
+}
+
+/// `sched_setscheduler(tid, policy, priority)`: on Linux `tid` 0 is the calling thread.
+/// Allocates nothing, so it is async-signal-safe.
+fn set_policy(tid: libc::pid_t, policy: libc::c_int, priority: i32) -> io::Result<()> {
     let param = libc::sched_param {
-        sched_priority: i32::from(priority),
+        sched_priority: priority,
     };
     // SAFETY: sched_setscheduler reads `param` and touches nothing else.
-    let rc = unsafe { libc::sched_setscheduler(pid as libc::pid_t, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
+    if unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0 {
         Ok(())
     } else {
         Err(io::Error::last_os_error())
@@ -28,23 +33,13 @@ pub fn set_fifo(pid: u32, priority: u8) -> io::Result<()> {
 /// async-signal-safe calls are allowed. Failure is ignored here: the launcher checks the
 /// result afterwards with [`scheduling_of`] and reports it.
 pub fn set_fifo_in_child(priority: u8) {
-    let param = libc::sched_param {
-        sched_priority: i32::from(priority),
-    };
-    // SAFETY: a plain syscall, async-signal-safe.
-    unsafe {
-        libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
-    }
+    let _ = set_policy(0, libc::SCHED_FIFO, i32::from(priority));
 }
 
 /// Puts the calling thread back under the normal scheduler: for helper threads of a
 /// realtime node (disk writers) that must not compete with its loop.
 pub fn set_normal_for_this_thread() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: on Linux pid 0 names the calling thread; `param` is only read.
-    unsafe {
-        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
-    }
+    let _ = set_policy(0, libc::SCHED_OTHER, 0);
 }
 
 /// How a background process (the recorder) is scheduled, set for all its threads at once
@@ -61,13 +56,9 @@ pub enum BackgroundPriority {
 /// Whether this process may leave `SCHED_IDLE` again once in it: that takes
 /// `CAP_SYS_NICE` or an `RLIMIT_NICE` of 20, which root has. Tried on a thread of its own.
 pub fn can_leave_idle() -> bool {
+    // On a short-lived thread of its own, so the caller's scheduling is untouched.
     std::thread::spawn(|| {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: pid 0 names this short-lived thread; `param` is only read.
-        unsafe {
-            libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0
-                && libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0
-        }
+        set_policy(0, libc::SCHED_IDLE, 0).is_ok() && set_policy(0, libc::SCHED_OTHER, 0).is_ok()
     })
     .join()
     .unwrap_or(false)
@@ -80,7 +71,6 @@ pub fn set_background_priority(priority: BackgroundPriority) -> io::Result<()> {
         BackgroundPriority::Idle => libc::SCHED_IDLE,
         BackgroundPriority::Normal => libc::SCHED_OTHER,
     };
-    let param = libc::sched_param { sched_priority: 0 };
     for task in std::fs::read_dir("/proc/self/task")? {
         let Some(tid) = task?
             .file_name()
@@ -89,12 +79,9 @@ pub fn set_background_priority(priority: BackgroundPriority) -> io::Result<()> {
         else {
             continue;
         };
-        // SAFETY: `tid` names a thread of this process; `param` is only read.
-        if unsafe { libc::sched_setscheduler(tid, policy, &param) } != 0 {
-            let e = io::Error::last_os_error();
-            if e.raw_os_error() != Some(libc::ESRCH) {
-                return Err(e);
-            }
+        match set_policy(tid, policy, 0) {
+            Err(e) if e.raw_os_error() != Some(libc::ESRCH) => return Err(e),
+            _ => {}
         }
     }
     Ok(())
