@@ -105,24 +105,26 @@ impl Optimizer {
     pub fn prepare(&self, grad: &[f32], out: &mut PreparedStep) {
         self.check(grad.len(), grad.len());
         out.t = self.t + 1;
-        out.v.clear();
-        out.delta.clear();
-        out.m.clear();
+        // Sized first and written through zipped slices, so the loop vectorizes as
+        // `step`'s does (pushing element by element made it 5x slower).
+        out.v.resize(grad.len(), 0.0);
+        out.delta.resize(grad.len(), 0.0);
+        let outs = out.v.iter_mut().zip(out.delta.iter_mut());
         match self.kind {
             OptimizerKind::Adam => {
                 let size = adam_step_size(self.lr, out.t);
-                for (g, (m, v)) in grad.iter().zip(self.m.iter().zip(&self.v)) {
-                    let (m, v, d) = adam(*m, *v, *g, size);
-                    out.m.push(m);
-                    out.v.push(v);
-                    out.delta.push(d);
+                out.m.resize(grad.len(), 0.0);
+                for ((g, (m, v)), (om, (ov, od))) in grad
+                    .iter()
+                    .zip(self.m.iter().zip(&self.v))
+                    .zip(out.m.iter_mut().zip(outs))
+                {
+                    (*om, *ov, *od) = adam(*m, *v, *g, size);
                 }
             }
             OptimizerKind::Rmsprop => {
-                for (g, v) in grad.iter().zip(&self.v) {
-                    let (v, d) = rmsprop(*v, *g, self.lr);
-                    out.v.push(v);
-                    out.delta.push(d);
+                for ((g, v), (ov, od)) in grad.iter().zip(&self.v).zip(outs) {
+                    (*ov, *od) = rmsprop(*v, *g, self.lr);
                 }
             }
         }
