@@ -354,8 +354,10 @@ fn spawn_writer<V: WorldView>(
             // Nothing more is written: drop what is queued, and with the receiver gone
             // the recorder sees the writer stopped.
             drop(rx);
-            let rerun_closed = rerun.finish();
+            // The MCAP first: it is the complete record, and closing the .rrd can wait
+            // on the Rerun SDK's threads.
             let mcap_closed = mcap.finish();
+            let rerun_closed = rerun.finish();
             wrote?;
             rerun_closed?;
             Ok(mcap_closed?)

@@ -38,6 +38,11 @@ pub const RERUN_PIN: &str = "0.36.3";
 /// The entity that says what the recording holds (every sample, or which).
 pub const ABOUT_ENTITY: &str = "recording/about";
 
+/// The longest closing the `.rrd` may take: the SDK's own flush has no bound, and a
+/// recorder that never exits would hold the launcher until it is killed, its MCAP
+/// unclosed. Closing holds at most the SDK's batch, seconds of writing on a slow disk.
+pub const CLOSE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+
 /// The text of [`ABOUT_ENTITY`] for a view of every `every`-th tick of each topic.
 pub fn about(every: u64) -> String {
     if every <= 1 {
@@ -290,9 +295,11 @@ impl<V: WorldView> RerunView<V> {
         self.live_dropped.clone()
     }
 
-    /// Flushes everything to the file.
+    /// Flushes everything to the file, waiting at most [`CLOSE_TIMEOUT`].
     pub fn finish(mut self) -> Result<(), RerunError> {
         self.plots.flush(&self.rec).map_err(|e| self.err(e))?;
-        self.rec.flush_blocking().map_err(|e| self.err(e))
+        self.rec
+            .flush_with_timeout(CLOSE_TIMEOUT)
+            .map_err(|e| self.err(format!("closing the file: {e}")))
     }
 }
