@@ -116,6 +116,10 @@ struct LaunchArgs {
     /// Do not add the recorder node (no recording.mcap in the run directory).
     #[arg(long)]
     no_record: bool,
+    /// Run every node unpinned, whatever the graph file's `cpu` settings say: for a
+    /// machine with fewer CPUs than the file's layout (the turtlebot graphs pin to two).
+    #[arg(long)]
+    no_pin: bool,
     /// Start the Rerun viewer (`rerun` on PATH) and watch the run live, beside the
     /// recording.
     #[arg(long, conflicts_with_all = ["no_record", "rerun_connect"])]
@@ -465,6 +469,7 @@ fn launch(args: LaunchArgs) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         trials: args.trials,
         duration_s: args.duration,
+        unpin: args.no_pin,
         params,
         prepend_nodes: if args.no_record {
             Vec::new()
@@ -1237,6 +1242,7 @@ pub fn main(registry: Registry) -> ExitCode {
             learner: None,
             set: Vec::new(),
             no_record: false,
+            no_pin: false,
             viewer: false,
             rerun_connect: None,
             quiet: false,

@@ -257,6 +257,8 @@ pub struct Overrides {
     pub trials: Option<u32>,
     /// `--duration`.
     pub duration_s: Option<f64>,
+    /// `--no-pin`: every node unpinned, whatever the file's `cpu` says.
+    pub unpin: bool,
     /// `--set node.key=value` and friends, applied in order before the nodes are checked.
     pub params: Vec<ParamOverride>,
     /// Built-in nodes `(name, role)` the launcher adds at the front of the graph (started
@@ -817,6 +819,11 @@ fn apply_overrides(
             node.wait = None;
         }
     }
+    if overrides.unpin {
+        for node in &mut file.nodes {
+            node.cpu = None;
+        }
+    }
     if let Some(rate) = overrides.rate_hz {
         file.rate_hz = Spanned::new(0..0, rate);
     }
@@ -1298,7 +1305,8 @@ fn check_cpus(file: &GraphFile, available_cpus: usize, loc: &Locator) -> Result<
                     cpu.span(),
                     format!("nodes[{i}].cpu"),
                     format!(
-                        "cpu {} does not exist; this machine has cpus 0..={}",
+                        "cpu {} does not exist; this machine has cpus 0..={} (`--no-pin` \
+                         runs every node unpinned instead)",
                         cpu.get_ref(),
                         available_cpus.saturating_sub(1)
                     ),
@@ -1625,9 +1633,21 @@ role = "bridge"
             parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrate_hz = -5.0")).unwrap_err();
         assert_eq!(e.field, "rate_hz");
         assert_eq!(e.line, Some(3));
-        let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\ncpu = 7")).unwrap_err();
+        let pinned = GOOD.replace("role = \"sim\"", "role = \"sim\"\ncpu = 7");
+        let e = parse_str(&pinned).unwrap_err();
         assert_eq!(e.field, "nodes[0].cpu");
         assert!(e.to_string().starts_with("g.toml:6:"), "{e}");
+        assert!(
+            e.to_string().contains("`--no-pin`"),
+            "the way out is named: {e}"
+        );
+        // `--no-pin` drops every pin, so the same file runs on this machine.
+        let unpin = Overrides {
+            unpin: true,
+            ..Overrides::default()
+        };
+        let g = parse("g.toml", &pinned, &unpin, &roles(), 2).unwrap();
+        assert!(g.nodes().iter().all(|n| n.cpu.is_none()));
     }
 
     #[test]
