@@ -3,12 +3,14 @@
 
 mod common;
 
-use std::process::Output;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use common::{Running, domain, failed, reflex, stderr};
+use common::{Running, domain, failed, kill, reflex, stderr, summary};
+use nix::sys::signal::Signal;
 
 fn topic(args: &[&str]) -> Output {
     reflex().arg("topic").args(args).output().unwrap()
@@ -161,4 +163,66 @@ fn with_nothing_running_the_topic_commands_say_so_at_once() {
             t.elapsed()
         );
     }
+}
+
+/// `reflex topic echo world/trials --json` once the graph in `dom` runs: retried until it
+/// has printed its first trial, so it is subscribed. Bounded by `limit`.
+fn echo_trials(dom: &str, limit: Duration) -> Child {
+    let deadline = Instant::now() + limit;
+    loop {
+        let mut echo = reflex()
+            .args(["topic", "echo", "world/trials", "--json", "--domain", dom])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        let mut out = BufReader::new(echo.stdout.take().unwrap());
+        if out.read_line(&mut line).unwrap_or(0) > 0 {
+            // Keep its stdout open (a closed pipe would end it): the reader goes with it.
+            std::mem::forget(out);
+            return echo;
+        }
+        let _ = echo.wait();
+        assert!(
+            Instant::now() < deadline,
+            "no echo of world/trials within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A subscriber of a lossless topic that stops reading (an echo suspended with Ctrl-Z)
+/// cannot hold the loop: once its queue is full the publisher waits for it at most the
+/// patience, says so in its log, and the run reaches its end with nothing lost for the
+/// graph's own subscribers. Before, the trailer loop stood at 0 ticks/s until the echo
+/// was resumed.
+#[test]
+fn a_suspended_echo_of_a_lossless_topic_does_not_hold_the_loop() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("stalled-echo");
+    let out = tmp.path().join("run");
+    // Thousands of trials after the echo joins: its 1 024-deep queue fills mid-run.
+    let mut run = Running::start(&["trailer", "--trials", "6000", "--no-record"], &dom, &out);
+    run.wait_for("launching graph", Duration::from_secs(30));
+    let mut echo = echo_trials(&dom, Duration::from_secs(30));
+    kill(echo.id() as i32, Signal::SIGSTOP);
+    let status = run.wait(Duration::from_secs(120));
+    kill(echo.id() as i32, Signal::SIGKILL);
+    let _ = echo.wait();
+    assert!(status.success(), "the run reached its end");
+    let s = summary(&out);
+    assert_eq!(s["trials"], 6000, "{s}");
+    let trials = s["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == "world/trials")
+        .unwrap_or_else(|| panic!("no world/trials in {s}"));
+    assert_eq!(trials["lost"], 0, "the launcher lost nothing: {trials}");
+    let sim_log = std::fs::read_to_string(out.join("logs/sim.log")).unwrap();
+    assert!(
+        sim_log.contains("topic") && sim_log.contains("has read nothing for"),
+        "the stall was met and said:\n{sim_log}"
+    );
 }

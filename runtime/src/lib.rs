@@ -26,6 +26,7 @@ pub mod role;
 pub mod samples;
 pub mod serde_name;
 pub mod serve;
+pub mod stalled_readers;
 pub mod standard_samples;
 pub mod summary;
 pub mod swap;

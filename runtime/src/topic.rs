@@ -76,9 +76,11 @@ pub struct TopicSpec {
     pub subscriber_buffer: usize,
     /// Samples a late subscriber receives on connect.
     pub history: usize,
-    /// Lossless topics never drop a sample: a full subscriber buffer makes the publisher
-    /// wait. Lossy topics overwrite the oldest sample, the right choice for a control stream
-    /// where only the newest value matters.
+    /// Lossless topics never drop a sample for a subscriber that reads: a full subscriber
+    /// buffer makes the publisher wait, for up to
+    /// [`LOSSLESS_PATIENCE`](crate::stalled_readers::LOSSLESS_PATIENCE) per subscriber
+    /// ([`crate::stalled_readers`]). Lossy topics overwrite the oldest sample, the right
+    /// choice for a control stream where only the newest value matters.
     pub lossless: bool,
     /// Most iceoryx2 nodes (processes) that may open the topic.
     pub max_nodes: usize,
@@ -351,10 +353,16 @@ impl<T: Stamped> TopicPublisher<T> {
         } else {
             BackpressureStrategy::DiscardData
         };
-        let publisher = pubsub
+        let mut builder = pubsub
             .publisher_builder()
             .max_loaned_samples(2)
-            .backpressure_strategy(strategy)
+            .backpressure_strategy(strategy);
+        if topic.spec.lossless {
+            // Waits for a full queue, but not for a subscriber that stopped reading.
+            builder =
+                builder.set_backpressure_handler(crate::stalled_readers::handler(full.clone()));
+        }
+        let publisher = builder
             .create()
             .map_err(|e| publisher_error(e, &full, &topic.spec))?;
         let notifier = event
