@@ -12,7 +12,7 @@ use clap::{Parser, Subcommand};
 use reflex_runtime::clock::ClockMode;
 use reflex_runtime::graph::{self, Overrides, ParamOverride, ParamTarget};
 use reflex_runtime::launcher::{self, LaunchOptions};
-use reflex_runtime::node::{NodeArgs, NodeContext, online_cpus};
+use reflex_runtime::node::{NodeArgs, NodeContext, usable_cpus};
 use reflex_runtime::registry::Registry;
 use reflex_runtime::role::{Role, RoleSpec};
 use std::sync::OnceLock;
@@ -393,7 +393,7 @@ fn load(arg: &str, overrides: &Overrides) -> anyhow::Result<graph::Graph> {
         &text,
         &overrides,
         roles(),
-        online_cpus(),
+        &usable_cpus(),
     )?)
 }
 
@@ -752,7 +752,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 };
                 // Driver on CPU 0, peer on CPU 1 (a link joins processes that run apart);
                 // both on CPU 0 on a one-core machine. Counted before pinning narrows it.
-                let all: Vec<usize> = (0..online_cpus()).collect();
+                let all = usable_cpus();
                 let peer_cpu = usize::from(all.len() > 1);
                 reflex_runtime::node::pin_to_cpus(&[0]).map_err(anyhow::Error::msg)?;
                 let hops =
@@ -845,7 +845,7 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                 };
                 let counts: &[usize] = if args.quick { &[1, 2] } else { &[1, 2, 4] };
                 let rounds = if args.quick { 100 } else { 2000 };
-                let all: Vec<usize> = (0..online_cpus()).collect();
+                let all = usable_cpus();
                 reflex_runtime::node::pin_to_cpus(&[0]).map_err(anyhow::Error::msg)?;
                 let mut results = Vec::new();
                 for (i, &payload) in payloads.iter().enumerate() {

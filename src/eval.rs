@@ -13,7 +13,7 @@ use serde::Serialize;
 use reflex_runtime::checkpoint;
 use reflex_runtime::graph::{self, GraphFile, Overrides, ParamOverride, ParamTarget};
 use reflex_runtime::launcher;
-use reflex_runtime::node::online_cpus;
+use reflex_runtime::node::usable_cpus;
 use reflex_runtime::role::RoleSpec;
 use reflex_runtime::summary::TrialRecord;
 
@@ -236,7 +236,13 @@ pub fn run(
         ..Overrides::default()
     };
     let text = toml::to_string(&file).context("cannot re-serialize the graph")?;
-    let mut graph = graph::parse(&target.graph_label, &text, &overrides, roles, online_cpus())?;
+    let mut graph = graph::parse(
+        &target.graph_label,
+        &text,
+        &overrides,
+        roles,
+        &usable_cpus(),
+    )?;
     // Episodes, not wall time, bound an evaluation.
     graph.file.duration_s = None;
     let start_distribution = graph.nodes()[graph.clock_node]

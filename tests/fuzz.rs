@@ -90,7 +90,7 @@ fn registry() -> &'static reflex::Registry {
 /// say where (the file, or the `--set` it came from).
 fn parse_located(text: &str, overrides: &Overrides) -> Result<(), TestCaseError> {
     let parsed = std::panic::catch_unwind(|| {
-        graph::parse(LABEL, text, overrides, registry().roles(), 2).map(|_| ())
+        graph::parse(LABEL, text, overrides, registry().roles(), &[0, 1]).map(|_| ())
     });
     match parsed {
         Err(_) => Err(TestCaseError::fail("graph::parse panicked")),

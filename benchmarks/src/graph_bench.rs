@@ -142,7 +142,7 @@ impl GraphBench<'_> {
             &text,
             &overrides,
             self.roles,
-            reflex_runtime::node::online_cpus(),
+            &reflex_runtime::node::usable_cpus(),
         )
         .map_err(|e| BenchError::Argument(e.to_string()))?;
         let opts = LaunchOptions {
@@ -471,7 +471,7 @@ pub fn measure_baselines(
     quick: bool,
     peer: impl Fn(&HopArgs, usize) -> std::process::Command,
 ) -> Result<LoopBaselines, BenchError> {
-    let all: Vec<usize> = (0..reflex_runtime::node::online_cpus()).collect();
+    let all = reflex_runtime::node::usable_cpus();
     let pin = |cpus: &[usize]| {
         reflex_runtime::node::pin_to_cpus(cpus).map_err(|e| BenchError::Argument(e.to_string()))
     };

@@ -484,7 +484,7 @@ mod tests {
     #[test]
     fn a_turn_slot_tells_a_node_that_a_peer_began_a_yield_on_its_core() {
         // Both "nodes" on this thread, pinned: the same CPU for each claim.
-        let cpu = crate::node::online_cpus() - 1;
+        let cpu = *crate::node::usable_cpus().last().expect("a CPU");
         crate::node::pin_to_cpus(&[cpu]).unwrap();
         let bells = Doorbells::create(3).unwrap();
         let (a, b) = (bells.turns(0), bells.turns(2));

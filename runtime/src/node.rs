@@ -739,11 +739,25 @@ pub fn create_ipc_node(name: &str) -> Result<Node<ipc::Service>, NodeError> {
         })
 }
 
-/// CPUs this process may run on.
+/// How many CPUs this process may run on (its affinity, and any CPU quota).
 pub fn online_cpus() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
+}
+
+/// The CPUs this process may run on, by number: its affinity mask. A container's cpuset
+/// of {2, 3} gives 2 and 3, not 0 and 1; a CPU quota does not narrow it, since a quota
+/// limits time, not which CPUs.
+pub fn usable_cpus() -> Vec<usize> {
+    use nix::sched::{CpuSet, sched_getaffinity};
+    use nix::unistd::Pid;
+    match sched_getaffinity(Pid::from_raw(0)) {
+        Ok(set) => (0..CpuSet::count())
+            .filter(|&c| set.is_set(c).unwrap_or(false))
+            .collect(),
+        Err(_) => (0..online_cpus()).collect(),
+    }
 }
 
 fn pin_to_cpu(cpu: usize) -> Result<(), String> {
@@ -772,7 +786,10 @@ pub fn cpus_left_free(graph: &Graph) -> Option<Vec<usize>> {
     if pinned.is_empty() {
         return None;
     }
-    let free: Vec<usize> = (0..online_cpus()).filter(|c| !pinned.contains(c)).collect();
+    let free: Vec<usize> = usable_cpus()
+        .into_iter()
+        .filter(|c| !pinned.contains(c))
+        .collect();
     (!free.is_empty()).then_some(free)
 }
 

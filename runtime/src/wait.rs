@@ -433,7 +433,7 @@ mod tests {
     fn a_spin_gives_up_a_core_another_thread_keeps_busy_and_backs_off() {
         // This thread and a busy one on the same CPU: every yield hands the busy one a
         // whole slice.
-        let cpu = crate::node::online_cpus() - 1;
+        let cpu = *crate::node::usable_cpus().last().expect("a CPU");
         crate::node::pin_to_cpus(&[cpu]).unwrap();
         let stop = Arc::new(AtomicBool::new(false));
         let hog = {

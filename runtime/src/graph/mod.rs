@@ -662,7 +662,8 @@ fn valid_identifier(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
-/// Parses and validates a graph file. `available_cpus` bounds `cpu`; `roles` are the
+/// Parses and validates a graph file. `cpus` are those a node may be pinned to (the
+/// launcher's affinity, [`crate::node::usable_cpus`]); `roles` are the
 /// roles the binary offers.
 ///
 /// The checks run in order, each its own function: the TOML itself, the command-line
@@ -673,7 +674,7 @@ pub fn parse(
     text: &str,
     overrides: &Overrides,
     roles: &[RoleSpec],
-    available_cpus: usize,
+    cpus: &[usize],
 ) -> Result<Graph, GraphError> {
     let loc = Locator {
         file: file_label,
@@ -706,7 +707,7 @@ pub fn parse(
             _ => None,
         })
         .collect();
-    check_cpus(&file, available_cpus, &loc)?;
+    check_cpus(&file, cpus, &loc)?;
 
     // Added after validation, so errors keep the user's own node indices. These nodes
     // take only the launcher's params and only publish graph/status, which admits every
@@ -1297,21 +1298,21 @@ fn resolve_node(
     Ok(Resolution::Role(*spec))
 }
 
-fn check_cpus(file: &GraphFile, available_cpus: usize, loc: &Locator) -> Result<(), GraphError> {
+fn check_cpus(file: &GraphFile, cpus: &[usize], loc: &Locator) -> Result<(), GraphError> {
     for (i, node) in file.nodes.iter().enumerate() {
-        if let Some(cpu) = &node.cpu {
-            if *cpu.get_ref() >= available_cpus {
-                return Err(loc.at(
-                    cpu.span(),
-                    format!("nodes[{i}].cpu"),
-                    format!(
-                        "cpu {} does not exist; this machine has cpus 0..={} (`--no-pin` \
-                         runs every node unpinned instead)",
-                        cpu.get_ref(),
-                        available_cpus.saturating_sub(1)
-                    ),
-                ));
-            }
+        let Some(cpu) = &node.cpu else { continue };
+        if !cpus.contains(cpu.get_ref()) {
+            let usable: Vec<String> = cpus.iter().map(usize::to_string).collect();
+            return Err(loc.at(
+                cpu.span(),
+                format!("nodes[{i}].cpu"),
+                format!(
+                    "cpu {} is not one this machine lets reflex run on (cpus {}); \
+                     `--no-pin` runs every node unpinned instead",
+                    cpu.get_ref(),
+                    usable.join(", ")
+                ),
+            ));
         }
     }
     Ok(())
@@ -1477,7 +1478,7 @@ role = "bridge"
 "#;
 
     fn parse_str(text: &str) -> Result<Graph, GraphError> {
-        parse("g.toml", text, &Overrides::default(), &roles(), 2)
+        parse("g.toml", text, &Overrides::default(), &roles(), &[0, 1])
     }
 
     #[test]
@@ -1500,7 +1501,7 @@ role = "bridge"
             ..Overrides::default()
         };
         let text = GOOD.replace("role = \"bridge\"", "role = \"bridge\"\npriority = 0");
-        let g = parse("g.toml", &text, &realtime, &roles(), 2).unwrap();
+        let g = parse("g.toml", &text, &realtime, &roles(), &[0, 1]).unwrap();
         let by_name = |name: &str| {
             let i = g.nodes().iter().position(|n| n.name() == name).unwrap();
             g.realtime_priority(i)
@@ -1511,7 +1512,7 @@ role = "bridge"
         assert_eq!(by_name("recorder"), None, "background roles stay normal");
 
         let text = GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 30");
-        let g = parse("g.toml", &text, &realtime, &roles(), 2).unwrap();
+        let g = parse("g.toml", &text, &realtime, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.realtime_priority(1), Some(30));
 
         let e = parse_str(&GOOD.replace("name = \"t\"", "name = \"t\"\nrealtime_priority = 120"))
@@ -1540,7 +1541,7 @@ role = "bridge"
             params: vec![set, by_role],
             ..Overrides::default()
         };
-        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
+        let g = parse("g.toml", GOOD, &o, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.nodes()[0].params()["units"].as_integer(), Some(6));
         assert_eq!(g.nodes()[2].params()["max_speed_mps"].as_float(), Some(0.5));
         // The run directory's graph.toml carries them.
@@ -1554,7 +1555,7 @@ role = "bridge"
             params: vec![ParamOverride::parse_assignment("nobody.x=1").unwrap()],
             ..Overrides::default()
         };
-        let e = parse("g.toml", GOOD, &o, &roles(), 2)
+        let e = parse("g.toml", GOOD, &o, &roles(), &[0, 1])
             .unwrap_err()
             .to_string();
         assert!(
@@ -1570,7 +1571,7 @@ role = "bridge"
             prepend_nodes: vec![("recorder".into(), "rec".into())],
             ..Overrides::default()
         };
-        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
+        let g = parse("g.toml", GOOD, &o, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.nodes()[0].name(), "recorder");
         assert_eq!(g.nodes()[0].params()["every"].as_integer(), Some(3));
         // Without the recorder (--no-record) there is no such node.
@@ -1578,7 +1579,7 @@ role = "bridge"
             prepend_nodes: vec![],
             ..o
         };
-        let e = parse("g.toml", GOOD, &o, &roles(), 2).unwrap_err();
+        let e = parse("g.toml", GOOD, &o, &roles(), &[0, 1]).unwrap_err();
         assert!(e.to_string().contains("no node named \"recorder\""), "{e}");
     }
 
@@ -1594,13 +1595,20 @@ role = "bridge"
             prepend_nodes: vec![],
             ..Overrides::default()
         };
-        let g = parse("g.toml", GOOD, &o, &roles(), 2).unwrap();
+        let g = parse("g.toml", GOOD, &o, &roles(), &[0, 1]).unwrap();
         assert_eq!(
             (g.mode(), g.rate_hz(), g.seed(), g.trials()),
             (ClockMode::Realtime, 1000.0, 9, Some(3))
         );
         // The resolved file round-trips.
-        let again = parse("g.toml", &g.to_toml(), &Overrides::default(), &roles(), 2).unwrap();
+        let again = parse(
+            "g.toml",
+            &g.to_toml(),
+            &Overrides::default(),
+            &roles(),
+            &[0, 1],
+        )
+        .unwrap();
         assert_eq!(again.trials(), Some(3));
     }
 
@@ -1646,7 +1654,7 @@ role = "bridge"
             unpin: true,
             ..Overrides::default()
         };
-        let g = parse("g.toml", &pinned, &unpin, &roles(), 2).unwrap();
+        let g = parse("g.toml", &pinned, &unpin, &roles(), &[0, 1]).unwrap();
         assert!(g.nodes().iter().all(|n| n.cpu.is_none()));
     }
 
@@ -1667,11 +1675,11 @@ role = "bridge"
             mode: Some(ClockMode::Realtime),
             ..Overrides::default()
         };
-        let g = parse("g.toml", GOOD, &realtime, &roles(), 2).unwrap();
+        let g = parse("g.toml", GOOD, &realtime, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.wait_strategy(0), WaitStrategy::Events);
         // A lockstep file's own waits give way to `--mode realtime`.
         let futex = GOOD.replace("name = \"t\"", "name = \"t\"\nwait = \"futex\"");
-        let g = parse("g.toml", &futex, &realtime, &roles(), 2).unwrap();
+        let g = parse("g.toml", &futex, &realtime, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.wait_strategy(1), WaitStrategy::Events);
         let spinning = GOOD
             .replace("role = \"sup\"", "role = \"supervisor\"")
@@ -1685,14 +1693,14 @@ role = "bridge"
         assert_eq!(e.field, "nodes[1].wait");
         assert!(e.message.contains("lockstep"), "{e}");
         // From a lockstep file, `--mode realtime` puts it on events.
-        let g = parse("g.toml", &spinning, &realtime, &roles(), 2).unwrap();
+        let g = parse("g.toml", &spinning, &realtime, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.wait_strategy(1), WaitStrategy::Events);
         // `--wait` replaces every node's own.
         let all = Overrides {
             wait: Some(WaitStrategy::Futex),
             ..Overrides::default()
         };
-        let g = parse("g.toml", &spinning, &all, &roles(), 2).unwrap();
+        let g = parse("g.toml", &spinning, &all, &roles(), &[0, 1]).unwrap();
         assert_eq!(g.wait_strategy(1), WaitStrategy::Futex);
         let e = parse_str(&GOOD.replace("role = \"sim\"", "role = \"sim\"\nwait = \"busy\""))
             .unwrap_err();
@@ -1801,7 +1809,7 @@ role = "bridge"
     fn a_world_variant_is_found_only_for_its_world() {
         let mut only_other = roles();
         only_other[2] = only_other[2].for_world("elsewhere");
-        let e = parse("g.toml", GOOD, &Overrides::default(), &only_other, 2).unwrap_err();
+        let e = parse("g.toml", GOOD, &Overrides::default(), &only_other, &[0, 1]).unwrap_err();
         assert!(
             e.message.contains("no variant for this graph's world (w)")
                 && e.message.contains("elsewhere"),
