@@ -490,12 +490,21 @@ fn a_layout_for_more_cpus_than_the_machine_has_is_refused_and_no_pin_runs_it() {
     // The CPUs are the affinity mask's, not a count from 0: on CPU 1 alone the learner's
     // `cpu = 1` is fine and the sim's `cpu = 0` is what is refused.
     let o = std::process::Command::new("taskset")
-        .args(["-c", "1", env!("CARGO_BIN_EXE_reflex"), "check", "turtlebot-stage1"])
+        .args([
+            "-c",
+            "1",
+            env!("CARGO_BIN_EXE_reflex"),
+            "check",
+            "turtlebot-stage1",
+        ])
         .output()
         .expect("taskset runs");
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("nodes[0].cpu") && err.contains("(cpus 1)"), "{err}");
+    assert!(
+        err.contains("nodes[0].cpu") && err.contains("(cpus 1)"),
+        "{err}"
+    );
 
     let ran = tmp.path().join("ran");
     let o = one_cpu(&["--no-pin"], &ran);

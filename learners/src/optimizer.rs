@@ -73,7 +73,8 @@ impl Optimizer {
 
     /// One descent step on `params` along `grad`.
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
-        self.check(params.len(), grad.len());
+        assert_eq!(params.len(), grad.len());
+        self.assert_fits(params.len());
         self.t += 1;
         match self.kind {
             OptimizerKind::Adam => {
@@ -103,7 +104,7 @@ impl Optimizer {
     /// the parameters, so it can be computed while they are still in use;
     /// [`Optimizer::commit`] then only subtracts it, the same step to the bit.
     pub fn prepare(&self, grad: &[f32], out: &mut PreparedStep) {
-        self.check(grad.len(), grad.len());
+        self.assert_fits(grad.len());
         out.t = self.t + 1;
         // Sized first and written through zipped slices, so the loop vectorizes as
         // `step`'s does (pushing element by element made it 5x slower).
@@ -147,8 +148,7 @@ impl Optimizer {
         true
     }
 
-    fn check(&self, params: usize, grad: usize) {
-        assert_eq!(params, grad);
+    fn assert_fits(&self, params: usize) {
         assert!(
             self.fits(params),
             "optimizer state sized for another network"

@@ -451,12 +451,21 @@ impl<V: WorldView> Role for Recorder<V> {
 }
 
 impl<V> Recorder<V> {
+    /// In lockstep, whether the writer is [`LOCKSTEP_WRITER_BACKLOG`] messages behind.
+    fn writer_too_far_behind(&self) -> bool {
+        self.lockstep
+            && self
+                .tx
+                .as_ref()
+                .is_some_and(|tx| tx.len() >= LOCKSTEP_WRITER_BACKLOG)
+    }
+
     /// Drains every queue, then says how far it got; returns how many samples it took.
     /// While `bounded` and the writer is more than [`LOCKSTEP_WRITER_BACKLOG`] behind in
     /// lockstep, it takes none.
     fn drain_all(&mut self, bounded: bool) -> Result<u64, RoleError> {
         let Some(tx) = &self.tx else { return Ok(0) };
-        if bounded && self.lockstep && tx.len() >= LOCKSTEP_WRITER_BACKLOG {
+        if bounded && self.writer_too_far_behind() {
             self.priority.after_drain(0, tx.len());
             return Ok(0);
         }
@@ -488,12 +497,7 @@ impl<V: WorldView> LoopRole for Recorder<V> {
         if now >= self.next_poll {
             let drained = self.drain_all(true)?;
             // Held back by the writer: look again soon, the loop is waiting.
-            let held = self.lockstep
-                && self
-                    .tx
-                    .as_ref()
-                    .is_some_and(|tx| tx.len() >= LOCKSTEP_WRITER_BACKLOG);
-            let hz = if drained >= BUSY_DRAIN || held {
+            let hz = if drained >= BUSY_DRAIN || self.writer_too_far_behind() {
                 BUSY_POLL_HZ
             } else {
                 POLL_HZ
