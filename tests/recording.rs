@@ -316,6 +316,41 @@ fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
     assert!(holds >= 1 && held_ms >= 300, "{:?}", sim.counters);
 }
 
+/// A recorder that gets no CPU until a short run is over (a loaded machine: it runs at
+/// `SCHED_IDLE`) must still record all of it. Before the clock waited for it at the end,
+/// the nodes exited first and took their unread samples with them: the default graph's
+/// test lost whole topics in about one run in three beside other launches.
+#[test]
+fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let args = [
+        "--trials",
+        "5",
+        "--seed",
+        "4",
+        "--set",
+        "recorder.drill_read_delay_ms=1000",
+    ];
+    launch(&args, "starved", &out);
+    let s = summary(&out);
+    let recorded = read_mcap(&out.join("recording.mcap"), true);
+    for t in s["topics"].as_array().unwrap() {
+        let name = t["name"].as_str().unwrap();
+        assert_eq!(t["lost"], 0, "{t}");
+        let got = recorded.get(&format!("/{name}")).map_or(0, Vec::len);
+        assert_eq!(got as u64, t["published"].as_u64().unwrap(), "{name}");
+    }
+    assert_eq!(
+        recorded["/trailer/state"].len() as u64,
+        s["ticks"].as_u64().unwrap()
+    );
+    // The clock waited at the end for the recorder's first read.
+    let sim = &reflex_runtime::node::read_incarnation_stats(&out, "sim")[0];
+    let held_ms = sim.counters.get("recorder_hold_ms").copied().unwrap_or(0);
+    assert!(held_ms >= 300, "{:?}", sim.counters);
+}
+
 #[test]
 fn a_recording_replayed_into_a_recorder_records_the_same_messages() {
     let tmp = tempfile::tempdir().unwrap();

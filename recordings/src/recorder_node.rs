@@ -99,6 +99,10 @@ pub struct RecorderConfig {
     /// The Rerun side is about a third of the recorder's CPU: above 1 a recorder keeps
     /// up with a faster lockstep loop.
     pub rrd_every: u64,
+    /// A drill: read nothing for this many milliseconds after the start, as a recorder
+    /// starved of CPU would. The run must still record every sample (the lockstep clock
+    /// waits for the recorder at the end). 0, the default, for real runs.
+    pub drill_read_delay_ms: u64,
 }
 
 impl Default for RecorderConfig {
@@ -106,6 +110,7 @@ impl Default for RecorderConfig {
         Self {
             live: None,
             rrd_every: 1,
+            drill_read_delay_ms: 0,
         }
     }
 }
@@ -441,7 +446,7 @@ impl<V: WorldView> Role for Recorder<V> {
             writer: Some(writer),
             // Once every thread is started: the priority is set for each.
             priority: RecorderPriority::start(graph.mode()),
-            next_poll: Instant::now(),
+            next_poll: Instant::now() + Duration::from_millis(config.drill_read_delay_ms),
             progress: setup.publisher(&RECORDER_PROGRESS)?,
             drained: 0,
             lockstep: graph.mode() == ClockMode::Lockstep,

@@ -8,6 +8,10 @@
 //! more than [`HOLD_LAG`] ticks ahead (half a queue), it waits for the recorder to catch
 //! up. A recorder that keeps up costs one empty read every [`CHECK_EVERY`] ticks.
 //!
+//! When the budget is spent, the clock waits for the recorder to take the last tick
+//! before it reports Done ([`RecorderPacing::catch_up`]), so no node leaves while its
+//! samples are still unread.
+//!
 //! Realtime never holds: its tick rate is the robot's, and the recorder counts what it
 //! missed. A recorder that has said nothing for [`RECORDER_SILENT`] (it died, or was
 //! never there) is not waited for again until it speaks.
@@ -83,48 +87,81 @@ impl RecorderPacing {
         if self.silent || tick.saturating_sub(self.recorded) <= HOLD_LAG {
             return Ok(true);
         }
+        let started = Instant::now();
+        let result = self.wait_until(ctx, tick.saturating_sub(HOLD_LAG / 2), true);
+        self.holds += 1;
+        self.held += started.elapsed();
+        result
+    }
+
+    /// At the end of the run, after the loop closed on `last_tick`: waits until the
+    /// recorder has taken `last_tick` off its queues.
+    ///
+    /// Without it the run could end (and its nodes exit) before a recorder starved of CPU
+    /// (it runs at `SCHED_IDLE`) had read their topics at all. A publisher that leaves
+    /// takes its queued samples with it from a subscriber that never connected to it, so
+    /// whole topics were missing from the recording of a short run on a loaded machine.
+    /// Once the recorder has read `last_tick` it has connected to every publisher, and
+    /// what is still queued stays readable after the publishers go. A recorder that does
+    /// not move for [`RECORDER_SILENT`] is not waited for any longer (it is said in the
+    /// log), and one that was silent before is given that long once more.
+    pub fn catch_up(&mut self, ctx: &NodeContext, last_tick: u64) -> Result<(), NodeError> {
+        self.read()?;
+        if self.recorded >= last_tick {
+            return Ok(());
+        }
+        let started = Instant::now();
+        self.wait_until(ctx, last_tick, false)?;
+        self.held += started.elapsed();
+        Ok(())
+    }
+
+    /// Waits until the recorder has taken `tick` off its queues, or has not moved for
+    /// [`RECORDER_SILENT`] (then it is `silent`), or (with `stoppable`) a stop request:
+    /// `Ok(false)` then.
+    fn wait_until(
+        &mut self,
+        ctx: &NodeContext,
+        tick: u64,
+        stoppable: bool,
+    ) -> Result<bool, NodeError> {
         // No recorder in the graph: nobody to wait for.
         if self.progress.publisher_count() == 0 {
             return Ok(true);
         }
-        let started = Instant::now();
-        let mut last_move = started;
-        // Made per hold, which is rare: a waitset of its own, so the loop's own is never
+        let mut last_move = Instant::now();
+        // Made per wait, which is rare: a waitset of its own, so the loop's own is never
         // woken by the recorder.
         let ws = waitset()?;
-        let guard = ws
+        let _guard = ws
             .attach_notification(self.progress.listener())
             .map_err(ipc_err)?;
-        let result = loop {
-            if tick.saturating_sub(self.recorded) <= HOLD_LAG / 2 {
-                break Ok(true);
+        loop {
+            if self.recorded >= tick {
+                return Ok(true);
             }
             if last_move.elapsed() >= RECORDER_SILENT {
                 self.silent = true;
                 crate::log_line!(
-                    "{}: the recorder has not moved for {:?} (at tick {}, the loop at {tick}); \
+                    "{}: the recorder has not moved for {:?} (at tick {}, waiting for {tick}); \
                      the loop goes on without waiting for it",
                     ctx.name(),
                     RECORDER_SILENT,
                     self.recorded
                 );
-                break Ok(true);
+                return Ok(true);
             }
             let r = crate::wait::wait_set_once(&ws, Some(WAIT_SLICE), |_| {
                 CallbackProgression::Continue
             })
             .map_err(ipc_err)?;
-            if ctx.stop_requested(&r) {
-                break Ok(false);
+            if stoppable && ctx.stop_requested(&r) {
+                return Ok(false);
             }
             if read_progress(&self.progress, &mut self.recorded, &mut self.silent)? {
                 last_move = Instant::now();
             }
-        };
-        drop(guard);
-        self.holds += 1;
-        self.held += started.elapsed();
-        result
+        }
     }
 
     /// Adds `recorder_holds` and `recorder_hold_ms` to the node's counters.

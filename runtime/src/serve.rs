@@ -358,17 +358,25 @@ pub fn serve_clock<R: ClockRole>(mut ctx: NodeContext) -> RoleResult {
         world.start();
         let started = Instant::now();
         let finished = match pacing.as_mut() {
-            Some(pacing) => {
-                let io = (&opened, &control);
-                let finished = lockstep(&mut ctx, &mut world, &mut ports, io, pacing)?;
-                pacing.record(&mut ctx.stats.counters);
-                finished
-            }
+            Some(pacing) => lockstep(
+                &mut ctx,
+                &mut world,
+                &mut ports,
+                (&opened, &control),
+                pacing,
+            )?,
             None => realtime(&mut ctx, &mut world, &mut ports, &opened, &control)?,
         };
         let elapsed = started.elapsed().as_secs_f64();
         if elapsed > 0.0 {
             ctx.stats.loop_steps_per_s = ctx.stats.ticks_processed as f64 / elapsed;
+        }
+        if let Some(pacing) = pacing.as_mut() {
+            // Not counted in the loop's rate: the loop is over.
+            if let (true, Some(last)) = (finished, ctx.stats.last_tick) {
+                pacing.catch_up(&ctx, last)?;
+            }
+            pacing.record(&mut ctx.stats.counters);
         }
         if finished {
             ctx.report_done()?;
