@@ -84,7 +84,7 @@ impl RecorderPacing {
             return Ok(true);
         }
         self.read()?;
-        if self.silent || tick.saturating_sub(self.recorded) <= HOLD_LAG {
+        if self.silent || tick.saturating_sub(self.recorded) <= HOLD_LAG || self.no_recorder() {
             return Ok(true);
         }
         let started = Instant::now();
@@ -107,13 +107,18 @@ impl RecorderPacing {
     /// log), and one that was silent before is given that long once more.
     pub fn catch_up(&mut self, ctx: &NodeContext, last_tick: u64) -> Result<(), NodeError> {
         self.read()?;
-        if self.recorded >= last_tick {
+        if self.recorded >= last_tick || self.no_recorder() {
             return Ok(());
         }
         let started = Instant::now();
         self.wait_until(ctx, last_tick, false)?;
         self.held += started.elapsed();
         Ok(())
+    }
+
+    /// No recorder in the graph: nobody to wait for.
+    fn no_recorder(&self) -> bool {
+        self.progress.publisher_count() == 0
     }
 
     /// Waits until the recorder has taken `tick` off its queues, or has not moved for
@@ -125,10 +130,6 @@ impl RecorderPacing {
         tick: u64,
         stoppable: bool,
     ) -> Result<bool, NodeError> {
-        // No recorder in the graph: nobody to wait for.
-        if self.progress.publisher_count() == 0 {
-            return Ok(true);
-        }
         let mut last_move = Instant::now();
         // Made per wait, which is rare: a waitset of its own, so the loop's own is never
         // woken by the recorder.
