@@ -69,8 +69,13 @@ fn gemm(
             }
         }
         Gemm::Naive => {
-            for v in &mut c[..m * n] {
-                *v *= beta;
+            // BLAS's rule: with beta 0, C is not read (it may hold anything).
+            if beta == 0.0 {
+                c[..m * n].fill(0.0);
+            } else {
+                for v in &mut c[..m * n] {
+                    *v *= beta;
+                }
             }
             for i in 0..m {
                 let row = &mut c[i * n..(i + 1) * n];
@@ -263,12 +268,8 @@ impl Mlp {
             let (before, after) = acts.values.split_at_mut(i + 1);
             let input = &before[i];
             let out = &mut after[0];
-            out.clear();
-            // Each row starts as the biases; the product adds onto them.
-            let b = &self.params[l.biases()];
-            for _ in 0..batch {
-                out.extend_from_slice(b);
-            }
+            // Overwritten whole (beta 0), so the last pass's values need no clearing.
+            out.resize(batch * l.outputs, 0.0);
             gemm(
                 self.kernel,
                 batch,
@@ -276,12 +277,19 @@ impl Mlp {
                 l.outputs,
                 (input, l.inputs, 1),
                 (&self.params[l.weights()], l.outputs, 1),
-                1.0,
+                0.0,
                 out,
             );
-            if i < last {
-                for v in out.iter_mut() {
-                    *v = v.max(0.0);
+            // The biases in the same pass as the ReLU. Product + bias is the sgemm
+            // kernel's own single addition when it started from the biases (beta 1), so
+            // the result is the same to the bit; copying the biases into each row first
+            // was 64 small memmoves a layer, most of the learner's 8 % in memmove.
+            let b = &self.params[l.biases()];
+            let relu = i < last;
+            for row in out.chunks_exact_mut(l.outputs) {
+                for (v, bias) in row.iter_mut().zip(b) {
+                    let sum = *v + *bias;
+                    *v = if relu { sum.max(0.0) } else { sum };
                 }
             }
         }
