@@ -37,6 +37,24 @@ fn summary(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// Checks that no topic of the run summary `s` lost a sample and that the recording holds
+/// as many of each as were published; returns how many messages that is in all.
+fn assert_every_topic_recorded_in_full(
+    s: &Value,
+    recorded: &BTreeMap<String, Vec<Decoded>>,
+) -> usize {
+    let mut total = 0;
+    for t in s["topics"].as_array().unwrap() {
+        let name = t["name"].as_str().unwrap();
+        let published = t["published"].as_u64().unwrap() as usize;
+        assert_eq!(t["lost"], 0, "{t}");
+        let got = recorded.get(&format!("/{name}")).map_or(0, Vec::len);
+        assert_eq!(got, published, "{name}: recorded vs published");
+        total += got;
+    }
+    total
+}
+
 #[test]
 fn a_lockstep_run_records_every_sample_of_every_topic() {
     let tmp = tempfile::tempdir().unwrap();
@@ -53,15 +71,7 @@ fn a_lockstep_run_records_every_sample_of_every_topic() {
     let stats = summary_section.stats.expect("statistics record");
 
     let recorded = read_mcap(&path, true);
-    let mut total = 0;
-    for t in s["topics"].as_array().unwrap() {
-        let name = t["name"].as_str().unwrap();
-        let published = t["published"].as_u64().unwrap() as usize;
-        assert_eq!(t["lost"], 0, "{t}");
-        let got = recorded.get(&format!("/{name}")).map_or(0, Vec::len);
-        assert_eq!(got, published, "{name}: recorded vs published");
-        total += got;
-    }
+    let total = assert_every_topic_recorded_in_full(&s, &recorded);
     assert_eq!(stats.message_count as usize, total);
     // Every tick's state is there, in order, with its sequence number.
     let states = &recorded["/trailer/state"];
@@ -335,12 +345,7 @@ fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
     launch(&args, "starved", &out);
     let s = summary(&out);
     let recorded = read_mcap(&out.join("recording.mcap"), true);
-    for t in s["topics"].as_array().unwrap() {
-        let name = t["name"].as_str().unwrap();
-        assert_eq!(t["lost"], 0, "{t}");
-        let got = recorded.get(&format!("/{name}")).map_or(0, Vec::len);
-        assert_eq!(got as u64, t["published"].as_u64().unwrap(), "{name}");
-    }
+    assert_every_topic_recorded_in_full(&s, &recorded);
     assert_eq!(
         recorded["/trailer/state"].len() as u64,
         s["ticks"].as_u64().unwrap()

@@ -283,7 +283,7 @@ impl Mlp {
             // The biases in the same pass as the ReLU. Product + bias is the sgemm
             // kernel's own single addition when it started from the biases (beta 1), so
             // the result is the same to the bit; copying the biases into each row first
-            // was 64 small memmoves a layer, most of the learner's 8 % in memmove.
+            // was 64 small memmoves a layer (2-3 % of an update, BENCHMARKS.md, DQN).
             let b = &self.params[l.biases()];
             let relu = i < last;
             for row in out.chunks_exact_mut(l.outputs) {
