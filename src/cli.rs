@@ -418,7 +418,7 @@ pub(crate) fn run_graph(
         node_exe: std::env::current_exe()
             .context("cannot find the reflex executable to start nodes")?,
         startup_timeout: Duration::from_secs(20),
-        stop_timeout: Duration::from_secs(5),
+        stop_timeout: launcher::STOP_TIMEOUT,
         quiet,
     };
     Ok(launcher::launch(&opts)?)

@@ -350,10 +350,34 @@ fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
         recorded["/trailer/state"].len() as u64,
         s["ticks"].as_u64().unwrap()
     );
-    // The clock waited at the end for the recorder's first read.
-    let sim = &reflex_runtime::node::read_incarnation_stats(&out, "sim")[0];
-    let held_ms = sim.counters.get("recorder_hold_ms").copied().unwrap_or(0);
-    assert!(held_ms >= 300, "{:?}", sim.counters);
+    assert_clock_waited_at_the_end(&out, 300);
+}
+
+/// The same for a run that is stopped (here by `--duration`, as Ctrl-C would) before the
+/// recorder has read anything: the clock waits for it before it exits and the launcher
+/// stops the others. Without that wait every topic but the launcher's was lost.
+#[test]
+fn a_recorder_starved_until_a_run_is_stopped_still_records_all_of_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let args = [
+        "--duration",
+        "0.3",
+        "--set",
+        "recorder.drill_read_delay_ms=1500",
+    ];
+    launch(&args, "starved-stop", &out);
+    let s = summary(&out);
+    let recorded = read_mcap(&out.join("recording.mcap"), true);
+    assert_every_topic_recorded_in_full(&s, &recorded);
+    assert_clock_waited_at_the_end(&out, 300);
+}
+
+/// The clock's stats say it waited at least `ms` for the recorder's first read at the end.
+fn assert_clock_waited_at_the_end(out: &Path, ms: u64) {
+    let sim = &reflex_runtime::node::read_incarnation_stats(out, "sim")[0];
+    let waited = sim.counters.get("recorder_catch_up_ms").copied();
+    assert!(waited.unwrap_or(0) >= ms, "{:?}", sim.counters);
 }
 
 #[test]

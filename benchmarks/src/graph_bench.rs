@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use reflex_runtime::graph::{self, GraphFile, Overrides};
-use reflex_runtime::launcher::{LaunchOptions, launch};
+use reflex_runtime::launcher::{LaunchOptions, STOP_TIMEOUT, launch};
 use reflex_runtime::role::RoleSpec;
 use reflex_runtime::summary::RunSummary;
 
@@ -151,7 +151,7 @@ impl GraphBench<'_> {
             out_dir: Some(self.out.join(label)),
             node_exe: self.node_exe.clone(),
             startup_timeout: Duration::from_secs(30),
-            stop_timeout: Duration::from_secs(5),
+            stop_timeout: STOP_TIMEOUT,
             quiet: true,
         };
         launch(&opts).map_err(|e| BenchError::Argument(e.to_string()))

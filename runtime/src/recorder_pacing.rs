@@ -8,9 +8,10 @@
 //! more than [`HOLD_LAG`] ticks ahead (half a queue), it waits for the recorder to catch
 //! up. A recorder that keeps up costs one empty read every [`CHECK_EVERY`] ticks.
 //!
-//! When the budget is spent, the clock waits for the recorder to take the last tick
-//! before it reports Done ([`RecorderPacing::catch_up`]), so no node leaves while its
-//! samples are still unread.
+//! When the run ends, the clock waits for the recorder to take the last tick before it
+//! reports Done or exits ([`RecorderPacing::catch_up`]), so no node leaves while its
+//! samples are still unread. A run that is stopped (Ctrl-C, `--duration`) waits at most
+//! [`STOP_CATCH_UP`], within the launcher's stop timeout.
 //!
 //! Realtime never holds: its tick rate is the robot's, and the recorder counts what it
 //! missed. A recorder that has said nothing for [`RECORDER_SILENT`] (it died, or was
@@ -35,6 +36,12 @@ pub const CHECK_EVERY: u64 = 32;
 /// A recorder silent this long is not waited for until it publishes again.
 pub const RECORDER_SILENT: Duration = Duration::from_secs(2);
 
+/// The longest a stopped clock waits for the recorder before it exits: under the
+/// launcher's stop timeout, so the clock is never killed (and its stats lost) for it.
+pub const STOP_CATCH_UP: Duration = Duration::from_secs(3);
+
+const _: () = assert!(STOP_CATCH_UP.as_secs() < crate::launcher::STOP_TIMEOUT.as_secs());
+
 /// One wait for the recorder; short, so a stop request is seen promptly.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 
@@ -48,6 +55,8 @@ pub struct RecorderPacing {
     /// Times the loop waited for the recorder, and for how long in all.
     holds: u64,
     held: Duration,
+    /// How long the end of the run waited for the recorder.
+    caught_up: Duration,
 }
 
 impl core::fmt::Debug for RecorderPacing {
@@ -69,6 +78,7 @@ impl RecorderPacing {
             silent: false,
             holds: 0,
             held: Duration::ZERO,
+            caught_up: Duration::ZERO,
         })
     }
 
@@ -88,14 +98,15 @@ impl RecorderPacing {
             return Ok(true);
         }
         let started = Instant::now();
-        let result = self.wait_until(ctx, tick.saturating_sub(HOLD_LAG / 2), true);
+        let result = self.wait_until(ctx, tick.saturating_sub(HOLD_LAG / 2), Until::Stop);
         self.holds += 1;
         self.held += started.elapsed();
         result
     }
 
     /// At the end of the run, after the loop closed on `last_tick`: waits until the
-    /// recorder has taken `last_tick` off its queues.
+    /// recorder has taken `last_tick` off its queues; at most `limit` in all, if given
+    /// (a stopped run: [`STOP_CATCH_UP`]).
     ///
     /// Without it the run could end (and its nodes exit) before a recorder starved of CPU
     /// (it runs at `SCHED_IDLE`) had read their topics at all. A publisher that leaves
@@ -105,14 +116,20 @@ impl RecorderPacing {
     /// what is still queued stays readable after the publishers go. A recorder that does
     /// not move for [`RECORDER_SILENT`] is not waited for any longer (it is said in the
     /// log), and one that was silent before is given that long once more.
-    pub fn catch_up(&mut self, ctx: &NodeContext, last_tick: u64) -> Result<(), NodeError> {
+    pub fn catch_up(
+        &mut self,
+        ctx: &NodeContext,
+        last_tick: u64,
+        limit: Option<Duration>,
+    ) -> Result<(), NodeError> {
         self.read()?;
         if self.recorded >= last_tick || self.no_recorder() {
             return Ok(());
         }
         let started = Instant::now();
-        self.wait_until(ctx, last_tick, false)?;
-        self.held += started.elapsed();
+        let until = limit.map_or(Until::Silent, |l| Until::Deadline(started + l));
+        self.wait_until(ctx, last_tick, until)?;
+        self.caught_up += started.elapsed();
         Ok(())
     }
 
@@ -122,13 +139,13 @@ impl RecorderPacing {
     }
 
     /// Waits until the recorder has taken `tick` off its queues, or has not moved for
-    /// [`RECORDER_SILENT`] (then it is `silent`), or (with `stoppable`) a stop request:
-    /// `Ok(false)` then.
+    /// [`RECORDER_SILENT`] (then it is `silent`), or what `until` also ends the wait at:
+    /// `Ok(false)` on a stop request.
     fn wait_until(
         &mut self,
         ctx: &NodeContext,
         tick: u64,
-        stoppable: bool,
+        until: Until,
     ) -> Result<bool, NodeError> {
         let mut last_move = Instant::now();
         // Made per wait, which is rare: a waitset of its own, so the loop's own is never
@@ -152,11 +169,23 @@ impl RecorderPacing {
                 );
                 return Ok(true);
             }
+            if let Until::Deadline(d) = until
+                && Instant::now() >= d
+            {
+                crate::log_line!(
+                    "{}: stopping without the recorder's last {} ticks (it had reached tick \
+                     {}); their samples may be missing from the recording",
+                    ctx.name(),
+                    tick - self.recorded,
+                    self.recorded
+                );
+                return Ok(true);
+            }
             let r = crate::wait::wait_set_once(&ws, Some(WAIT_SLICE), |_| {
                 CallbackProgression::Continue
             })
             .map_err(ipc_err)?;
-            if stoppable && ctx.stop_requested(&r) {
+            if until == Until::Stop && ctx.stop_requested(&r) {
                 return Ok(false);
             }
             if read_progress(&self.progress, &mut self.recorded, &mut self.silent)? {
@@ -165,11 +194,27 @@ impl RecorderPacing {
         }
     }
 
-    /// Adds `recorder_holds` and `recorder_hold_ms` to the node's counters.
+    /// Adds `recorder_holds`, `recorder_hold_ms` (the loop's waits) and
+    /// `recorder_catch_up_ms` (the end's) to the node's counters.
     pub fn record(&self, counters: &mut std::collections::BTreeMap<String, u64>) {
         counters.insert("recorder_holds".into(), self.holds);
         counters.insert("recorder_hold_ms".into(), self.held.as_millis() as u64);
+        counters.insert(
+            "recorder_catch_up_ms".into(),
+            self.caught_up.as_millis() as u64,
+        );
     }
+}
+
+/// What else ends a wait for the recorder, besides its reaching the tick or its silence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Until {
+    /// Nothing: the end of a run whose budget was spent.
+    Silent,
+    /// A stop request: a hold in the loop.
+    Stop,
+    /// This moment: the end of a stopped run.
+    Deadline(Instant),
 }
 
 /// Takes the newest progress off `sub` into `recorded`; `true` if the recorder moved on.

@@ -27,7 +27,7 @@ use crate::checkpoint::{CheckpointWriter, SavedState};
 use crate::clock::{ClockMode, TickTimer};
 use crate::node::{NodeContext, NodeError, ipc_err, waitset};
 use crate::ports::{Opened, Opening, PortSet};
-use crate::recorder_pacing::RecorderPacing;
+use crate::recorder_pacing::{RecorderPacing, STOP_CATCH_UP};
 use crate::role::{ClockRole, Cx, LoopRole, RoleError, RoleResult, Setup, parse_and_validate};
 use crate::samples::{ControlCommand, GraphControl, LifecycleState, Stamped};
 use crate::topic::TopicSubscriber;
@@ -372,9 +372,11 @@ pub fn serve_clock<R: ClockRole>(mut ctx: NodeContext) -> RoleResult {
             ctx.stats.loop_steps_per_s = ctx.stats.ticks_processed as f64 / elapsed;
         }
         if let Some(pacing) = pacing.as_mut() {
-            // Not counted in the loop's rate: the loop is over.
-            if let (true, Some(last)) = (finished, ctx.stats.last_tick) {
-                pacing.catch_up(&ctx, last)?;
+            // Not counted in the loop's rate: the loop is over. A stopped run waits too,
+            // as the others have not been stopped yet, but only within the stop timeout.
+            if let Some(last) = ctx.stats.last_tick {
+                let limit = (!finished).then_some(STOP_CATCH_UP);
+                pacing.catch_up(&ctx, last, limit)?;
             }
             pacing.record(&mut ctx.stats.counters);
         }

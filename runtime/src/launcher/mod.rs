@@ -28,6 +28,10 @@ pub const TOPICS_FILE: &str = "topics.json";
 /// What a run did, written into the run directory at its end.
 pub const SUMMARY_FILE: &str = "summary.json";
 
+/// How long `reflex launch` lets a node take to exit after SIGTERM before it is killed
+/// ([`LaunchOptions::stop_timeout`]).
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// Source index the launcher stamps on its samples.
 pub const LAUNCHER_SOURCE: u32 = u32::MAX;
 
