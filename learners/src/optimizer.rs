@@ -178,16 +178,31 @@ fn adam_step_size(lr: f32, t: u64) -> f32 {
 /// definition behind both [`Optimizer::step`] and [`Optimizer::prepare`].
 #[inline(always)]
 fn adam(m: f32, v: f32, g: f32, size: f32) -> (f32, f32, f32) {
-    let m = ADAM_BETA1 * m + (1.0 - ADAM_BETA1) * g;
-    let v = ADAM_BETA2 * v + (1.0 - ADAM_BETA2) * g * g;
+    let m = flushed(ADAM_BETA1 * m + (1.0 - ADAM_BETA1) * g);
+    let v = flushed(ADAM_BETA2 * v + (1.0 - ADAM_BETA2) * g * g);
     (m, v, size * m / (v.sqrt() + ADAM_EPS))
 }
 
 /// One parameter's RMSprop update: the new average and the change to subtract.
 #[inline(always)]
 fn rmsprop(v: f32, g: f32, lr: f32) -> (f32, f32) {
-    let v = RMSPROP_RHO * v + (1.0 - RMSPROP_RHO) * g * g;
+    let v = flushed(RMSPROP_RHO * v + (1.0 - RMSPROP_RHO) * g * g);
     (v, lr * g / (v.sqrt() + RMSPROP_EPS))
+}
+
+/// `x`, or 0 where it is subnormal (under `f32::MIN_POSITIVE`, about 1.2e-38).
+///
+/// Where a weight's gradient is 0 (a dead ReLU's), its moments decay by β per step, and
+/// Adam's first moment spends about 150 steps in the subnormal range before it reaches 0.
+/// x86 CPUs compute with subnormals through microcode assists, up to about 100× slower:
+/// with 547 of the DQN's 6 213 first moments subnormal, Adam's step was 44 % of the
+/// learner's time on an Intel Xeon. Flushed here, a moment crosses that range in one
+/// step. This is what a CPU's flush-to-zero mode does to the result (deep-learning
+/// libraries offer it, PyTorch's `set_flush_denormal`), without changing the thread's
+/// floating-point mode, which Rust code may not do.
+#[inline(always)]
+fn flushed(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
 #[cfg(test)]
@@ -224,6 +239,25 @@ mod tests {
             assert!((p[0] - 1.0).abs() < 0.05, "{kind:?}: {}", p[0]);
         }
         assert!("sgd".parse::<OptimizerKind>().is_err());
+    }
+
+    #[test]
+    fn moments_of_a_weight_whose_gradient_stopped_reach_zero_without_going_subnormal() {
+        // A dead ReLU's weight: one gradient, then zeros. Unflushed, Adam's first moment
+        // would take about 150 steps through the subnormal range (0.9 a step) to reach 0.
+        for kind in [OptimizerKind::Adam, OptimizerKind::Rmsprop] {
+            let mut o = Optimizer::new(kind, 0.01, 1);
+            let mut p = [0.5f32];
+            o.step(&mut p, &[1e-3]);
+            let mut prepared = PreparedStep::default();
+            for _ in 0..100_000 {
+                o.prepare(&[0.0], &mut prepared);
+                assert!(o.commit(&mut p, &mut prepared));
+                let moments = o.m.iter().chain(&o.v).chain(&p);
+                assert!(moments.clone().all(|x| !x.is_subnormal()), "{o:?}");
+            }
+            assert!(o.m.iter().chain(&o.v).all(|&x| x == 0.0), "{kind:?}: {o:?}");
+        }
     }
 
     #[test]
