@@ -206,6 +206,16 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     let training = dqn["training"].as_array().unwrap();
     assert_eq!(training[0]["how"], "graph");
     assert!(training[0]["median_steps_per_s"].as_f64().unwrap() > 0.0);
+    // The control run beside a busy CPU, where the graph's CPUs 0 and 1 are usable.
+    let cpus = reflex_runtime::node::usable_cpus();
+    if cpus.contains(&0) && cpus.contains(&1) {
+        let busy = &training[2];
+        assert_eq!(
+            busy["how"],
+            reflex_benchmarks::dqn_bench::IN_PROCESS_BESIDE_BUSY
+        );
+        assert!(busy["median_steps_per_s"].as_f64().unwrap() > 0.0, "{busy}");
+    }
     assert!(dqn["training_steps"].as_u64().unwrap() > 0);
     assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");
 

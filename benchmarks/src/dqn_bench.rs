@@ -2,7 +2,9 @@
 //! batch 64, Adam) with the `matrixmultiply` kernel against the plain triple loop, measured
 //! alternately in one run; and TurtleBot3 stage 1 training through the four-process graph
 //! (lockstep, recording on, the graph's defaults and its own CPU layout) against the same
-//! loop in one process, alternating, with every node's peak RSS.
+//! loop in one process, alternating, with every node's peak RSS. A third run, in one
+//! process on the learner's CPU beside a busy world CPU, tells the machine's share of the
+//! graph's gap from the IPC's.
 //!
 //! One update is what the learner does per environment step: a forward pass for the
 //! action, then a sampled batch through the target network, the online network forward
@@ -15,8 +17,10 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use reflex_learners::dqn::{DqnAgent, DqnConfig};
+use reflex_learners::dqn_node::DqnNode;
 use reflex_learners::mlp::Gemm;
-use reflex_runtime::graph::Overrides;
+use reflex_runtime::graph::{GraphFile, Overrides};
+use reflex_turtlebot::{TurtleSim, TurtleState};
 
 use crate::graph_bench::{GraphBench, Placement, median};
 use crate::hop::BenchError;
@@ -32,10 +36,14 @@ pub struct KernelResult {
     pub median_updates_per_s: f64,
 }
 
+/// The name of the in-process run beside a busy CPU ([`in_process_beside_busy_cpu`]).
+pub const IN_PROCESS_BESIDE_BUSY: &str = "in-process, other CPU busy";
+
 /// Training throughput of one way of running stage 1.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainingResult {
-    /// `graph` (four processes, recorder on) or `in-process`.
+    /// `graph` (four processes, recorder on), `in-process`, or
+    /// [`IN_PROCESS_BESIDE_BUSY`].
     pub how: String,
     /// Environment steps per second of each repetition.
     pub steps_per_s: Vec<f64>,
@@ -115,6 +123,54 @@ fn in_process_steps_per_s(steps: u64) -> Result<f64, BenchError> {
     Ok(tally.steps as f64 / t.elapsed().as_secs_f64())
 }
 
+/// The CPUs the graph file pins its learner and its world (the clock) to, if it pins
+/// both and both are this process's to use.
+fn learner_and_world_cpus(graph_text: &str) -> Option<(usize, usize)> {
+    use reflex_runtime::role::Role;
+    let file: GraphFile = toml::from_str(graph_text).ok()?;
+    let cpu_of = |role: &str| {
+        let node = file.nodes.iter().find(|n| n.role() == Some(role))?;
+        node.cpu.as_ref().map(|c| *c.get_ref())
+    };
+    let learner = cpu_of(DqnNode::<TurtleState>::NAME)?;
+    let world = cpu_of(TurtleSim::NAME)?;
+    let usable = reflex_runtime::node::usable_cpus();
+    (learner != world && usable.contains(&learner) && usable.contains(&world))
+        .then_some((learner, world))
+}
+
+/// [`in_process_steps_per_s`] on the graph's learner CPU while a thread keeps its world's
+/// CPU busy with plain arithmetic. On a VM whose two vCPUs share a physical core (or its
+/// caches), that alone would slow the loop: it tells how much of the graph's gap to the
+/// in-process run is the machine's, not the IPC's.
+fn in_process_beside_busy_cpu(
+    steps: u64,
+    (learner_cpu, world_cpu): (usize, usize),
+) -> Result<f64, BenchError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let _ = reflex_runtime::node::pin_to_cpus(&[world_cpu]);
+            let mut x = 1u64;
+            while !done.load(Ordering::Relaxed) {
+                for _ in 0..1024 {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            }
+        });
+        let run = scope.spawn(|| {
+            reflex_runtime::node::pin_to_cpus(&[learner_cpu]).map_err(BenchError::Argument)?;
+            in_process_steps_per_s(steps)
+        });
+        let r = run
+            .join()
+            .unwrap_or_else(|_| Err(BenchError::Argument("the in-process run panicked".into())));
+        done.store(true, Ordering::Relaxed);
+        r
+    })
+}
+
 /// Runs the benchmark: `repetitions` of each measurement, the kernels alternating.
 pub fn run(
     bench: &GraphBench<'_>,
@@ -160,6 +216,8 @@ pub fn run(
     let mut ticks = 0u64;
     let mut rss: std::collections::BTreeMap<String, u64> = Default::default();
     let mut in_process = Vec::new();
+    let mut beside_busy = Vec::new();
+    let busy_cpus = learner_and_world_cpus(stage1_graph);
     // Alternating, so that a change in the machine's load falls on both.
     for i in 0..train_reps {
         let t = Instant::now();
@@ -189,6 +247,14 @@ pub fn run(
             "stage 1 in-process: {ticks} steps at {:.0} steps/s",
             in_process[in_process.len() - 1]
         ));
+        if let Some(cpus) = busy_cpus {
+            let v = in_process_beside_busy_cpu(ticks, cpus)?;
+            beside_busy.push(v);
+            progress(&format!(
+                "stage 1 in-process, CPU {} busy: {ticks} steps at {v:.0} steps/s",
+                cpus.1
+            ));
+        }
     }
     let result = |how: &str, v: Vec<f64>, wall: f64| {
         let m = median(&v);
@@ -201,13 +267,18 @@ pub fn run(
         }
     };
     let in_process_wall = ticks as f64 / median(&in_process);
+    let mut training = vec![
+        result("graph", graph_steps, median(&walls)),
+        result("in-process", in_process, in_process_wall),
+    ];
+    if !beside_busy.is_empty() {
+        let wall = ticks as f64 / median(&beside_busy);
+        training.push(result(IN_PROCESS_BESIDE_BUSY, beside_busy, wall));
+    }
     Ok(DqnReport {
         kernels,
         sgemm_speedup,
-        training: vec![
-            result("graph", graph_steps, median(&walls)),
-            result("in-process", in_process, in_process_wall),
-        ],
+        training,
         training_steps: ticks,
         peak_rss_kib: rss.into_iter().collect(),
     })
@@ -233,13 +304,16 @@ pub fn markdown(r: &DqnReport) -> String {
             t.how, t.median_steps_per_s, t.times_real_time, t.wall_s
         );
     }
-    if let [graph, one, ..] = r.training.as_slice() {
-        s += &format!(
-            "\n{} / {}: {:.2}×\n",
-            graph.how,
-            one.how,
-            graph.median_steps_per_s / one.median_steps_per_s
-        );
+    if let [graph, rest @ ..] = r.training.as_slice() {
+        s.push('\n');
+        for one in rest {
+            s += &format!(
+                "{} / {}: {:.2}×\n",
+                graph.how,
+                one.how,
+                graph.median_steps_per_s / one.median_steps_per_s
+            );
+        }
     }
     s += &format!(
         "\n{} steps per run. Peak RSS per node, MiB:",
