@@ -8,6 +8,8 @@ use std::sync::Mutex;
 
 use serde_json::Value;
 
+use reflex_benchmarks::dqn_bench;
+
 use common::{reflex, refused, stderr};
 
 /// One benchmark at a time: two side by side would measure each other (the hop
@@ -204,17 +206,20 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         assert!(k["median_updates_per_s"].as_f64().unwrap() > 0.0, "{k}");
     }
     let training = dqn["training"].as_array().unwrap();
-    assert_eq!(training[0]["how"], "graph");
-    assert!(training[0]["median_steps_per_s"].as_f64().unwrap() > 0.0);
-    // The control run beside a busy CPU, where the graph's CPUs 0 and 1 are usable.
-    let cpus = reflex_runtime::node::usable_cpus();
-    if cpus.contains(&0) && cpus.contains(&1) {
-        let busy = &training[2];
-        assert_eq!(
-            busy["how"],
-            reflex_benchmarks::dqn_bench::IN_PROCESS_BESIDE_BUSY
-        );
-        assert!(busy["median_steps_per_s"].as_f64().unwrap() > 0.0, "{busy}");
+    let run = |how: &str| training.iter().find(|t| t["how"] == how);
+    // The control run beside a busy CPU only where the graph's CPUs are usable here.
+    let graph_file = include_str!("../sensors/turtlebot/graphs/turtlebot-stage1.toml");
+    let control = dqn_bench::learner_and_world_cpus(graph_file).is_some();
+    for (how, expected) in [
+        (dqn_bench::GRAPH, true),
+        (dqn_bench::IN_PROCESS, true),
+        (dqn_bench::IN_PROCESS_BESIDE_BUSY, control),
+    ] {
+        let t = run(how);
+        assert_eq!(t.is_some(), expected, "{how}: {dqn}");
+        if let Some(t) = t {
+            assert!(t["median_steps_per_s"].as_f64().unwrap() > 0.0, "{t}");
+        }
     }
     assert!(dqn["training_steps"].as_u64().unwrap() > 0);
     assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");

@@ -356,6 +356,7 @@ fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
 /// The same for a run that is stopped (here by `--duration`, as Ctrl-C would) before the
 /// recorder has read anything: the clock waits for it before it exits and the launcher
 /// stops the others. Without that wait every topic but the launcher's was lost.
+/// (`--duration` alone replaces the trial budget, so the run can only end by the stop.)
 #[test]
 fn a_recorder_starved_until_a_run_is_stopped_still_records_all_of_it() {
     let tmp = tempfile::tempdir().unwrap();

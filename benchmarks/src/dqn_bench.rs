@@ -36,13 +36,18 @@ pub struct KernelResult {
     pub median_updates_per_s: f64,
 }
 
-/// The name of the in-process run beside a busy CPU ([`in_process_beside_busy_cpu`]).
+/// The [`TrainingResult::how`] of the run through the four-process graph.
+pub const GRAPH: &str = "graph";
+/// The [`TrainingResult::how`] of the run in one process.
+pub const IN_PROCESS: &str = "in-process";
+/// The [`TrainingResult::how`] of the run in one process on the graph's learner CPU,
+/// beside a busy world CPU ([`learner_and_world_cpus`]).
 pub const IN_PROCESS_BESIDE_BUSY: &str = "in-process, other CPU busy";
 
 /// Training throughput of one way of running stage 1.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainingResult {
-    /// `graph` (four processes, recorder on), `in-process`, or
+    /// [`GRAPH`] (four processes, recorder on), [`IN_PROCESS`] or
     /// [`IN_PROCESS_BESIDE_BUSY`].
     pub how: String,
     /// Environment steps per second of each repetition.
@@ -125,7 +130,7 @@ fn in_process_steps_per_s(steps: u64) -> Result<f64, BenchError> {
 
 /// The CPUs the graph file pins its learner and its world (the clock) to, if it pins
 /// both and both are this process's to use.
-fn learner_and_world_cpus(graph_text: &str) -> Option<(usize, usize)> {
+pub fn learner_and_world_cpus(graph_text: &str) -> Option<(usize, usize)> {
     use reflex_runtime::role::Role;
     let file: GraphFile = toml::from_str(graph_text).ok()?;
     let cpu_of = |role: &str| {
@@ -178,6 +183,22 @@ pub fn run(
     quick: bool,
     mut progress: impl FnMut(&str),
 ) -> Result<DqnReport, BenchError> {
+    let kernels = kernels(quick, &mut progress)?;
+    let sgemm_speedup = kernels[0].median_updates_per_s / kernels[1].median_updates_per_s;
+    let mut runs = training(bench, stage1_graph, quick, &mut progress)?;
+    let peak_rss_kib = std::mem::take(&mut runs.rss).into_iter().collect();
+    let training_steps = runs.ticks;
+    Ok(DqnReport {
+        kernels,
+        sgemm_speedup,
+        training: runs.results(),
+        training_steps,
+        peak_rss_kib,
+    })
+}
+
+/// Updates per second of the sgemm and the naive kernel (in that order), alternating.
+fn kernels(quick: bool, progress: &mut impl FnMut(&str)) -> Result<Vec<KernelResult>, BenchError> {
     let (reps, updates) = if quick { (1, 200) } else { (5, 3000) };
     let mut sgemm = primed_agent(Gemm::Sgemm)?;
     let mut naive = primed_agent(Gemm::Naive)?;
@@ -194,94 +215,105 @@ pub fn run(
             n[n.len() - 1]
         ));
     }
-    let kernels = vec![
-        KernelResult {
-            kernel: "sgemm".into(),
-            median_updates_per_s: median(&s),
-            updates_per_s: s,
-        },
-        KernelResult {
-            kernel: "naive".into(),
-            median_updates_per_s: median(&n),
-            updates_per_s: n,
-        },
-    ];
-    let sgemm_speedup = kernels[0].median_updates_per_s / kernels[1].median_updates_per_s;
+    let result = |kernel: &str, v: Vec<f64>| KernelResult {
+        kernel: kernel.into(),
+        median_updates_per_s: median(&v),
+        updates_per_s: v,
+    };
+    Ok(vec![result("sgemm", s), result("naive", n)])
+}
 
+/// What the training runs measured, before it becomes [`TrainingResult`]s.
+#[derive(Default)]
+struct TrainingRuns {
+    graph: Vec<f64>,
+    walls: Vec<f64>,
+    in_process: Vec<f64>,
+    beside_busy: Vec<f64>,
+    ticks: u64,
+    rss: std::collections::BTreeMap<String, u64>,
+}
+
+impl TrainingRuns {
+    fn results(self) -> Vec<TrainingResult> {
+        let ticks = self.ticks as f64;
+        let result = |how: &str, v: Vec<f64>, wall: f64| {
+            let m = median(&v);
+            TrainingResult {
+                how: how.into(),
+                median_steps_per_s: m,
+                times_real_time: m / 5.0,
+                wall_s: wall,
+                steps_per_s: v,
+            }
+        };
+        let in_process_wall = ticks / median(&self.in_process);
+        let mut out = vec![
+            result(GRAPH, self.graph, median(&self.walls)),
+            result(IN_PROCESS, self.in_process, in_process_wall),
+        ];
+        if !self.beside_busy.is_empty() {
+            let wall = ticks / median(&self.beside_busy);
+            out.push(result(IN_PROCESS_BESIDE_BUSY, self.beside_busy, wall));
+        }
+        out
+    }
+}
+
+/// Stage 1 through the graph, in one process, and (where the graph's CPUs are usable)
+/// in one process beside a busy CPU, alternating, so that a change in the machine's load
+/// falls on all.
+fn training(
+    bench: &GraphBench<'_>,
+    stage1_graph: &str,
+    quick: bool,
+    progress: &mut impl FnMut(&str),
+) -> Result<TrainingRuns, BenchError> {
     // The graph's default budget, or a tenth of it in quick mode.
     let trials: u32 = if quick { 40 } else { 400 };
     let train_reps = if quick { 1 } else { 3 };
-    let mut graph_steps = Vec::new();
-    let mut walls = Vec::new();
-    let mut ticks = 0u64;
-    let mut rss: std::collections::BTreeMap<String, u64> = Default::default();
-    let mut in_process = Vec::new();
-    let mut beside_busy = Vec::new();
     let busy_cpus = learner_and_world_cpus(stage1_graph);
-    // Alternating, so that a change in the machine's load falls on both.
+    let mut runs = TrainingRuns::default();
     for i in 0..train_reps {
         let t = Instant::now();
+        let overrides = Overrides {
+            trials: Some(trials),
+            ..Overrides::default()
+        };
         let summary = bench.run_text(
             &format!("dqn{i}"),
             stage1_graph,
             Placement::AsWritten,
             true,
-            Overrides {
-                trials: Some(trials),
-                ..Overrides::default()
-            },
+            overrides,
         )?;
-        walls.push(t.elapsed().as_secs_f64());
-        graph_steps.push(summary.loop_steps_per_s);
-        ticks = summary.ticks;
+        runs.walls.push(t.elapsed().as_secs_f64());
+        runs.graph.push(summary.loop_steps_per_s);
+        let ticks = summary.ticks;
+        runs.ticks = ticks;
         for n in &summary.nodes {
-            let e = rss.entry(n.name.clone()).or_default();
+            let e = runs.rss.entry(n.name.clone()).or_default();
             *e = (*e).max(n.peak_rss_kib);
         }
+        let v = summary.loop_steps_per_s;
         progress(&format!(
-            "stage 1 through the graph: {} steps at {:.0} steps/s",
-            summary.ticks, summary.loop_steps_per_s
+            "stage 1 through the graph: {ticks} steps at {v:.0} steps/s"
         ));
-        in_process.push(in_process_steps_per_s(ticks)?);
+        let v = in_process_steps_per_s(ticks)?;
+        runs.in_process.push(v);
         progress(&format!(
-            "stage 1 in-process: {ticks} steps at {:.0} steps/s",
-            in_process[in_process.len() - 1]
+            "stage 1 in-process: {ticks} steps at {v:.0} steps/s"
         ));
         if let Some(cpus) = busy_cpus {
             let v = in_process_beside_busy_cpu(ticks, cpus)?;
-            beside_busy.push(v);
+            runs.beside_busy.push(v);
+            let busy = cpus.1;
             progress(&format!(
-                "stage 1 in-process, CPU {} busy: {ticks} steps at {v:.0} steps/s",
-                cpus.1
+                "stage 1 in-process, CPU {busy} busy: {ticks} steps at {v:.0} steps/s"
             ));
         }
     }
-    let result = |how: &str, v: Vec<f64>, wall: f64| {
-        let m = median(&v);
-        TrainingResult {
-            how: how.into(),
-            median_steps_per_s: m,
-            times_real_time: m / 5.0,
-            wall_s: wall,
-            steps_per_s: v,
-        }
-    };
-    let in_process_wall = ticks as f64 / median(&in_process);
-    let mut training = vec![
-        result("graph", graph_steps, median(&walls)),
-        result("in-process", in_process, in_process_wall),
-    ];
-    if !beside_busy.is_empty() {
-        let wall = ticks as f64 / median(&beside_busy);
-        training.push(result(IN_PROCESS_BESIDE_BUSY, beside_busy, wall));
-    }
-    Ok(DqnReport {
-        kernels,
-        sgemm_speedup,
-        training,
-        training_steps: ticks,
-        peak_rss_kib: rss.into_iter().collect(),
-    })
+    Ok(runs)
 }
 
 /// The report as Markdown tables.

@@ -192,12 +192,12 @@ fn rmsprop(v: f32, g: f32, lr: f32) -> (f32, f32) {
 
 /// `x`, or 0 where it is subnormal (under `f32::MIN_POSITIVE`, about 1.2e-38).
 ///
-/// Where a weight's gradient is 0 (a dead ReLU's), its moments decay by β per step, and
-/// Adam's first moment spends about 150 steps in the subnormal range before it reaches 0.
-/// x86 CPUs compute with subnormals through microcode assists, up to about 100× slower:
-/// with 547 of the DQN's 6 213 first moments subnormal, Adam's step was 44 % of the
-/// learner's time on an Intel Xeon. Flushed here, a moment crosses that range in one
-/// step. This is what a CPU's flush-to-zero mode does to the result (deep-learning
+/// Where a weight's gradient is 0 (a dead ReLU's), its moments decay by β per step into
+/// the subnormal range, and never leave it: rounded to nearest, 0.9 times a few of the
+/// smallest subnormals is the same number again. x86 CPUs compute with subnormals through
+/// microcode assists, up to about 100× slower: with 547 of the DQN's 6 213 first moments
+/// subnormal, Adam's step was 44 % of the learner's time on an Intel Xeon. Flushed here,
+/// a decaying moment becomes 0 as it would enter that range. This is what a CPU's flush-to-zero mode does to the result (deep-learning
 /// libraries offer it, PyTorch's `set_flush_denormal`), without changing the thread's
 /// floating-point mode, which Rust code may not do.
 #[inline(always)]
@@ -243,20 +243,23 @@ mod tests {
 
     #[test]
     fn moments_of_a_weight_whose_gradient_stopped_reach_zero_without_going_subnormal() {
-        // A dead ReLU's weight: one gradient, then zeros. Unflushed, Adam's first moment
-        // would take about 150 steps through the subnormal range (0.9 a step) to reach 0.
+        // A dead ReLU's weight: one gradient, then zeros. Unflushed, the moments would
+        // decay into the subnormal range and stay there (0.9 × 1 ulp rounds to 1 ulp).
+        // Prepared and taken directly, the steps stay the same to the bit.
         for kind in [OptimizerKind::Adam, OptimizerKind::Rmsprop] {
             let mut o = Optimizer::new(kind, 0.01, 1);
             let mut p = [0.5f32];
             o.step(&mut p, &[1e-3]);
+            let (mut direct, mut q) = (o.clone(), p);
             let mut prepared = PreparedStep::default();
             for _ in 0..100_000 {
                 o.prepare(&[0.0], &mut prepared);
                 assert!(o.commit(&mut p, &mut prepared));
-                let moments = o.m.iter().chain(&o.v).chain(&p);
-                assert!(moments.clone().all(|x| !x.is_subnormal()), "{o:?}");
+                direct.step(&mut q, &[0.0]);
+                assert!(o.m.iter().chain(&o.v).all(|x| !x.is_subnormal()), "{o:?}");
             }
             assert!(o.m.iter().chain(&o.v).all(|&x| x == 0.0), "{kind:?}: {o:?}");
+            assert_eq!((&o, p), (&direct, q), "{kind:?}");
         }
     }
 

@@ -40,7 +40,9 @@ pub const RECORDER_SILENT: Duration = Duration::from_secs(2);
 /// launcher's stop timeout, so the clock is never killed (and its stats lost) for it.
 pub const STOP_CATCH_UP: Duration = Duration::from_secs(3);
 
-const _: () = assert!(STOP_CATCH_UP.as_secs() < crate::launcher::STOP_TIMEOUT.as_secs());
+// A second to spare: the clock still writes its stats and exits after the wait.
+const _: () =
+    assert!(STOP_CATCH_UP.as_millis() + 1000 <= crate::launcher::STOP_TIMEOUT.as_millis());
 
 /// One wait for the recorder; short, so a stop request is seen promptly.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
@@ -64,6 +66,8 @@ impl core::fmt::Debug for RecorderPacing {
         f.debug_struct("RecorderPacing")
             .field("recorded", &self.recorded)
             .field("holds", &self.holds)
+            .field("held", &self.held)
+            .field("caught_up", &self.caught_up)
             .finish()
     }
 }
@@ -140,12 +144,13 @@ impl RecorderPacing {
 
     /// Waits until the recorder has taken `tick` off its queues, or has not moved for
     /// [`RECORDER_SILENT`] (then it is `silent`), or what `until` also ends the wait at:
-    /// `Ok(false)` on a stop request.
+    /// `Ok(false)` on a stop request in a hold. A stop request during the end's wait
+    /// bounds it as a stopped run's ([`STOP_CATCH_UP`]).
     fn wait_until(
         &mut self,
         ctx: &NodeContext,
         tick: u64,
-        until: Until,
+        mut until: Until,
     ) -> Result<bool, NodeError> {
         let mut last_move = Instant::now();
         // Made per wait, which is rare: a waitset of its own, so the loop's own is never
@@ -160,9 +165,13 @@ impl RecorderPacing {
             }
             if last_move.elapsed() >= RECORDER_SILENT {
                 self.silent = true;
+                let then = match until {
+                    Until::Stop => "the loop goes on without waiting for it",
+                    _ => "the run ends without it; what it has not read may be missing",
+                };
                 crate::log_line!(
-                    "{}: the recorder has not moved for {:?} (at tick {}, waiting for {tick}); \
-                     the loop goes on without waiting for it",
+                    "{}: the recorder has not moved for {:?} (at tick {}, waiting for \
+                     {tick}); {then}",
                     ctx.name(),
                     RECORDER_SILENT,
                     self.recorded
@@ -181,17 +190,41 @@ impl RecorderPacing {
                 );
                 return Ok(true);
             }
-            let r = crate::wait::wait_set_once(&ws, Some(WAIT_SLICE), |_| {
-                CallbackProgression::Continue
-            })
-            .map_err(ipc_err)?;
-            if until == Until::Stop && ctx.stop_requested(&r) {
-                return Ok(false);
+            if self.wait_slice(ctx, &ws, until)? {
+                match until {
+                    Until::Stop => return Ok(false),
+                    Until::Silent => until = Until::Deadline(Instant::now() + STOP_CATCH_UP),
+                    Until::Deadline(_) => {}
+                }
             }
             if read_progress(&self.progress, &mut self.recorded, &mut self.silent)? {
                 last_move = Instant::now();
             }
         }
+    }
+
+    /// One slice of [`RecorderPacing::wait_until`], woken early by the recorder's
+    /// progress; `true` if a stop was requested. Once stopping, the slice sleeps on the
+    /// wait set itself: [`crate::wait::wait_set_once`] would return at once for the
+    /// stop already seen, and a clock spinning on a shared core would starve the recorder
+    /// (`SCHED_IDLE`) it waits for.
+    fn wait_slice(
+        &self,
+        ctx: &NodeContext,
+        ws: &WaitSet<ipc::Service>,
+        until: Until,
+    ) -> Result<bool, NodeError> {
+        let r = match until {
+            Until::Deadline(d) => {
+                let left = d.saturating_duration_since(Instant::now()).min(WAIT_SLICE);
+                ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
+            }
+            _ => {
+                crate::wait::wait_set_once(ws, Some(WAIT_SLICE), |_| CallbackProgression::Continue)
+            }
+        }
+        .map_err(ipc_err)?;
+        Ok(ctx.stop_requested(&r))
     }
 
     /// Adds `recorder_holds`, `recorder_hold_ms` (the loop's waits) and
@@ -209,7 +242,7 @@ impl RecorderPacing {
 /// What else ends a wait for the recorder, besides its reaching the tick or its silence.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Until {
-    /// Nothing: the end of a run whose budget was spent.
+    /// Nothing: the end of a run whose budget was spent (until a stop is requested).
     Silent,
     /// A stop request: a hold in the loop.
     Stop,
