@@ -332,25 +332,12 @@ fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
 /// test lost whole topics in about one run in three beside other launches.
 #[test]
 fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("run");
-    let args = [
-        "--trials",
-        "5",
-        "--seed",
-        "4",
-        "--set",
-        "recorder.drill_read_delay_ms=1000",
-    ];
-    launch(&args, "starved", &out);
-    let s = summary(&out);
-    let recorded = read_mcap(&out.join("recording.mcap"), true);
-    assert_every_topic_recorded_in_full(&s, &recorded);
+    let args = ["--trials", "5", "--seed", "4"];
+    let (s, recorded) = starved_run(&args, 1000, "starved");
     assert_eq!(
         recorded["/trailer/state"].len() as u64,
         s["ticks"].as_u64().unwrap()
     );
-    assert_clock_waited_at_the_end(&out, 300);
 }
 
 /// The same for a run that is stopped (here by `--duration`, as Ctrl-C would) before the
@@ -359,26 +346,28 @@ fn a_recorder_starved_until_a_short_run_ends_still_records_all_of_it() {
 /// (`--duration` alone replaces the trial budget, so the run can only end by the stop.)
 #[test]
 fn a_recorder_starved_until_a_run_is_stopped_still_records_all_of_it() {
+    starved_run(&["--duration", "0.3"], 1500, "starved-stop");
+}
+
+/// Launches the trailer with `args` and a recorder that reads nothing for its first
+/// `delay_ms`; checks that every topic was recorded in full and that the clock waited at
+/// the end for the recorder's first read. Returns the summary and the recording.
+fn starved_run(
+    args: &[&str],
+    delay_ms: u64,
+    test: &str,
+) -> (Value, BTreeMap<String, Vec<Decoded>>) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let args = [
-        "--duration",
-        "0.3",
-        "--set",
-        "recorder.drill_read_delay_ms=1500",
-    ];
-    launch(&args, "starved-stop", &out);
+    let drill = format!("recorder.drill_read_delay_ms={delay_ms}");
+    launch(&[args, &["--set", &drill]].concat(), test, &out);
     let s = summary(&out);
     let recorded = read_mcap(&out.join("recording.mcap"), true);
     assert_every_topic_recorded_in_full(&s, &recorded);
-    assert_clock_waited_at_the_end(&out, 300);
-}
-
-/// The clock's stats say it waited at least `ms` for the recorder's first read at the end.
-fn assert_clock_waited_at_the_end(out: &Path, ms: u64) {
-    let sim = &reflex_runtime::node::read_incarnation_stats(out, "sim")[0];
+    let sim = &reflex_runtime::node::read_incarnation_stats(&out, "sim")[0];
     let waited = sim.counters.get("recorder_catch_up_ms").copied();
-    assert!(waited.unwrap_or(0) >= ms, "{:?}", sim.counters);
+    assert!(waited.unwrap_or(0) >= 300, "{:?}", sim.counters);
+    (s, recorded)
 }
 
 #[test]
