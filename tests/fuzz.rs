@@ -611,7 +611,7 @@ fn recording() -> &'static Fixture {
         let messages = read
             .messages
             .iter()
-            .map(|m| (m.topic.clone(), m.bytes().to_vec()))
+            .map(|m| (m.topic.to_string(), m.bytes().to_vec()))
             .collect();
         (std::fs::read(&file).unwrap(), messages)
     })
@@ -638,7 +638,7 @@ fuzz! {
                 // Nothing made up: every message read is one that was recorded...
                 let known: std::collections::BTreeSet<&(String, Vec<u8>)> = messages.iter().collect();
                 for m in &r.messages {
-                    let key = (m.topic.clone(), m.bytes().to_vec());
+                    let key = (m.topic.to_string(), m.bytes().to_vec());
                     prop_assert!(known.contains(&key), "a message not in the recording on {}", m.topic);
                 }
                 // ...and nothing lost without saying so.

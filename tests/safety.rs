@@ -693,7 +693,7 @@ fn insane_states_are_answered_safely_and_counted_and_the_graph_keeps_running() {
             .entry(m.topic.clone())
             .or_insert_with(|| ros::add_channel(&mut out, &m.topic, ty).unwrap());
         let mut bytes = m.bytes().to_vec();
-        if m.topic == "trailer/state" {
+        if &*m.topic == "trailer/state" {
             let s: TrailerState = m.get().unwrap();
             if s.header.tick % 7 == 3 {
                 bytes = bytes_of(&insane(s, made_insane as usize)).to_vec();

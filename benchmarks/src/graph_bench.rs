@@ -762,7 +762,7 @@ fn timing_from_recording(mcap: &Path, rate_hz: f64) -> Result<(Spread, Spread), 
             state_ns.insert(s.header.tick, s.header.timestamp_ns);
         } else if let Some(a) = m
             .get::<TrailerCommand>()
-            .filter(|_| m.topic == "actuator/applied")
+            .filter(|_| &*m.topic == "actuator/applied")
         {
             applied_ns
                 .entry(a.header.tick)

@@ -6,6 +6,7 @@
 //! so a 20 kHz stream costs one Rerun call every few thousand samples.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use reflex_runtime::message::{FieldType, MessageType, Primitive, SampleHeader};
 
@@ -79,7 +80,7 @@ struct Pending {
 /// The plots of every stream of a recording.
 #[derive(Debug, Default)]
 pub struct StreamPlots {
-    streams: BTreeMap<String, Pending>,
+    streams: BTreeMap<Arc<str>, Pending>,
     first_ns: Option<u64>,
 }
 
@@ -91,20 +92,16 @@ impl StreamPlots {
         d: &Decoded,
     ) -> rerun::RecordingStreamResult<()> {
         let h = d.header();
-        let first = *self.first_ns.get_or_insert(h.timestamp_ns);
-        let p = self.streams.entry(d.topic.clone()).or_insert_with(|| {
-            let series = series_of(d.message_type());
-            Pending {
-                series,
-                ..Pending::default()
-            }
+        let time = self.sample_time(h.timestamp_ns);
+        let p = self.pending(&d.topic, || Pending {
+            series: series_of(d.message_type()),
+            ..Pending::default()
         });
         if p.series.is_empty() {
             return Ok(());
         }
         p.ticks.push(h.tick as i64);
-        p.times
-            .push(h.timestamp_ns.saturating_sub(first) as f64 * 1e-9);
+        p.times.push(time);
         let bytes = d.bytes();
         for s in &p.series {
             p.values.push(s.kind.read_f64(&bytes[s.offset..]));
@@ -124,26 +121,38 @@ impl StreamPlots {
         h: &SampleHeader,
         value: f64,
     ) -> rerun::RecordingStreamResult<()> {
-        let first = *self.first_ns.get_or_insert(h.timestamp_ns);
-        let p = self
-            .streams
-            .entry(entity.to_string())
-            .or_insert_with(|| Pending {
-                series: vec![Series {
-                    name: entity.rsplit('/').next().unwrap_or(entity).to_string(),
-                    offset: 0,
-                    kind: Primitive::F64,
-                }],
-                ..Pending::default()
-            });
+        let time = self.sample_time(h.timestamp_ns);
+        let p = self.pending(entity, || Pending {
+            series: vec![Series {
+                name: entity.rsplit('/').next().unwrap_or(entity).to_string(),
+                offset: 0,
+                kind: Primitive::F64,
+            }],
+            ..Pending::default()
+        });
         p.ticks.push(h.tick as i64);
-        p.times
-            .push(h.timestamp_ns.saturating_sub(first) as f64 * 1e-9);
+        p.times.push(time);
         p.values.push(value);
         if p.ticks.len() >= ROWS_PER_SEND {
             send(rec, entity, p)?;
         }
         Ok(())
+    }
+
+    /// Seconds from the recording's first sample to `timestamp_ns`: the `sample_time`
+    /// timeline of the plots and of every row logged beside them.
+    pub(crate) fn sample_time(&mut self, timestamp_ns: u64) -> f64 {
+        let first = *self.first_ns.get_or_insert(timestamp_ns);
+        timestamp_ns.saturating_sub(first) as f64 * 1e-9
+    }
+
+    /// The rows of `entity`, made by `new` the first time: its name is copied once, not
+    /// for every sample.
+    fn pending(&mut self, entity: &str, new: impl FnOnce() -> Pending) -> &mut Pending {
+        if !self.streams.contains_key(entity) {
+            self.streams.insert(Arc::from(entity), new());
+        }
+        self.streams.get_mut(entity).expect("inserted above")
     }
 
     /// Sends every row still buffered.

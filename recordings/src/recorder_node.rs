@@ -22,7 +22,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -35,7 +35,7 @@ use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::PortSet;
 use reflex_runtime::raw_topic::{RawSubscriber, read_header};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, RoleKind, Setup};
-use reflex_runtime::samples::RecorderProgress;
+use reflex_runtime::samples::{RecorderProgress, SampleHeader};
 use reflex_runtime::topic::{RECORDER_BUFFER, TopicPublisher};
 use reflex_runtime::topics::RECORDER_PROGRESS;
 
@@ -129,20 +129,89 @@ impl Params for RecorderConfig {
     }
 }
 
-/// One encoded message on its way to the writer thread.
+/// One drain's messages on their way to the writer thread, their CDR end to end in one
+/// buffer: a drain of thousands of samples costs a few allocations and one channel send,
+/// where a message each cost two allocations and a send (with their frees in the writer,
+/// about a sixth of the recorder's CPU in a lockstep run).
+#[derive(Default)]
+struct Batch {
+    cdr: Vec<u8>,
+    messages: Vec<Encoded>,
+}
+
+/// One message of a [`Batch`].
 struct Encoded {
     channel: u16,
     sequence: u64,
     log_time: u64,
-    cdr: Vec<u8>,
+    /// Where its CDR ends in the batch's buffer; it starts where the previous one ends.
+    cdr_end: usize,
     /// For the Rerun view; `None` for a standard-type copy of a sample.
     sample: Option<Decoded>,
+}
+
+impl Batch {
+    /// Adds a message whose CDR `encode` appends to the buffer.
+    fn push(
+        &mut self,
+        header: &SampleHeader,
+        channel: u16,
+        sample: Option<Decoded>,
+        encode: impl FnOnce(&mut Vec<u8>) -> Result<(), cdr::CdrError>,
+    ) -> Result<(), cdr::CdrError> {
+        encode(&mut self.cdr)?;
+        self.messages.push(Encoded {
+            channel,
+            sequence: header.sequence,
+            log_time: header.timestamp_ns,
+            cdr_end: self.cdr.len(),
+            sample,
+        });
+        Ok(())
+    }
+
+    /// Each message with its CDR.
+    fn messages(&self) -> impl Iterator<Item = (&Encoded, &[u8])> {
+        let starts = core::iter::once(0).chain(self.messages.iter().map(|m| m.cdr_end));
+        self.messages
+            .iter()
+            .zip(starts)
+            .map(|(m, start)| (m, &self.cdr[start..m.cdr_end]))
+    }
+}
+
+/// The writer thread's queue, and how many messages (not batches) are in it.
+struct WriterQueue {
+    tx: crossbeam_channel::Sender<Batch>,
+    queued: Arc<AtomicUsize>,
+}
+
+impl WriterQueue {
+    /// Queues `batch` if it holds anything.
+    fn send(&self, batch: Batch) {
+        let n = batch.messages.len();
+        if n == 0 {
+            return;
+        }
+        self.queued.fetch_add(n, Ordering::Relaxed);
+        // The writer only goes away on error; that error is reported there.
+        if self.tx.send(batch).is_err() {
+            self.queued.fetch_sub(n, Ordering::Relaxed);
+        }
+    }
+
+    /// Messages queued and not written yet.
+    fn len(&self) -> usize {
+        self.queued.load(Ordering::Relaxed)
+    }
 }
 
 /// A subscribed topic, whatever its sample type: encoded from its description.
 struct RecordedTopic {
     subscriber: RawSubscriber,
     ty: Arc<MessageType>,
+    /// The topic's name, shared by its samples in the Rerun view.
+    name: Arc<str>,
     channel: u16,
     /// The standard-type copies of each sample, with their MCAP channels.
     derived: Vec<(DerivedChannel, u16)>,
@@ -230,6 +299,7 @@ impl RecordedTopic {
         Ok(Self {
             subscriber,
             ty: Arc::new(ty.clone()),
+            name: Arc::from(topic.name.as_str()),
             channel,
             derived,
             // Events and lossless topics in full, whatever the decimation.
@@ -243,39 +313,35 @@ impl RecordedTopic {
         })
     }
 
-    /// Drains pending samples into `out`; returns how many, and the newest tick among them.
-    fn drain(&self, out: &crossbeam_channel::Sender<Encoded>) -> Result<(usize, u64), BoxError> {
-        let mut failure: Option<BoxError> = None;
+    /// Drains pending samples into `batch`; returns how many, and the newest tick among
+    /// them.
+    fn drain(&self, batch: &mut Batch) -> Result<(usize, u64), BoxError> {
+        let mut failure: Option<cdr::CdrError> = None;
         let mut newest = 0;
         let n = self.subscriber.drain(|bytes| {
             let h = read_header(bytes).unwrap_or_default();
             newest = newest.max(h.tick);
-            let mut send = |channel: u16,
-                            cdr: Result<Vec<u8>, cdr::CdrError>,
-                            sample: Option<Decoded>| match cdr {
-                // The writer only goes away on error; that error is reported there.
-                Ok(cdr) => {
-                    let _ = out.send(Encoded {
-                        channel,
-                        sequence: h.sequence,
-                        log_time: h.timestamp_ns,
-                        cdr,
-                        sample,
-                    });
-                }
-                Err(e) => failure = Some(e.into()),
-            };
             let decoded = self
                 .view
                 .shows(h.tick)
-                .then(|| Decoded::new(self.subscriber.topic(), self.ty.clone(), bytes.to_vec()));
-            send(self.channel, cdr::encode(&self.ty, bytes), decoded);
+                .then(|| Decoded::new(self.name.clone(), self.ty.clone(), bytes.to_vec()));
+            let mut pushed = batch.push(&h, self.channel, decoded, |out| {
+                cdr::encode_into(&self.ty, bytes, out)
+            });
             for (d, channel) in &self.derived {
-                send(*channel, (d.encode)(bytes), None);
+                pushed = pushed.and_then(|()| {
+                    batch.push(&h, *channel, None, |out| {
+                        out.extend_from_slice(&(d.encode)(bytes)?);
+                        Ok(())
+                    })
+                });
+            }
+            if let Err(e) = pushed {
+                failure = Some(e);
             }
         })?;
         match failure {
-            Some(e) => Err(e),
+            Some(e) => Err(e.into()),
             None => Ok((n, newest)),
         }
     }
@@ -299,7 +365,9 @@ const GIT_REVISION: &str = match option_env!("REFLEX_GIT_REVISION") {
 /// The recorder node, with world view `V` ([`NoView`]: the generic recording).
 pub struct Recorder<V = NoView> {
     recorded: Vec<RecordedTopic>,
-    tx: Option<crossbeam_channel::Sender<Encoded>>,
+    tx: Option<WriterQueue>,
+    /// The last drain's CDR bytes and messages.
+    last_batch: (usize, usize),
     writer: Option<JoinHandle<Result<u64, WriteError>>>,
     next_poll: Instant,
     /// How far it has got, for a lockstep clock that must not outrun it.
@@ -350,12 +418,13 @@ fn open_mcap(setup: &Setup, config: &RecorderConfig) -> Result<McapRecording, Mc
 fn spawn_writer<V: WorldView>(
     mut mcap: McapRecording,
     mut rerun: RerunView<V>,
-    rx: crossbeam_channel::Receiver<Encoded>,
+    rx: crossbeam_channel::Receiver<Batch>,
+    queued: Arc<AtomicUsize>,
 ) -> std::io::Result<JoinHandle<Result<u64, WriteError>>> {
     std::thread::Builder::new()
         .name("recording-writer".into())
         .spawn(move || -> Result<u64, WriteError> {
-            let wrote = write_until_done(&mut mcap, &mut rerun, &rx);
+            let wrote = write_until_done(&mut mcap, &mut rerun, &rx, &queued);
             // Nothing more is written: drop what is queued, and with the receiver gone
             // the recorder sees the writer stopped.
             drop(rx);
@@ -373,15 +442,19 @@ fn spawn_writer<V: WorldView>(
 fn write_until_done<V: WorldView>(
     mcap: &mut McapRecording,
     rerun: &mut RerunView<V>,
-    rx: &crossbeam_channel::Receiver<Encoded>,
+    rx: &crossbeam_channel::Receiver<Batch>,
+    queued: &AtomicUsize,
 ) -> Result<(), WriteError> {
     loop {
         match rx.recv_timeout(crate::mcap_file::FLUSH_INTERVAL) {
-            Ok(m) => {
-                mcap.write(m.channel, m.sequence, m.log_time, &m.cdr)?;
-                if let Some(sample) = &m.sample {
-                    rerun.log(sample)?;
+            Ok(batch) => {
+                for (m, cdr) in batch.messages() {
+                    mcap.write(m.channel, m.sequence, m.log_time, cdr)?;
+                    if let Some(sample) = &m.sample {
+                        rerun.log(sample)?;
+                    }
                 }
+                queued.fetch_sub(batch.messages.len(), Ordering::Relaxed);
             }
             Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
             Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return Ok(()),
@@ -437,12 +510,14 @@ impl<V: WorldView> Role for Recorder<V> {
             config.rrd_every,
         )?;
         let live_dropped = rerun.live_dropped();
-        let (tx, rx) = crossbeam_channel::unbounded::<Encoded>();
-        let writer = spawn_writer(mcap, rerun, rx)?;
+        let (tx, rx) = crossbeam_channel::unbounded::<Batch>();
+        let queued = Arc::new(AtomicUsize::new(0));
+        let writer = spawn_writer(mcap, rerun, rx, queued.clone())?;
         Ok(Self {
             live_dropped,
             recorded,
-            tx: Some(tx),
+            tx: Some(WriterQueue { tx, queued }),
+            last_batch: (0, 0),
             writer: Some(writer),
             // Once every thread is started: the priority is set for each.
             priority: RecorderPriority::start(graph.mode()),
@@ -475,12 +550,19 @@ impl<V> Recorder<V> {
             return Ok(0);
         }
         let (mut drained, mut newest, mut fullest) = (0, 0, 0);
+        // Sized as the last one was: a busy drain's buffers are not grown in steps.
+        let mut batch = Batch {
+            cdr: Vec::with_capacity(self.last_batch.0),
+            messages: Vec::with_capacity(self.last_batch.1),
+        };
         for r in &self.recorded {
-            let (n, tick) = r.drain(tx)?;
+            let (n, tick) = r.drain(&mut batch)?;
             drained += n as u64;
             newest = newest.max(tick);
             fullest = fullest.max(n);
         }
+        self.last_batch = (batch.cdr.len(), batch.messages.len());
+        tx.send(batch);
         self.priority.after_drain(fullest, tx.len());
         if drained > 0 {
             self.drained += drained;

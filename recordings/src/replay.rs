@@ -317,7 +317,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         other_definitions,
     } = read_recording(file)?;
 
-    let available: BTreeSet<String> = messages.iter().map(|d| d.topic.clone()).collect();
+    let available: BTreeSet<String> = messages.iter().map(|d| d.topic.to_string()).collect();
     let running = reflex_runtime::ps::request_table(&options.domain, RUNNING_GRAPH_PROBE).is_ok();
     if running && !options.into_running_graph {
         return Err(ReplayError::GraphRunning {
@@ -357,13 +357,13 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
         .map_err(|e| publish_err(e.to_string()))?;
     let mut publishers: BTreeMap<String, RawPublisher> = BTreeMap::new();
     for d in &messages {
-        if !wanted.contains(&d.topic) || publishers.contains_key(&d.topic) {
+        if !wanted.contains(&*d.topic) || publishers.contains_key(&*d.topic) {
             continue;
         }
         let spec = replay_spec(&d.topic, &options.specs);
         let p = RawPublisher::open(&ipc, &options.domain, &spec, d.message_type())
             .map_err(|e| publish_err(e.to_string()))?;
-        publishers.insert(d.topic.clone(), p);
+        publishers.insert(d.topic.to_string(), p);
     }
 
     // Bounded wait for the consumers: a sample published before anyone subscribes is gone.
@@ -384,7 +384,7 @@ pub fn replay(file: &Path, options: &ReplayOptions) -> Result<ReplaySummary, Rep
     let first = messages.first().map_or(0, |d| d.header().timestamp_ns);
     let mut published = 0;
     for d in messages {
-        let Some(p) = publishers.get_mut(&d.topic) else {
+        let Some(p) = publishers.get_mut(&*d.topic) else {
             continue;
         };
         if let Pace::Speed(speed) = options.pace {

@@ -73,6 +73,17 @@ pub fn shown_in_full(ty: &reflex_runtime::message::MessageType) -> bool {
     .any(|t| t.type_name == ty.type_name)
 }
 
+/// Sets `rec`'s time to `h`'s: its tick, and its `sample_time` from the recording's first
+/// sample (the plots' own clock, so rows and plots share one timeline).
+pub(crate) fn set_sample_time(
+    rec: &rerun::RecordingStream,
+    plots: &mut StreamPlots,
+    h: &SampleHeader,
+) {
+    rec.set_time_sequence("tick", h.tick as i64);
+    rec.set_duration_secs("sample_time", plots.sample_time(h.timestamp_ns));
+}
+
 /// Why the `.rrd` file could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("recording {path}: {reason}")]
@@ -88,7 +99,6 @@ pub struct RerunView<V> {
     rec: rerun::RecordingStream,
     live_dropped: Option<Arc<AtomicU64>>,
     path: String,
-    first_ns: Option<u64>,
     world: Option<V>,
     plots: StreamPlots,
 }
@@ -155,7 +165,6 @@ impl<V: WorldView> RerunView<V> {
             rec,
             live_dropped,
             path: path.display().to_string(),
-            first_ns: None,
             world,
             plots: StreamPlots::default(),
         })
@@ -168,13 +177,10 @@ impl<V: WorldView> RerunView<V> {
         }
     }
 
-    fn set_time(&mut self, tick: u64, timestamp_ns: u64) {
-        let first = *self.first_ns.get_or_insert(timestamp_ns);
-        self.rec.set_time_sequence("tick", tick as i64);
-        self.rec.set_duration_secs(
-            "sample_time",
-            timestamp_ns.saturating_sub(first) as f64 * 1e-9,
-        );
+    /// The recording, its time set to `h`'s, for an event's row.
+    fn timed(&mut self, h: &SampleHeader) -> &rerun::RecordingStream {
+        set_sample_time(&self.rec, &mut self.plots, h);
+        &self.rec
     }
 
     /// A number under `entity` at `h`'s tick, sent in columns with the plots.
@@ -190,7 +196,6 @@ impl<V: WorldView> RerunView<V> {
     /// Logs one recorded sample.
     pub fn log(&mut self, d: &Decoded) -> Result<(), RerunError> {
         let h = d.header();
-        self.set_time(h.tick, h.timestamp_ns);
         if let Some(w) = self.world.as_mut() {
             let mut out = ViewOut::new(&self.rec, &mut self.plots, h);
             w.log(&mut out, d).map_err(|e| RerunError {
@@ -201,7 +206,7 @@ impl<V: WorldView> RerunView<V> {
         if let Some(t) = d.get::<TrialResult>() {
             self.log_trial(&t)?
         } else if let Some(n) = d.get::<NodeStatus>() {
-            self.rec
+            self.timed(&h)
                 .log(
                     "graph/events",
                     &rerun::TextLog::new(format!(
@@ -215,7 +220,7 @@ impl<V: WorldView> RerunView<V> {
         } else if let Some(e) = d.get::<EStop>() {
             self.log_estop(&e)?
         } else if let Some(c) = d.get::<GraphControl>() {
-            self.rec
+            self.timed(&h)
                 .log(
                     "graph/events",
                     &rerun::TextLog::new(format!("launcher command {}", c.command)),
@@ -240,7 +245,7 @@ impl<V: WorldView> RerunView<V> {
         } else {
             rerun::TextLogLevel::WARN
         };
-        self.rec
+        self.timed(&t.header)
             .log(
                 "trials/log",
                 &rerun::TextLog::new(format!(
@@ -262,7 +267,7 @@ impl<V: WorldView> RerunView<V> {
         } else {
             " (no learner command)"
         };
-        self.rec
+        self.timed(&e.header)
             .log(
                 "supervisor/interventions",
                 &rerun::TextLog::new(format!("tick {}: {rule}{had}", e.header.tick))
@@ -273,7 +278,7 @@ impl<V: WorldView> RerunView<V> {
 
     fn log_estop(&mut self, e: &EStop) -> Result<(), RerunError> {
         let engaged = e.engage == EStopCommand::Engage as u32;
-        self.rec
+        self.timed(&e.header)
             .log(
                 "supervisor/interventions",
                 &rerun::TextLog::new(format!(

@@ -22,15 +22,15 @@ pub const MESSAGE_TYPE_KEY: &str = "reflex.message_type";
 /// One recorded message, decoded into its sample bytes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decoded {
-    /// The topic, relative (`trailer/state`).
-    pub topic: String,
+    /// The topic, relative (`trailer/state`); shared by a topic's samples.
+    pub topic: Arc<str>,
     ty: Arc<MessageType>,
     bytes: Vec<u8>,
 }
 
 impl Decoded {
     /// A decoded sample of type `ty` on `topic`.
-    pub fn new(topic: impl Into<String>, ty: Arc<MessageType>, bytes: Vec<u8>) -> Self {
+    pub fn new(topic: impl Into<Arc<str>>, ty: Arc<MessageType>, bytes: Vec<u8>) -> Self {
         Self {
             topic: topic.into(),
             ty,

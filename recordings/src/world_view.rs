@@ -43,10 +43,11 @@ impl FrameRate {
 
 /// Where a view logs one sample's drawing: the recording, and its buffered plots.
 pub struct ViewOut<'a> {
-    /// The recording, for drawings (points, line strips, text).
-    pub rec: &'a rerun::RecordingStream,
+    rec: &'a rerun::RecordingStream,
     plots: &'a mut StreamPlots,
     header: SampleHeader,
+    /// Whether the recording's time is this sample's yet.
+    timed: bool,
 }
 
 impl<'a> ViewOut<'a> {
@@ -56,7 +57,23 @@ impl<'a> ViewOut<'a> {
         plots: &'a mut StreamPlots,
         header: SampleHeader,
     ) -> Self {
-        Self { rec, plots, header }
+        Self {
+            rec,
+            plots,
+            header,
+            timed: false,
+        }
+    }
+
+    /// The recording, for drawings (points, line strips, text), its time set to this
+    /// sample's. Only when asked: setting Rerun's time costs about as much as plotting a
+    /// sample, and most samples draw nothing (their numbers go out in columns).
+    pub fn rec(&mut self) -> &'a rerun::RecordingStream {
+        if !self.timed {
+            crate::rerun_view::set_sample_time(self.rec, self.plots, &self.header);
+            self.timed = true;
+        }
+        self.rec
     }
 
     /// A number plotted under `entity` at this sample's tick, sent in columns: what a view

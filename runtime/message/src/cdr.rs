@@ -27,6 +27,14 @@ const ENCAPSULATION_LE: [u8; 4] = [0, 1, 0, 0];
 /// header, little-endian, sequences with a `u32` length first. [`encode_with_serde`]
 /// produces the same bytes through the `cdr` crate; a test holds the two together.
 pub fn encode(ty: &MessageType, bytes: &[u8]) -> Result<Vec<u8>, CdrError> {
+    let mut out = Vec::with_capacity(ty.size + 64);
+    encode_into(ty, bytes, &mut out)?;
+    Ok(out)
+}
+
+/// [`encode`], appended to `out`: a recorder encoding thousands of samples into one
+/// buffer allocates once, not once a sample. On error `out` is as it was.
+pub fn encode_into(ty: &MessageType, bytes: &[u8], out: &mut Vec<u8>) -> Result<(), CdrError> {
     if bytes.len() != ty.size {
         return Err(CdrError {
             what: "encoding",
@@ -34,23 +42,42 @@ pub fn encode(ty: &MessageType, bytes: &[u8]) -> Result<Vec<u8>, CdrError> {
             reason: format!("{} bytes, expected {}", bytes.len(), ty.size),
         });
     }
-    let mut out = Vec::with_capacity(ty.size + 64);
+    let start = out.len();
     out.extend_from_slice(&ENCAPSULATION_LE);
-    write_message(ty, bytes, &mut out);
-    Ok(out)
+    write_message(ty, bytes, &mut Cdr { out, start });
+    Ok(())
+}
+
+/// One message being encoded at the end of a buffer that may hold others before it.
+struct Cdr<'a> {
+    out: &'a mut Vec<u8>,
+    /// Where the message (its encapsulation header) starts in `out`.
+    start: usize,
+}
+
+impl Cdr<'_> {
+    /// The message's length so far.
+    fn len(&self) -> usize {
+        self.out.len() - self.start
+    }
+
+    fn extend_from_slice(&mut self, bytes: &[u8]) {
+        self.out.extend_from_slice(bytes);
+    }
 }
 
 /// Pads `out` so that the next `align`-byte value starts aligned (counted after the
 /// 4-byte encapsulation header).
-fn pad(out: &mut Vec<u8>, align: usize) {
+fn pad(out: &mut Cdr<'_>, align: usize) {
     let at = out.len() - ENCAPSULATION_LE.len();
     let rem = at % align;
     if rem != 0 {
-        out.resize(out.len() + align - rem, 0);
+        let to = out.out.len() + align - rem;
+        out.out.resize(to, 0);
     }
 }
 
-fn write_message(ty: &MessageType, bytes: &[u8], out: &mut Vec<u8>) {
+fn write_message(ty: &MessageType, bytes: &[u8], out: &mut Cdr<'_>) {
     for f in ty.ros_fields() {
         let field = &bytes[f.offset..f.offset + f.ty.size()];
         match ty.count_of(f, bytes) {
@@ -65,7 +92,7 @@ fn write_message(ty: &MessageType, bytes: &[u8], out: &mut Vec<u8>) {
     }
 }
 
-fn write_elements(elem: &FieldType, bytes: &[u8], n: usize, out: &mut Vec<u8>) {
+fn write_elements(elem: &FieldType, bytes: &[u8], n: usize, out: &mut Cdr<'_>) {
     let size = elem.size();
     if let FieldType::Primitive(p) = elem {
         // Numbers of one size: aligned once, then their bytes as they are (this machine
@@ -81,7 +108,7 @@ fn write_elements(elem: &FieldType, bytes: &[u8], n: usize, out: &mut Vec<u8>) {
     }
 }
 
-fn write_field(ty: &FieldType, bytes: &[u8], out: &mut Vec<u8>) {
+fn write_field(ty: &FieldType, bytes: &[u8], out: &mut Cdr<'_>) {
     match ty {
         FieldType::Primitive(p) => {
             pad(out, p.size());

@@ -310,7 +310,10 @@ impl MessageType {
     /// layout) and `bytes` holds exactly one.
     pub fn read<T: Described + Copy>(&self, bytes: &[u8]) -> Option<T> {
         let own = T::message_type();
-        if bytes.len() != own.size || self.type_name != own.type_name || self.size != own.size {
+        // The same description (the common case) needs no comparing of names.
+        let same =
+            core::ptr::eq(self, own) || (self.type_name == own.type_name && self.size == own.size);
+        if bytes.len() != own.size || !same {
             return None;
         }
         // SAFETY: the bytes are a `T` as laid out by a process with the same description:

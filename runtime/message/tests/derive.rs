@@ -202,3 +202,23 @@ fn the_direct_encoder_writes_what_the_cdr_crate_writes() {
         cdr::encode_with_serde(h, &e).unwrap()
     );
 }
+
+#[test]
+fn encoding_after_other_bytes_aligns_from_the_message_not_the_buffer() {
+    let t = Probe::message_type();
+    let b = bytes(&probe());
+    let alone = cdr::encode(t, &b).unwrap();
+    // An odd prefix, as when a recorder appends one message after another.
+    for prefix in 0..8 {
+        let mut out = vec![0xAA; prefix];
+        cdr::encode_into(t, &b, &mut out).unwrap();
+        assert_eq!(&out[prefix..], &alone[..], "prefix {prefix}");
+    }
+    let mut out = vec![1, 2, 3];
+    assert!(cdr::encode_into(t, &b[1..], &mut out).is_err());
+    assert_eq!(
+        out,
+        [1, 2, 3],
+        "a refused sample leaves the buffer as it was"
+    );
+}

@@ -109,7 +109,7 @@ impl NavView {
         out: &mut ViewOut<'_>,
         s: &NavState,
     ) -> rerun::RecordingStreamResult<()> {
-        let rec = out.rec;
+        let rec = out.rec();
         if !self.scene_logged {
             self.log_scene(rec, s)?;
         }
@@ -225,7 +225,7 @@ impl WorldView for NavView {
         if let Some(s) = d.get::<NavState>() {
             self.log_state(out, &s)
         } else if let Some(l) = d.get::<TdLearnerStatus>() {
-            self.log_learner(out.rec, &l)
+            self.log_learner(out.rec(), &l)
         } else {
             Ok(())
         }

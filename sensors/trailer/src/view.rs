@@ -120,9 +120,9 @@ impl TrailerView {
         out: &mut ViewOut<'_>,
         s: &TrailerState,
     ) -> RecordingStreamResult<()> {
-        let rec = out.rec;
         let p = |x: f64, y: f64| [x as f32, y as f32];
         if !self.goal_logged {
+            let rec = out.rec();
             rec.log_static(
                 "world/goal",
                 &rerun::Points2D::new([p(s.goal[0], s.goal[1])])
@@ -147,29 +147,31 @@ impl TrailerView {
             self.goal_logged = true;
         }
         let n = (s.trailer_count as usize).clamp(1, 2);
-        let hitch = p(s.cab.x, s.cab.y);
-        let front = p(
-            s.cab.x + self.geometry.cab_length_m * s.cab.heading.cos(),
-            s.cab.y + self.geometry.cab_length_m * s.cab.heading.sin(),
-        );
-        let mut strips = vec![vec![hitch, front]];
-        let mut joint = hitch;
-        for t in &s.trailers[..n] {
-            let end = p(t.x, t.y);
-            strips.push(vec![joint, end]);
-            joint = end;
-        }
         if s.trial != self.trial {
             self.trial = s.trial;
             self.trajectory.clear();
         }
-        self.trajectory.push(joint);
+        // The last trailer's rear, every state; the rest only in the frames drawn.
+        let t = &s.trailers[n - 1];
+        self.trajectory.push(p(t.x, t.y));
         let terminal = TrialOutcome::from_code(s.outcome).is_some_and(|o| o.is_terminal());
         if self
             .frames
             .due(s.header.timestamp_ns, terminal || s.trial_tick == 0)
         {
-            self.draw(rec, s, strips, hitch)?;
+            let hitch = p(s.cab.x, s.cab.y);
+            let front = p(
+                s.cab.x + self.geometry.cab_length_m * s.cab.heading.cos(),
+                s.cab.y + self.geometry.cab_length_m * s.cab.heading.sin(),
+            );
+            let mut strips = vec![vec![hitch, front]];
+            let mut joint = hitch;
+            for t in &s.trailers[..n] {
+                let end = p(t.x, t.y);
+                strips.push(vec![joint, end]);
+                joint = end;
+            }
+            self.draw(out.rec(), s, strips, hitch)?;
         }
         out.scalar("signals/goal_angle_deg", deg(s.goal_angle))?;
         out.scalar("signals/hitch_angle_deg/hitch_1", deg(s.hitch_angles[0]))?;
@@ -288,14 +290,14 @@ impl WorldView for TrailerView {
         if let Some(s) = d.get::<TrailerState>() {
             self.log_state(out, &s)
         } else if let Some(p) = d.get::<LearnerPartition>() {
-            self.log_partition(out.rec, &p)
+            self.log_partition(out.rec(), &p)
         } else if let Some(c) = d.get::<TrailerCommand>() {
-            let by = match d.topic.as_str() {
-                "learner/command" => "learner",
-                "actuator/command" => "approved",
+            let entity = match &*d.topic {
+                "learner/command" => "signals/steering_deg/learner",
+                "actuator/command" => "signals/steering_deg/approved",
                 _ => return Ok(()),
             };
-            out.scalar(&format!("signals/steering_deg/{by}"), deg(c.steering_angle))
+            out.scalar(entity, deg(c.steering_angle))
         } else {
             Ok(())
         }

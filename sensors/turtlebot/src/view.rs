@@ -77,7 +77,7 @@ impl TurtleView {
         out: &mut ViewOut<'_>,
         s: &TurtleState,
     ) -> rerun::RecordingStreamResult<()> {
-        let rec = out.rec;
+        let rec = out.rec();
         if !self.scene_logged {
             rec.log_static(
                 "turtlebot/arena",
@@ -255,7 +255,7 @@ impl WorldView for TurtleView {
         if let Some(s) = d.get::<TurtleState>() {
             self.log_state(out, &s)
         } else if let Some(l) = d.get::<DqnLearnerStatus>() {
-            self.log_learner(out.rec, &l)
+            self.log_learner(out.rec(), &l)
         } else {
             Ok(())
         }
