@@ -37,6 +37,51 @@ use crate::wait::{Spun, WaitStrategy};
 /// Ticks an incoming learner answers in shadow mode before it reports ready.
 pub const SHADOW_TICKS: u64 = 10;
 
+/// How often, at most, a node not woken by events looks for commands on `graph/control`
+/// between its wake-ups. Looking on every wake-up cost a lockstep loop about 4 % of its
+/// core (a queue check and its connection update, 4 times a tick); a command waits at
+/// most this long, and while the node waits for its inputs it still sees one at once.
+pub const CONTROL_LOOK_EVERY: Duration = Duration::from_micros(250);
+
+/// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]).
+struct ControlLooks {
+    next: Instant,
+    /// A wait ended because a command was there: read it on the next turn.
+    seen: core::cell::Cell<bool>,
+}
+
+impl ControlLooks {
+    fn new() -> Self {
+        Self {
+            next: Instant::now(),
+            seen: Default::default(),
+        }
+    }
+
+    /// Whether `control` has commands to read now, looking at most every
+    /// [`CONTROL_LOOK_EVERY`] unless a wait saw one.
+    fn due(&mut self, control: &TopicSubscriber<GraphControl>) -> Result<bool, RoleError> {
+        if self.seen.take() {
+            return Ok(true);
+        }
+        let now = Instant::now();
+        if now < self.next {
+            return Ok(false);
+        }
+        self.next = now + CONTROL_LOOK_EVERY;
+        Ok(control.has_samples()?)
+    }
+
+    /// Whether `control` has a command, for a wait's readiness; remembered for [`due`].
+    fn waiting(&self, control: &TopicSubscriber<GraphControl>) -> bool {
+        let there = control.has_samples().unwrap_or(true);
+        if there {
+            self.seen.set(true);
+        }
+        there
+    }
+}
+
 /// Where a node's checkpoint goes in a run directory.
 pub fn checkpoint_path(run_dir: &Path, node: &str) -> PathBuf {
     run_dir.join("checkpoints").join(format!("{node}.json"))
@@ -224,12 +269,13 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     let mut result: RoleResult = Ok(());
     // Time in `prepare`, off the loop's path when the node has a core of its own.
     let mut preparing_for = Duration::ZERO;
+    let mut looks = ControlLooks::new();
     loop {
         opened.consume_wakeups()?;
         let mut commands: Vec<GraphControl> = Vec::new();
         // Without events the control topic's wake-ups need no consuming, and an empty
         // queue costs no read of its listener's socket.
-        if events || control.has_samples()? {
+        if events || looks.due(&control)? {
             control.drain(|c| commands.push(*c))?;
         }
         stopping |= commands
@@ -290,7 +336,7 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             (Some(d), Some(s)) => Some(d.min(s)),
             (d, s) => d.or(s),
         };
-        let ready = || opened.pending() || control.has_samples().unwrap_or(true);
+        let ready = || opened.pending() || looks.waiting(&control);
         match wait_next(&ctx, &ws, ready, deadline) {
             Ok(true) => {}
             Ok(false) => break,
@@ -425,9 +471,10 @@ fn lockstep<R: ClockRole>(
         guards.push(ws.attach_notification(l).map_err(ipc_err)?);
     }
     let mut tick = 0u64;
+    let mut looks = ControlLooks::new();
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
-        if control.has_samples()? {
+        if looks.due(control)? {
             control.drain(|_| {})?;
         }
         if !pacing.hold(ctx, tick)? {

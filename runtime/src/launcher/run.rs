@@ -72,6 +72,8 @@ pub(super) struct Run<'a> {
     control: TopicPublisher<GraphControl>,
     status: TopicSubscriber<NodeStatus>,
     trials_sub: TopicSubscriber<TrialResult>,
+    /// The last look read many trials: look again sooner ([`Run::step`]).
+    trials_pouring: bool,
     server: Option<ControlServer>,
     ps_server: Option<PsServer>,
     safety_events: Option<TopicSubscriber<SafetyEvent>>,
@@ -155,8 +157,15 @@ impl<'a> Run<'a> {
         }
         let status =
             TopicSubscriber::open(&ipc, &domain, &topics::GRAPH_STATUS).map_err(ipc_error)?;
-        let trials_sub =
-            TopicSubscriber::open(&ipc, &domain, &topics::WORLD_TRIALS).map_err(ipc_error)?;
+        // Polled, without a listener: a listener's wake-up is a datagram the world sends on
+        // every trial, about 1.5 % of a lockstep loop's core at 700 trials/s.
+        let trials_sub = TopicSubscriber::open_polled(
+            &ipc,
+            &domain,
+            &topics::WORLD_TRIALS,
+            crate::topic::RECORDER_BUFFER,
+        )
+        .map_err(ipc_error)?;
         // The hot-swap service and the safety events it counts missed ticks from. Opened
         // before the nodes start: under contention iceoryx2 may take a while to create a
         // service, which must not eat into the run's duration.
@@ -226,6 +235,7 @@ impl<'a> Run<'a> {
             swap_records: Vec::new(),
             live_ticks: vec![0; n],
             trials: Trials::default(),
+            trials_pouring: false,
             active: None,
             spare_slots,
             progress: Progress::new(graph.trials(), opts.quiet),
@@ -289,7 +299,7 @@ impl<'a> Run<'a> {
                     missing.join(", "),
                 ));
             }
-            if self.wait(deadline - now, false)? {
+            if self.wait(deadline - now)? {
                 return Ok(true);
             }
             let (graph, procs) = (self.graph, &mut self.procs);
@@ -318,14 +328,13 @@ impl<'a> Run<'a> {
         Ok(false)
     }
 
-    /// Waits up to `timeout` for a status, a trial result (`with_trials`) or a process exit.
-    /// `Ok(true)`: interrupted (Ctrl-C, SIGTERM).
-    fn wait(&self, timeout: Duration, with_trials: bool) -> Result<bool, LaunchError> {
+    /// Waits up to `timeout` for a status or a process exit. `Ok(true)`: interrupted
+    /// (Ctrl-C, SIGTERM).
+    fn wait(&self, timeout: Duration) -> Result<bool, LaunchError> {
         let ws = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| LaunchError::Ipc(format!("launcher WaitSet: {e:?}")))?;
         let _status = ws.attach_notification(self.status.listener());
-        let _trials = with_trials.then(|| ws.attach_notification(self.trials_sub.listener()));
         let _exits: Vec<_> = self
             .procs
             .iter()
@@ -369,9 +378,10 @@ impl<'a> Run<'a> {
         if deadline.is_some_and(|d| now >= d) {
             return Some(RunEnd::Completed);
         }
-        // Wake on samples, child exits, a pending restart, the duration, or for progress;
-        // often enough to pick up a swap request and follow a swap in progress.
-        let busy = self.active.is_some() || !self.retiring.is_empty();
+        // Wake on statuses, child exits, a pending restart, the duration, or for trials and
+        // progress; often enough to pick up a swap request and follow a swap in progress,
+        // and to read trials long before their queue fills.
+        let busy = self.active.is_some() || !self.retiring.is_empty() || self.trials_pouring;
         let mut timeout = Duration::from_millis(if busy { 5 } else { 50 });
         if let Some(d) = deadline {
             timeout = timeout.min(d - now);
@@ -379,13 +389,15 @@ impl<'a> Run<'a> {
         for at in self.procs.iter().filter_map(|p| p.respawn_at) {
             timeout = timeout.min(at.saturating_duration_since(now));
         }
-        match self.wait(timeout, true) {
+        match self.wait(timeout) {
             Ok(true) => return Some(RunEnd::Interrupted),
             Ok(false) => {}
             Err(e) => return Some(RunEnd::NodeFailed(e.to_string())),
         }
         let trials = &mut self.trials;
-        let _ = self.trials_sub.drain(|t| trials.add(t, false));
+        let read = self.trials_sub.drain(|t| trials.add(t, false)).unwrap_or(0);
+        // A lossless queue that fills holds the world: look sooner while trials pour in.
+        self.trials_pouring = read >= crate::topic::RECORDER_BUFFER / 8;
         let (statuses, clock_done) = self.take_statuses();
         self.count_missed_ticks();
         self.answer_ps();
