@@ -555,14 +555,26 @@ impl<V> Recorder<V> {
             cdr: Vec::with_capacity(self.last_batch.0),
             messages: Vec::with_capacity(self.last_batch.1),
         };
+        let mut failed = None;
         for r in &self.recorded {
-            let (n, tick) = r.drain(&mut batch)?;
-            drained += n as u64;
-            newest = newest.max(tick);
-            fullest = fullest.max(n);
+            match r.drain(&mut batch) {
+                Ok((n, tick)) => {
+                    drained += n as u64;
+                    newest = newest.max(tick);
+                    fullest = fullest.max(n);
+                }
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
         }
         self.last_batch = (batch.cdr.len(), batch.messages.len());
+        // What was drained before a failure is still written.
         tx.send(batch);
+        if let Some(e) = failed {
+            return Err(e);
+        }
         self.priority.after_drain(fullest, tx.len());
         if drained > 0 {
             self.drained += drained;
