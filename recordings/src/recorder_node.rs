@@ -428,6 +428,7 @@ fn spawn_writer<V: WorldView>(
             // Nothing more is written: drop what is queued, and with the receiver gone
             // the recorder sees the writer stopped.
             drop(rx);
+            queued.store(0, Ordering::Relaxed);
             // The MCAP first: it is the complete record, and closing the .rrd can wait
             // on the Rerun SDK's threads.
             let mcap_closed = mcap.finish();

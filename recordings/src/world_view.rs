@@ -103,7 +103,8 @@ pub trait WorldView: Send + Sized + 'static {
     fn for_graph(graph: &Graph) -> Option<Self>;
     /// The layout the file opens with.
     fn blueprint(&self) -> Layout;
-    /// Draws `sample` if it is one of this view's (the clock and time are set already).
+    /// Draws `sample` if it is one of this view's: through [`ViewOut::rec`], which sets the
+    /// recording's time to the sample's, or [`ViewOut::scalar`].
     fn log(&mut self, out: &mut ViewOut<'_>, sample: &Decoded) -> rerun::RecordingStreamResult<()>;
     /// The standard-type copies of stream `topic`, of type `ty`.
     fn derived_channels(_topic: &str, _ty: &MessageType) -> &'static [DerivedChannel] {

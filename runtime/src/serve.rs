@@ -39,8 +39,9 @@ pub const SHADOW_TICKS: u64 = 10;
 
 /// How often, at most, a node not woken by events looks for commands on `graph/control`
 /// between its wake-ups. Looking on every wake-up cost a lockstep loop about 4 % of its
-/// core (a queue check and its connection update, 4 times a tick); a command waits at
-/// most this long, and while the node waits for its inputs it still sees one at once.
+/// core (a queue check and its connection update, 4 times a tick). A command waits about
+/// this long at most (this, and the node's turn it arrived in); while the node waits for
+/// its inputs it still sees one at once.
 pub const CONTROL_LOOK_EVERY: Duration = Duration::from_micros(250);
 
 /// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]).

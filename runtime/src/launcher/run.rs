@@ -396,8 +396,11 @@ impl<'a> Run<'a> {
         }
         let trials = &mut self.trials;
         let read = self.trials_sub.drain(|t| trials.add(t, false)).unwrap_or(0);
-        // A lossless queue that fills holds the world: look sooner while trials pour in.
-        self.trials_pouring = read >= crate::topic::RECORDER_BUFFER / 8;
+        // A lossless queue that fills holds the world: look sooner while trials pour in
+        // (an eighth of the queue in one look), until they slow to a trickle (a 64th), so
+        // that the interval does not flip at one rate.
+        let buffer = crate::topic::RECORDER_BUFFER;
+        self.trials_pouring = read >= buffer / if self.trials_pouring { 64 } else { 8 };
         let (statuses, clock_done) = self.take_statuses();
         self.count_missed_ticks();
         self.answer_ps();
