@@ -207,19 +207,10 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
     }
     let training = dqn["training"].as_array().unwrap();
     let run = |how: &str| training.iter().find(|t| t["how"] == how);
-    // The control run beside a busy CPU only where the graph's CPUs are usable here.
-    let graph_file = include_str!("../sensors/turtlebot/graphs/turtlebot-stage1.toml");
-    let control = dqn_bench::learner_and_world_cpus(graph_file).is_some();
-    for (how, expected) in [
-        (dqn_bench::GRAPH, true),
-        (dqn_bench::IN_PROCESS, true),
-        (dqn_bench::IN_PROCESS_BESIDE_BUSY, control),
-    ] {
-        let t = run(how);
-        assert_eq!(t.is_some(), expected, "{how}: {dqn}");
-        if let Some(t) = t {
-            assert!(t["median_steps_per_s"].as_f64().unwrap() > 0.0, "{t}");
-        }
+    assert_eq!(training.len(), 2, "{dqn}");
+    for how in [dqn_bench::GRAPH, dqn_bench::IN_PROCESS] {
+        let t = run(how).unwrap_or_else(|| panic!("{how}: {dqn}"));
+        assert!(t["median_steps_per_s"].as_f64().unwrap() > 0.0, "{t}");
     }
     assert!(dqn["training_steps"].as_u64().unwrap() > 0);
     assert_eq!(dqn["peak_rss_kib"].as_array().unwrap().len(), 5, "{dqn}");

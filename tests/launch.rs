@@ -460,16 +460,25 @@ fn lockstep_nodes_keep_the_normal_scheduler() {
     }
 }
 
-/// The turtlebot graphs pin the learner to CPU 1. On a machine (or an affinity mask) with
-/// one CPU that is refused before anything starts, naming the field and `--no-pin`, and
-/// `--no-pin` runs the same graph unpinned.
+/// A graph that pins its learner to CPU 1 (stage 1 with the learner moved). On a machine
+/// (or an affinity mask) with one CPU that is refused before anything starts, naming the
+/// field and `--no-pin`, and `--no-pin` runs the same graph unpinned.
 #[test]
 fn a_layout_for_more_cpus_than_the_machine_has_is_refused_and_no_pin_runs_it() {
     let tmp = tempfile::tempdir().unwrap();
+    let text = include_str!("../sensors/turtlebot/graphs/turtlebot-stage1.toml");
+    let (head, tail) = text.split_at(text.find("name = \"learner\"").unwrap());
+    let two_cpus = tmp.path().join("two-cpus.toml");
+    std::fs::write(
+        &two_cpus,
+        format!("{head}{}", tail.replacen("cpu = 0", "cpu = 1", 1)),
+    )
+    .unwrap();
     let one_cpu = |extra: &[&str], out: &Path| {
         std::process::Command::new("taskset")
             .args(["-c", "0", env!("CARGO_BIN_EXE_reflex"), "launch"])
-            .args(["turtlebot-stage1", "--trials", "2", "-q", "--no-record"])
+            .arg(&two_cpus)
+            .args(["--trials", "2", "-q", "--no-record"])
             .args(extra)
             .arg("--domain")
             .arg(domain("nopin"))
@@ -490,13 +499,8 @@ fn a_layout_for_more_cpus_than_the_machine_has_is_refused_and_no_pin_runs_it() {
     // The CPUs are the affinity mask's, not a count from 0: on CPU 1 alone the learner's
     // `cpu = 1` is fine and the sim's `cpu = 0` is what is refused.
     let o = std::process::Command::new("taskset")
-        .args([
-            "-c",
-            "1",
-            env!("CARGO_BIN_EXE_reflex"),
-            "check",
-            "turtlebot-stage1",
-        ])
+        .args(["-c", "1", env!("CARGO_BIN_EXE_reflex"), "check"])
+        .arg(&two_cpus)
         .output()
         .expect("taskset runs");
     let err = stderr(&o);

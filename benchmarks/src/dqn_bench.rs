@@ -2,9 +2,7 @@
 //! batch 64, Adam) with the `matrixmultiply` kernel against the plain triple loop, measured
 //! alternately in one run; and TurtleBot3 stage 1 training through the four-process graph
 //! (lockstep, recording on, the graph's defaults and its own CPU layout) against the same
-//! loop in one process, alternating, with every node's peak RSS. A third run, in one
-//! process on the learner's CPU beside a busy world CPU, tells the machine's share of the
-//! graph's gap from the IPC's.
+//! loop in one process, alternating, with every node's peak RSS.
 //!
 //! One update is what the learner does per environment step: a forward pass for the
 //! action, then a sampled batch through the target network, the online network forward
@@ -17,10 +15,8 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use reflex_learners::dqn::{DqnAgent, DqnConfig};
-use reflex_learners::dqn_node::DqnNode;
 use reflex_learners::mlp::Gemm;
-use reflex_runtime::graph::{GraphFile, Overrides};
-use reflex_turtlebot::{TurtleSim, TurtleState};
+use reflex_runtime::graph::Overrides;
 
 use crate::graph_bench::{GraphBench, Placement, median};
 use crate::hop::BenchError;
@@ -40,15 +36,10 @@ pub struct KernelResult {
 pub const GRAPH: &str = "graph";
 /// The [`TrainingResult::how`] of the run in one process.
 pub const IN_PROCESS: &str = "in-process";
-/// The [`TrainingResult::how`] of the run in one process on the graph's learner CPU,
-/// beside a busy world CPU ([`learner_and_world_cpus`]).
-pub const IN_PROCESS_BESIDE_BUSY: &str = "in-process, other CPU busy";
-
 /// Training throughput of one way of running stage 1.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainingResult {
-    /// [`GRAPH`] (four processes, recorder on), [`IN_PROCESS`] or
-    /// [`IN_PROCESS_BESIDE_BUSY`].
+    /// [`GRAPH`] (four processes, recorder on) or [`IN_PROCESS`].
     pub how: String,
     /// Environment steps per second of each repetition.
     pub steps_per_s: Vec<f64>,
@@ -128,54 +119,6 @@ fn in_process_steps_per_s(steps: u64) -> Result<f64, BenchError> {
     Ok(tally.steps as f64 / t.elapsed().as_secs_f64())
 }
 
-/// The CPUs the graph file pins its learner and its world (the clock) to, if it pins
-/// both and both are this process's to use.
-pub fn learner_and_world_cpus(graph_text: &str) -> Option<(usize, usize)> {
-    use reflex_runtime::role::Role;
-    let file: GraphFile = toml::from_str(graph_text).ok()?;
-    let cpu_of = |role: &str| {
-        let node = file.nodes.iter().find(|n| n.role() == Some(role))?;
-        node.cpu.as_ref().map(|c| *c.get_ref())
-    };
-    let learner = cpu_of(DqnNode::<TurtleState>::NAME)?;
-    let world = cpu_of(TurtleSim::NAME)?;
-    let usable = reflex_runtime::node::usable_cpus();
-    (learner != world && usable.contains(&learner) && usable.contains(&world))
-        .then_some((learner, world))
-}
-
-/// [`in_process_steps_per_s`] on the graph's learner CPU while a thread keeps its world's
-/// CPU busy with plain arithmetic. On a VM whose two vCPUs share a physical core (or its
-/// caches), that alone would slow the loop: it tells how much of the graph's gap to the
-/// in-process run is the machine's, not the IPC's.
-fn in_process_beside_busy_cpu(
-    steps: u64,
-    (learner_cpu, world_cpu): (usize, usize),
-) -> Result<f64, BenchError> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let done = AtomicBool::new(false);
-    std::thread::scope(|scope| {
-        scope.spawn(|| {
-            let _ = reflex_runtime::node::pin_to_cpus(&[world_cpu]);
-            let mut x = 1u64;
-            while !done.load(Ordering::Relaxed) {
-                for _ in 0..1024 {
-                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
-                }
-            }
-        });
-        let run = scope.spawn(|| {
-            reflex_runtime::node::pin_to_cpus(&[learner_cpu]).map_err(BenchError::Argument)?;
-            in_process_steps_per_s(steps)
-        });
-        let r = run
-            .join()
-            .unwrap_or_else(|_| Err(BenchError::Argument("the in-process run panicked".into())));
-        done.store(true, Ordering::Relaxed);
-        r
-    })
-}
-
 /// Runs the benchmark: `repetitions` of each measurement, the kernels alternating.
 pub fn run(
     bench: &GraphBench<'_>,
@@ -229,7 +172,6 @@ struct TrainingRuns {
     graph: Vec<f64>,
     walls: Vec<f64>,
     in_process: Vec<f64>,
-    beside_busy: Vec<f64>,
     ticks: u64,
     rss: std::collections::BTreeMap<String, u64>,
 }
@@ -248,21 +190,15 @@ impl TrainingRuns {
             }
         };
         let in_process_wall = ticks / median(&self.in_process);
-        let mut out = vec![
+        vec![
             result(GRAPH, self.graph, median(&self.walls)),
             result(IN_PROCESS, self.in_process, in_process_wall),
-        ];
-        if !self.beside_busy.is_empty() {
-            let wall = ticks / median(&self.beside_busy);
-            out.push(result(IN_PROCESS_BESIDE_BUSY, self.beside_busy, wall));
-        }
-        out
+        ]
     }
 }
 
-/// Stage 1 through the graph, in one process, and (where the graph's CPUs are usable)
-/// in one process beside a busy CPU, alternating, so that a change in the machine's load
-/// falls on all.
+/// Stage 1 through the graph and in one process, alternating, so that a change in the
+/// machine's load falls on both.
 fn training(
     bench: &GraphBench<'_>,
     stage1_graph: &str,
@@ -272,7 +208,6 @@ fn training(
     // The graph's default budget, or a tenth of it in quick mode.
     let trials: u32 = if quick { 40 } else { 400 };
     let train_reps = if quick { 1 } else { 3 };
-    let busy_cpus = learner_and_world_cpus(stage1_graph);
     let mut runs = TrainingRuns::default();
     for i in 0..train_reps {
         let t = Instant::now();
@@ -304,14 +239,6 @@ fn training(
         progress(&format!(
             "stage 1 in-process: {ticks} steps at {v:.0} steps/s"
         ));
-        if let Some(cpus) = busy_cpus {
-            let v = in_process_beside_busy_cpu(ticks, cpus)?;
-            runs.beside_busy.push(v);
-            let busy = cpus.1;
-            progress(&format!(
-                "stage 1 in-process, CPU {busy} busy: {ticks} steps at {v:.0} steps/s"
-            ));
-        }
     }
     Ok(runs)
 }

@@ -1,12 +1,12 @@
 //! The recorder's CPU priority in lockstep: idle while it keeps up, normal while it
 //! catches up.
 //!
-//! Where the recorder shares a core with loop nodes (on two CPUs, the DQN learner on a core
-//! of its own and everything else on the other), its drain timer cuts into a node's turn
-//! each time it fires, and the step waits for the drain. Under `SCHED_IDLE` it runs on
-//! time no loop node wants, and a waking node takes the core back at once: the stage 1
-//! graph in that layout ran at 9 200–9 800 steps/s with a normal or batch recorder, and at
-//! 10 400–11 300 with an idle one (BENCHMARKS.md, DQN). Idle time can run short (a busy machine, nodes
+//! Where the recorder shares a core with loop nodes (on two CPUs, a learner on a core of its
+//! own and everything else on the other), its drain timer cuts into a node's turn each
+//! time it fires, and the step waits for the drain. Under `SCHED_IDLE` it runs on time no
+//! loop node wants, and a waking node takes the core back at once: the stage 1 graph in
+//! that layout (its shipped one until 2026-12-18) ran at 9 200–9 800 steps/s with a normal
+//! or batch recorder, and at 10 400–11 300 with an idle one (BENCHMARKS.md, DQN). Idle time can run short (a busy machine, nodes
 //! that spin), so a drain that finds a queue [`CATCH_UP_QUEUE`] deep, or a writer
 //! [`CATCH_UP_BACKLOG`] messages behind, puts the recorder back under the normal scheduler
 //! until its drains are small again. Nothing is lost either way: a lockstep clock holds
