@@ -631,7 +631,13 @@ fn a_decimated_rrd_says_so_and_the_mcap_keeps_every_sample() {
     // Lockstep with one seed: the same run twice.
     let ticks = summary(&full)["ticks"].as_u64().unwrap() as usize;
     let s = summary(&tenth);
-    assert_eq!(s["ticks"].as_u64().unwrap() as usize, ticks);
+    assert_eq!(
+        s["ticks"].as_u64().unwrap() as usize,
+        ticks,
+        "two runs with one seed differ:\nfull: {}\ntenth: {}",
+        timing_dependence(&full),
+        timing_dependence(&tenth)
+    );
     for t in s["topics"].as_array().unwrap() {
         assert_eq!(t["lost"], 0, "{t}");
     }
@@ -683,6 +689,23 @@ fn a_decimated_rrd_says_so_and_the_mcap_keeps_every_sample() {
         e.contains("--set recorder.rrd_every=0") && e.contains("at least 1"),
         "{e}"
     );
+}
+
+/// What can make a lockstep run depend on wall time, for a failure message: the safety
+/// interventions, the clock's holds for the recorder, and the nodes' log lines.
+fn timing_dependence(run: &Path) -> String {
+    let s = summary(run);
+    let sim = std::fs::read_to_string(run.join("nodes/sim.json")).unwrap_or_default();
+    let sim: Value = serde_json::from_str(&sim).unwrap_or_default();
+    let mut logs = String::new();
+    for node in ["sim", "learner", "supervisor", "bridge", "recorder"] {
+        let log = std::fs::read_to_string(run.join(format!("logs/{node}.log")));
+        logs += &format!("\n--- {node}.log:\n{}", log.unwrap_or_default());
+    }
+    format!(
+        "interventions {}, clock counters {}{logs}",
+        s["safety_interventions"], sim["counters"]
+    )
 }
 
 /// The trailer `.rrd`'s entities with a row per tick or per trial.
