@@ -622,8 +622,8 @@ mod tests {
             l.act(&[0.1, 0.05]);
         }
         l.end_trial(TrialOutcome::Success);
-        let dir = std::env::temp_dir().join(format!("reflex-hougen-{}", std::process::id()));
-        let path = dir.join("learner.json");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("learner.json");
         reflex_runtime::checkpoint::save(&path, &l).unwrap();
         let back: HougenLearner = reflex_runtime::checkpoint::load(&path).unwrap();
         assert_eq!(back, l);

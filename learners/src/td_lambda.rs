@@ -649,11 +649,10 @@ mod tests {
         l.step(-2.0, Some(6));
         l.step(100.0, None);
         l.end_episode();
-        let dir = std::env::temp_dir().join(format!("reflex-td-{}", std::process::id()));
-        let path = dir.join("q.json");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("q.json");
         reflex_runtime::checkpoint::save(&path, &l.state()).unwrap();
         let back: TdControlState = reflex_runtime::checkpoint::load(&path).unwrap();
         assert_eq!(back, l.state());
-        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -396,15 +396,15 @@ mod tests {
         }
     }
 
-    fn dir() -> PathBuf {
-        let d = std::env::temp_dir().join(format!("reflex-ckpt-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    /// A scratch directory, removed when the test ends.
+    fn dir() -> tempfile::TempDir {
+        tempfile::tempdir().unwrap()
     }
 
     #[test]
     fn round_trip_and_envelope() {
-        let path = dir().join("round.json");
+        let d = dir();
+        let path = d.path().join("round.json");
         let toy = Toy {
             weights: vec![0.25, -1.5],
             trial: 7,
@@ -418,7 +418,8 @@ mod tests {
 
     #[test]
     fn background_writer_writes_the_last_state_and_reports_failures() {
-        let path = dir().join("writer.json");
+        let d = dir();
+        let path = d.path().join("writer.json");
         let mut w = CheckpointWriter::new(path.clone());
         for trial in 1..=50 {
             w.submit(Toy {
@@ -435,7 +436,7 @@ mod tests {
         assert_eq!(load::<Toy>(&path).unwrap(), last);
 
         // A directory where the file should go: every write fails, and the failure surfaces.
-        let blocked = dir().join("blocked");
+        let blocked = d.path().join("blocked");
         std::fs::create_dir_all(blocked.join("x.json")).unwrap();
         let toy = || Toy {
             weights: vec![],
@@ -447,14 +448,16 @@ mod tests {
         assert!(e.contains("x.json"), "{e}");
     }
 
-    fn write(name: &str, text: &str) -> PathBuf {
-        let path = dir().join(name);
+    fn write_in(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+        let path = dir.path().join(name);
         std::fs::write(&path, text).unwrap();
         path
     }
 
     #[test]
     fn rejections_name_the_file_and_the_problem() {
+        let d = dir();
+        let write = |name: &str, text: &str| write_in(&d, name, text);
         let p = write("notjson.json", "weights = 3");
         let e = load::<Toy>(&p).unwrap_err().to_string();
         assert!(e.contains("notjson.json") && e.contains("not JSON"), "{e}");
@@ -487,7 +490,7 @@ mod tests {
         let e = load::<Toy>(&p).unwrap_err().to_string();
         assert!(e.contains("corrupt.json") && e.contains("trial"), "{e}");
 
-        let e = load::<Toy>(&dir().join("missing.json"))
+        let e = load::<Toy>(&d.path().join("missing.json"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("missing.json"), "{e}");
