@@ -290,11 +290,15 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
     assert!(rigs > 100, "{rigs} rig drawings");
 }
 
+/// The stall also outlasts the bridge's lockstep watchdog, set short: the hold must not
+/// trip it, and the run is the same run as one that was never held.
 #[test]
 fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let args = ["trailer", "--trials", "2000", "--seed", "4"];
+    let run_args = ["--trials", "2000", "--seed", "4"];
+    let watchdog = ["--set", "bridge.watchdog_ms=200"];
+    let args = [&["trailer"][..], &run_args[..], &watchdog[..]].concat();
     let mut run = common::Running::start(&args, &domain("stall"), &out);
     // The first progress line comes after 2 s of running.
     run.wait_for("reflex: trials", Duration::from_secs(60));
@@ -324,6 +328,18 @@ fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
     let holds = sim.counters.get("recorder_holds").copied().unwrap_or(0);
     let held_ms = sim.counters.get("recorder_hold_ms").copied().unwrap_or(0);
     assert!(holds >= 1 && held_ms >= 300, "{:?}", sim.counters);
+    let trips = s["safety_interventions"]["watchdog"].as_u64().unwrap_or(0);
+    assert_eq!(trips, 0, "the hold tripped the bridge's watchdog: {s}");
+    let unheld = tmp.path().join("unheld");
+    launch(&[&run_args[..], &watchdog[..]].concat(), "unheld", &unheld);
+    let u = summary(&unheld);
+    assert_eq!(
+        (&u["ticks"], &u["successes"]),
+        (&s["ticks"], &s["successes"]),
+        "the held run differs from the unheld one:\nheld: {}\nunheld: {}",
+        timing_dependence(&out),
+        timing_dependence(&unheld)
+    );
 }
 
 /// A recorder that gets no CPU until a short run is over (a loaded machine: it runs at

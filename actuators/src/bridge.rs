@@ -14,26 +14,16 @@ pub struct BridgeConfig {
     /// goes to the neutral output on its own, even if the supervisor is dead.
     pub watchdog_ticks: u32,
     /// Watchdog, lockstep mode, ms. Longer than the supervisor's own 1 s timeout, so a
-    /// slow but live supervisor is never pre-empted, and than the clock's hold for a
-    /// recorder that has stopped moving (2 s), during which no command comes either: a
-    /// recorder starved on a loaded machine must not change a deterministic run.
+    /// slow but live supervisor is never pre-empted. Time the clock holds the loop for the
+    /// recorder does not count.
     pub watchdog_ms: f64,
 }
-
-/// The lockstep watchdog's default, ms.
-const LOCKSTEP_WATCHDOG_MS: f64 = 5000.0;
-
-// The clock holds for a silent recorder up to RECORDER_SILENT and one more wait slice.
-const _: () = assert!(
-    LOCKSTEP_WATCHDOG_MS as u128
-        > reflex_runtime::recorder_pacing::RECORDER_SILENT.as_millis() + 1000
-);
 
 impl Default for BridgeConfig {
     fn default() -> Self {
         Self {
             watchdog_ticks: 3,
-            watchdog_ms: LOCKSTEP_WATCHDOG_MS,
+            watchdog_ms: 2000.0,
         }
     }
 }

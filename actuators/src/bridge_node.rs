@@ -5,13 +5,16 @@
 //! Its watchdog is independent of the supervisor: with no command for `watchdog_ticks`
 //! periods (realtime) or `watchdog_ms` (lockstep), it applies the neutral output on its
 //! own, reports a `watchdog` event on `safety/events`, and repeats that every watchdog
-//! period until commands come back.
+//! period until commands come back. Time a lockstep clock spends holding the loop for the
+//! recorder does not count: nothing moves then, and a trip would change a deterministic
+//! run ([`reflex_runtime::doorbell::ClockHold`]).
 
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
 use reflex_runtime::actuation;
 use reflex_runtime::clock::ClockMode;
+use reflex_runtime::doorbell;
 use reflex_runtime::message::Stamped;
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
@@ -32,9 +35,12 @@ impl Params for BridgeConfig {
 #[derive(Debug)]
 pub struct BridgeNode<S> {
     watchdog: Duration,
-    /// The last command's tick and when it came (or when the watchdog last fired).
-    /// Unarmed until the first command: before the loop starts, silence is normal.
+    /// The last command's tick and when it came (or when the watchdog last fired, or
+    /// last saw the clock hold). Unarmed until the first command: before the loop starts,
+    /// silence is normal.
     last: Option<(u64, Instant)>,
+    /// The clock's hold count at `last` ([`doorbell::clock_holds`]).
+    holds_at_last: Option<u64>,
     trips: u64,
     stopping: bool,
     _world: PhantomData<S>,
@@ -80,10 +86,25 @@ impl<S: WorldState> Role for BridgeNode<S> {
         Ok(Self {
             watchdog,
             last: None,
+            holds_at_last: None,
             trips: 0,
             stopping: false,
             _world: PhantomData,
         })
+    }
+}
+
+impl<S> BridgeNode<S> {
+    /// Starts the watchdog's period at `tick`, now.
+    fn arm(&mut self, tick: u64) {
+        self.last = Some((tick, Instant::now()));
+        self.holds_at_last = doorbell::clock_holds();
+    }
+
+    /// Whether the clock held the loop for the recorder since [`Self::arm`] (or holds it
+    /// now: the count is odd while a hold lasts).
+    fn clock_held_since_armed(&self) -> bool {
+        doorbell::clock_holds().is_some_and(|h| h % 2 == 1 || Some(h) != self.holds_at_last)
     }
 }
 
@@ -95,10 +116,13 @@ impl<S: WorldState> LoopRole for BridgeNode<S> {
             let tick = c.header().tick;
             p.applied.publish(tick, bridge::apply(&c))?;
             cx.tick(tick);
-            self.last = Some((tick, Instant::now()));
+            self.arm(tick);
         }
         if let Some((tick, at)) = self.last.filter(|_| !self.stopping) {
-            if at.elapsed() >= self.watchdog {
+            if at.elapsed() >= self.watchdog && self.clock_held_since_armed() {
+                // The loop was held, not abandoned: count the silence from now.
+                self.arm(tick);
+            } else if at.elapsed() >= self.watchdog {
                 // The tick the simulation waits for next: lockstep moves on at neutral.
                 let next = tick + 1;
                 if self.trips == 0 {
@@ -115,7 +139,7 @@ impl<S: WorldState> LoopRole for BridgeNode<S> {
                     ..SafetyEvent::default()
                 };
                 p.events.publish(next, event)?;
-                self.last = Some((next, Instant::now()));
+                self.arm(next);
             }
         }
         Ok(())

@@ -15,6 +15,9 @@
 //! the core's yield rotation and sleeps on its bell, whose ring puts it right behind its
 //! publisher ([`crate::wait::Spun::OutOfTurn`]).
 //!
+//! Its first line also counts the lockstep clock's holds for the recorder ([`ClockHold`]),
+//! so that a watchdog can tell a held loop from a dead peer.
+//!
 //! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
 //! `exec` node in another language) do not ring. A futex wait therefore never sleeps
 //! longer than [`POLL`], and a node whose inputs have an `exec` publisher waits on events
@@ -57,11 +60,14 @@ struct Bell {
     sleepers: AtomicU32,
 }
 
-/// The page's first line: how many bells and turn slots follow.
+/// The page's first line: how many bells and turn slots follow, and the lockstep clock's
+/// holds for the recorder ([`ClockHold`]).
 #[repr(C, align(64))]
 struct Layout {
     bells: AtomicU32,
     cpus: AtomicU32,
+    /// Holds begun plus holds ended: odd while one lasts.
+    clock_holds: AtomicU64,
 }
 
 /// One CPU's turn slot: 1 + the index of the node that last began a spinning yield on it
@@ -387,6 +393,48 @@ impl Ringer {
             self.route.bells.ring(n);
         }
     }
+}
+
+/// A lockstep clock's hold for the recorder, marked on the run's page while it lasts: no
+/// sample moves in the loop meanwhile, and a watchdog that measures silence in wall time
+/// must not count it ([`clock_holds`]).
+#[derive(Debug)]
+pub struct ClockHold(&'static DoorbellRoute);
+
+impl ClockHold {
+    /// Marks a hold as begun; it ends when the value drops. `None` without the page.
+    pub fn begin() -> Option<Self> {
+        let route = ROUTE.get()?;
+        route
+            .bells
+            .layout()
+            .clock_holds
+            .fetch_add(1, Ordering::SeqCst);
+        Some(Self(route))
+    }
+}
+
+impl Drop for ClockHold {
+    fn drop(&mut self) {
+        self.0
+            .bells
+            .layout()
+            .clock_holds
+            .fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+/// The clock's holds begun plus ended so far (odd while one lasts); `None` without the
+/// page. A change between two looks means the loop was held in between.
+pub fn clock_holds() -> Option<u64> {
+    Some(
+        ROUTE
+            .get()?
+            .bells
+            .layout()
+            .clock_holds
+            .load(Ordering::SeqCst),
+    )
 }
 
 /// Waits on this process's bell for node `node` (see [`Doorbells::wait`]); polls every

@@ -153,6 +153,8 @@ impl RecorderPacing {
         mut until: Until,
     ) -> Result<bool, NodeError> {
         let mut last_move = Instant::now();
+        // Watchdogs elsewhere in the graph do not count the time this takes.
+        let _hold = crate::doorbell::ClockHold::begin();
         // Made per wait, which is rare: a waitset of its own, so the loop's own is never
         // woken by the recorder.
         let ws = waitset()?;
