@@ -290,23 +290,24 @@ fn a_killed_recorder_leaves_a_readable_file_up_to_the_kill() {
     assert!(rigs > 100, "{rigs} rig drawings");
 }
 
-/// The stall also outlasts the bridge's lockstep watchdog, set short: the hold must not
-/// trip it, and the run is the same run as one that was never held.
+/// The stall also outlasts the bridge's lockstep watchdog, set short (700 ms): the hold
+/// must not trip it, and the run is the same run as one that was never held.
 #[test]
 fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let run_args = ["--trials", "2000", "--seed", "4"];
-    let watchdog = ["--set", "bridge.watchdog_ms=200"];
+    let watchdog = ["--set", "bridge.watchdog_ms=700"];
     let args = [&["trailer"][..], &run_args[..], &watchdog[..]].concat();
     let mut run = common::Running::start(&args, &domain("stall"), &out);
     // The first progress line comes after 2 s of running.
     run.wait_for("reflex: trials", Duration::from_secs(60));
     let recorder = run.node_pid("recorder");
-    // A recorder that gets no CPU for half a second: 20 k ticks at the loop's rate, twenty
-    // times its queues. The stall is the stimulus, not a wait for anything.
+    // A recorder that gets no CPU for 1.2 s: tens of thousands of ticks at the loop's
+    // rate, many times its queues, and longer than the bridge's watchdog (under the
+    // clock's 2 s for a silent recorder). The stall is the stimulus, not a wait.
     common::kill(recorder, nix::sys::signal::Signal::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(500));
+    std::thread::sleep(Duration::from_millis(1200));
     common::kill(recorder, nix::sys::signal::Signal::SIGCONT);
     assert!(run.wait(Duration::from_secs(300)).success());
     let s = summary(&out);
@@ -327,8 +328,11 @@ fn a_stalled_recorder_holds_a_lockstep_loop_and_loses_nothing() {
     let sim = &reflex_runtime::node::read_incarnation_stats(&out, "sim")[0];
     let holds = sim.counters.get("recorder_holds").copied().unwrap_or(0);
     let held_ms = sim.counters.get("recorder_hold_ms").copied().unwrap_or(0);
-    assert!(holds >= 1 && held_ms >= 300, "{:?}", sim.counters);
-    let trips = s["safety_interventions"]["watchdog"].as_u64().unwrap_or(0);
+    // Long enough to have tripped a watchdog that counted it.
+    assert!(holds >= 1 && held_ms >= 900, "{:?}", sim.counters);
+    let trips = s["safety_interventions"]["watchdog"]
+        .as_u64()
+        .expect("the bridge's watchdog count");
     assert_eq!(trips, 0, "the hold tripped the bridge's watchdog: {s}");
     let unheld = tmp.path().join("unheld");
     launch(&[&run_args[..], &watchdog[..]].concat(), "unheld", &unheld);

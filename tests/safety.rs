@@ -478,6 +478,40 @@ fn the_bridge_watchdog_stops_the_rig_when_the_supervisor_dies() {
     }
 }
 
+/// In lockstep the bridge's watchdog still fires for a supervisor that hangs (only the
+/// clock's holds for the recorder are not counted as silence): the loop moves on at
+/// neutral, a watchdog event per period.
+#[test]
+fn a_hung_supervisor_in_lockstep_trips_the_bridge_watchdog() {
+    use nix::sys::signal::Signal;
+    let tmp = tempfile::tempdir().unwrap();
+    let dom = domain("lockwd");
+    let out = tmp.path().join("run");
+    let args = [
+        "trailer",
+        "--trials",
+        "100000",
+        "--set",
+        "bridge.watchdog_ms=100",
+    ];
+    let mut run = Running::start(&args, &dom, &out);
+    run.wait_for("reflex: trials", Duration::from_secs(30));
+    let supervisor = run.node_pid("supervisor");
+    kill(supervisor, Signal::SIGSTOP);
+    common::wait_for_samples(
+        &dom,
+        &topics::SAFETY_EVENTS,
+        3,
+        Duration::from_secs(10),
+        |e| e.rule == SafetyRule::Watchdog.code(),
+    );
+    kill(supervisor, Signal::SIGCONT);
+    kill(run.child.id() as i32, Signal::SIGTERM);
+    assert!(run.wait(Duration::from_secs(30)).success());
+    let s = summary(&out);
+    assert!(counts(&s)["watchdog"].as_u64().unwrap() >= 3, "{s}");
+}
+
 #[test]
 fn a_hung_learner_is_covered_by_the_supervisor_and_resumes_after_sigcont() {
     use nix::sys::signal::Signal;

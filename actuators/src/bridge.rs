@@ -14,8 +14,8 @@ pub struct BridgeConfig {
     /// goes to the neutral output on its own, even if the supervisor is dead.
     pub watchdog_ticks: u32,
     /// Watchdog, lockstep mode, ms. Longer than the supervisor's own 1 s timeout, so a
-    /// slow but live supervisor is never pre-empted. Time the clock holds the loop for the
-    /// recorder does not count.
+    /// slow but live supervisor is never pre-empted. The silence counts from the end of the
+    /// clock's last hold for the recorder, if that is later than the last command.
     pub watchdog_ms: f64,
 }
 

@@ -5,9 +5,10 @@
 //! Its watchdog is independent of the supervisor: with no command for `watchdog_ticks`
 //! periods (realtime) or `watchdog_ms` (lockstep), it applies the neutral output on its
 //! own, reports a `watchdog` event on `safety/events`, and repeats that every watchdog
-//! period until commands come back. Time a lockstep clock spends holding the loop for the
-//! recorder does not count: nothing moves then, and a trip would change a deterministic
-//! run ([`reflex_runtime::doorbell::ClockHold`]).
+//! period until commands come back. In lockstep the silence counts from the end of the
+//! clock's last hold for the recorder, if that came later than the last command: nothing
+//! moves during a hold, and a trip would change a deterministic run
+//! ([`reflex_runtime::doorbell::ClockHold`]).
 
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
@@ -35,12 +36,12 @@ impl Params for BridgeConfig {
 #[derive(Debug)]
 pub struct BridgeNode<S> {
     watchdog: Duration,
-    /// The last command's tick and when it came (or when the watchdog last fired, or
-    /// last saw the clock hold). Unarmed until the first command: before the loop starts,
-    /// silence is normal.
+    /// The last command's tick and when the silence since began: when the command came,
+    /// when the watchdog last fired, or when the lockstep clock last held the loop. Unarmed
+    /// until the first command: before the loop starts, silence is normal.
     last: Option<(u64, Instant)>,
-    /// The clock's hold count at `last` ([`doorbell::clock_holds`]).
-    holds_at_last: Option<u64>,
+    /// Lockstep: the clock's holds for the recorder do not count as silence.
+    lockstep: bool,
     trips: u64,
     stopping: bool,
     _world: PhantomData<S>,
@@ -86,7 +87,7 @@ impl<S: WorldState> Role for BridgeNode<S> {
         Ok(Self {
             watchdog,
             last: None,
-            holds_at_last: None,
+            lockstep: setup.mode() == ClockMode::Lockstep,
             trips: 0,
             stopping: false,
             _world: PhantomData,
@@ -94,17 +95,44 @@ impl<S: WorldState> Role for BridgeNode<S> {
     }
 }
 
-impl<S> BridgeNode<S> {
-    /// Starts the watchdog's period at `tick`, now.
-    fn arm(&mut self, tick: u64) {
-        self.last = Some((tick, Instant::now()));
-        self.holds_at_last = doorbell::clock_holds();
+impl<S: WorldState> BridgeNode<S> {
+    /// The watchdog fires after `silence` since the command of `tick`: neutral output for
+    /// the tick the simulation waits for next (lockstep moves on at neutral), and an event.
+    fn trip(
+        &mut self,
+        tick: u64,
+        silence: Duration,
+        p: &mut BridgePorts<S>,
+        cx: &mut Cx,
+    ) -> Result<(), RoleError> {
+        let next = tick + 1;
+        if self.trips == 0 {
+            reflex_runtime::log_line!(
+                "{}: watchdog: no command for {} ms after tick {tick}; neutral output",
+                cx.name(),
+                silence.as_millis()
+            );
+        }
+        self.trips += 1;
+        p.applied.publish(next, bridge::neutral::<S::Command>())?;
+        let event = SafetyEvent {
+            rule: SafetyRule::Watchdog.code(),
+            ..SafetyEvent::default()
+        };
+        p.events.publish(next, event)?;
+        self.last = Some((next, Instant::now()));
+        Ok(())
     }
 
-    /// Whether the clock held the loop for the recorder since [`Self::arm`] (or holds it
-    /// now: the count is odd while a hold lasts).
-    fn clock_held_since_armed(&self) -> bool {
-        doorbell::clock_holds().is_some_and(|h| h % 2 == 1 || Some(h) != self.holds_at_last)
+    /// Of a `silence` since the last command, the part since the lockstep clock last held
+    /// the loop for the recorder ([`doorbell::ClockHold`]): all of it in realtime, or
+    /// without the launcher's page.
+    fn unheld(&self, silence: Duration) -> Duration {
+        let held = doorbell::clock_last_held_ns().filter(|&ns| self.lockstep && ns > 0);
+        held.map_or(silence, |ns| {
+            let since_hold = reflex_runtime::clock::monotonic_ns().saturating_sub(ns);
+            silence.min(Duration::from_nanos(since_hold))
+        })
     }
 }
 
@@ -116,30 +144,18 @@ impl<S: WorldState> LoopRole for BridgeNode<S> {
             let tick = c.header().tick;
             p.applied.publish(tick, bridge::apply(&c))?;
             cx.tick(tick);
-            self.arm(tick);
+            self.last = Some((tick, Instant::now()));
         }
         if let Some((tick, at)) = self.last.filter(|_| !self.stopping) {
-            if at.elapsed() >= self.watchdog && self.clock_held_since_armed() {
-                // The loop was held, not abandoned: count the silence from now.
-                self.arm(tick);
-            } else if at.elapsed() >= self.watchdog {
-                // The tick the simulation waits for next: lockstep moves on at neutral.
-                let next = tick + 1;
-                if self.trips == 0 {
-                    reflex_runtime::log_line!(
-                        "{}: watchdog: no command for {} ms after tick {tick}; neutral output",
-                        cx.name(),
-                        at.elapsed().as_millis()
-                    );
+            let silence = at.elapsed();
+            if silence >= self.watchdog {
+                let unheld = self.unheld(silence);
+                if unheld < self.watchdog {
+                    // The loop was held, not abandoned: the silence counts from the hold's end.
+                    self.last = Some((tick, Instant::now() - unheld));
+                } else {
+                    self.trip(tick, silence, p, cx)?;
                 }
-                self.trips += 1;
-                p.applied.publish(next, bridge::neutral::<S::Command>())?;
-                let event = SafetyEvent {
-                    rule: SafetyRule::Watchdog.code(),
-                    ..SafetyEvent::default()
-                };
-                p.events.publish(next, event)?;
-                self.arm(next);
             }
         }
         Ok(())

@@ -15,8 +15,8 @@
 //! the core's yield rotation and sleeps on its bell, whose ring puts it right behind its
 //! publisher ([`crate::wait::Spun::OutOfTurn`]).
 //!
-//! Its first line also counts the lockstep clock's holds for the recorder ([`ClockHold`]),
-//! so that a watchdog can tell a held loop from a dead peer.
+//! Its first line also says when the lockstep clock last held the loop for the recorder
+//! ([`ClockHold`]), so that a watchdog can tell a held loop from a dead peer.
 //!
 //! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
 //! `exec` node in another language) do not ring. A futex wait therefore never sleeps
@@ -66,8 +66,8 @@ struct Bell {
 struct Layout {
     bells: AtomicU32,
     cpus: AtomicU32,
-    /// Holds begun plus holds ended: odd while one lasts.
-    clock_holds: AtomicU64,
+    /// `CLOCK_MONOTONIC` ns at which the clock was last seen holding (0: never).
+    clock_held_ns: AtomicU64,
 }
 
 /// One CPU's turn slot: 1 + the index of the node that last began a spinning yield on it
@@ -329,8 +329,8 @@ pub struct DoorbellRoute {
 static ROUTE: OnceLock<DoorbellRoute> = OnceLock::new();
 
 /// Sets up this node process's doorbells from the launcher's memfd and the graph's topic
-/// table. Without them (a node started by hand) publishers ring nobody, and futex waits
-/// fall back to polling every [`POLL`].
+/// table. Without them (a node started by hand) publishers ring nobody, futex waits fall
+/// back to polling every [`POLL`], and a clock's holds go unmarked ([`ClockHold`]).
 /// Returns whether there are bells.
 pub fn install(graph: &Graph) -> bool {
     let Some(bells) = Doorbells::from_env() else {
@@ -397,42 +397,47 @@ impl Ringer {
 
 /// A lockstep clock's hold for the recorder, marked on the run's page while it lasts: no
 /// sample moves in the loop meanwhile, and a watchdog that measures silence in wall time
-/// must not count it ([`clock_holds`]).
+/// must not count it ([`clock_last_held_ns`]). The mark is a time, refreshed while the
+/// hold lasts, so a holder that dies stops holding within one refresh.
 #[derive(Debug)]
+#[must_use = "the hold is marked only while the value lives"]
 pub struct ClockHold(&'static DoorbellRoute);
 
 impl ClockHold {
-    /// Marks a hold as begun; it ends when the value drops. `None` without the page.
+    /// Marks a hold as begun. `None` without the page.
     pub fn begin() -> Option<Self> {
-        let route = ROUTE.get()?;
-        route
+        let hold = Self(ROUTE.get()?);
+        hold.refresh();
+        Some(hold)
+    }
+
+    /// Marks the hold as lasting now; its holder calls this at least every few tens of
+    /// milliseconds (the clock: every wait slice).
+    pub fn refresh(&self) {
+        let now = crate::clock::monotonic_ns();
+        self.0
             .bells
             .layout()
-            .clock_holds
-            .fetch_add(1, Ordering::SeqCst);
-        Some(Self(route))
+            .clock_held_ns
+            .fetch_max(now, Ordering::SeqCst);
     }
 }
 
 impl Drop for ClockHold {
     fn drop(&mut self) {
-        self.0
-            .bells
-            .layout()
-            .clock_holds
-            .fetch_add(1, Ordering::SeqCst);
+        self.refresh();
     }
 }
 
-/// The clock's holds begun plus ended so far (odd while one lasts); `None` without the
-/// page. A change between two looks means the loop was held in between.
-pub fn clock_holds() -> Option<u64> {
+/// `CLOCK_MONOTONIC` ns at which the clock was last seen holding the loop for the recorder
+/// (0: never); `None` without the page.
+pub fn clock_last_held_ns() -> Option<u64> {
     Some(
         ROUTE
             .get()?
             .bells
             .layout()
-            .clock_holds
+            .clock_held_ns
             .load(Ordering::SeqCst),
     )
 }

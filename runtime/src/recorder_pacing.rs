@@ -154,7 +154,7 @@ impl RecorderPacing {
     ) -> Result<bool, NodeError> {
         let mut last_move = Instant::now();
         // Watchdogs elsewhere in the graph do not count the time this takes.
-        let _hold = crate::doorbell::ClockHold::begin();
+        let hold = crate::doorbell::ClockHold::begin();
         // Made per wait, which is rare: a waitset of its own, so the loop's own is never
         // woken by the recorder.
         let ws = waitset()?;
@@ -191,6 +191,9 @@ impl RecorderPacing {
                     self.recorded
                 );
                 return Ok(true);
+            }
+            if let Some(h) = &hold {
+                h.refresh();
             }
             if self.wait_slice(ctx, &ws, until)? {
                 match until {
