@@ -55,11 +55,7 @@ pub fn neutral<C: Actuation>() -> C {
 /// What the vehicle applies for an approved command. Defensive: a non-finite value (which
 /// the supervisor never lets through) still gives the neutral output.
 pub fn apply<C: Actuation>(cmd: &C) -> C {
-    if cmd.values().iter().all(|v| v.is_finite()) {
-        *cmd
-    } else {
-        neutral()
-    }
+    if cmd.all_finite() { *cmd } else { neutral() }
 }
 
 #[cfg(test)]

@@ -120,7 +120,7 @@ impl<S: WorldState> BridgeNode<S> {
             ..SafetyEvent::default()
         };
         p.events.publish(next, event)?;
-        self.last = Some((next, Instant::now()));
+        self.last = Some((next, cx.woke_at()));
         Ok(())
     }
 
@@ -144,15 +144,15 @@ impl<S: WorldState> LoopRole for BridgeNode<S> {
             let tick = c.header().tick;
             p.applied.publish(tick, bridge::apply(&c))?;
             cx.tick(tick);
-            self.last = Some((tick, Instant::now()));
+            self.last = Some((tick, cx.woke_at()));
         }
         if let Some((tick, at)) = self.last.filter(|_| !self.stopping) {
-            let silence = at.elapsed();
+            let silence = cx.woke_at().saturating_duration_since(at);
             if silence >= self.watchdog {
                 let unheld = self.unheld(silence);
                 if unheld < self.watchdog {
                     // The loop was held, not abandoned: the silence counts from the hold's end.
-                    self.last = Some((tick, Instant::now() - unheld));
+                    self.last = Some((tick, cx.woke_at() - unheld));
                 } else {
                     self.trip(tick, silence, p, cx)?;
                 }

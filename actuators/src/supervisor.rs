@@ -247,28 +247,29 @@ impl<C: Actuation> SafetySupervisor<C> {
     }
 
     fn approve(&mut self, d: &mut Decision<C>, p: &C, world: &WorldView) {
-        let proposed = p.values();
-        if !proposed.iter().all(|v| v.is_finite()) {
+        if !p.all_finite() {
             self.fire(d, SafetyRule::NonFinite, true, Self::safe());
             return;
         }
-        let clamped: Vec<f64> = proposed
-            .iter()
-            .zip(&self.bounds)
-            .map(|(v, b)| v.clamp(-b, *b))
-            .collect();
-        let mut cmd = C::from_values(&clamped);
-        if clamped != proposed {
+        // Control by control, without collecting: this runs every tick.
+        let (mut clamped, mut limited) = (C::default(), C::default());
+        let (mut was_clamped, mut was_limited) = (false, false);
+        for i in 0..C::CONTROLS.len() {
+            let v = p.get(i);
+            let c = v.clamp(-self.bounds[i], self.bounds[i]);
+            let from = self.last.get(i);
+            let l = self.steps[i].map_or(c, |s| from + (c - from).clamp(-s, s));
+            was_clamped |= c != v;
+            was_limited |= l != c;
+            clamped.set(i, c);
+            limited.set(i, l);
+        }
+        let mut cmd = clamped;
+        if was_clamped {
             self.fire(d, SafetyRule::Clamp, true, cmd);
         }
-        let limited: Vec<f64> = clamped
-            .iter()
-            .zip(self.last.values())
-            .zip(&self.steps)
-            .map(|((to, from), step)| step.map_or(*to, |s| from + (to - from).clamp(-s, s)))
-            .collect();
-        if limited != clamped {
-            cmd = C::from_values(&limited);
+        if was_limited {
+            cmd = limited;
             self.fire(d, SafetyRule::RateLimit, true, cmd);
         }
         let drive = cmd.get(C::DRIVE);

@@ -19,7 +19,7 @@ use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Role, RoleError, Setup};
 use reflex_runtime::samples::{ControlCommand, EStop, EStopCommand, LifecycleState, SafetyEvent};
 use reflex_runtime::topics;
-use reflex_runtime::world::{Checked, WorldState, sane_states};
+use reflex_runtime::world::{Checked, WorldState};
 
 use crate::supervisor::{Decision, SafetySupervisor, SupervisorConfig, WorldView};
 
@@ -291,7 +291,8 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
         self.stopping |= cx.stopping();
         self.follow_authority(cx)?;
         let latest = self.latest(&p.proposals, &mut p.events, cx.name())?;
-        for state in sane_states(new_states, cx) {
+        for state in new_states {
+            let state = Checked::of(state, cx);
             // A newer state supersedes a tick still waiting: that tick's command is stale.
             if let Some(old) = self.pending.take() {
                 let d = self
@@ -308,15 +309,15 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
                     continue;
                 }
             };
-            self.last_state = Some((state.header().tick, Instant::now()));
+            self.last_state = Some((state.header().tick, cx.woke_at()));
             self.pending = Some(Pending {
                 state,
-                deadline: Instant::now() + self.timeout,
+                deadline: cx.woke_at() + self.timeout,
             });
         }
         if let Some(pending) = self.pending {
             let answered = latest.filter(|c| c.header().tick == pending.state.header().tick);
-            if answered.is_some() || Instant::now() >= pending.deadline {
+            if answered.is_some() || cx.woke_at() >= pending.deadline {
                 let view = world_view(&pending.state, self.check_age);
                 let d = self.supervisor.decide(answered.as_ref(), &view);
                 Self::send(p, pending.state.header().tick, d, cx)?;
@@ -329,10 +330,11 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
             (self.stale_sensor, self.last_state, self.pending)
         {
             // At the end of a run the simulation stops first; that silence is not a fault.
-            if at.elapsed() >= limit && !self.stopping {
+            let silence = cx.woke_at().saturating_duration_since(at);
+            if silence >= limit && !self.stopping {
                 let before = latest.filter(|c| c.header().tick > tick);
                 let view = WorldView {
-                    sensor_age_ms: Some(at.elapsed().as_secs_f64() * 1000.0),
+                    sensor_age_ms: Some(silence.as_secs_f64() * 1000.0),
                     ..WorldView::default()
                 };
                 let d = self.supervisor.decide(before.as_ref(), &view);
@@ -340,7 +342,7 @@ impl<S: SupervisedState> LoopRole for SupervisorNode<S> {
                 // Counted apart from the rule: these are commands no tick asked for.
                 cx.add_to_counter("sensor_silence_commands", 1);
                 Self::send(p, tick + 1, d, cx)?;
-                self.last_state = Some((tick + 1, Instant::now()));
+                self.last_state = Some((tick + 1, cx.woke_at()));
             }
         }
         Ok(())

@@ -21,7 +21,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
-use reflex_runtime::world::{Checked, count_insane, sane_states};
+use reflex_runtime::world::{Checked, count_insane};
 
 use crate::dqn::{DqnAgent, DqnConfig, DqnState, EpisodeStats};
 use crate::status::{DqnLearnerStatus, LEARNER_DQN};
@@ -415,7 +415,8 @@ impl<S: FeatureTask> LoopRole for DqnNode<S> {
     const SWAPPABLE: bool = true;
 
     fn on_wake(&mut self, p: &mut DqnPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in sane_states(p.states.take()?, cx) {
+        for s in p.states.take()? {
+            let s = Checked::of(s, cx);
             let s = match s {
                 Checked::Sane(s) => s,
                 // Nothing learned from it; the neutral command answers its tick.

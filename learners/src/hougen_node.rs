@@ -22,7 +22,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup, parse_params};
-use reflex_runtime::world::{Checked, sane_states};
+use reflex_runtime::world::Checked;
 
 use crate::status::{LEARNER_PARTITION, LearnerPartition, PARTITION_MAX_DIMS, PARTITION_MAX_UNITS};
 use crate::task::TrialTask;
@@ -242,7 +242,8 @@ impl<S: TrialTask> LoopRole for HougenNode<S> {
     }
 
     fn on_wake(&mut self, p: &mut HougenPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in sane_states(p.states.take()?, cx) {
+        for s in p.states.take()? {
+            let s = Checked::of(s, cx);
             let (s, command) = match s {
                 Checked::Sane(s) => {
                     self.check_inputs(&s)?;

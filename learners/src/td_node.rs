@@ -20,7 +20,7 @@ use reflex_runtime::checkpoint::{self, SavedState};
 use reflex_runtime::node::NodeError;
 use reflex_runtime::ports::{Input, Output, PortSet};
 use reflex_runtime::role::{Cx, LoopRole, Params, Resume, Role, RoleError, Setup};
-use reflex_runtime::world::{Checked, sane_states};
+use reflex_runtime::world::Checked;
 
 use crate::status::{LEARNER_TD, TdLearnerStatus};
 use crate::task::TabularTask;
@@ -243,7 +243,8 @@ impl<S: TabularTask> LoopRole for TdNode<S> {
     const SWAPPABLE: bool = true;
 
     fn on_wake(&mut self, p: &mut TdPorts<S>, cx: &mut Cx) -> Result<(), RoleError> {
-        for s in sane_states(p.states.take()?, cx) {
+        for s in p.states.take()? {
+            let s = Checked::of(s, cx);
             // An insane state: nothing learned from it, the neutral command answers it.
             let (s, action) = match s {
                 Checked::Sane(s) => (s, self.act(&s, p, cx)?),

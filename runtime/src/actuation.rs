@@ -37,6 +37,12 @@ pub trait Actuation: Message + Copy + Default + Send + 'static {
     /// Sets control `i`.
     fn set(&mut self, i: usize, value: f64);
 
+    /// Whether every control's value is finite (without collecting them: the supervisor
+    /// and the bridge ask every tick).
+    fn all_finite(&self) -> bool {
+        (0..Self::CONTROLS.len()).all(|i| self.get(i).is_finite())
+    }
+
     /// Every control's value, in [`Actuation::CONTROLS`] order.
     fn values(&self) -> Vec<f64> {
         (0..Self::CONTROLS.len()).map(|i| self.get(i)).collect()

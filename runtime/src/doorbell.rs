@@ -30,7 +30,9 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::graph::Graph;
-use crate::wait::{CoreTurns, SPIN_FOR, Spun, spin_in_turn, spin_pays, termination_requested};
+use crate::wait::{
+    CoreTurns, SPIN_FOR, Spun, mark_look, spin_in_turn_since, spin_pays, termination_requested,
+};
 
 /// Environment variable carrying the doorbell memfd's descriptor number to the nodes.
 pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
@@ -467,9 +469,9 @@ pub(crate) fn spin_then_sleep(
     let spin_end = Some(deadline.map_or(now + SPIN_FOR, |d| d.min(now + SPIN_FOR)));
     let spun = match ROUTE.get() {
         Some(r) if r.turn_takers.contains(&node) => {
-            spin_in_turn(&mut ready, spin_end, &r.bells.turns(node))
+            spin_in_turn_since(now, &mut ready, spin_end, &r.bells.turns(node))
         }
-        _ => spin_in_turn(&mut ready, spin_end, &crate::wait::NoTurns),
+        _ => spin_in_turn_since(now, &mut ready, spin_end, &crate::wait::NoTurns),
     };
     match spun {
         Spun::Deadline | Spun::Contested | Spun::OutOfTurn
@@ -484,10 +486,12 @@ pub(crate) fn spin_then_sleep(
 
 /// One look before a sleep: how the wait ends, or how long to sleep before the next look.
 fn look(ready: &mut impl FnMut() -> bool, deadline: Option<Instant>) -> Result<Duration, Spun> {
+    // Marked before `ready`, which may gate a look on it ([`crate::wait::looked_at`]).
+    let now = Instant::now();
+    mark_look(now);
     if ready() {
         return Err(Spun::Ready);
     }
-    let now = Instant::now();
     if deadline.is_some_and(|d| now >= d) {
         return Err(Spun::Deadline);
     }

@@ -36,13 +36,28 @@ pub enum IpcConfigError {
     },
 }
 
-/// reflex's default: iceoryx2's defaults with the root moved to [`DEFAULT_ROOT_PATH`].
+/// Publishers that can leave a topic with samples a subscriber has not read yet and still
+/// have those delivered (iceoryx2's expired-connection buffer; beyond it, iceoryx2 warns
+/// and drops the unread samples of the publishers that left). iceoryx2's default is 128,
+/// and every `receive` walks that many slots plus the topic's publishers: 6 % of a
+/// lockstep tick's CPU, against 3 % with 16 (`perf record`, 2026-12-18). No reflex topic
+/// admits more than 16 publishers ([`crate::topics::MAX_NODES`] processes, each opening a
+/// port once), so all of a topic's publishers can leave at once, at the end of a run,
+/// without losing a sample. A per-process setting: it need not match across processes.
+pub const EXPIRED_CONNECTIONS: usize = crate::topics::MAX_NODES;
+
+/// reflex's default: iceoryx2's defaults with the root moved to [`DEFAULT_ROOT_PATH`] and
+/// the expired-connection buffer cut to [`EXPIRED_CONNECTIONS`].
 pub fn default_config() -> Config {
     let mut config = Config::default();
     // The constant is a valid absolute path, so this cannot fail.
     if let Ok(root) = iceoryx2::prelude::Path::new(DEFAULT_ROOT_PATH.as_bytes()) {
         config.global.set_root_path(&root);
     }
+    config
+        .defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
     config
 }
 
@@ -111,6 +126,31 @@ mod tests {
             default_config().global.root_path().to_string()
         );
         assert_eq!(shipped.global.prefix, default_config().global.prefix);
+        let expired = |c: &Config| {
+            c.defaults
+                .publish_subscribe
+                .subscriber_expired_connection_buffer
+        };
+        assert_eq!(expired(&shipped), expired(&default_config()));
+    }
+
+    #[test]
+    fn every_publisher_of_a_framework_topic_fits_the_expired_connection_buffer() {
+        let specs = crate::topics::FRAMEWORK
+            .iter()
+            .map(|e| &e.spec)
+            .chain(crate::topics::ACTUATION.iter());
+        for spec in specs {
+            assert!(
+                spec.max_publishers <= EXPIRED_CONNECTIONS,
+                "{}: {} publishers",
+                spec.name,
+                spec.max_publishers
+            );
+        }
+        // The buffer must hold the samples a subscriber may have borrowed (iceoryx2
+        // panics otherwise when their publisher leaves).
+        assert!(EXPIRED_CONNECTIONS >= crate::topic::SUBSCRIBER_MAX_BORROWED);
     }
 
     #[test]

@@ -331,8 +331,9 @@ impl NodeContext {
     /// tells the launcher how far the node has got.
     pub fn tick(&mut self, tick: u64) {
         self.stats.tick(tick);
-        if self.last_heartbeat.elapsed() >= HEARTBEAT_EVERY {
-            self.last_heartbeat = Instant::now();
+        let now = crate::wait::looked_at();
+        if now.saturating_duration_since(self.last_heartbeat) >= HEARTBEAT_EVERY {
+            self.last_heartbeat = now;
             // A lost heartbeat only makes `reflex ps` a second staler.
             let ticks = self.stats.ticks_processed;
             let _ = self.report_state(LifecycleState::Running, ticks);
@@ -505,10 +506,11 @@ impl NodeContext {
     /// (the ports' counters), to a thread that writes it as the stats file, off the loop.
     /// A process that is SIGKILLed never writes its last; the launcher then reads this.
     pub fn snapshot_stats(&mut self, fill: impl FnOnce(&mut NodeStats)) {
-        if self.last_snapshot.elapsed() < STATS_EVERY {
+        let now = crate::wait::looked_at();
+        if now.saturating_duration_since(self.last_snapshot) < STATS_EVERY {
             return;
         }
-        self.last_snapshot = Instant::now();
+        self.last_snapshot = now;
         let mut stats = self.stats.clone();
         stats.record_publisher(&self.status);
         fill(&mut stats);

@@ -44,9 +44,10 @@ pub const SHADOW_TICKS: u64 = 10;
 /// its inputs it still sees one at once.
 pub const CONTROL_LOOK_EVERY: Duration = Duration::from_micros(250);
 
-/// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]).
+/// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]), on the clock of the node's
+/// waits ([`crate::wait::looked_at`]).
 struct ControlLooks {
-    next: Instant,
+    next: core::cell::Cell<Instant>,
     /// A wait ended because a command was there: read it on the next turn.
     seen: core::cell::Cell<bool>,
 }
@@ -54,9 +55,19 @@ struct ControlLooks {
 impl ControlLooks {
     fn new() -> Self {
         Self {
-            next: Instant::now(),
+            next: core::cell::Cell::new(Instant::now()),
             seen: Default::default(),
         }
+    }
+
+    /// Whether this is a look's time, and if so, when the next one is.
+    fn look_now(&self) -> bool {
+        let now = crate::wait::looked_at();
+        let due = now >= self.next.get();
+        if due {
+            self.next.set(now + CONTROL_LOOK_EVERY);
+        }
+        due
     }
 
     /// Whether `control` has commands to read now, looking at most every
@@ -65,17 +76,14 @@ impl ControlLooks {
         if self.seen.take() {
             return Ok(true);
         }
-        let now = Instant::now();
-        if now < self.next {
-            return Ok(false);
-        }
-        self.next = now + CONTROL_LOOK_EVERY;
-        Ok(control.has_samples()?)
+        Ok(self.look_now() && control.has_samples()?)
     }
 
-    /// Whether `control` has a command, for a wait's readiness; remembered for [`due`].
+    /// Whether `control` has a command, for a wait's readiness, looking as often as
+    /// [`ControlLooks::due`] does (a spinning wait looks a few times a tick, and each look
+    /// at `control` cost about 1 % of a lockstep tick); remembered for `due`.
     fn waiting(&self, control: &TopicSubscriber<GraphControl>) -> bool {
-        let there = control.has_samples().unwrap_or(true);
+        let there = self.look_now() && control.has_samples().unwrap_or(true);
         if there {
             self.seen.set(true);
         }

@@ -127,6 +127,10 @@ impl From<OwnedSpec> for TopicSpec {
 /// stream drops nothing on its way to the recording while the loop never waits for it.
 pub const RECORDER_BUFFER: usize = 1024;
 
+/// Samples a subscriber may hold at once (iceoryx2's `subscriber_max_borrowed_samples`):
+/// reflex's readers hold one while they handle it.
+pub const SUBSCRIBER_MAX_BORROWED: usize = 2;
+
 /// A topic whose samples are of type `T`.
 #[derive(Debug, Clone, Copy)]
 pub struct Topic<T> {
@@ -244,7 +248,7 @@ macro_rules! with_topic_limits {
             .max_publishers($spec.max_publishers)
             .max_subscribers($spec.max_subscribers)
             .subscriber_max_buffer_size($spec.subscriber_buffer.max(RECORDER_BUFFER))
-            .subscriber_max_borrowed_samples(2)
+            .subscriber_max_borrowed_samples(crate::topic::SUBSCRIBER_MAX_BORROWED)
             .history_size($spec.history)
             .enable_safe_overflow(!$spec.lossless)
             .max_nodes($spec.max_nodes)

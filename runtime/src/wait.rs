@@ -247,10 +247,11 @@ pub fn wait_set_once<S: iceoryx2::service::Service>(
             TERMINATION.store(true, Ordering::Relaxed);
             return Ok(WaitSetRunResult::TerminationRequest);
         }
+        let after = Instant::now();
+        mark_look(after);
         // A slice that passed with nothing to report is not the end of the wait.
-        let slice_only = !fired
-            && r == WaitSetRunResult::AllEventsHandled
-            && deadline.is_none_or(|d| Instant::now() < d);
+        let slice_only =
+            !fired && r == WaitSetRunResult::AllEventsHandled && deadline.is_none_or(|d| after < d);
         if !slice_only {
             return Ok(r);
         }
@@ -328,6 +329,26 @@ impl CoreTurns for NoTurns {
 /// Spins that ended [`Spun::OutOfTurn`] in this process.
 static OUT_OF_TURN: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// When this thread last looked for work ([`looked_at`]).
+    static LOOKED: core::cell::Cell<Option<Instant>> = const { core::cell::Cell::new(None) };
+}
+
+/// When this thread last looked for work: the end of its last yield, sleep or wait, as
+/// the wait read the clock anyway. What a node's periodic chores (heartbeats, stats
+/// snapshots, looks at `graph/control`) measure their periods against: late by at most
+/// the node's turn since, and a read of the clock fewer each. A lockstep tick read the
+/// clock about 30 times, 9 % of its CPU (`perf record`, 2026-12-18). The clock, on a
+/// thread that has not waited yet.
+pub fn looked_at() -> Instant {
+    LOOKED.with(|l| l.get()).unwrap_or_else(Instant::now)
+}
+
+/// Marks `now` as this thread's latest look for work ([`looked_at`]); every wait does.
+pub fn mark_look(now: Instant) {
+    LOOKED.with(|l| l.set(Some(now)));
+}
+
 /// Polls `ready` until it holds, `deadline` passes, the core turns out to be contested
 /// ([`Contention`]) or the process is asked to stop, yielding the core between looks.
 /// [`crate::doorbell::spin_then_sleep`] bounds it.
@@ -338,11 +359,20 @@ pub fn spin_until(ready: impl FnMut() -> bool, deadline: Option<Instant>) -> Spu
 /// [`spin_until`], which also ends [`Spun::OutOfTurn`] when a yield gave the core to
 /// another of the graph's nodes and `ready` still says no ([`CoreTurns`]).
 pub fn spin_in_turn(
+    ready: impl FnMut() -> bool,
+    deadline: Option<Instant>,
+    turns: &impl CoreTurns,
+) -> Spun {
+    spin_in_turn_since(Instant::now(), ready, deadline, turns)
+}
+
+/// [`spin_in_turn`] from `before`, the time its caller has just read.
+pub(crate) fn spin_in_turn_since(
+    mut before: Instant,
     mut ready: impl FnMut() -> bool,
     deadline: Option<Instant>,
     turns: &impl CoreTurns,
 ) -> Spun {
-    let mut before = Instant::now();
     loop {
         // Yield before the first look: the sample this node waits for comes from another
         // process, which has not run yet; and an input the node leaves unread cannot make
@@ -350,6 +380,7 @@ pub fn spin_in_turn(
         let claimed = turns.claim();
         let _ = nix::sched::sched_yield();
         let now = Instant::now();
+        mark_look(now);
         // Late even if the sample is there now: on a shared core the loop's other
         // processes run their turns in the same stolen time, so by the end of it the
         // sample usually is.

@@ -27,7 +27,7 @@ pub trait WorldState: Message + Copy + Send + 'static {
     /// Whether a received sample can be acted on: its codes known, its counts within
     /// their arrays, its numbers finite where they must be. A sample of the right size can
     /// still hold anything (a buggy or foreign publisher); roles take their states through
-    /// [`sane_states`], which drops the ones this refuses.
+    /// [`Checked::of`], which answers the ones this refuses safely.
     ///
     /// Every field a consumer computes with must be checked here: a state this passes
     /// must not be able to poison what a learner learns (`tests/fuzz/samples.rs`).
@@ -96,21 +96,21 @@ pub enum Checked<S> {
     Insane(S),
 }
 
-/// Checks each of `states`: the ones a role cannot act on are counted in the node's
-/// `insane_inputs` counter, and the first of the run is described in its log. The role
-/// answers those (a learner with the world's neutral command, the supervisor with the safe
-/// one) and keeps running.
-pub fn sane_states<S: WorldState>(states: Vec<S>, cx: &mut crate::role::Cx) -> Vec<Checked<S>> {
-    states
-        .into_iter()
-        .map(|s| match s.check() {
+impl<S: WorldState> Checked<S> {
+    /// Checks `s`: a state the role cannot act on is counted in the node's
+    /// `insane_inputs` counter, and the first of the run is described in its log. The role
+    /// answers those (a learner with the world's neutral command, the supervisor with the
+    /// safe one) and keeps running. One state at a time, so that a wake-up's states need
+    /// no second collection.
+    pub fn of(s: S, cx: &mut crate::role::Cx) -> Self {
+        match s.check() {
             Ok(()) => Checked::Sane(s),
             Err(why) => {
                 count_insane(&s, &why, cx);
                 Checked::Insane(s)
             }
-        })
-        .collect()
+        }
+    }
 }
 
 /// Counts `s` in the node's `insane_inputs`, and describes the run's first in its log:
