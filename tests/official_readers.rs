@@ -149,10 +149,26 @@ fn every_built_in_graph_records_what_ros2_tools_and_the_rerun_viewer_read() {
     let mut ran: Vec<String> = runs.iter().map(|(g, _)| g.clone()).collect();
     ran.sort();
     assert_eq!(ran, listed);
+    // The recorder's other chunk compression, as the readers see it.
+    let lz4 = ["--trials", "5", "--set", "recorder.mcap_compression=lz4"];
+    runs.push((
+        "trailer, lz4".into(),
+        run("trailer", &lz4, &tmp.path().join("lz4")),
+    ));
 
     for (graph, out) in &runs {
         let mcap = out.join("recording.mcap");
         let report = official_report(&mcap, &[]);
+        let compression = if graph.ends_with("lz4") {
+            "lz4"
+        } else {
+            "zstd"
+        };
+        assert_eq!(
+            report["chunk_compressions"],
+            serde_json::json!([compression]),
+            "{graph}"
+        );
         // The official reader decodes every message reflex's own reader finds.
         let ours: BTreeMap<String, usize> = read_mcap(&mcap, true)
             .into_iter()

@@ -173,6 +173,9 @@ pub struct LoopResult {
     pub contended: bool,
     /// Whether the recorder's `.rrd` showed every [`DECIMATED_RRD`]th tick only.
     pub rrd_decimated: bool,
+    /// Whether the recorder compressed its MCAP with LZ4 (`mcap_compression = "lz4"`)
+    /// rather than its default zstd.
+    pub mcap_lz4: bool,
     /// Ticks per second of each repetition.
     pub steps_per_s: Vec<f64>,
     /// Their median.
@@ -283,6 +286,8 @@ struct LoopConfig {
     contended: bool,
     /// The recorder's `.rrd` shows every [`DECIMATED_RRD`]th tick (the MCAP stays whole).
     decimated: bool,
+    /// The recorder compresses its MCAP with LZ4.
+    lz4: bool,
 }
 
 /// The recorder's `rrd_every` in the decimated configuration.
@@ -300,6 +305,7 @@ impl LoopConfig {
             (self.live, ", live sink"),
             (self.contended, ", a busy process on CPU 0"),
             (self.decimated, ", .rrd decimated"),
+            (self.lz4, ", MCAP lz4"),
         ] {
             if on {
                 s.push_str(what);
@@ -317,6 +323,7 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         live,
         contended: false,
         decimated: false,
+        lz4: false,
     };
     let contended = |wait| LoopConfig {
         contended: true,
@@ -333,6 +340,10 @@ fn loop_configs(two_cores: bool) -> Vec<LoopConfig> {
         c(OneCore, Spin, true, true),
         LoopConfig {
             decimated: true,
+            ..c(OneCore, Spin, true, false)
+        },
+        LoopConfig {
+            lz4: true,
             ..c(OneCore, Spin, true, false)
         },
     ];
@@ -388,6 +399,9 @@ pub fn run_loop(
                     toml::Value::Integer(DECIMATED_RRD as i64),
                 );
             }
+            if cfg.lz4 {
+                recorder.insert("mcap_compression".into(), "lz4".into());
+            }
             if !recorder.is_empty() {
                 overrides
                     .builtin_params
@@ -428,6 +442,7 @@ pub fn run_loop(
                     live_sink: cfg.live,
                     contended: cfg.contended,
                     rrd_decimated: cfg.decimated,
+                    mcap_lz4: cfg.lz4,
                     steps_per_s: steps,
                     median_steps_per_s: m,
                     tick_us: 1e6 / m,
@@ -448,6 +463,7 @@ pub fn run_loop(
         live_sink: false,
         contended: false,
         rrd_decimated: false,
+        mcap_lz4: false,
         steps_per_s: in_process,
         median_steps_per_s: m,
         tick_us: 1e6 / m,
@@ -531,6 +547,7 @@ fn loop_name(x: &LoopResult) -> String {
         (x.recorder, ", with the recorder"),
         (x.live_sink, " and a live sink (no viewer at the address)"),
         (x.rrd_decimated, decimated.as_str()),
+        (x.mcap_lz4, ", MCAP compressed with LZ4"),
         (x.contended, ", a busy process on the same core"),
     ] {
         if on {
@@ -587,6 +604,7 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 && !x.live_sink
                 && !x.contended
                 && !x.rrd_decimated
+                && !x.mcap_lz4
         })
     };
     let base = find(WaitStrategy::Events, false).map_or(f64::NAN, |x| x.median_steps_per_s);

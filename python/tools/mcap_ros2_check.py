@@ -10,7 +10,8 @@ Prints one JSON object:
 
     {"schemas": {name: "ok" | error},
      "channels": {topic: {"schema": name, "count": n, "first": {...}, "last": {...},
-                          "errors": [...]}}}
+                          "errors": [...]}},
+     "chunk_compressions": ["zstd" | "lz4" | "", ...]}
 
 and exits 1 if any schema failed to parse or any message failed to decode or re-encode.
 With ``--all TOPIC`` (repeatable) the channel's entry also has "messages": every decoded
@@ -52,6 +53,7 @@ def main(path, all_topics=()):
         if summary is None:
             print(json.dumps({"error": "no summary section"}))
             return 1
+        report["chunk_compressions"] = sorted({c.compression for c in summary.chunk_indexes})
         for schema in summary.schemas.values():
             try:
                 if schema.encoding != "ros2msg":

@@ -103,6 +103,36 @@ impl ChunkCompression {
     }
 }
 
+/// The recorder's choice of [`ChunkCompression`] (its `mcap_compression` parameter).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum McapCompression {
+    /// [`COMPRESSION`]: zstd at level 1.
+    #[default]
+    Zstd,
+    /// LZ4 frames.
+    Lz4,
+}
+
+impl From<McapCompression> for ChunkCompression {
+    fn from(c: McapCompression) -> Self {
+        match c {
+            McapCompression::Zstd => COMPRESSION,
+            McapCompression::Lz4 => ChunkCompression::Lz4,
+        }
+    }
+}
+
 /// What the recorder writes with: zstd at level 1. A trailer run's real messages
 /// compress to 0.274 of their size at level 1 and 0.272 at zstd's default (3), and level 1
 /// compresses them 2.8× as fast; LZ4 is faster again but leaves 0.41 (`reflex bench

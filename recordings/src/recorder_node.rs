@@ -39,7 +39,7 @@ use reflex_runtime::samples::{RecorderProgress, SampleHeader};
 use reflex_runtime::topic::{RECORDER_BUFFER, TopicPublisher};
 use reflex_runtime::topics::RECORDER_PROGRESS;
 
-use crate::mcap_file::{McapError, McapRecording};
+use crate::mcap_file::{McapCompression, McapError, McapRecording};
 use crate::recorder_priority::RecorderPriority;
 use crate::rerun_view::RerunView;
 use crate::ros::Decoded;
@@ -99,6 +99,12 @@ pub struct RecorderConfig {
     /// The Rerun side is about a third of the recorder's CPU: above 1 a recorder keeps
     /// up with a faster lockstep loop.
     pub rrd_every: u64,
+    /// How `recording.mcap`'s chunks are compressed: `zstd` (level 1, the default: the
+    /// smaller file) or `lz4` (about half the writer thread's CPU per small message, a
+    /// file about 1.5× the size; slower than zstd on large images: `reflex bench
+    /// recorder`). Every MCAP reader reads both. The lockstep loop did not get faster
+    /// with `lz4` (`reflex bench loop`): the writer thread is not what it waits for.
+    pub mcap_compression: McapCompression,
     /// A drill: read nothing for this many milliseconds after the start, as a recorder
     /// starved of CPU would. The run must still record every sample (the lockstep clock
     /// waits for the recorder at the end). 0, the default, for real runs.
@@ -110,6 +116,7 @@ impl Default for RecorderConfig {
         Self {
             live: None,
             rrd_every: 1,
+            mcap_compression: McapCompression::default(),
             drill_read_delay_ms: 0,
         }
     }
@@ -392,7 +399,8 @@ impl<V> core::fmt::Debug for Recorder<V> {
 /// The MCAP file with the graph attached and the run's parameters as metadata.
 fn open_mcap(setup: &Setup, config: &RecorderConfig) -> Result<McapRecording, McapError> {
     let graph = setup.graph();
-    let mut mcap = McapRecording::create(&setup.run_dir().join(MCAP_FILE))?;
+    let compression = config.mcap_compression.into();
+    let mut mcap = McapRecording::create_with(&setup.run_dir().join(MCAP_FILE), compression)?;
     mcap.attach("graph.toml", "application/toml", graph.to_toml().as_bytes())?;
     let mut run_params = BTreeMap::new();
     for (k, v) in [

@@ -37,11 +37,11 @@ use crate::wait::{Spun, WaitStrategy};
 /// Ticks an incoming learner answers in shadow mode before it reports ready.
 pub const SHADOW_TICKS: u64 = 10;
 
-/// How often, at most, a node not woken by events looks for commands on `graph/control`
-/// between its wake-ups. Looking on every wake-up cost a lockstep loop about 4 % of its
-/// core (a queue check and its connection update, 4 times a tick). A command waits about
-/// this long at most (this, and the node's turn it arrived in); while the node waits for
-/// its inputs it still sees one at once.
+/// How often, at most, a node not woken by events looks for commands on `graph/control`,
+/// between its wake-ups and while it waits. Looking on every wake-up cost a lockstep loop
+/// about 4 % of its core (a queue check and its connection update, 4 times a tick), and a
+/// spinning wait looks once a yield. A command waits about this long at most, plus the
+/// node's turn it arrived in.
 pub const CONTROL_LOOK_EVERY: Duration = Duration::from_micros(250);
 
 /// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]), on the clock of the node's
@@ -80,8 +80,8 @@ impl ControlLooks {
     }
 
     /// Whether `control` has a command, for a wait's readiness, looking as often as
-    /// [`ControlLooks::due`] does (a spinning wait looks a few times a tick, and each look
-    /// at `control` cost about 1 % of a lockstep tick); remembered for `due`.
+    /// [`ControlLooks::due`] does (a spinning wait looks once a yield); remembered for
+    /// `due`.
     fn waiting(&self, control: &TopicSubscriber<GraphControl>) -> bool {
         let there = self.look_now() && control.has_samples().unwrap_or(true);
         if there {
