@@ -46,6 +46,10 @@ pub enum IpcConfigError {
 /// without losing a sample. A per-process setting: it need not match across processes.
 pub const EXPIRED_CONNECTIONS: usize = crate::topics::MAX_NODES;
 
+// The buffer must hold the samples a subscriber may have borrowed (iceoryx2 panics
+// otherwise when their publisher leaves).
+const _: () = assert!(EXPIRED_CONNECTIONS >= crate::topic::SUBSCRIBER_MAX_BORROWED);
+
 /// reflex's default: iceoryx2's defaults with the root moved to [`DEFAULT_ROOT_PATH`] and
 /// the expired-connection buffer cut to [`EXPIRED_CONNECTIONS`].
 pub fn default_config() -> Config {
@@ -148,9 +152,6 @@ mod tests {
                 spec.max_publishers
             );
         }
-        // The buffer must hold the samples a subscriber may have borrowed (iceoryx2
-        // panics otherwise when their publisher leaves).
-        assert!(EXPIRED_CONNECTIONS >= crate::topic::SUBSCRIBER_MAX_BORROWED);
     }
 
     #[test]
