@@ -115,7 +115,8 @@ fn every_schema_and_message_reflex_writes_reads_with_the_official_ros2_parser() 
 /// Runs `graph` briefly in its own domain into `dir/<graph>`; extra arguments after it.
 fn run(graph: &str, extra: &[&str], dir: &Path) -> PathBuf {
     let out = dir.join(graph);
-    let dom = common::domain(&format!("official-{graph}"));
+    let subdir = dir.file_name().unwrap_or_default().to_string_lossy();
+    let dom = common::domain(&format!("official-{subdir}-{graph}"));
     let mut args = vec![graph, "-q"];
     args.extend_from_slice(extra);
     let o = launch(&args, &dom, &out);

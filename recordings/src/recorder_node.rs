@@ -100,9 +100,9 @@ pub struct RecorderConfig {
     /// up with a faster lockstep loop.
     pub rrd_every: u64,
     /// How `recording.mcap`'s chunks are compressed: `zstd` (level 1, the default: the
-    /// smaller file) or `lz4` (about half the writer thread's CPU per small message, a
-    /// file about 1.5× the size; slower than zstd on large images: `reflex bench
-    /// recorder`). Every MCAP reader reads both. The lockstep loop did not get faster
+    /// smaller file) or `lz4` (25–50 % less of the writer thread's CPU per small message,
+    /// a file up to 1.5× the size on a trailer run's states; slower than zstd on large
+    /// images: `reflex bench recorder`). Every MCAP reader reads both. The lockstep loop did not get faster
     /// with `lz4` (`reflex bench loop`): the writer thread is not what it waits for.
     pub mcap_compression: McapCompression,
     /// A drill: read nothing for this many milliseconds after the start, as a recorder

@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 
 use crate::graph::Graph;
 use crate::wait::{
-    CoreTurns, SPIN_FOR, Spun, mark_look, spin_in_turn_since, spin_pays, termination_requested,
+    CoreTurns, SPIN_FOR, Spun, look_now, spin_in_turn_since, spin_pays, termination_requested,
 };
 
 /// Environment variable carrying the doorbell memfd's descriptor number to the nodes.
@@ -473,9 +473,12 @@ pub(crate) fn spin_then_sleep(
         }
         _ => spin_in_turn_since(now, &mut ready, spin_end, &crate::wait::NoTurns),
     };
+    let ended = matches!(spun, Spun::Deadline | Spun::Contested | Spun::OutOfTurn).then(look_now);
     match spun {
+        // Marked: a wait that ends at its deadline leaves `looked_at` past it, so the
+        // role sees the deadline as passed.
         Spun::Deadline | Spun::Contested | Spun::OutOfTurn
-            if deadline.is_none_or(|d| Instant::now() < d) =>
+            if ended.is_some_and(|now| deadline.is_none_or(|d| now < d)) =>
         {
             wait(node, ready, deadline)
         }
@@ -487,8 +490,7 @@ pub(crate) fn spin_then_sleep(
 /// One look before a sleep: how the wait ends, or how long to sleep before the next look.
 fn look(ready: &mut impl FnMut() -> bool, deadline: Option<Instant>) -> Result<Duration, Spun> {
     // Marked before `ready`, which may gate a look on it ([`crate::wait::looked_at`]).
-    let now = Instant::now();
-    mark_look(now);
+    let now = look_now();
     if ready() {
         return Err(Spun::Ready);
     }

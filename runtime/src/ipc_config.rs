@@ -40,14 +40,15 @@ pub enum IpcConfigError {
 /// have those delivered (iceoryx2's expired-connection buffer; beyond it, iceoryx2 warns
 /// and drops the unread samples of the publishers that left). iceoryx2's default is 128,
 /// and every `receive` walks that many slots plus the topic's publishers: 6 % of a
-/// lockstep tick's CPU, against 3 % with 16 (`perf record`, 2026-12-18). No reflex topic
-/// admits more than 16 publishers ([`crate::topics::MAX_NODES`] processes, each opening a
-/// port once), so all of a topic's publishers can leave at once, at the end of a run,
-/// without losing a sample. A per-process setting: it need not match across processes.
-pub const EXPIRED_CONNECTIONS: usize = crate::topics::MAX_NODES;
+/// lockstep tick's CPU, against 3 % with 16 (`perf record`, 2026-12-18). Twice
+/// [`crate::topics::MAX_NODES`]: a topic of reflex's admits at most 16 publishers
+/// (`graph/status`), so all of them can leave at once, at the end of a run, with as many
+/// earlier incarnations (restarts, swaps) still unread, without losing a sample. A
+/// per-process setting: it need not match across processes.
+pub const EXPIRED_CONNECTIONS: usize = 2 * crate::topics::MAX_NODES;
 
-// The buffer must hold the samples a subscriber may have borrowed (iceoryx2 panics
-// otherwise when their publisher leaves).
+// The buffer must hold the samples a subscriber may have borrowed (iceoryx2 raises a
+// smaller one to that, with a warning).
 const _: () = assert!(EXPIRED_CONNECTIONS >= crate::topic::SUBSCRIBER_MAX_BORROWED);
 
 /// reflex's default: iceoryx2's defaults with the root moved to [`DEFAULT_ROOT_PATH`] and

@@ -251,13 +251,6 @@ impl Setup<'_> {
         self.ctx.name()
     }
 
-    /// When this wake-up began: the end of the node's wait ([`crate::wait::looked_at`]).
-    /// Early by at most the node's own turn so far; what a role's watchdogs and deadlines
-    /// can measure against without a read of the clock each.
-    pub fn woke_at(&self) -> std::time::Instant {
-        crate::wait::looked_at()
-    }
-
     /// The graph's clock mode.
     pub fn mode(&self) -> ClockMode {
         self.ctx.mode()

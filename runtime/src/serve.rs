@@ -41,7 +41,8 @@ pub const SHADOW_TICKS: u64 = 10;
 /// between its wake-ups and while it waits. Looking on every wake-up cost a lockstep loop
 /// about 4 % of its core (a queue check and its connection update, 4 times a tick), and a
 /// spinning wait looks once a yield. A command waits about this long at most, plus the
-/// node's turn it arrived in.
+/// node's turn it arrived in (a node asleep on its doorbell looks every
+/// [`crate::doorbell::POLL`]: the launcher rings no doorbell).
 pub const CONTROL_LOOK_EVERY: Duration = Duration::from_micros(250);
 
 /// When to look at `graph/control` ([`CONTROL_LOOK_EVERY`]), on the clock of the node's

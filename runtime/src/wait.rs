@@ -247,8 +247,7 @@ pub fn wait_set_once<S: iceoryx2::service::Service>(
             TERMINATION.store(true, Ordering::Relaxed);
             return Ok(WaitSetRunResult::TerminationRequest);
         }
-        let after = Instant::now();
-        mark_look(after);
+        let after = look_now();
         // A slice that passed with nothing to report is not the end of the wait.
         let slice_only =
             !fired && r == WaitSetRunResult::AllEventsHandled && deadline.is_none_or(|d| after < d);
@@ -336,17 +335,21 @@ thread_local! {
 
 /// When this thread last looked for work: the end of its last yield, sleep or wait, as
 /// the wait read the clock anyway. What a node's periodic chores (heartbeats, stats
-/// snapshots, looks at `graph/control`) measure their periods against: late by at most
-/// the node's turn since, and a read of the clock fewer each. A lockstep tick read the
-/// clock about 30 times, 9 % of its CPU (`perf record`, 2026-12-18). The clock, on a
-/// thread that has not waited yet.
+/// snapshots, looks at `graph/control`) and its roles' watchdogs measure against: early
+/// by at most the node's turn since, and a read of the clock fewer each. A lockstep tick
+/// read the clock about 30 times, 9 % of its CPU (`perf record`, 2026-12-18). The clock,
+/// on a thread that has not waited yet. Only for a thread that waits between its turns
+/// (a node's loop does, in [`crate::serve`]): on one that stopped waiting it stands still.
 pub fn looked_at() -> Instant {
     LOOKED.with(|l| l.get()).unwrap_or_else(Instant::now)
 }
 
-/// Marks `now` as this thread's latest look for work ([`looked_at`]); every wait does.
-pub fn mark_look(now: Instant) {
+/// Reads the clock and marks it as this thread's latest look for work ([`looked_at`]);
+/// every wait does, at each look.
+pub(crate) fn look_now() -> Instant {
+    let now = Instant::now();
     LOOKED.with(|l| l.set(Some(now)));
+    now
 }
 
 /// Polls `ready` until it holds, `deadline` passes, the core turns out to be contested
@@ -379,8 +382,7 @@ pub(crate) fn spin_in_turn_since(
         // the wait a hot loop that keeps the core from everyone else.
         let claimed = turns.claim();
         let _ = nix::sched::sched_yield();
-        let now = Instant::now();
-        mark_look(now);
+        let now = look_now();
         // Late even if the sample is there now: on a shared core the loop's other
         // processes run their turns in the same stolen time, so by the end of it the
         // sample usually is.
