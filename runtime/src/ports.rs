@@ -307,6 +307,10 @@ impl Opened {
     }
 }
 
+/// What [`Input::take`] returns: the samples in arrival order, iterated by value (`for s
+/// in input.take()? { .. }`) or looked at as a slice.
+pub type Taken<T> = smallvec::SmallVec<[T; 1]>;
+
 /// An input port: the samples of its topic, read when the node wakes.
 pub struct Input<T: Message> {
     sub: Option<Rc<TopicSubscriber<T>>>,
@@ -334,9 +338,11 @@ impl<T: Message> Input<T> {
             .is_some_and(|s| s.has_samples().unwrap_or(true))
     }
 
-    /// Every pending sample, oldest first.
-    pub fn take(&self) -> Result<Vec<T>, TopicError> {
-        let mut out = Vec::new();
+    /// Every pending sample, oldest first. One sample (a lockstep tick's) is held inline,
+    /// more on the heap: a `Vec` cost the trailer loop an allocation per input per tick,
+    /// about 1.5 % of its core (`perf record`, 2026-12-18).
+    pub fn take(&self) -> Result<Taken<T>, TopicError> {
+        let mut out = Taken::new();
         self.drain(|s| out.push(*s))?;
         Ok(out)
     }
