@@ -18,9 +18,13 @@
 //! Its first line also says when the lockstep clock last held the loop for the recorder
 //! ([`ClockHold`]), so that a watchdog can tell a held loop from a dead peer.
 //!
+//! A waiting node's looks read its bell first ([`QueueLooks`]): rung, a sample waits;
+//! quiet, none came from the graph's publishers, and iceoryx2 need not be asked.
+//!
 //! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
-//! `exec` node in another language) do not ring. A futex wait therefore never sleeps
-//! longer than [`POLL`], and a node whose inputs have an `exec` publisher waits on events
+//! `exec` node in another language, `reflex estop`) do not ring. A futex wait therefore
+//! never sleeps longer than [`POLL`], a look asks the queues themselves at least every
+//! [`QUEUE_LOOK_EVERY`], and a node whose inputs have an `exec` publisher waits on events
 //! instead ([`crate::graph::Graph::wait_strategy`]).
 
 use std::collections::BTreeMap;
@@ -41,6 +45,75 @@ pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
 /// sample from a publisher that does not ring, and how often a stop is looked for.
 pub const POLL: Duration = Duration::from_millis(1);
 
+/// How often, at most, a spinning or sleeping node whose bell has not rung looks at its
+/// queues all the same: the latency of a sample from a publisher that does not ring in
+/// a spin ([`QueueLooks`]); a futex sleep still lasts up to [`POLL`].
+pub const QUEUE_LOOK_EVERY: Duration = Duration::from_micros(250);
+
+/// What a waiting node's looks need to know: whether a publisher rang its bell since the
+/// last look. A ring follows its sample's send, so a rung bell means a sample waits, and
+/// a quiet one means none came from the graph's publishers. Asking iceoryx2 instead
+/// costs an update of each input's connections and a walk of its slots, once a wait at
+/// least (about 3 % of the trailer loop's core with the clock's first empty read).
+/// Publishers that do not ring (module docs), and samples a role left unread, are seen
+/// by a look at the queues at most every [`QUEUE_LOOK_EVERY`]; without bells every look
+/// asks the queues.
+#[derive(Debug)]
+pub(crate) struct QueueLooks {
+    bell: Option<&'static Bell>,
+    seen: core::cell::Cell<u32>,
+    next_full: core::cell::Cell<Instant>,
+}
+
+impl QueueLooks {
+    /// Node `node`'s looks; the first counts as rung. Its publishers ring it only if it
+    /// waits on its bell (`rung`: `futex` or `spin`, [`install`]).
+    pub(crate) fn new(node: u32, rung: bool) -> Self {
+        Self::on(
+            ROUTE
+                .get()
+                .filter(|_| rung)
+                .and_then(|r| r.bells.bell(node)),
+        )
+    }
+
+    fn on(bell: Option<&'static Bell>) -> Self {
+        let rung = bell.map_or(0, |b| b.rung.load(Ordering::SeqCst));
+        Self {
+            bell,
+            seen: core::cell::Cell::new(rung.wrapping_sub(1)),
+            next_full: core::cell::Cell::new(Instant::now()),
+        }
+    }
+
+    /// Whether the bell rang since the last look (`None`: no bell), which this look
+    /// takes in.
+    fn rang(&self) -> Option<bool> {
+        let rung = self.bell?.rung.load(Ordering::SeqCst);
+        Some(self.seen.replace(rung) != rung)
+    }
+
+    /// Whether the bell says nothing came since the last look (false without a bell).
+    pub(crate) fn quiet(&self) -> bool {
+        self.rang() == Some(false)
+    }
+
+    /// A wait's look: rung, or the queues say so (`pending`) when they are asked.
+    pub(crate) fn ready(&self, pending: impl FnOnce() -> bool) -> bool {
+        match self.rang() {
+            Some(true) => true,
+            Some(false) => {
+                let now = crate::wait::looked_at();
+                now >= self.next_full.get() && {
+                    self.next_full.set(now + QUEUE_LOOK_EVERY);
+                    pending()
+                }
+            }
+            None => pending(),
+        }
+    }
+}
+
 /// This process's doorbell sleeps, and those that ended with the bell rung.
 static SLEEPS: AtomicU64 = AtomicU64::new(0);
 static RUNG: AtomicU64 = AtomicU64::new(0);
@@ -56,6 +129,7 @@ pub fn record(counters: &mut BTreeMap<String, u64>) {
 }
 
 /// One node's bell, alone on its cache line so that ringing one never slows another.
+#[derive(Debug)]
 #[repr(C, align(64))]
 struct Bell {
     rung: AtomicU32,
@@ -559,6 +633,46 @@ mod tests {
         bells.ring(2);
         assert!(a.taken(cpu) && !b.taken(cpu));
         assert_eq!(bells.bell(2).unwrap().rung.load(Ordering::SeqCst), 1);
+    }
+
+    #[test]
+    fn a_look_trusts_a_rung_bell_and_asks_the_queues_of_a_quiet_one_only_now_and_then() {
+        let bells: &'static Doorbells = Box::leak(Box::new(Doorbells::create(2).unwrap()));
+        let looks = QueueLooks::on(bells.bell(1));
+        let asked = core::cell::Cell::new(0);
+        let queues = |there: bool| {
+            asked.set(asked.get() + 1);
+            there
+        };
+        // The first look counts as rung: what came before the node's first wait is read.
+        assert!(looks.ready(|| queues(false)));
+        assert_eq!(asked.get(), 0);
+        // Quiet: the queues are asked once, then not again within QUEUE_LOOK_EVERY (on the
+        // time of the thread's last look, which stands still here).
+        look_now();
+        assert!(
+            looks.ready(|| queues(true)),
+            "a sample from a publisher that does not ring"
+        );
+        assert!(!looks.ready(|| queues(true)));
+        assert_eq!(asked.get(), 1);
+        // A ring (another node's bell does not count) needs no look at the queues.
+        bells.ring(0);
+        assert!(looks.quiet());
+        bells.ring(1);
+        assert!(looks.ready(|| queues(false)));
+        assert!(!looks.ready(|| queues(false)));
+        assert_eq!(asked.get(), 1);
+        // A look that found the bell rung takes the ring in.
+        bells.ring(1);
+        assert!(!looks.quiet());
+        assert!(looks.quiet());
+        // Without a bell every look asks the queues.
+        let unbelled = QueueLooks::on(None);
+        assert!(!unbelled.quiet());
+        assert!(!unbelled.ready(|| queues(false)));
+        assert!(unbelled.ready(|| queues(true)));
+        assert_eq!(asked.get(), 3);
     }
 
     #[test]

@@ -25,6 +25,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::checkpoint::{CheckpointWriter, SavedState};
 use crate::clock::{ClockMode, TickTimer};
+use crate::doorbell::QueueLooks;
 use crate::node::{NodeContext, NodeError, ipc_err, waitset};
 use crate::ports::{Opened, Opening, PortSet};
 use crate::recorder_pacing::{RecorderPacing, STOP_CATCH_UP};
@@ -280,6 +281,7 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     // Time in `prepare`, off the loop's path when the node has a core of its own.
     let mut preparing_for = Duration::ZERO;
     let mut looks = ControlLooks::new();
+    let queues = QueueLooks::new(ctx.index, ctx.wait_strategy() != WaitStrategy::Events);
     loop {
         opened.consume_wakeups()?;
         let mut commands: Vec<GraphControl> = Vec::new();
@@ -346,7 +348,7 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
             (Some(d), Some(s)) => Some(d.min(s)),
             (d, s) => d.or(s),
         };
-        let ready = || opened.pending() || looks.waiting(&control);
+        let ready = || queues.ready(|| opened.pending()) || looks.waiting(&control);
         match wait_next(&ctx, &ws, ready, deadline) {
             Ok(true) => {}
             Ok(false) => break,
@@ -482,6 +484,7 @@ fn lockstep<R: ClockRole>(
     }
     let mut tick = 0u64;
     let mut looks = ControlLooks::new();
+    let queues = QueueLooks::new(ctx.index, ctx.wait_strategy() != WaitStrategy::Events);
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
         if looks.due(control)? {
@@ -492,19 +495,25 @@ fn lockstep<R: ClockRole>(
         }
         let published = publish_tick(ctx, world, ports, (opened, control), tick)?;
         let mut answer = None;
+        // On one core the answer cannot be there yet: a quiet bell spares the read.
+        let mut look = !queues.quiet();
         loop {
             opened.consume_wakeups()?;
-            R::actuation(ports).drain(|a| {
-                if a.header().tick == published {
-                    answer = Some(*a);
-                }
-            })?;
+            if look {
+                R::actuation(ports).drain(|a| {
+                    if a.header().tick == published {
+                        answer = Some(*a);
+                    }
+                })?;
+            }
             if answer.is_some() {
                 break;
             }
-            if !wait_next(ctx, &ws, || R::actuation(ports).pending(), None)? {
+            let ready = || queues.ready(|| R::actuation(ports).pending());
+            if !wait_next(ctx, &ws, ready, None)? {
                 return Ok(false);
             }
+            look = true;
         }
         if world.budget_spent() {
             return Ok(true);
