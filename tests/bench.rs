@@ -141,6 +141,18 @@ fn the_quick_graph_benchmarks_time_the_trailer_loop_and_the_realtime_path() {
         assert!(b[key]["p50_us"].as_f64().unwrap() > 0.0, "{key}: {b}");
         assert_eq!(b[key]["processes"], processes, "{key}: {b}");
     }
+    // The hand-off floors again before each repetition, for per-repetition ratios.
+    let floors = lp["floors_per_repetition"].as_array().unwrap();
+    assert_eq!(
+        floors.len() as u64,
+        lp["repetitions"].as_u64().unwrap(),
+        "{lp}"
+    );
+    for f in floors {
+        for key in ["handoff_yield_us", "handoff_futex_us"] {
+            assert!(f[key].as_f64().unwrap() > 0.0, "{key}: {f}");
+        }
+    }
     assert_eq!(b["ring_yield_reversed"]["fork_order"], "reversed", "{b}");
     assert_eq!(b["ring_yield"]["fork_order"], "token", "{b}");
 

@@ -258,6 +258,18 @@ pub struct LoopBaselines {
     pub uds_64_us: f64,
 }
 
+/// The two-process hand-off floors, measured again just before each repetition of
+/// [`run_loop`]: on the project's VMs they move between minutes as much as the loop does
+/// (1.05–1.45 µs for the futex one within a quarter of an hour), so each repetition's
+/// per-hop cost is also taken against its own.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RepetitionFloors {
+    /// The shared-word hand-off with `sched_yield`, p50 µs.
+    pub handoff_yield_us: f64,
+    /// The same with futex wait/wake, p50 µs.
+    pub handoff_futex_us: f64,
+}
+
 /// The lockstep loop report.
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopReport {
@@ -271,6 +283,8 @@ pub struct LoopReport {
     pub results: Vec<LoopResult>,
     /// The floors, measured in the same run.
     pub baselines: LoopBaselines,
+    /// The hand-off floors again, one per repetition, in order.
+    pub floors_per_repetition: Vec<RepetitionFloors>,
 }
 
 /// One lockstep configuration of [`run_loop`].
@@ -368,9 +382,9 @@ fn samples_lost(s: &RunSummary) -> u64 {
 /// repetition, so a noisy minute on the VM hits all of them.
 pub fn run_loop(
     bench: &GraphBench<'_>,
-    trials: u32,
-    repetitions: usize,
+    (trials, repetitions): (u32, usize),
     baselines: LoopBaselines,
+    floor_round_trips: usize,
     mut progress: impl FnMut(&str),
 ) -> Result<LoopReport, BenchError> {
     let configs = loop_configs(reflex_runtime::node::online_cpus() > 1);
@@ -380,8 +394,10 @@ pub fn run_loop(
     let mut switches = vec![Vec::new(); configs.len()];
     let mut recorder_cpu = vec![Vec::new(); configs.len()];
     let mut in_process = Vec::new();
+    let mut floors = Vec::new();
     let mut n = 0;
     for rep in 0..repetitions {
+        floors.push(measure_floors(floor_round_trips)?);
         for (i, cfg) in configs.iter().enumerate() {
             n += 1;
             let mut overrides = Overrides {
@@ -478,6 +494,30 @@ pub fn run_loop(
         repetitions,
         results,
         baselines,
+        floors_per_repetition: floors,
+    })
+}
+
+/// Runs `f` with this process (and what it forks) pinned to CPU 0, then back on every
+/// CPU: where the floors are measured.
+fn on_cpu0<T>(f: impl FnOnce() -> Result<T, BenchError>) -> Result<T, BenchError> {
+    let all = reflex_runtime::node::usable_cpus();
+    let pin = |cpus: &[usize]| {
+        reflex_runtime::node::pin_to_cpus(cpus).map_err(|e| BenchError::Argument(e.to_string()))
+    };
+    pin(&[0])?;
+    let measured = f();
+    pin(&all)?;
+    measured
+}
+
+/// The [`RepetitionFloors`], `round_trips` hand-offs each.
+fn measure_floors(round_trips: usize) -> Result<RepetitionFloors, BenchError> {
+    on_cpu0(|| {
+        Ok(RepetitionFloors {
+            handoff_yield_us: handoff::measure(HandoffWait::Yield, round_trips)?.p50_us,
+            handoff_futex_us: handoff::measure(HandoffWait::Futex, round_trips)?.p50_us,
+        })
     })
 }
 
@@ -487,12 +527,7 @@ pub fn measure_baselines(
     quick: bool,
     peer: impl Fn(&HopArgs, usize) -> std::process::Command,
 ) -> Result<LoopBaselines, BenchError> {
-    let all = reflex_runtime::node::usable_cpus();
-    let pin = |cpus: &[usize]| {
-        reflex_runtime::node::pin_to_cpus(cpus).map_err(|e| BenchError::Argument(e.to_string()))
-    };
-    pin(&[0])?;
-    let measured = (|| {
+    on_cpu0(|| {
         let iterations = if quick { 200 } else { 2000 };
         let hop = |transport, size| -> Result<f64, BenchError> {
             let args = HopArgs {
@@ -520,9 +555,7 @@ pub fn measure_baselines(
             iceoryx2_spin_64_us: hop(Transport::Iceoryx2Spin, 64)?,
             uds_64_us: hop(Transport::Uds, 64)?,
         })
-    })();
-    pin(&all)?;
-    measured
+    })
 }
 
 /// Hand-offs on a lockstep tick's critical path in the trailer graph: state to learner,
@@ -670,6 +703,7 @@ pub fn loop_markdown(r: &LoopReport) -> String {
                 per_hop / b.ring_yield.p50_us,
                 per_hop / b.ring_futex.p50_us
             ));
+            out.push_str(&per_repetition_hops(r, one));
         }
     }
     let busy = |wait| {
@@ -685,6 +719,37 @@ pub fn loop_markdown(r: &LoopReport) -> String {
         ));
     }
     out
+}
+
+/// One configuration's per-hop cost in each repetition against the floors measured just
+/// before it ([`RepetitionFloors`]), and the medians of those ratios.
+fn per_repetition_hops(r: &LoopReport, one: &LoopResult) -> String {
+    let in_proc = r.results.iter().find(|x| x.placement.is_none());
+    let rows: Vec<(f64, RepetitionFloors)> = one
+        .steps_per_s
+        .iter()
+        .zip(in_proc.map_or(&[][..], |x| &x.steps_per_s))
+        .zip(&r.floors_per_repetition)
+        .map(|((graph, alone), f)| ((1e6 / graph - 1e6 / alone) / HANDOFFS_PER_TICK, *f))
+        .collect();
+    if rows.is_empty() {
+        return String::new();
+    }
+    let list = |v: &[f64]| {
+        let each: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
+        format!("{} (median **{:.2}**)", each.join(", "), median(v))
+    };
+    let hops: Vec<f64> = rows.iter().map(|(h, _)| *h).collect();
+    let by = |floor: fn(&RepetitionFloors) -> f64| -> Vec<f64> {
+        rows.iter().map(|(h, f)| h / floor(f)).collect()
+    };
+    format!(
+        "Each repetition against the hand-off floors measured just before it: per hop {} µs; \
+         ÷ the yield hand-off {}; ÷ the futex hand-off {}.\n",
+        list(&hops),
+        list(&by(|f| f.handoff_yield_us)),
+        list(&by(|f| f.handoff_futex_us))
+    )
 }
 
 /// A live sink's address: a free loopback port nobody listens on.

@@ -18,14 +18,17 @@
 //! Its first line also says when the lockstep clock last held the loop for the recorder
 //! ([`ClockHold`]), so that a watchdog can tell a held loop from a dead peer.
 //!
-//! A waiting node's looks read its bell first ([`QueueLooks`]): rung, a sample waits;
-//! quiet, none came from the graph's publishers, and iceoryx2 need not be asked.
+//! A waiting node's looks read its bell first ([`QueueLooks`]): rung, a sample may wait
+//! (its ring came after its send); quiet, none came from a publisher that rings, and
+//! iceoryx2 need not be asked.
 //!
-//! Publishers outside the graph's processes (a `reflex replay` into a running graph, an
-//! `exec` node in another language, `reflex estop`) do not ring. A futex wait therefore
-//! never sleeps longer than [`POLL`], a look asks the queues themselves at least every
-//! [`QUEUE_LOOK_EVERY`], and a node whose inputs have an `exec` publisher waits on events
-//! instead ([`crate::graph::Graph::wait_strategy`]).
+//! Publishers outside the graph's processes (a `reflex replay` into a running graph,
+//! `reflex estop`, a tool of one's own) and `exec` nodes in other languages do not ring.
+//! So a futex wait never sleeps longer than [`POLL`]; a look still asks the queues
+//! themselves once [`QUEUE_LOOK_EVERY`] has passed since it last did, and from the first
+//! sample found that way on, every look does; a node with an `exec` publisher among its
+//! feeders asks on every look from the start, and waits on events instead of `futex`
+//! ([`crate::graph::Graph::wait_strategy`]).
 
 use std::collections::BTreeMap;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
@@ -45,34 +48,38 @@ pub const DOORBELLS_ENV: &str = "REFLEX_DOORBELLS_FD";
 /// sample from a publisher that does not ring, and how often a stop is looked for.
 pub const POLL: Duration = Duration::from_millis(1);
 
-/// How often, at most, a spinning or sleeping node whose bell has not rung looks at its
-/// queues all the same: the latency of a sample from a publisher that does not ring in
-/// a spin ([`QueueLooks`]); a futex sleep still lasts up to [`POLL`].
+/// How long a node whose bell stays quiet goes without asking its queues all the same:
+/// what a sample from a publisher that does not ring waits at most in a spin (plus a
+/// yield), before the node learns to ask on every look ([`QueueLooks`]); asleep on the
+/// bell, up to [`POLL`] more.
 pub const QUEUE_LOOK_EVERY: Duration = Duration::from_micros(250);
 
 /// What a waiting node's looks need to know: whether a publisher rang its bell since the
-/// last look. A ring follows its sample's send, so a rung bell means a sample waits, and
-/// a quiet one means none came from the graph's publishers. Asking iceoryx2 instead
-/// costs an update of each input's connections and a walk of its slots, once a wait at
-/// least (about 3 % of the trailer loop's core with the clock's first empty read).
-/// Publishers that do not ring (module docs), and samples a role left unread, are seen
-/// by a look at the queues at most every [`QUEUE_LOOK_EVERY`]; without bells every look
-/// asks the queues.
+/// last look. A ring follows its sample's send, so a rung bell means a sample may wait
+/// (or was read already), and a quiet one that none came from a publisher that rings.
+/// Asking iceoryx2 instead costs an update of each input's connections and a walk of its
+/// slots, once a wait at least (about 3 % of the trailer loop's core with the clock's
+/// first empty read).
+///
+/// Publishers that do not ring (module docs), and samples a role left unread, are found
+/// by a look at the queues once [`QUEUE_LOOK_EVERY`] has passed since the last; the first
+/// such find makes every later look ask the queues, as without bells.
 #[derive(Debug)]
 pub(crate) struct QueueLooks {
-    bell: Option<&'static Bell>,
+    /// The bell, while it is trusted to announce every sample.
+    bell: core::cell::Cell<Option<&'static Bell>>,
     seen: core::cell::Cell<u32>,
     next_full: core::cell::Cell<Instant>,
 }
 
 impl QueueLooks {
-    /// Node `node`'s looks; the first counts as rung. Its publishers ring it only if it
-    /// waits on its bell (`rung`: `futex` or `spin`, [`install`]).
-    pub(crate) fn new(node: u32, rung: bool) -> Self {
+    /// Node `node`'s looks; the first counts as rung. `announced`: every publisher of its
+    /// inputs rings it ([`Graph::announced_by_its_bell`]).
+    pub(crate) fn new(node: u32, announced: bool) -> Self {
         Self::on(
             ROUTE
                 .get()
-                .filter(|_| rung)
+                .filter(|_| announced)
                 .and_then(|r| r.bells.bell(node)),
         )
     }
@@ -80,16 +87,16 @@ impl QueueLooks {
     fn on(bell: Option<&'static Bell>) -> Self {
         let rung = bell.map_or(0, |b| b.rung.load(Ordering::SeqCst));
         Self {
-            bell,
+            bell: core::cell::Cell::new(bell),
             seen: core::cell::Cell::new(rung.wrapping_sub(1)),
             next_full: core::cell::Cell::new(Instant::now()),
         }
     }
 
-    /// Whether the bell rang since the last look (`None`: no bell), which this look
-    /// takes in.
+    /// Whether the bell rang since the last look (`None`: no bell, or not trusted), which
+    /// this look takes in.
     fn rang(&self) -> Option<bool> {
-        let rung = self.bell?.rung.load(Ordering::SeqCst);
+        let rung = self.bell.get()?.rung.load(Ordering::SeqCst);
         Some(self.seen.replace(rung) != rung)
     }
 
@@ -104,10 +111,17 @@ impl QueueLooks {
             Some(true) => true,
             Some(false) => {
                 let now = crate::wait::looked_at();
-                now >= self.next_full.get() && {
-                    self.next_full.set(now + QUEUE_LOOK_EVERY);
-                    pending()
+                if now < self.next_full.get() {
+                    return false;
                 }
+                self.next_full.set(now + QUEUE_LOOK_EVERY);
+                let unannounced = pending();
+                if unannounced {
+                    // A publisher that does not ring (a swapped-in `exec` learner, a tool),
+                    // or a sample left unread: the bell cannot be trusted any more.
+                    self.bell.set(None);
+                }
+                unannounced
             }
             None => pending(),
         }
@@ -427,11 +441,7 @@ pub fn install(graph: &Graph) -> bool {
                 .iter()
                 .filter_map(|s| index.get(s.as_str()).copied())
                 // The recorder polls on its own timer: ringing it would wake it per sample.
-                .filter(|&i| !graph.is_background(i as usize))
-                .filter(|&i| {
-                    use crate::wait::WaitStrategy::{Futex, Spin};
-                    matches!(graph.wait_strategy(i as usize), Futex | Spin)
-                })
+                .filter(|&i| graph.rung(i as usize))
                 .collect();
             (t.name.clone(), nodes)
         })
@@ -650,10 +660,7 @@ mod tests {
         // Quiet: the queues are asked once, then not again within QUEUE_LOOK_EVERY (on the
         // time of the thread's last look, which stands still here).
         look_now();
-        assert!(
-            looks.ready(|| queues(true)),
-            "a sample from a publisher that does not ring"
-        );
+        assert!(!looks.ready(|| queues(false)));
         assert!(!looks.ready(|| queues(true)));
         assert_eq!(asked.get(), 1);
         // A ring (another node's bell does not count) needs no look at the queues.
@@ -667,12 +674,32 @@ mod tests {
         bells.ring(1);
         assert!(!looks.quiet());
         assert!(looks.quiet());
-        // Without a bell every look asks the queues.
-        let unbelled = QueueLooks::on(None);
-        assert!(!unbelled.quiet());
-        assert!(!unbelled.ready(|| queues(false)));
-        assert!(unbelled.ready(|| queues(true)));
-        assert_eq!(asked.get(), 3);
+        // Once QUEUE_LOOK_EVERY has passed, a quiet look asks the queues again.
+        std::thread::sleep(QUEUE_LOOK_EVERY);
+        look_now();
+        assert!(!looks.ready(|| queues(false)));
+        assert_eq!(asked.get(), 2);
+        // A sample the bell never announced: from then on every look asks the queues.
+        std::thread::sleep(QUEUE_LOOK_EVERY);
+        look_now();
+        assert!(
+            looks.ready(|| queues(true)),
+            "a publisher that does not ring"
+        );
+        assert!(!looks.ready(|| queues(false)));
+        assert!(!looks.ready(|| queues(false)));
+        assert_eq!(asked.get(), 5);
+        assert!(!looks.quiet(), "an untrusted bell says nothing");
+    }
+
+    #[test]
+    fn without_a_bell_every_look_asks_the_queues() {
+        let looks = QueueLooks::on(None);
+        assert!(!looks.quiet());
+        assert!(!looks.ready(|| false));
+        assert!(looks.ready(|| true));
+        // A node that does not wait on its bell is not trusted to have one.
+        assert!(QueueLooks::new(0, false).bell.get().is_none());
     }
 
     #[test]

@@ -340,7 +340,9 @@ impl<T: Message> Input<T> {
 
     /// Every pending sample, oldest first. One sample (a lockstep tick's) is held inline,
     /// more on the heap: a `Vec` cost the trailer loop an allocation per input per tick,
-    /// about 1.5 % of its core (`perf record`, 2026-12-18).
+    /// about 1.5 % of its core (`perf record`, 2026-12-18). Each sample is copied out,
+    /// and the inline one moves with the result: for large messages (a scan, an image)
+    /// [`Input::drain`] reads them in place.
     pub fn take(&self) -> Result<Taken<T>, TopicError> {
         let mut out = Taken::new();
         self.drain(|s| out.push(*s))?;

@@ -213,6 +213,8 @@ pub struct RawPublisher {
     notifier: Notifier<ipc::Service>,
     service: RawFactory,
     published: u64,
+    /// The graph nodes' doorbells to ring after each send (a bridge node's imports).
+    ringer: Option<crate::doorbell::Ringer>,
 }
 
 impl core::fmt::Debug for RawPublisher {
@@ -256,6 +258,7 @@ impl RawPublisher {
             notifier,
             service: pubsub,
             published: 0,
+            ringer: crate::doorbell::ringer(spec.name),
         })
     }
 
@@ -291,6 +294,9 @@ impl RawPublisher {
         self.notifier
             .notify()
             .map_err(|e| io_err(&self.full_name, "notify", e))?;
+        if let Some(r) = &self.ringer {
+            r.ring();
+        }
         Ok(())
     }
 

@@ -281,7 +281,10 @@ pub fn serve<R: LoopRole>(mut ctx: NodeContext) -> RoleResult {
     // Time in `prepare`, off the loop's path when the node has a core of its own.
     let mut preparing_for = Duration::ZERO;
     let mut looks = ControlLooks::new();
-    let queues = QueueLooks::new(ctx.index, ctx.wait_strategy() != WaitStrategy::Events);
+    let queues = QueueLooks::new(
+        ctx.index,
+        ctx.graph.announced_by_its_bell(ctx.index as usize),
+    );
     loop {
         opened.consume_wakeups()?;
         let mut commands: Vec<GraphControl> = Vec::new();
@@ -484,7 +487,10 @@ fn lockstep<R: ClockRole>(
     }
     let mut tick = 0u64;
     let mut looks = ControlLooks::new();
-    let queues = QueueLooks::new(ctx.index, ctx.wait_strategy() != WaitStrategy::Events);
+    let queues = QueueLooks::new(
+        ctx.index,
+        ctx.graph.announced_by_its_bell(ctx.index as usize),
+    );
     loop {
         // Commands meant for other nodes (hot-swap); read so they never pile up.
         if looks.due(control)? {
@@ -495,7 +501,7 @@ fn lockstep<R: ClockRole>(
         }
         let published = publish_tick(ctx, world, ports, (opened, control), tick)?;
         let mut answer = None;
-        // On one core the answer cannot be there yet: a quiet bell spares the read.
+        // An answer already there would have rung: a quiet bell spares the read.
         let mut look = !queues.quiet();
         loop {
             opened.consume_wakeups()?;

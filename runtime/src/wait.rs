@@ -4,7 +4,8 @@
 //! An event wait costs a hop the publisher's `notify` (a datagram to every listener's
 //! Unix socket), then the receiver's epoll wake-up and socket read: on one core most of a
 //! lockstep tick. A futex doorbell ([`crate::doorbell`]) costs a sleeping node's publisher
-//! one `FUTEX_WAKE`. A spinning node looks at its queues between `sched_yield`s: on one
+//! one `FUTEX_WAKE`. A spinning node looks for samples between `sched_yield`s (its
+//! doorbell first, [`crate::doorbell::QueueLooks`]): on one
 //! core the core goes to whichever process has work, and a sample is seen as soon as its
 //! reader runs; on a core of its own, it is seen at once. Once it has been idle for
 //! [`SPIN_FOR`] it sleeps on its doorbell, so a held graph (by the recorder, or a
@@ -37,7 +38,8 @@ pub enum WaitStrategy {
     /// Sleep on the node's futex doorbell, rung by the graph's publishers
     /// ([`crate::doorbell`]): a futex wake-up per hop. Lockstep only.
     Futex,
-    /// Poll the sample queues between `sched_yield`s for up to [`SPIN_FOR`], then sleep on
+    /// Look for samples (the doorbell, then the queues) between `sched_yield`s for up to
+    /// [`SPIN_FOR`], then sleep on
     /// the futex doorbell: no wake-up at all while the loop runs. Sleeps at once while the
     /// node's core is contested ([`Contention`]). Lockstep only, and its default.
     Spin,

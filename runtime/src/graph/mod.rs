@@ -567,6 +567,24 @@ impl Graph {
             .filter_map(|p| self.file.nodes.iter().position(|n| n.name() == p))
     }
 
+    /// Whether the graph's publishers ring node `index`'s doorbell ([`crate::doorbell`]):
+    /// it waits on it (`futex` or `spin`) and is not a background node, which polls on
+    /// its own timer.
+    pub fn rung(&self, index: usize) -> bool {
+        !self.is_background(index)
+            && matches!(
+                self.wait_strategy(index),
+                WaitStrategy::Futex | WaitStrategy::Spin
+            )
+    }
+
+    /// Whether every sample node `index`'s inputs get from the graph comes with a ring:
+    /// [`Graph::rung`], and no `exec` node publishes to it (a process of another language
+    /// may not ring).
+    pub fn announced_by_its_bell(&self, index: usize) -> bool {
+        self.rung(index) && !self.has_exec_publisher(index)
+    }
+
     fn has_exec_publisher(&self, index: usize) -> bool {
         self.node_name(index)
             .is_some_and(|me| self.feeders(me).any(|i| self.role_of(i).is_none()))
