@@ -134,6 +134,12 @@ fn every_wait_strategy_runs_the_same_trials_without_loss_and_doorbells_wake_thei
                 let rung = c["doorbell_rung"].as_u64().unwrap_or(0);
                 assert!(rung >= s["ticks"].as_u64().unwrap() / 2, "{name}: {c}");
             }
+            // Every sample the graph's publishers sent came with a ring: no look that
+            // asked the queues behind a quiet bell found one (doorbell::QueueLooks).
+            assert!(
+                n["counters"].get("doorbell_untrusted").is_none(),
+                "{name}: {n}"
+            );
         }
         runs.push(outcomes(&s));
     }

@@ -25,8 +25,8 @@
 //! Publishers outside the graph's processes (a `reflex replay` into a running graph,
 //! `reflex estop`, a tool of one's own) and `exec` nodes in other languages do not ring.
 //! So a futex wait never sleeps longer than [`POLL`]; a look still asks the queues
-//! themselves once [`QUEUE_LOOK_EVERY`] has passed since it last did, and from the first
-//! sample found that way on, every look does; a node with an `exec` publisher among its
+//! themselves once [`QUEUE_LOOK_EVERY`] has passed since it last did, and after
+//! [`UNANNOUNCED_IN_A_ROW`] samples found that way in a row, every look does; a node with an `exec` publisher among its
 //! feeders asks on every look from the start, and waits on events instead of `futex`
 //! ([`crate::graph::Graph::wait_strategy`]).
 
@@ -50,7 +50,7 @@ pub const POLL: Duration = Duration::from_millis(1);
 
 /// How long a node whose bell stays quiet goes without asking its queues all the same:
 /// what a sample from a publisher that does not ring waits at most in a spin (plus a
-/// yield), before the node learns to ask on every look ([`QueueLooks`]); asleep on the
+/// yield), until the node learns to ask on every look ([`QueueLooks`]); asleep on the
 /// bell, up to [`POLL`] more.
 pub const QUEUE_LOOK_EVERY: Duration = Duration::from_micros(250);
 
@@ -62,15 +62,24 @@ pub const QUEUE_LOOK_EVERY: Duration = Duration::from_micros(250);
 /// first empty read).
 ///
 /// Publishers that do not ring (module docs), and samples a role left unread, are found
-/// by a look at the queues once [`QUEUE_LOOK_EVERY`] has passed since the last; the first
-/// such find makes every later look ask the queues, as without bells.
+/// by a look at the queues once [`QUEUE_LOOK_EVERY`] has passed since the last;
+/// [`UNANNOUNCED_IN_A_ROW`] such finds in a row make every later look ask the queues, as
+/// without bells. One alone does not: a ring can still be on its way (its publisher
+/// preempted between the send and the ring), and a stray publisher (an e-stop from the
+/// command line) costs only its own samples the wait.
 #[derive(Debug)]
 pub(crate) struct QueueLooks {
     /// The bell, while it is trusted to announce every sample.
     bell: core::cell::Cell<Option<&'static Bell>>,
     seen: core::cell::Cell<u32>,
     next_full: core::cell::Cell<Instant>,
+    /// Looks at the queues behind a quiet bell in a row that found a sample.
+    unannounced: core::cell::Cell<u32>,
 }
+
+/// Samples found behind a quiet bell, one look after another, after which a node stops
+/// trusting its bell ([`QueueLooks`]).
+pub const UNANNOUNCED_IN_A_ROW: u32 = 2;
 
 impl QueueLooks {
     /// Node `node`'s looks; the first counts as rung. `announced`: every publisher of its
@@ -90,6 +99,7 @@ impl QueueLooks {
             bell: core::cell::Cell::new(bell),
             seen: core::cell::Cell::new(rung.wrapping_sub(1)),
             next_full: core::cell::Cell::new(Instant::now()),
+            unannounced: core::cell::Cell::new(0),
         }
     }
 
@@ -115,13 +125,16 @@ impl QueueLooks {
                     return false;
                 }
                 self.next_full.set(now + QUEUE_LOOK_EVERY);
-                let unannounced = pending();
-                if unannounced {
-                    // A publisher that does not ring (a swapped-in `exec` learner, a tool),
-                    // or a sample left unread: the bell cannot be trusted any more.
+                let found = pending();
+                let in_a_row = if found { self.unannounced.get() + 1 } else { 0 };
+                self.unannounced.set(in_a_row);
+                if in_a_row >= UNANNOUNCED_IN_A_ROW {
+                    // A publisher that does not ring (a swapped-in `exec` learner), or
+                    // samples left unread: the bell cannot be trusted any more.
                     self.bell.set(None);
+                    UNTRUSTED.fetch_add(1, Ordering::Relaxed);
                 }
-                unannounced
+                found
             }
             None => pending(),
         }
@@ -131,14 +144,21 @@ impl QueueLooks {
 /// This process's doorbell sleeps, and those that ended with the bell rung.
 static SLEEPS: AtomicU64 = AtomicU64::new(0);
 static RUNG: AtomicU64 = AtomicU64::new(0);
+/// Looks in this process that stopped trusting their bell ([`QueueLooks`]).
+static UNTRUSTED: AtomicU64 = AtomicU64::new(0);
 
 /// Adds `doorbell_sleeps` and `doorbell_rung` (sleeps that ended with the bell rung rather
-/// than by the [`POLL`] timeout) to a node's counters, if it slept on its bell.
+/// than by the [`POLL`] timeout) to a node's counters, if it slept on its bell, and
+/// `doorbell_untrusted` if a look found a sample its bell had not announced.
 pub fn record(counters: &mut BTreeMap<String, u64>) {
     let sleeps = SLEEPS.load(Ordering::Relaxed);
     if sleeps > 0 {
         counters.insert("doorbell_sleeps".into(), sleeps);
         counters.insert("doorbell_rung".into(), RUNG.load(Ordering::Relaxed));
+    }
+    let untrusted = UNTRUSTED.load(Ordering::Relaxed);
+    if untrusted > 0 {
+        counters.insert("doorbell_untrusted".into(), untrusted);
     }
 }
 
@@ -679,16 +699,28 @@ mod tests {
         look_now();
         assert!(!looks.ready(|| queues(false)));
         assert_eq!(asked.get(), 2);
-        // A sample the bell never announced: from then on every look asks the queues.
-        std::thread::sleep(QUEUE_LOOK_EVERY);
-        look_now();
+        // A sample the bell never announced, alone (a stray publisher): still trusted.
+        let gate_passes = || {
+            std::thread::sleep(QUEUE_LOOK_EVERY);
+            look_now();
+        };
+        gate_passes();
         assert!(
             looks.ready(|| queues(true)),
             "a publisher that does not ring"
         );
+        gate_passes();
+        assert!(!looks.ready(|| queues(false)));
+        assert!(looks.quiet());
+        assert_eq!(asked.get(), 4);
+        // Found that way twice in a row: from then on every look asks the queues.
+        for _ in 0..UNANNOUNCED_IN_A_ROW {
+            gate_passes();
+            assert!(looks.ready(|| queues(true)));
+        }
         assert!(!looks.ready(|| queues(false)));
         assert!(!looks.ready(|| queues(false)));
-        assert_eq!(asked.get(), 5);
+        assert_eq!(asked.get(), 4 + UNANNOUNCED_IN_A_ROW + 2);
         assert!(!looks.quiet(), "an untrusted bell says nothing");
     }
 
