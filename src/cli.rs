@@ -736,12 +736,11 @@ fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             "loop" => {
                 let baselines = graph_bench::measure_baselines(args.quick, peer)?;
                 let (trials, reps) = if args.quick { (20, 1) } else { (200, 3) };
-                let floor_round_trips = if args.quick { 2_000 } else { 20_000 };
                 let report = graph_bench::run_loop(
                     &graph_bench,
                     (trials, reps),
                     baselines,
-                    floor_round_trips,
+                    graph_bench::handoff_round_trips(args.quick),
                     say,
                 )?;
                 write(

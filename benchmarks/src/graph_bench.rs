@@ -511,6 +511,11 @@ fn on_cpu0<T>(f: impl FnOnce() -> Result<T, BenchError>) -> Result<T, BenchError
     measured
 }
 
+/// Hand-offs timed per floor: in the run's floors and in each repetition's.
+pub fn handoff_round_trips(quick: bool) -> usize {
+    if quick { 2_000 } else { 20_000 }
+}
+
 /// The [`RepetitionFloors`], `round_trips` hand-offs each.
 fn measure_floors(round_trips: usize) -> Result<RepetitionFloors, BenchError> {
     on_cpu0(|| {
@@ -538,7 +543,7 @@ pub fn measure_baselines(
             };
             Ok(crate::hop::run_driver(&args, "same-core", peer(&args, 0))?.p50_us)
         };
-        let round_trips = if quick { 2_000 } else { 20_000 };
+        let round_trips = handoff_round_trips(quick);
         Ok(LoopBaselines {
             handoff_yield: handoff::measure(HandoffWait::Yield, round_trips)?,
             handoff_futex: handoff::measure(HandoffWait::Futex, round_trips)?,
